@@ -1,5 +1,165 @@
-"""Command-line interface (placeholder replaced below)."""
+"""The ``bayes-modirl`` command line.
+
+Every user error ends in one line on stderr (``bayes-modirl: error: ...``) and exit status 2;
+no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from bayes_modirl.errors import BayesModirlError, InputError
+
+PROG = "bayes-modirl"
 
 
-def main() -> None:  # pragma: no cover
-    raise SystemExit("not yet")
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line, without the usage block."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise InputError(f"{self.prog}: {message}")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (v > 0 and np.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser (all subcommands)."""
+    p = _Parser(prog=PROG, description="Bayesian modular inverse reinforcement learning.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    d = sub.add_parser("demo", help="simulate a small study, fit it and summarise")
+    d.add_argument("--out", type=Path, default=Path("report"), help="report folder (report/)")
+    d.add_argument("--seed", type=int, default=0)
+
+    s = sub.add_parser("simulate", help="simulate walkers and write the study's CSV files")
+    s.add_argument(
+        "--weights",
+        required=True,
+        help="module weights in order target,obstacle,walkway (e.g. 0.5,0.3,0.2) "
+        "or by name (target=0.5,obstacle=0.3,walkway=0.2)",
+    )
+    s.add_argument("--eta", type=_positive_float, default=30.0, help="inverse temperature (30)")
+    s.add_argument("--trials", type=_positive_int, default=4, help="trials per subject (4)")
+    s.add_argument("--steps", type=_positive_int, default=300, help="steps per trial (300)")
+    s.add_argument("--subjects", type=_positive_int, default=1, help="subjects (1)")
+    s.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    s.add_argument("--out", type=Path, required=True, help="output folder")
+
+    q = sub.add_parser("qtables", help="export the unit Q-tables as long CSV")
+    q.add_argument("--out", type=Path, required=True, help="CSV file: module,state,action,q")
+    q.add_argument(
+        "--solver",
+        choices=["value-iteration", "q-learning", "sarsa"],
+        default="value-iteration",
+        help="value iteration on the estimated model (default) or learning from experience",
+    )
+
+    pl = sub.add_parser("plot", help="draw unit value functions or trajectories as PNG")
+    what = pl.add_subparsers(dest="what", required=True, parser_class=_Parser)
+    pv = what.add_parser("values", help="unit value functions per module (paper Fig. 3a)")
+    pv.add_argument("--out", type=Path, required=True, help="PNG file")
+    pt = what.add_parser("trajectories", help="trajectories over their layouts (paper Fig. 2)")
+    pt.add_argument("folder", type=Path, help="folder with trajectories.csv and layout.csv")
+    pt.add_argument("--subject", help="subject to draw (default: the first)")
+    pt.add_argument("--trials", help="comma-separated trials (default: up to 6)")
+    pt.add_argument("--out", type=Path, required=True, help="PNG file")
+    return p
+
+
+def _cmd_simulate(args: argparse.Namespace) -> None:
+    from bayes_modirl.workflow.simulate import parse_weights, simulate_study, write_study
+
+    w = parse_weights(args.weights)
+    study = simulate_study(
+        w,
+        args.eta,
+        n_subjects=args.subjects,
+        n_trials=args.trials,
+        n_steps=args.steps,
+        seed=args.seed,
+    )
+    for f in write_study(study, args.out):
+        print(f)
+
+
+def _cmd_qtables(args: argparse.Namespace) -> None:
+    from bayes_modirl.workflow.io import write_qtables_csv
+    from bayes_modirl.world.config import WorldConfig
+    from bayes_modirl.world.qtables import compute_qtables, load_qtables
+
+    cfg = WorldConfig()
+    if args.solver == "value-iteration":
+        tables = load_qtables(cfg)
+    else:
+        print(f"learning unit Q-tables with {args.solver} ...", file=sys.stderr)
+        tables = compute_qtables(cfg, solver=args.solver)
+    print(write_qtables_csv(tables, args.out))
+
+
+def _cmd_plot(args: argparse.Namespace) -> None:
+    from bayes_modirl.workflow import plots
+    from bayes_modirl.world.qtables import load_qtables
+
+    if args.what == "values":
+        plots.plot_value_functions(load_qtables(), args.out)
+    else:
+        from bayes_modirl.workflow.io import read_layout, read_trajectories
+
+        traj = read_trajectories(args.folder / "trajectories.csv")
+        lay = read_layout(args.folder / "layout.csv")
+        trials = args.trials.split(",") if args.trials else None
+        if args.subject is not None and args.subject not in set(traj["subject"]):
+            raise InputError(f"{args.folder / 'trajectories.csv'}: no subject {args.subject!r}")
+        plots.plot_trajectories(traj, lay, args.out, subject=args.subject, trials=trials)
+    print(args.out)
+
+
+def _cmd_demo(args: argparse.Namespace) -> None:
+    from bayes_modirl.workflow.demo import run_demo
+
+    run_demo(args.out, seed=args.seed)
+
+
+COMMANDS = {
+    "demo": _cmd_demo,
+    "simulate": _cmd_simulate,
+    "qtables": _cmd_qtables,
+    "plot": _cmd_plot,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status (0 ok, 2 user error, 130 interrupted)."""
+    try:
+        args = build_parser().parse_args(argv)
+        COMMANDS[args.command](args)
+    except BayesModirlError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    return 0

@@ -75,7 +75,7 @@ class WorldConfig:
     n_targets: int = 20
     n_obstacles: int = 20
     gamma: tuple[float, ...] = (0.9, 0.9, 0.9)
-    mc_samples: int = 400
+    mc_samples: int = 2000
     mc_max_distance: float = 10.0
     mc_seed: int = 0
     modules: tuple[str, ...] = field(default=MODULES)

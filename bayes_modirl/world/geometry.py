@@ -150,9 +150,10 @@ class Walkway:
         diff = xy[..., None, :] - foot
         dist = np.hypot(diff[..., 0], diff[..., 1])  # (..., S)
         k = np.argmin(dist, axis=-1)  # (...)
-        cross = seg[k, 0] * np.take_along_axis(rel[..., 1], k[..., None], -1)[..., 0] - seg[
-            k, 1
-        ] * np.take_along_axis(rel[..., 0], k[..., None], -1)[..., 0]
+        cross = (
+            seg[k, 0] * np.take_along_axis(rel[..., 1], k[..., None], -1)[..., 0]
+            - seg[k, 1] * np.take_along_axis(rel[..., 0], k[..., None], -1)[..., 0]
+        )
         d = np.take_along_axis(dist, k[..., None], -1)[..., 0]
         rho = np.where(cross >= 0, d, -d)
         direction = np.arctan2(seg[k, 1], seg[k, 0])

@@ -179,6 +179,30 @@ def estimate_mdp(module: str, cfg: WorldConfig, rng: np.random.Generator) -> Mod
     return ModuleMDP(module, T, R, term, gamma)
 
 
+def observed_transition_probability(
+    transitions: np.ndarray, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray
+) -> np.ndarray:
+    """Probability of observed transitions under a module's transition model.
+
+    The check that the world and the module models agree: transitions recorded while a
+    walker moves in the world should be likely under ``T`` (a mirrored sign convention makes
+    many of them impossible).
+
+    Parameters
+    ----------
+    transitions
+        ``T[a, s, s']`` of one module, shape (A, S, S).
+    states, actions, next_states
+        Observed ``s_t``, ``a_t``, ``s_{t+1}``, each of the same shape (...).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``T[a_t, s_t, s_{t+1}]``, shape (...).
+    """
+    return transitions[np.asarray(actions), np.asarray(states), np.asarray(next_states)]
+
+
 def value_iteration(mdp: ModuleMDP, tol: float = 1e-10, max_iter: int = 100_000) -> np.ndarray:
     """Optimal Q by value iteration (Bellman optimality, paper Eq. 2).
 
@@ -247,7 +271,9 @@ def q_learning(
         else:
             eps = 1.0 / np.sqrt(k)
             greedy = Q[s1].argmax(axis=1)
-            a1 = np.where(rng.uniform(size=batch_size) < eps, rng.integers(A, size=batch_size), greedy)
+            a1 = np.where(
+                rng.uniform(size=batch_size) < eps, rng.integers(A, size=batch_size), greedy
+            )
             boot = Q[s1, a1]
         target = r + gamma * np.where(term[s1], 0.0, boot)
         sa = s * A + a

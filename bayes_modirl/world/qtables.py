@@ -55,6 +55,25 @@ class QTables:
         n, s, a = self.values.shape
         return n, s, a
 
+    def features(self, states: np.ndarray) -> np.ndarray:
+        """Feature tensor ``F[t, n, a] = Q₁⁽ⁿ⁾(s_t⁽ⁿ⁾, a)``: the input of every estimator.
+
+        Parameters
+        ----------
+        states
+            Module state indices, shape (T, N) int.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (T, N, A).
+        """
+        states = np.asarray(states)
+        n = self.values.shape[0]
+        if states.ndim != 2 or states.shape[1] != n:
+            raise ValueError(f"states must have shape (T, {n}), got {states.shape}")
+        return self.values[np.arange(n), states]
+
     def state_values(self) -> np.ndarray:
         """Unit value functions ``V₁⁽ⁿ⁾(s) = max_a Q₁⁽ⁿ⁾(s, a)``, shape (N, S)."""
         return self.values.max(axis=2)
@@ -93,7 +112,9 @@ def compute_qtables(cfg: WorldConfig, solver: Solver = "value-iteration", seed: 
         t = np.stack([m.transitions for m in mdps])
         return QTables(q, cfg, solver, t)
     if solver in ("q-learning", "sarsa"):
-        q = np.stack([q_learning(m, cfg, rule=solver, seed=seed + i) for i, m in enumerate(cfg.modules)])
+        q = np.stack(
+            [q_learning(m, cfg, rule=solver, seed=seed + i) for i, m in enumerate(cfg.modules)]
+        )
         return QTables(q, cfg, solver, None)
     from bayes_modirl.errors import InputError
 

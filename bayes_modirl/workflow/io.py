@@ -1,0 +1,317 @@
+"""Reading and writing the package's CSV formats, validated once at the boundary.
+
+Formats (DESIGN.md §4):
+
+* ``steps.csv``: ``subject, trial, step, action, s_<module>...`` — integer actions and module
+  state indices (the model's input and the export format).
+* ``trajectories.csv``: ``subject, trial, x, y`` and optional ``t``, ``heading``.
+* ``layout.csv``: ``trial`` (optional ``subject``), ``kind`` ∈ {target, obstacle, path},
+  ``x, y``, optional ``radius``; ``path`` rows are the walkway centre line in order and carry
+  ``width``.
+* Q-tables: long CSV ``module, state, action, q``.
+
+Every problem raises :class:`~bayes_modirl.errors.InputError` naming the file, the line (as
+an editor shows it, the header being line 1) or the column, and what was expected.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from bayes_modirl.errors import InputError
+from bayes_modirl.workflow.files import atomic_write
+from bayes_modirl.world.config import MODULES, WorldConfig
+from bayes_modirl.world.qtables import QTables
+
+STEP_ID_COLUMNS = ("subject", "trial", "step", "action")
+LAYOUT_KINDS = ("target", "obstacle", "path")
+
+
+def state_columns(modules: Sequence[str] = MODULES) -> list[str]:
+    """Names of the state columns of ``steps.csv``: ``s_<module>``."""
+    return [f"s_{m}" for m in modules]
+
+
+# ----------------------------------------------------------------------------------------
+# generic validation
+
+
+def read_csv(path: Path | str, what: str) -> pd.DataFrame:
+    """Read a CSV with every cell as text (validation converts), or raise an InputError."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: {what} file not found")
+    try:
+        df = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+    except pd.errors.EmptyDataError:
+        raise InputError(f"{path}: {what} file is empty (expected a header row)") from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as e:
+        msg = str(e).strip().splitlines()[-1]
+        raise InputError(f"{path}: not a readable CSV file ({msg})") from None
+    df.columns = [str(c).strip() for c in df.columns]
+    if len(df) == 0:
+        raise InputError(f"{path}: {what} file has a header but no rows")
+    return df
+
+
+def require_columns(df: pd.DataFrame, path: Path | str, columns: Sequence[str]) -> None:
+    """Raise if any required column is missing."""
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise InputError(
+            f"{path}: missing column{'s' if len(missing) > 1 else ''} "
+            f"{', '.join(repr(c) for c in missing)} (found: {', '.join(df.columns)})"
+        )
+
+
+def _first_bad(mask: np.ndarray) -> int:
+    return int(np.flatnonzero(mask)[0])
+
+
+def _line(i: int) -> int:
+    return i + 2  # header is line 1
+
+
+def text_column(df: pd.DataFrame, path: Path | str, col: str) -> pd.Series:
+    """A non-empty text column (identifiers such as subject and trial)."""
+    s = df[col].astype(str).str.strip()
+    bad = (s == "").to_numpy()
+    if bad.any():
+        i = _first_bad(bad)
+        raise InputError(f"{path}, line {_line(i)}, column {col!r}: empty value")
+    return s
+
+
+def numeric_column(
+    df: pd.DataFrame,
+    path: Path | str,
+    col: str,
+    *,
+    integer: bool = False,
+    allow_empty: bool = False,
+) -> np.ndarray:
+    """A column converted to float (or int), with the first bad cell reported.
+
+    With ``allow_empty``, empty cells become ``nan`` (floats only).
+    """
+    raw = df[col].astype(str).str.strip()
+    num = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=float)
+    empty = (raw == "").to_numpy() if allow_empty else np.zeros(len(raw), bool)
+    bad = ~np.isfinite(num) & ~empty
+    kind = "an integer" if integer else "a number"
+    if bad.any():
+        i = _first_bad(bad)
+        raise InputError(
+            f"{path}, line {_line(i)}, column {col!r}: expected {kind}, got {raw.iloc[i]!r}"
+        )
+    if integer:
+        frac = num != np.round(num)
+        if frac.any():
+            i = _first_bad(frac)
+            raise InputError(
+                f"{path}, line {_line(i)}, column {col!r}: expected an integer, got {raw.iloc[i]!r}"
+            )
+        return num.astype(np.int64)
+    return np.where(empty, np.nan, num)
+
+
+def integer_in_range(
+    df: pd.DataFrame, path: Path | str, col: str, low: int, high: int
+) -> np.ndarray:
+    """An integer column whose values lie in ``[low, high]``."""
+    v = numeric_column(df, path, col, integer=True)
+    bad = (v < low) | (v > high)
+    if bad.any():
+        i = _first_bad(bad)
+        raise InputError(
+            f"{path}, line {_line(i)}, column {col!r}: {v[i]} is out of range {low}..{high}"
+        )
+    return v
+
+
+# ----------------------------------------------------------------------------------------
+# steps.csv
+
+
+def validate_steps(
+    df: pd.DataFrame,
+    path: Path | str = "steps",
+    *,
+    modules: Sequence[str] = MODULES,
+    n_states: int = 121,
+    n_actions: int = 5,
+) -> pd.DataFrame:
+    """Validate and normalise an encoded-steps table.
+
+    Parameters
+    ----------
+    df
+        The table (cells may be text, as read from CSV).
+    path
+        Name used in messages.
+    modules
+        Module names; one ``s_<module>`` column each.
+    n_states, n_actions
+        Valid state indices are ``0..n_states-1``, actions ``0..n_actions-1``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``subject`` and ``trial`` as text, the others as int64, rows in file order.
+    """
+    cols = [*STEP_ID_COLUMNS, *state_columns(modules)]
+    require_columns(df, path, cols)
+    out = pd.DataFrame(
+        {
+            "subject": text_column(df, path, "subject").to_numpy(),
+            "trial": text_column(df, path, "trial").to_numpy(),
+            "step": numeric_column(df, path, "step", integer=True),
+            "action": integer_in_range(df, path, "action", 0, n_actions - 1),
+        }
+    )
+    for c in state_columns(modules):
+        out[c] = integer_in_range(df, path, c, 0, n_states - 1)
+    dup = out.duplicated(["subject", "trial", "step"]).to_numpy()
+    if dup.any():
+        i = _first_bad(dup)
+        raise InputError(
+            f"{path}, line {_line(i)}: step {out['step'].iloc[i]} of subject "
+            f"{out['subject'].iloc[i]!r}, trial {out['trial'].iloc[i]!r} appears twice"
+        )
+    return out
+
+
+def read_steps(path: Path | str, qtables: QTables | None = None) -> pd.DataFrame:
+    """Read and validate ``steps.csv``.
+
+    Parameters
+    ----------
+    path
+        The file.
+    qtables
+        Q-tables whose module names and sizes define the valid columns and ranges (default:
+        the default world's).
+
+    Returns
+    -------
+    pandas.DataFrame
+        See :func:`validate_steps`.
+    """
+    cfg = qtables.config if qtables is not None else WorldConfig()
+    df = read_csv(path, "steps")
+    return validate_steps(
+        df, path, modules=cfg.modules, n_states=cfg.n_states, n_actions=cfg.n_actions
+    )
+
+
+def write_steps(df: pd.DataFrame, path: Path | str) -> Path:
+    """Atomically write an encoded-steps table (columns in the canonical order)."""
+    states = [c for c in df.columns if c.startswith("s_")]
+    cols = [*STEP_ID_COLUMNS, *states]
+    return atomic_write(path, lambda p: df[cols].to_csv(p, index=False))
+
+
+def steps_arrays(steps: pd.DataFrame, qtables: QTables) -> tuple[np.ndarray, np.ndarray]:
+    """Feature tensor and actions of a validated steps table.
+
+    Returns
+    -------
+    F : numpy.ndarray
+        Shape (T, N, A): ``F[t, n, a] = Q₁⁽ⁿ⁾(s_t⁽ⁿ⁾, a)``.
+    actions : numpy.ndarray
+        Shape (T,) int.
+    """
+    s = steps[state_columns(qtables.modules)].to_numpy(dtype=np.int64)
+    return qtables.features(s), steps["action"].to_numpy(dtype=np.int64)
+
+
+# ----------------------------------------------------------------------------------------
+# Q-tables
+
+
+def qtables_frame(qtables: QTables) -> pd.DataFrame:
+    """Long table ``module, state, action, q`` (N × S × A rows)."""
+    n, s, a = qtables.shape
+    mi, si, ai = np.meshgrid(np.arange(n), np.arange(s), np.arange(a), indexing="ij")
+    return pd.DataFrame(
+        {
+            "module": np.asarray(qtables.modules)[mi.ravel()],
+            "state": si.ravel(),
+            "action": ai.ravel(),
+            "q": qtables.values.ravel(),
+        }
+    )
+
+
+def write_qtables_csv(qtables: QTables, path: Path | str) -> Path:
+    """Atomically write the long-format Q-table CSV."""
+    df = qtables_frame(qtables)
+    return atomic_write(path, lambda p: df.to_csv(p, index=False, float_format="%.10g"))
+
+
+# ----------------------------------------------------------------------------------------
+# trajectories.csv and layout.csv
+
+
+def validate_trajectories(df: pd.DataFrame, path: Path | str = "trajectories") -> pd.DataFrame:
+    """Validate raw trajectories: ``subject, trial, x, y`` and optional ``t``, ``heading``."""
+    require_columns(df, path, ["subject", "trial", "x", "y"])
+    out = pd.DataFrame(
+        {
+            "subject": text_column(df, path, "subject").to_numpy(),
+            "trial": text_column(df, path, "trial").to_numpy(),
+        }
+    )
+    for c in ("x", "y", "t", "heading"):
+        if c in df.columns:
+            out[c] = numeric_column(df, path, c)
+    return out
+
+
+def validate_layout(df: pd.DataFrame, path: Path | str = "layout") -> pd.DataFrame:
+    """Validate a layout table; ``path`` rows must carry a positive ``width``."""
+    require_columns(df, path, ["trial", "kind", "x", "y"])
+    kinds = df["kind"].astype(str).str.strip().str.lower()
+    bad = ~kinds.isin(LAYOUT_KINDS).to_numpy()
+    if bad.any():
+        i = _first_bad(bad)
+        raise InputError(
+            f"{path}, line {_line(i)}, column 'kind': unknown object kind "
+            f"{df['kind'].iloc[i]!r} (expected one of {', '.join(LAYOUT_KINDS)})"
+        )
+    out = pd.DataFrame(
+        {"trial": text_column(df, path, "trial").to_numpy(), "kind": kinds.to_numpy()}
+    )
+    if "subject" in df.columns:
+        out.insert(0, "subject", text_column(df, path, "subject").to_numpy())
+    out["x"] = numeric_column(df, path, "x")
+    out["y"] = numeric_column(df, path, "y")
+    is_path = (out["kind"] == "path").to_numpy()
+    for c in ("radius", "width"):
+        if c in df.columns:
+            out[c] = numeric_column(df, path, c, allow_empty=True)
+    if is_path.any():
+        if "width" not in out.columns:
+            raise InputError(f"{path}: 'path' rows need a 'width' column (walkway width in metres)")
+        w = out["width"].to_numpy()
+        bad = is_path & ~(w > 0)
+        if bad.any():
+            i = _first_bad(bad)
+            raise InputError(
+                f"{path}, line {_line(i)}, column 'width': path rows need a positive width"
+            )
+    return out
+
+
+def read_trajectories(path: Path | str) -> pd.DataFrame:
+    """Read and validate ``trajectories.csv``."""
+    return validate_trajectories(read_csv(path, "trajectories"), path)
+
+
+def read_layout(path: Path | str) -> pd.DataFrame:
+    """Read and validate ``layout.csv``."""
+    return validate_layout(read_csv(path, "layout"), path)

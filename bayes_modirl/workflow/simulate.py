@@ -1,0 +1,241 @@
+"""Simulated studies: subjects walking trials in sampled layouts, as the package's CSV tables."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from bayes_modirl import __version__
+from bayes_modirl.errors import InputError
+from bayes_modirl.workflow.files import staged_folder, write_json
+from bayes_modirl.workflow.io import state_columns
+from bayes_modirl.world.config import MODULES, WorldConfig
+from bayes_modirl.world.layout import Layout, sample_layout
+from bayes_modirl.world.qtables import QTables, load_qtables
+from bayes_modirl.world.walker import Episodes, simulate
+
+Sequence_ = list[float] | tuple[float, ...] | np.ndarray
+
+#: Seconds per step in the simulated ``t`` column (0.133 m at a walking speed of 1.33 m/s).
+STEP_SECONDS = 0.1
+
+
+def parse_weights(text: str | Sequence_, modules: tuple[str, ...] = MODULES) -> np.ndarray:
+    """Parse module weights from ``"0.5,0.3,0.2"`` or ``"target=0.5,obstacle=0.3,walkway=0.2"``.
+
+    Weights must be one per module, non-negative and sum to 1 (within 1e-6).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (N,), in module order.
+    """
+    if isinstance(text, str):
+        parts = [p.strip() for p in text.split(",") if p.strip()]
+        if parts and all("=" in p for p in parts):
+            named: dict[str, float] = {}
+            for p in parts:
+                k, v = (x.strip() for x in p.split("=", 1))
+                if k not in modules:
+                    raise InputError(
+                        f"weights: unknown module {k!r} (expected {', '.join(modules)})"
+                    )
+                if k in named:
+                    raise InputError(f"weights: module {k!r} given twice")
+                named[k] = _number(v)
+            missing = [m for m in modules if m not in named]
+            if missing:
+                raise InputError(f"weights: no weight given for {', '.join(missing)}")
+            values = [named[m] for m in modules]
+        elif any("=" in p for p in parts):
+            raise InputError("weights: give all weights by name (target=...) or none")
+        else:
+            values = [_number(p) for p in parts]
+    else:
+        values = [float(v) for v in text]
+    w = np.asarray(values, dtype=float)
+    if w.shape != (len(modules),):
+        raise InputError(
+            f"weights: expected {len(modules)} values ({', '.join(modules)}), got {w.size}"
+        )
+    if np.any(w < 0):
+        raise InputError(f"weights: must be non-negative, got {', '.join(f'{x:g}' for x in w)}")
+    if abs(w.sum() - 1.0) > 1e-6:
+        raise InputError(f"weights: must sum to 1, got {w.sum():g}")
+    return w
+
+
+def _number(v: str) -> float:
+    try:
+        x = float(v)
+    except ValueError:
+        raise InputError(f"weights: {v!r} is not a number") from None
+    if not np.isfinite(x):
+        raise InputError(f"weights: {v!r} is not a finite number")
+    return x
+
+
+@dataclass(frozen=True)
+class Study:
+    """A simulated study in the package's table formats.
+
+    Attributes
+    ----------
+    trajectories
+        One row per position sample: ``subject, trial, t, x, y, heading`` (T+1 per trial).
+    layout
+        One row per object: ``subject, trial, kind, x, y, radius, width``.
+    steps
+        Encoded steps: ``subject, trial, step, action, s_<module>...`` (T per trial).
+    truth
+        Weights, η, world configuration, seed and sizes (JSON-serialisable).
+    episodes
+        The raw simulation arrays.
+    layouts
+        The sampled layouts, in trial order (subject-major).
+    """
+
+    trajectories: pd.DataFrame
+    layout: pd.DataFrame
+    steps: pd.DataFrame
+    truth: dict[str, Any]
+    episodes: Episodes = field(repr=False)
+    layouts: list[Layout] = field(repr=False)
+
+
+def simulate_study(
+    weights: np.ndarray | Sequence_,
+    eta: float | np.ndarray = 30.0,
+    *,
+    n_subjects: int = 1,
+    n_trials: int = 4,
+    n_steps: int = 300,
+    seed: int = 0,
+    config: WorldConfig | None = None,
+    qtables: QTables | None = None,
+) -> Study:
+    """Simulate subjects walking ``n_trials`` fresh layouts each.
+
+    Parameters
+    ----------
+    weights
+        Module weights, shape (N,) shared by all subjects or (n_subjects, N).
+    eta
+        Inverse temperature, scalar or shape (n_subjects,).
+    n_subjects, n_trials, n_steps
+        Study size; every trial samples a new layout.
+    seed
+        Seed of the layouts and of the walker's choices: the same seed gives identical tables.
+    config
+        World configuration (default :class:`WorldConfig()`); ignored if ``qtables`` is given.
+    qtables
+        Unit Q-tables to act on (default: cached tables of ``config``).
+
+    Returns
+    -------
+    Study
+    """
+    if n_subjects < 1 or n_trials < 1:
+        raise InputError("subjects and trials must be at least 1")
+    if n_steps < 1:
+        raise InputError(f"steps must be at least 1, got {n_steps}")
+    qtables = qtables or load_qtables(config or WorldConfig())
+    cfg = qtables.config
+    w = np.asarray(weights, float)
+    w = np.broadcast_to(w, (n_subjects, len(cfg.modules))) if w.ndim == 1 else w
+    for row in w:
+        parse_weights(row, cfg.modules)  # validates
+    eta_s = np.broadcast_to(np.asarray(eta, float), (n_subjects,))
+    if np.any(~(eta_s > 0)):
+        raise InputError(f"eta must be positive, got {eta}")
+
+    rng = np.random.default_rng(seed)
+    layouts = [sample_layout(cfg, rng) for _ in range(n_subjects * n_trials)]
+    subj_of = np.repeat(np.arange(n_subjects), n_trials)
+    ep = simulate(layouts, w[subj_of], eta_s[subj_of], qtables, n_steps, rng)
+
+    subj_label = np.array([f"S{i + 1:02d}" for i in range(n_subjects)])[subj_of]
+    trial_label = np.tile(np.arange(1, n_trials + 1), n_subjects)
+    B, T = ep.actions.shape
+    traj = pd.DataFrame(
+        {
+            "subject": np.repeat(subj_label, T + 1),
+            "trial": np.repeat(trial_label, T + 1),
+            "t": np.tile(np.arange(T + 1) * STEP_SECONDS, B).round(6),
+            "x": ep.xy[..., 0].ravel(),
+            "y": ep.xy[..., 1].ravel(),
+            "heading": ep.heading.ravel(),
+        }
+    )
+    steps = pd.DataFrame(
+        {
+            "subject": np.repeat(subj_label, T),
+            "trial": np.repeat(trial_label, T),
+            "step": np.tile(np.arange(T), B),
+            "action": ep.actions.ravel(),
+        }
+    )
+    for n, c in enumerate(state_columns(cfg.modules)):
+        steps[c] = ep.states[..., n].ravel()
+    rows = []
+    for b, lay in enumerate(layouts):
+        base = {"subject": subj_label[b], "trial": trial_label[b]}
+        for kind, pts in (("target", lay.targets), ("obstacle", lay.obstacles)):
+            rows += [
+                {**base, "kind": kind, "x": x, "y": y, "radius": cfg.contact_radius} for x, y in pts
+            ]
+        rows += [
+            {**base, "kind": "path", "x": x, "y": y, "width": lay.walkway.width}
+            for x, y in lay.walkway.points
+        ]
+    layout = pd.DataFrame(rows, columns=["subject", "trial", "kind", "x", "y", "radius", "width"])
+    truth = {
+        "synthetic": True,
+        "modules": list(cfg.modules),
+        "weights": {
+            s: dict(zip(cfg.modules, map(float, w[i]), strict=True))
+            for i, s in enumerate(f"S{i + 1:02d}" for i in range(n_subjects))
+        },
+        "eta": {f"S{i + 1:02d}": float(eta_s[i]) for i in range(n_subjects)},
+        "n_subjects": n_subjects,
+        "n_trials": n_trials,
+        "n_steps": n_steps,
+        "seed": seed,
+        "world": cfg.to_dict(),
+        "qtables_key": cfg.key(),
+        "bayes_modirl_version": __version__,
+    }
+    return Study(traj, layout, steps, truth, ep, layouts)
+
+
+def write_study(study: Study, out: Path | str) -> list[Path]:
+    """Write ``trajectories.csv``, ``layout.csv``, ``steps.csv`` and ``truth.json`` to ``out``.
+
+    All four are staged and moved into place only once every file is complete.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The written files.
+    """
+    out = Path(out)
+    names = ["trajectories.csv", "layout.csv", "steps.csv", "truth.json"]
+    with staged_folder(out) as stage:
+        study.trajectories.to_csv(stage / names[0], index=False, float_format="%.6f")
+        study.layout.to_csv(stage / names[1], index=False, float_format="%.6f")
+        study.steps.to_csv(stage / names[2], index=False)
+        write_json(stage / names[3], study.truth)
+    return [out / n for n in names]
+
+
+def read_truth(path: Path | str) -> dict[str, Any]:
+    """Read a ``truth.json`` written by :func:`write_study`."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise InputError(f"{path}: cannot read truth file ({e})") from None

@@ -1,0 +1,76 @@
+"""Paper Fig. 2 as measured statistics of the simulated walker."""
+
+import numpy as np
+import pytest
+
+from bayes_modirl.world.layout import sample_layout
+from bayes_modirl.world.walker import simulate
+
+N_LAYOUTS = 40
+
+
+@pytest.fixture(scope="module")
+def behaviour(qtables):
+    rng = np.random.default_rng(11)
+    layouts = [sample_layout(qtables.config, rng) for _ in range(N_LAYOUTS)]
+    out = {}
+    for name, w in {"mixed": (0.5, 0.3, 0.2), "target": (1, 0, 0), "obstacle": (0, 1, 0)}.items():
+        ep = simulate(layouts, np.array(w, float), 30.0, qtables, 300, rng)
+        out[name] = {
+            "on_walkway": ep.on_walkway.mean(axis=1),
+            "touched": ep.targets_touched.astype(float),
+            "contacts": ep.obstacle_contacts.astype(float),
+        }
+    return out
+
+
+def clearly_greater(a, b, z=3.0):
+    """Mean of a exceeds mean of b by more than z standard errors of the difference."""
+    se = np.sqrt(a.var(ddof=1) / len(a) + b.var(ddof=1) / len(b))
+    return a.mean() - b.mean() > z * max(se, 1e-12)
+
+
+def test_mixed_weights_stay_on_the_walkway(behaviour):
+    mixed = behaviour["mixed"]["on_walkway"]
+    assert clearly_greater(mixed, behaviour["target"]["on_walkway"])
+    assert clearly_greater(mixed, behaviour["obstacle"]["on_walkway"])
+
+
+def test_target_only_collects_more_targets_than_obstacle_only(behaviour):
+    assert clearly_greater(behaviour["target"]["touched"], behaviour["obstacle"]["touched"])
+
+
+def test_obstacle_only_collides_least(behaviour):
+    for other in ("mixed", "target"):
+        assert clearly_greater(behaviour[other]["contacts"], behaviour["obstacle"]["contacts"])
+
+
+def test_same_seed_same_walk(qtables):
+    runs = []
+    for _ in range(2):
+        rng = np.random.default_rng(5)
+        lay = [sample_layout(qtables.config, rng)]
+        runs.append(simulate(lay, np.array([0.4, 0.3, 0.3]), 20.0, qtables, 50, rng))
+    assert np.array_equal(runs[0].xy, runs[1].xy)
+    assert np.array_equal(runs[0].states, runs[1].states)
+
+
+def test_touched_targets_vanish(qtables):
+    """A walker aimed at a single target touches it once; afterwards it sees no target."""
+    from bayes_modirl.world.geometry import Walkway
+    from bayes_modirl.world.layout import Layout
+
+    lay = Layout(Walkway.straight(50, 1.5), np.array([[1.0, 0.0]]), np.zeros((0, 2)))
+    ep = simulate(
+        [lay],
+        np.array([1.0, 0.0, 0.0]),
+        200.0,
+        qtables,
+        30,
+        np.random.default_rng(0),
+        start_xy=np.zeros((1, 2)),
+        start_heading=np.zeros(1),
+    )
+    t = ep.touched_at[0, 0]
+    assert 0 <= t < 15
+    assert np.all(ep.states[0, t + 1 :, 0] == 10 * 11 + 5)  # distance ∞, bearing 0
