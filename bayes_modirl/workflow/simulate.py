@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bayes_modirl import __version__
+from bayes_modirl._version import __version__
 from bayes_modirl.errors import InputError
 from bayes_modirl.workflow.files import staged_folder, write_json
 from bayes_modirl.workflow.io import state_columns
