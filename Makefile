@@ -17,15 +17,15 @@ demo: $(STAMP)
 	$(VENV)/bin/bayes-modirl demo
 
 test: $(STAMP)
-	$(PY) -m ruff check bayes_modirl tests benchmarks
+	$(PY) -m ruff check .
 	$(PY) -m pytest
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow
 
 lint: $(STAMP)
-	$(PY) -m ruff check bayes_modirl tests benchmarks
-	$(PY) -m ruff format --check bayes_modirl tests benchmarks
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py
