@@ -68,6 +68,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="random seed (0)")
     s.add_argument("--out", type=Path, required=True, help="output folder")
 
+    e = sub.add_parser("encode", help="encode raw trajectories into steps.csv")
+    e.add_argument("trajectories", type=Path, help="trajectories.csv (subject, trial, x, y, ...)")
+    e.add_argument("layout", type=Path, help="layout.csv (trial, kind, x, y, ...)")
+    e.add_argument("--out", type=Path, required=True, help="steps.csv to write")
+
     q = sub.add_parser("qtables", help="export the unit Q-tables as long CSV")
     q.add_argument("--out", type=Path, required=True, help="CSV file: module,state,action,q")
     q.add_argument(
@@ -103,6 +108,16 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     )
     for f in write_study(study, args.out):
         print(f)
+
+
+def _cmd_encode(args: argparse.Namespace) -> None:
+    from bayes_modirl.workflow.encode import encode_files
+    from bayes_modirl.workflow.io import write_steps
+
+    steps, report = encode_files(args.trajectories, args.layout)
+    write_steps(steps, args.out)
+    print(report, file=sys.stderr)
+    print(args.out)
 
 
 def _cmd_qtables(args: argparse.Namespace) -> None:
@@ -146,6 +161,7 @@ def _cmd_demo(args: argparse.Namespace) -> None:
 COMMANDS = {
     "demo": _cmd_demo,
     "simulate": _cmd_simulate,
+    "encode": _cmd_encode,
     "qtables": _cmd_qtables,
     "plot": _cmd_plot,
 }

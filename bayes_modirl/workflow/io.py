@@ -29,6 +29,8 @@ from bayes_modirl.world.qtables import QTables
 
 STEP_ID_COLUMNS = ("subject", "trial", "step", "action")
 LAYOUT_KINDS = ("target", "obstacle", "path")
+#: Cell values read as a missing number where missing values are allowed.
+MISSING_TOKENS = ("", "nan", "na", "null")
 
 
 def state_columns(modules: Sequence[str] = MODULES) -> list[str]:
@@ -96,11 +98,15 @@ def numeric_column(
 ) -> np.ndarray:
     """A column converted to float (or int), with the first bad cell reported.
 
-    With ``allow_empty``, empty cells become ``nan`` (floats only).
+    With ``allow_empty``, empty cells (and ``nan``, ``na``, ``null``) become ``nan``
+    (floats only).
     """
     raw = df[col].astype(str).str.strip()
     num = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=float)
-    empty = (raw == "").to_numpy() if allow_empty else np.zeros(len(raw), bool)
+    if allow_empty:
+        empty = raw.str.lower().isin(MISSING_TOKENS).to_numpy()
+    else:
+        empty = np.zeros(len(raw), bool)
     bad = ~np.isfinite(num) & ~empty
     kind = "an integer" if integer else "a number"
     if bad.any():
@@ -258,7 +264,11 @@ def write_qtables_csv(qtables: QTables, path: Path | str) -> Path:
 
 
 def validate_trajectories(df: pd.DataFrame, path: Path | str = "trajectories") -> pd.DataFrame:
-    """Validate raw trajectories: ``subject, trial, x, y`` and optional ``t``, ``heading``."""
+    """Validate raw trajectories: ``subject, trial, x, y`` and optional ``t``, ``heading``.
+
+    Missing positions (empty, ``nan``, ``NA``) are kept as ``nan`` (the encoder drops and
+    counts them); any other non-numeric value is an error.
+    """
     require_columns(df, path, ["subject", "trial", "x", "y"])
     out = pd.DataFrame(
         {
@@ -268,7 +278,7 @@ def validate_trajectories(df: pd.DataFrame, path: Path | str = "trajectories") -
     )
     for c in ("x", "y", "t", "heading"):
         if c in df.columns:
-            out[c] = numeric_column(df, path, c)
+            out[c] = numeric_column(df, path, c, allow_empty=True)
     return out
 
 

@@ -1,0 +1,135 @@
+"""Encoding a recorded trajectory into module states and actions (array level).
+
+The recorded path is resampled by arc length at the model's step length; the walking
+direction of each resampled segment is the heading; each step's action is the nearest
+heading change of the action set; each module's state is observed against the nearest object
+of its kind, targets vanishing once the path comes within contact radius. The walker's
+simulator follows the same rules, so encoding its own trajectories reproduces its states and
+actions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bayes_modirl.world.config import WorldConfig
+from bayes_modirl.world.geometry import wrap_angle
+from bayes_modirl.world.layout import Layout
+from bayes_modirl.world.walker import observe
+
+
+def resample_by_arc_length(xy: np.ndarray, step: float) -> np.ndarray:
+    """Points every ``step`` metres of arc length along a polyline.
+
+    Parameters
+    ----------
+    xy
+        Recorded positions in time order, shape (K, 2); repeated points are allowed.
+    step
+        Arc length between output points.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (M, 2), M = ⌊length / step + 0.01⌋ + 1, starting at ``xy[0]`` (the last point
+        is clamped to the end of the path).
+    """
+    xy = np.asarray(xy, float)
+    seg = np.hypot(*np.diff(xy, axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    # tolerate rounding (e.g. positions written with 6 decimals): a path of k steps, each
+    # within 1 % of the step length in total, keeps its last point
+    m = int(np.floor(cum[-1] / step + 0.01))
+    s = np.arange(m + 1) * step
+    keep = np.concatenate([[True], seg > 0])
+    c, p = cum[keep], xy[keep]
+    return np.stack([np.interp(s, c, p[:, 0]), np.interp(s, c, p[:, 1])], axis=1)
+
+
+def nearest_action(turn: np.ndarray, cfg: WorldConfig) -> np.ndarray:
+    """Index of the action whose heading change is nearest to ``turn`` (radians), same shape."""
+    d = np.abs(wrap_angle(np.asarray(turn)[..., None] - cfg.turns_rad))
+    return np.argmin(d, axis=-1)
+
+
+@dataclass(frozen=True)
+class EncodedTrial:
+    """One encoded trial.
+
+    Attributes
+    ----------
+    states
+        Module states before each step, shape (T, N).
+    actions
+        Actions, shape (T,).
+    xy
+        Positions where each step starts, shape (T, 2).
+    heading
+        Headings at those positions, shape (T,).
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    xy: np.ndarray
+    heading: np.ndarray
+
+
+def encode_trajectory(
+    xy: np.ndarray, layout: Layout, cfg: WorldConfig, *, initial_heading: float | None = None
+) -> EncodedTrial:
+    """Encode one recorded trajectory.
+
+    Parameters
+    ----------
+    xy
+        Recorded positions in time order, shape (K, 2), without missing values.
+    layout
+        The trial's walkway, targets and obstacles.
+    cfg
+        World configuration (step length, encoders, action set).
+    initial_heading
+        Heading (rad) at the first sample. Without it, the first resampled point only fixes
+        the initial heading and the encoded steps start at the second.
+
+    Returns
+    -------
+    EncodedTrial
+        T = M − 1 steps with an initial heading, M − 2 without (M resampled points).
+    """
+    p = resample_by_arc_length(xy, cfg.step_length)  # (M, 2)
+    seg = np.diff(p, axis=0)
+    direction = np.arctan2(seg[:, 1], seg[:, 0])  # heading after each step, (M-1,)
+    if initial_heading is not None:
+        heading = np.concatenate([[initial_heading], direction])  # (M,)
+        start = 0
+    else:
+        heading = np.concatenate([[np.nan], direction])
+        start = 1
+    turns = wrap_angle(heading[start + 1 :] - heading[start:-1])
+    actions = nearest_action(turns, cfg)
+    pos = p[start:-1]
+    h = heading[start:-1]
+    T = len(actions)
+
+    # targets vanish after the step that first enters contact (as in the simulator)
+    targets = layout.targets
+    alive = np.ones((T, len(targets)), bool)
+    if len(targets):
+        d = np.hypot(*(targets[None] - p[start + 1 :, None]).transpose(2, 0, 1))  # (T, K)
+        hit = d < cfg.contact_radius
+        first = np.where(hit.any(axis=0), hit.argmax(axis=0), T)  # step index of touching
+        alive = np.arange(T)[:, None] <= first[None, :]
+    obstacles = layout.obstacles
+    states = observe(
+        pos,
+        h,
+        np.broadcast_to(targets, (T, *targets.shape)),
+        alive,
+        np.broadcast_to(obstacles, (T, *obstacles.shape)),
+        [layout.walkway],
+        np.zeros(T, int),
+        cfg,
+    )
+    return EncodedTrial(states, actions, pos, h)
