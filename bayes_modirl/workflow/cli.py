@@ -73,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("layout", type=Path, help="layout.csv (trial, kind, x, y, ...)")
     e.add_argument("--out", type=Path, required=True, help="steps.csv to write")
 
+    x = sub.add_parser("example", help="rebuild the bundled synthetic example study")
+    x.add_argument("--out", type=Path, default=None, help="folder (default: data/example)")
+
     q = sub.add_parser("qtables", help="export the unit Q-tables as long CSV")
     q.add_argument("--out", type=Path, required=True, help="CSV file: module,state,action,q")
     q.add_argument(
@@ -120,6 +123,12 @@ def _cmd_encode(args: argparse.Namespace) -> None:
     print(args.out)
 
 
+def _cmd_example(args: argparse.Namespace) -> None:
+    from bayes_modirl.workflow.example import EXAMPLE_DIR, write_example
+
+    print(write_example(args.out or EXAMPLE_DIR))
+
+
 def _cmd_qtables(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.io import write_qtables_csv
     from bayes_modirl.world.config import WorldConfig
@@ -162,6 +171,7 @@ COMMANDS = {
     "demo": _cmd_demo,
     "simulate": _cmd_simulate,
     "encode": _cmd_encode,
+    "example": _cmd_example,
     "qtables": _cmd_qtables,
     "plot": _cmd_plot,
 }
