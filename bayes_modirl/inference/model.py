@@ -1,0 +1,119 @@
+"""The NumPyro model of modular inverse reinforcement learning.
+
+One function, :func:`modirl_model`, states the posterior that every sampler of the package
+targets:
+
+- ``w ~ Dirichlet(alpha)`` on the simplex (paper Eq. 17); ``alpha = 1`` (flat) by default,
+  ``alpha = 0.5`` is the paper's "noninformative" choice, ``alpha < 1`` favours sparse weights;
+- ``eta`` either fixed (the paper's experiments) or free with :data:`ETA_PRIOR` (see below);
+- ``beta = eta * w`` recorded as a deterministic site (the conditional-logit coefficients);
+- one observed categorical action per step inside the plate ``"step"``, so that
+  :func:`numpyro.infer.log_likelihood` gives the pointwise log-likelihood (for PSIS-LOO) and
+  :class:`numpyro.infer.Predictive` gives posterior-predictive actions. Padding steps are
+  masked out of the likelihood with :func:`numpyro.handlers.mask`.
+
+Prior on a free eta
+-------------------
+With the weights on the simplex, ``eta`` is the overall scale of the action values and only
+``beta = eta * w`` is identified by the data; ``eta`` and ``w`` are separated by the simplex
+constraint alone. The default prior is ``eta ~ LogNormal(log 10, 1.5)``: it is positive (the
+agent prefers higher values), scale-free on the log scale, and its central 95% interval
+(about 0.5 to 190) runs from nearly random choice to nearly deterministic choice for unit
+Q-values whose spread across actions is of order 0.1 to 1 (the default world's modules), so
+the likelihood, not the prior, decides where eta lies. Change ``eta_prior_loc`` and
+``eta_prior_scale`` when the Q-values are on another scale.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpyro
+import numpyro.distributions as dist
+from jax.typing import ArrayLike
+
+from bayes_modirl.inference.likelihood import action_log_probs, action_logits
+
+__all__ = ["ETA_PRIOR", "FactorisedSoftmax", "modirl_model"]
+
+ETA_PRIOR: tuple[float, float] = (math.log(10.0), 1.5)
+"""Default ``(loc, scale)`` of the LogNormal prior on a free eta."""
+
+
+class FactorisedSoftmax(dist.CategoricalLogits):
+    """Observation model of the paper's factorised likelihood (Eq. 14), for replication.
+
+    ``logits`` are the per-action factorised log-probabilities
+    ``sum_n log_softmax(eta * w_n * F[t, n, :])``. :meth:`log_prob` returns them as they are,
+    which is Eq. 14's factor for one step; they are *not* normalised over actions, so this
+    is not a proper distribution over actions. :meth:`sample` draws from the normalised
+    version, which equals the joint softmax of ``eta * sum_n w_n F[t, n, :]``.
+
+    Parameters
+    ----------
+    logits : array_like, shape (..., A)
+        Factorised per-action log-probabilities.
+    """
+
+    def log_prob(self, value: ArrayLike) -> jax.Array:
+        """Eq. 14's log-factor of the observed action, shape ``batch_shape``."""
+        value = jnp.broadcast_to(jnp.asarray(value), self.batch_shape)
+        return jnp.take_along_axis(self.logits, value[..., None], axis=-1)[..., 0]
+
+
+def modirl_model(
+    F: ArrayLike,
+    actions: ArrayLike | None = None,
+    mask: ArrayLike | None = None,
+    alpha: ArrayLike = 1.0,
+    eta: ArrayLike | None = None,
+    eta_prior_loc: ArrayLike = ETA_PRIOR[0],
+    eta_prior_scale: ArrayLike = ETA_PRIOR[1],
+    *,
+    factorised: bool = False,
+) -> None:
+    """NumPyro model: Dirichlet weights, fixed or LogNormal eta, softmax actions.
+
+    All arguments except ``factorised`` may be JAX arrays, so a compiled sampler can be
+    reused for new data of the same shape (``jit_model_args``); ``eta=None`` versus a number
+    changes the model's structure and so its compilation.
+
+    Parameters
+    ----------
+    F : array_like, shape (T, N, A)
+        Unit Q-values ``F[t, n, a] = Q1^(n)(s_t^(n), a)``.
+    actions : array_like of int, shape (T,), optional
+        Observed actions; ``None`` samples them (prior or posterior predictive).
+    mask : array_like of bool, shape (T,), optional
+        ``False`` marks padding steps, which do not enter the likelihood.
+    alpha : float or array_like, shape (N,)
+        Dirichlet concentration of the weights.
+    eta : float, optional
+        Fixed inverse temperature; ``None`` makes it a latent variable with a
+        ``LogNormal(eta_prior_loc, eta_prior_scale)`` prior (see the module docstring).
+    eta_prior_loc, eta_prior_scale : float
+        Parameters of the LogNormal prior of a free eta.
+    factorised : bool, default False
+        Observe actions through the paper's factorised Eq. 14 (:class:`FactorisedSoftmax`)
+        instead of the joint softmax. For replication of the paper only.
+
+    Notes
+    -----
+    Sample sites: ``w`` (N,), ``eta`` () when free, deterministic ``beta`` (N,), and the
+    observed ``action`` (T,).
+    """
+    F = jnp.asarray(F)
+    T, N, _ = F.shape
+    concentration = jnp.broadcast_to(jnp.asarray(alpha, dtype=F.dtype), (N,))
+    w = numpyro.sample("w", dist.Dirichlet(concentration))
+    if eta is None:
+        eta = numpyro.sample("eta", dist.LogNormal(eta_prior_loc, eta_prior_scale))
+    numpyro.deterministic("beta", eta * w)
+    if factorised:
+        obs_dist = FactorisedSoftmax(logits=action_log_probs(F, w, eta, factorised=True))
+    else:
+        obs_dist = dist.Categorical(logits=action_logits(F, w, eta))
+    with numpyro.plate("step", T), numpyro.handlers.mask(mask=True if mask is None else mask):
+        numpyro.sample("action", obs_dist, obs=actions)
