@@ -12,14 +12,21 @@ from bayes_modirl.inference.likelihood import (
     pointwise_log_likelihood,
     simulate_actions,
 )
+from bayes_modirl.inference.mle import fit_mle
 from bayes_modirl.inference.model import ETA_PRIOR, FactorisedSoftmax, modirl_model
+from bayes_modirl.inference.paper_ml import PAPER_LAMBDA2, fit_paper_ml
+from bayes_modirl.inference.point import PointEstimate
 
 __all__ = [
     "DEFAULT_MODULES",
     "ETA_PRIOR",
+    "PAPER_LAMBDA2",
     "FactorisedSoftmax",
+    "PointEstimate",
     "action_log_probs",
     "action_logits",
+    "fit_mle",
+    "fit_paper_ml",
     "log_likelihood",
     "modirl_model",
     "pointwise_log_likelihood",
