@@ -5,6 +5,20 @@ Pure functions over arrays: a feature tensor ``F`` of shape (T, N, A) with
 """
 
 from bayes_modirl.inference._validate import DEFAULT_MODULES
+from bayes_modirl.inference.gridwalk import (
+    GridPosterior,
+    GridwalkInfo,
+    GridwalkState,
+    build_kernel,
+    grid_counts,
+    grid_index,
+    grid_log_prior,
+    grid_posterior,
+    grid_units,
+    init,
+    run_gridwalk,
+    simplex_grid,
+)
 from bayes_modirl.inference.likelihood import (
     action_log_probs,
     action_logits,
@@ -22,13 +36,25 @@ __all__ = [
     "ETA_PRIOR",
     "PAPER_LAMBDA2",
     "FactorisedSoftmax",
+    "GridPosterior",
+    "GridwalkInfo",
+    "GridwalkState",
     "PointEstimate",
     "action_log_probs",
     "action_logits",
+    "build_kernel",
     "fit_mle",
     "fit_paper_ml",
+    "grid_counts",
+    "grid_index",
+    "grid_log_prior",
+    "grid_posterior",
+    "grid_units",
+    "init",
     "log_likelihood",
     "modirl_model",
     "pointwise_log_likelihood",
+    "run_gridwalk",
+    "simplex_grid",
     "simulate_actions",
 ]

@@ -1,0 +1,289 @@
+"""Assemble sampler output into an ArviZ 1.x :class:`xarray.DataTree`.
+
+NUTS and Gridwalk both end here, so their fits have the same groups, variables, dims and
+attributes, and every diagnostic or plot works the same on either:
+
+- ``posterior``: ``w`` (chain, draw, module), ``beta`` (chain, draw, module), and ``eta``
+  (chain, draw) when it was inferred;
+- ``sample_stats``: whatever the sampler records (``diverging``, ``acceptance_rate``, ``lp``...);
+- ``log_likelihood``: ``action`` (chain, draw, step), from :func:`numpyro.infer.log_likelihood`
+  on :func:`~bayes_modirl.inference.model.modirl_model`;
+- ``posterior_predictive``: ``action`` (chain, draw, step), from
+  :class:`numpyro.infer.Predictive` on the same model;
+- ``observed_data``: ``action`` (step);
+- ``constant_data``: ``F`` (step, module, action) and, when eta was fixed, ``eta``;
+- root attributes: the fit configuration (see :func:`fit_attrs`).
+
+Point estimates get a smaller tree of the same style (:func:`point_datatree`).
+
+Padding steps (``mask == False``) are dropped: the ``step`` coordinate holds the indices of
+the real steps in the input arrays.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+from collections.abc import Mapping
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import xarray as xr
+from arviz_base import from_dict
+from numpyro.infer import Predictive
+from numpyro.infer import log_likelihood as numpyro_log_likelihood
+
+from bayes_modirl.inference.model import modirl_model
+from bayes_modirl.inference.point import PointEstimate
+
+_VERSIONED = ("bayes_modirl", "jax", "numpyro", "arviz")
+
+
+def _version(package: str) -> str:
+    try:
+        return importlib.metadata.version(package)
+    except importlib.metadata.PackageNotFoundError:
+        if package == "bayes_modirl":
+            import bayes_modirl
+
+            return bayes_modirl.__version__
+        return "unknown"
+
+
+def _attr_value(value: Any) -> Any:
+    """Make ``value`` storable both as JSON and as a NetCDF attribute."""
+    if value is None:
+        return "none"
+    if isinstance(value, bool | np.bool_):
+        return int(value)
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray | tuple | list):
+        return [_attr_value(v) for v in np.asarray(value).tolist()]
+    return value
+
+
+def fit_attrs(method: str, modules: tuple[str, ...], **config: Any) -> dict[str, Any]:
+    """Root attributes describing a fit.
+
+    Parameters
+    ----------
+    method : str
+        Estimator name (``"nuts"``, ``"gridwalk"``, ...).
+    modules : tuple of str
+        Module names, in order.
+    **config
+        Settings of the fit (``alpha``, ``eta``, ``seed``, ``draws``...). ``eta=None`` is
+        stored as ``"free"``, other ``None`` as ``"none"``, booleans as 0/1 and arrays as
+        lists, so that every value is JSON-serialisable and a valid NetCDF attribute.
+
+    Returns
+    -------
+    dict
+        Also holds ``<package>_version`` for bayes_modirl, jax, numpyro and arviz.
+    """
+    attrs: dict[str, Any] = {"method": method, "modules": list(modules)}
+    for key, value in config.items():
+        attrs[key] = "free" if key == "eta" and value is None else _attr_value(value)
+    for package in _VERSIONED:
+        attrs[f"{package}_version"] = _version(package)
+    return attrs
+
+
+@partial(jax.jit, static_argnames=("factorised", "log_lik", "predictive"))
+def _pointwise_and_predictive(
+    key: jax.Array,
+    samples: Mapping[str, jax.Array],
+    F: jax.Array,
+    actions: jax.Array,
+    mask: jax.Array,
+    alpha: jax.Array,
+    eta: jax.Array | None,
+    *,
+    factorised: bool,
+    log_lik: bool,
+    predictive: bool,
+) -> tuple[jax.Array | None, jax.Array | None]:
+    model = partial(modirl_model, factorised=factorised)
+    ll = pred = None
+    if log_lik:
+        ll = numpyro_log_likelihood(model, samples, F, actions, mask, alpha, eta, batch_ndims=2)[
+            "action"
+        ]
+    if predictive:
+        pred = Predictive(model, posterior_samples=samples, return_sites=["action"], batch_ndims=2)(
+            key, F, None, mask, alpha, eta
+        )["action"]
+    return ll, pred
+
+
+def build_datatree(
+    *,
+    posterior: Mapping[str, np.ndarray],
+    sample_stats: Mapping[str, np.ndarray],
+    F: np.ndarray,
+    actions: np.ndarray,
+    mask: np.ndarray,
+    alpha: np.ndarray,
+    eta: float | None,
+    modules: tuple[str, ...],
+    factorised: bool,
+    key: jax.Array,
+    attrs: Mapping[str, Any],
+    log_likelihood: bool = True,
+    posterior_predictive: bool = True,
+) -> xr.DataTree:
+    """Build the fit's DataTree from posterior draws.
+
+    Parameters
+    ----------
+    posterior : mapping
+        ``w`` of shape (C, D, N) and, when eta was inferred, ``eta`` of shape (C, D).
+    sample_stats : mapping
+        Sampler statistics of shape (C, D).
+    F : numpy.ndarray, shape (T, N, A)
+    actions : numpy.ndarray of int, shape (T,)
+    mask : numpy.ndarray of bool, shape (T,)
+    alpha : numpy.ndarray, shape (N,)
+    eta : float or None
+        The fixed eta, or ``None`` when ``posterior`` holds eta draws.
+    modules : tuple of str, length N
+    factorised : bool
+        Whether the fit used the paper's factorised likelihood.
+    key : jax.Array
+        PRNG key for the posterior-predictive draws.
+    attrs : mapping
+        Root attributes (from :func:`fit_attrs`).
+    log_likelihood, posterior_predictive : bool, default True
+        Whether to compute and attach these groups.
+
+    Returns
+    -------
+    xarray.DataTree
+    """
+    w = np.asarray(posterior["w"])
+    eta_draws = None if eta is not None else np.asarray(posterior["eta"])
+    beta = w * (eta if eta is not None else eta_draws[..., None])
+    samples = {"w": jnp.asarray(w)}
+    if eta is None:
+        samples["eta"] = jnp.asarray(eta_draws)
+    ll, pred = _pointwise_and_predictive(
+        key,
+        samples,
+        jnp.asarray(F),
+        jnp.asarray(actions),
+        jnp.asarray(mask),
+        jnp.asarray(alpha),
+        None if eta is None else jnp.asarray(eta),
+        factorised=factorised,
+        log_lik=log_likelihood,
+        predictive=posterior_predictive,
+    )
+
+    post = {"w": w, "beta": beta}
+    if eta is None:
+        post["eta"] = eta_draws
+    data = {
+        "posterior": post,
+        "sample_stats": {k: np.asarray(v) for k, v in sample_stats.items()},
+        **_data_groups(F, actions, mask, eta),
+    }
+    if ll is not None:
+        data["log_likelihood"] = {"action": np.asarray(ll)[..., mask]}
+    if pred is not None:
+        data["posterior_predictive"] = {
+            "action": np.asarray(pred)[..., mask].astype(np.min_scalar_type(F.shape[2] - 1))
+        }
+    return from_dict(data, coords=_coords(F, mask, modules), dims=_DIMS, attrs={"/": dict(attrs)})
+
+
+_DIMS = {
+    "w": ["module"],
+    "beta": ["module"],
+    "w_sd": ["module"],
+    "action": ["step"],
+    "F": ["step", "module", "action"],
+}
+
+
+def _coords(F: np.ndarray, mask: np.ndarray, modules: tuple[str, ...]) -> dict[str, Any]:
+    return {
+        "module": list(modules),
+        "step": np.flatnonzero(mask),
+        "action": np.arange(F.shape[2]),
+    }
+
+
+def _data_groups(
+    F: np.ndarray, actions: np.ndarray, mask: np.ndarray, eta: float | None
+) -> dict[str, dict[str, np.ndarray]]:
+    """``observed_data`` and ``constant_data`` groups of the real (unmasked) steps."""
+    constant = {"F": np.asarray(F)[mask]}
+    if eta is not None:
+        constant["eta"] = np.asarray(eta)
+    return {
+        "observed_data": {"action": np.asarray(actions)[mask]},
+        "constant_data": constant,
+    }
+
+
+def point_datatree(
+    estimate: PointEstimate,
+    *,
+    F: np.ndarray,
+    actions: np.ndarray,
+    mask: np.ndarray,
+    modules: tuple[str, ...],
+    attrs: Mapping[str, Any],
+) -> xr.DataTree:
+    """DataTree of a point estimate, so that every fit can be saved the same way.
+
+    Groups: ``point_estimate`` (``w``, ``beta``, ``eta``, ``log_likelihood`` and, where
+    defined, ``w_sd`` and ``eta_sd``), ``observed_data``, ``constant_data``; the
+    configuration and the optimiser's report in the root attributes.
+
+    Parameters
+    ----------
+    estimate : PointEstimate
+    F : numpy.ndarray, shape (T, N, A)
+    actions : numpy.ndarray of int, shape (T,)
+    mask : numpy.ndarray of bool, shape (T,)
+    modules : tuple of str, length N
+    attrs : mapping
+        Root attributes (from :func:`fit_attrs`).
+
+    Returns
+    -------
+    xarray.DataTree
+    """
+    point = {
+        "w": estimate.w,
+        "beta": estimate.beta,
+        "eta": np.asarray(estimate.eta),
+        "log_likelihood": np.asarray(estimate.log_likelihood),
+    }
+    if estimate.w_sd is not None:
+        point["w_sd"] = estimate.w_sd
+    if estimate.eta_sd is not None:
+        point["eta_sd"] = np.asarray(estimate.eta_sd)
+    data = {
+        "point_estimate": point,
+        **_data_groups(F, actions, mask, None if estimate.eta_free else estimate.eta),
+    }
+    report = {
+        "converged": int(estimate.converged),
+        "message": estimate.message,
+        "iterations": estimate.iterations,
+        "objective": estimate.objective,
+        **({} if estimate.multiplier is None else {"multiplier": estimate.multiplier}),
+        **{k: float(v) for k, v in estimate.details.items()},
+    }
+    return from_dict(
+        data,
+        coords=_coords(F, mask, modules),
+        dims=_DIMS,
+        sample_dims=[],
+        attrs={"/": {**dict(attrs), **report}},
+    )

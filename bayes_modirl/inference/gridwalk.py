@@ -1,0 +1,656 @@
+r"""Gridwalk: Metropolis--Hastings on a delta-grid of the weight simplex (paper Algorithm 1).
+
+The grid
+--------
+With ``K = 1/delta`` (an integer), the grid is every ``w = k / K`` whose integer *counts*
+``k`` (N,) are non-negative and sum to ``K``: ``C(K + N - 1, N - 1)`` points, for any number
+of modules N. :func:`grid_counts` lists them in the colexicographic order of their
+stars-and-bars bar positions, so the index of any point is computed from its counts
+(:func:`grid_index`) without a lookup table.
+
+The prior on the grid
+---------------------
+A Dirichlet density cannot be used on the grid as it is: for ``alpha < 1`` it is infinite on
+the faces of the simplex, where the grid has points. The package uses the Dirichlet's own
+discretisation: the *Dirichlet-multinomial* probability of the counts,
+
+.. math::
+
+    P(k) = \frac{K!}{\prod_n k_n!}
+           \frac{\Gamma(\sum_n \alpha_n)}{\Gamma(K + \sum_n \alpha_n)}
+           \prod_n \frac{\Gamma(k_n + \alpha_n)}{\Gamma(\alpha_n)},
+
+i.e. the law of the grid point reached by drawing ``w ~ Dirichlet(alpha)`` and rounding it
+to the grid by ``K`` multinomial draws with probabilities ``w``. It is finite and positive for
+every ``alpha > 0`` (``alpha < 1`` puts more mass on the faces, the discrete analogue of a
+sparsity prior), it is exchangeable in the modules, it is uniform over the grid for
+``alpha = 1`` (so that the grid posterior is the normalised likelihood, as in the paper), and
+``k / K`` converges in law to ``Dirichlet(alpha)`` as ``delta -> 0``.
+
+The sampler
+-----------
+Written like BlackJAX's ``mcmc/random_walk.py``: :func:`init` builds a
+:class:`GridwalkState`, :func:`build_kernel` returns a pure ``kernel(rng_key, state,
+logdensity_fn) -> (state, info)``. Two symmetric proposals:
+
+- ``"uniform"``: a grid point drawn uniformly from the whole grid, independently of the
+  current one -- Algorithm 1's line 4 as printed ("pick random weights on the grid");
+- ``"neighbour"``: PolicyWalk's local move, ``delta`` taken from one module and given to
+  another (an ordered pair drawn uniformly); a move that would leave the simplex is rejected.
+
+Both are symmetric, so the acceptance probability is the posterior ratio of line 6, and both
+leave the grid posterior invariant. :func:`run_gridwalk` draws each chain's start from the
+grid prior (line 1), runs several chains with :func:`jax.vmap`, and returns the same DataTree
+as NUTS. When the grid is small enough, the log posterior of every grid point is computed once
+and the chains only index that table. :func:`grid_posterior` enumerates the exact grid
+posterior for reference.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from functools import partial
+from typing import Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import xarray as xr
+from jax.scipy.special import gammaln
+from jax.typing import ArrayLike
+
+from bayes_modirl.errors import InputError
+from bayes_modirl.inference._datatree import build_datatree, fit_attrs
+from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
+from bayes_modirl.inference.likelihood import log_likelihood
+
+__all__ = [
+    "GridPosterior",
+    "GridwalkInfo",
+    "GridwalkState",
+    "build_kernel",
+    "grid_counts",
+    "grid_index",
+    "grid_log_prior",
+    "grid_posterior",
+    "grid_units",
+    "init",
+    "run_gridwalk",
+    "simplex_grid",
+]
+
+Proposal = Literal["uniform", "neighbour"]
+LogDensityFn = Callable[[jax.Array], jax.Array]
+
+_MAX_CACHED_POINTS = 4_000_000
+"""Largest grid whose log posterior is tabulated (4 bytes a point)."""
+
+
+# --------------------------------------------------------------------------- the grid
+
+
+def grid_units(delta: float) -> int:
+    """Number of grid steps ``K = 1/delta`` across the simplex.
+
+    Raises
+    ------
+    InputError
+        If ``1/delta`` is not (within 1e-9) a positive integer.
+    """
+    if not np.isfinite(delta) or not 0 < delta <= 1:
+        raise InputError(f"delta must lie in (0, 1], got {delta}")
+    units = round(1.0 / delta)
+    if abs(units * delta - 1.0) > 1e-9:
+        raise InputError(
+            f"1/delta must be an integer so that the grid reaches the vertices, got delta={delta}"
+        )
+    return units
+
+
+def _binomials(n_units: int, n_modules: int) -> np.ndarray:
+    """``C(m, r)`` for ``m < K + N`` and ``r < N``, shape (K + N, N)."""
+    return np.array(
+        [[math.comb(m, r) for r in range(n_modules)] for m in range(n_units + n_modules)],
+        dtype=np.int64,
+    )
+
+
+def grid_index(counts: ArrayLike, n_units: int) -> np.ndarray | jax.Array:
+    """Position of grid points in the order of :func:`grid_counts`.
+
+    The counts ``k`` map to the stars-and-bars bar positions ``p_j = j + k_0 + ... + k_j``
+    (``j < N - 1``); the index is their combinatorial-number-system rank
+    ``sum_j C(p_j, j + 1)``. Works on NumPy arrays and, inside :func:`jax.jit`, on JAX arrays.
+
+    Parameters
+    ----------
+    counts : array_like of int, shape (..., N)
+        Grid counts (non-negative, summing to ``n_units``).
+    n_units : int
+        ``K = 1/delta``.
+
+    Returns
+    -------
+    array of int, shape (...)
+    """
+    xp = jnp if isinstance(counts, jax.Array) else np
+    counts = xp.asarray(counts)
+    n_modules = counts.shape[-1]
+    binomials = _binomials(n_units, n_modules)
+    if xp is jnp:
+        binomials = jnp.asarray(binomials.astype(np.int32))
+    j = xp.arange(n_modules - 1)
+    bars = j + xp.cumsum(counts[..., :-1], axis=-1)
+    return xp.sum(binomials[bars, j + 1], axis=-1)
+
+
+def grid_counts(n_modules: int, delta: float) -> np.ndarray:
+    """Integer counts of every grid point, in index order.
+
+    Parameters
+    ----------
+    n_modules : int
+        Number of modules N.
+    delta : float
+        Grid step; ``1/delta`` must be an integer K.
+
+    Returns
+    -------
+    numpy.ndarray of int32, shape (G, N)
+        ``G = C(K + N - 1, N - 1)`` rows of non-negative integers summing to K; the weights
+        are ``counts * delta``. Row ``i`` has :func:`grid_index` ``i``.
+    """
+    n_units = grid_units(delta)
+    size = n_units + n_modules - 1
+    combos = list(itertools.combinations(range(size), n_modules - 1))
+    bars = np.array(combos, dtype=np.int64).reshape(len(combos), n_modules - 1)
+    edges = np.concatenate(
+        [np.full((len(bars), 1), -1), bars, np.full((len(bars), 1), size)], axis=1
+    )
+    counts = (np.diff(edges, axis=1) - 1).astype(np.int32)
+    order = grid_index(counts, n_units)
+    out = np.empty_like(counts)
+    out[order] = counts
+    return out
+
+
+def simplex_grid(n_modules: int, delta: float) -> np.ndarray:
+    """Weights of every grid point: all ``w`` with coordinates multiples of delta summing to 1.
+
+    Parameters
+    ----------
+    n_modules : int
+        Number of modules N.
+    delta : float
+        Grid step; ``1/delta`` must be an integer.
+
+    Returns
+    -------
+    numpy.ndarray of float64, shape (G, N)
+    """
+    return grid_counts(n_modules, delta) / grid_units(delta)
+
+
+def _dm_log_pmf(counts: ArrayLike, alpha: ArrayLike) -> jax.Array:
+    counts = jnp.asarray(counts)
+    alpha = jnp.asarray(alpha, dtype=jnp.result_type(float))
+    counts_f = counts.astype(alpha.dtype)
+    n_units = jnp.sum(counts_f, axis=-1)
+    a0 = jnp.sum(alpha)
+    return (
+        gammaln(n_units + 1)
+        - jnp.sum(gammaln(counts_f + 1), axis=-1)
+        + gammaln(a0)
+        - gammaln(n_units + a0)
+        + jnp.sum(gammaln(counts_f + alpha) - gammaln(alpha), axis=-1)
+    )
+
+
+def grid_log_prior(counts: ArrayLike, alpha: float | Sequence[float] = 1.0) -> np.ndarray:
+    """Log prior probability of grid points: the Dirichlet-multinomial mass of their counts.
+
+    Parameters
+    ----------
+    counts : array_like of int, shape (..., N)
+        Grid counts (from :func:`grid_counts`).
+    alpha : float or sequence of float
+        Dirichlet concentration; any positive value, ``alpha < 1`` included.
+
+    Returns
+    -------
+    numpy.ndarray of float64, shape (...)
+        Sums to one (in probability) over the whole grid.
+    """
+    counts = np.asarray(counts)
+    alpha_vec = check_alpha(alpha, counts.shape[-1])
+    with jax.enable_x64(True):
+        return np.asarray(_dm_log_pmf(counts, alpha_vec))
+
+
+def _sample_grid_prior(key: jax.Array, alpha: jax.Array, n_units: int) -> jax.Array:
+    """One exact draw of grid counts from the Dirichlet-multinomial prior (Polya urn)."""
+
+    def body(i, carry):
+        counts, key = carry
+        key, sub = jax.random.split(key)
+        n = jax.random.categorical(sub, jnp.log(alpha + counts))
+        return counts.at[n].add(1), key
+
+    counts0 = jnp.zeros(alpha.shape, dtype=jnp.int32)
+    return jax.lax.fori_loop(0, n_units, body, (counts0, key))[0]
+
+
+# --------------------------------------------------------------------------- the kernel
+
+
+class GridwalkState(NamedTuple):
+    """State of one Gridwalk chain.
+
+    Attributes
+    ----------
+    position : jax.Array of int32, shape (N,)
+        Grid counts of the current point (weights ``position * delta``).
+    logdensity : jax.Array, shape ()
+        Log posterior (up to a constant) of the current point.
+    """
+
+    position: jax.Array
+    logdensity: jax.Array
+
+
+class GridwalkInfo(NamedTuple):
+    """Information about one Gridwalk transition.
+
+    Attributes
+    ----------
+    acceptance_rate : jax.Array, shape ()
+        Metropolis--Hastings acceptance probability of the proposal (0 for a proposal off
+        the simplex).
+    is_accepted : jax.Array of bool, shape ()
+        Whether the chain moved to the proposal.
+    proposal : GridwalkState
+        The proposed point.
+    """
+
+    acceptance_rate: jax.Array
+    is_accepted: jax.Array
+    proposal: GridwalkState
+
+
+def init(position: ArrayLike, logdensity_fn: LogDensityFn) -> GridwalkState:
+    """Create a chain's state at a grid point.
+
+    Parameters
+    ----------
+    position : array_like of int, shape (N,)
+        Grid counts of the starting point.
+    logdensity_fn : callable
+        Maps grid counts (N,) to the log posterior (up to a constant).
+    """
+    position = jnp.asarray(position, dtype=jnp.int32)
+    return GridwalkState(position, jnp.asarray(logdensity_fn(position)))
+
+
+def _propose_uniform(n_units: int) -> Callable[[jax.Array, jax.Array], tuple[jax.Array, jax.Array]]:
+    def propose(key: jax.Array, position: jax.Array) -> tuple[jax.Array, jax.Array]:
+        n_modules = position.shape[0]
+        size = n_units + n_modules - 1
+        bars = jnp.sort(jax.random.choice(key, size, shape=(n_modules - 1,), replace=False))
+        edges = jnp.concatenate([jnp.array([-1]), bars, jnp.array([size])])
+        return (jnp.diff(edges) - 1).astype(jnp.int32), jnp.array(True)
+
+    return propose
+
+
+def _propose_neighbour(key: jax.Array, position: jax.Array) -> tuple[jax.Array, jax.Array]:
+    n_modules = position.shape[0]
+    if n_modules == 1:
+        return position, jnp.array(False)
+    key_to, key_from = jax.random.split(key)
+    to = jax.random.randint(key_to, (), 0, n_modules)
+    source = jax.random.randint(key_from, (), 0, n_modules - 1)
+    source = source + (source >= to)
+    valid = position[source] > 0
+    return position.at[to].add(1).at[source].add(-1), valid
+
+
+def build_kernel(
+    proposal: Proposal = "neighbour", n_units: int | None = None
+) -> Callable[[jax.Array, GridwalkState, LogDensityFn], tuple[GridwalkState, GridwalkInfo]]:
+    """Build a Gridwalk transition kernel.
+
+    Parameters
+    ----------
+    proposal : {"neighbour", "uniform"}
+        ``"uniform"``: independence proposal uniform over the grid (Algorithm 1 as printed);
+        ``"neighbour"``: move one grid step between two modules (PolicyWalk).
+    n_units : int, optional
+        ``K = 1/delta``; required by the uniform proposal.
+
+    Returns
+    -------
+    callable
+        ``kernel(rng_key, state, logdensity_fn) -> (GridwalkState, GridwalkInfo)``.
+    """
+    if proposal == "uniform":
+        if n_units is None:
+            raise ValueError("the uniform proposal needs n_units = 1/delta")
+        propose = _propose_uniform(n_units)
+    elif proposal == "neighbour":
+        propose = _propose_neighbour
+    else:
+        raise InputError(f"proposal must be 'uniform' or 'neighbour', got {proposal!r}")
+
+    def kernel(
+        rng_key: jax.Array, state: GridwalkState, logdensity_fn: LogDensityFn
+    ) -> tuple[GridwalkState, GridwalkInfo]:
+        key_propose, key_accept = jax.random.split(rng_key)
+        candidate, valid = propose(key_propose, state.position)
+        candidate = jnp.where(valid, candidate, state.position)
+        logdensity = jnp.where(valid, logdensity_fn(candidate), -jnp.inf)
+        log_ratio = logdensity - state.logdensity
+        p_accept = jnp.where(valid, jnp.exp(jnp.minimum(log_ratio, 0.0)), 0.0)
+        accept = jax.random.uniform(key_accept) < p_accept
+        proposal_state = GridwalkState(candidate, logdensity)
+        new_state = jax.tree.map(
+            lambda new, old: jnp.where(accept, new, old), proposal_state, state
+        )
+        return new_state, GridwalkInfo(p_accept, accept, proposal_state)
+
+    return kernel
+
+
+# --------------------------------------------------------------------------- grid tables
+
+
+@partial(jax.jit, static_argnames=("factorised",))
+def _log_likelihood_table(
+    weights: jax.Array,
+    F: jax.Array,
+    actions: jax.Array,
+    mask: jax.Array,
+    eta: jax.Array,
+    *,
+    factorised: bool,
+) -> jax.Array:
+    def one(w: jax.Array) -> jax.Array:
+        return log_likelihood(F, actions, w, eta, mask=mask, factorised=factorised)
+
+    return jax.lax.map(one, weights, batch_size=256)
+
+
+class GridPosterior(NamedTuple):
+    """Exact posterior over the grid.
+
+    Attributes
+    ----------
+    grid : numpy.ndarray, shape (G, N)
+        Grid weights (see :func:`simplex_grid`).
+    counts : numpy.ndarray of int32, shape (G, N)
+        Grid counts.
+    log_prob : numpy.ndarray of float64, shape (G,)
+        Normalised log posterior probabilities.
+    mean : numpy.ndarray, shape (N,)
+        Posterior mean of the weights.
+    sd : numpy.ndarray, shape (N,)
+        Posterior standard deviation of the weights.
+    """
+
+    grid: np.ndarray
+    counts: np.ndarray
+    log_prob: np.ndarray
+    mean: np.ndarray
+    sd: np.ndarray
+
+
+def _log_posterior_table(
+    counts: np.ndarray,
+    F: np.ndarray,
+    actions: np.ndarray,
+    mask: np.ndarray,
+    eta: float,
+    alpha: np.ndarray,
+    factorised: bool,
+) -> np.ndarray:
+    n_units = int(counts[0].sum())
+    ll = _log_likelihood_table(
+        jnp.asarray(counts / n_units),
+        jnp.asarray(F),
+        jnp.asarray(actions),
+        jnp.asarray(mask),
+        jnp.asarray(eta),
+        factorised=factorised,
+    )
+    return np.asarray(ll, dtype=np.float64) + grid_log_prior(counts, alpha)
+
+
+def grid_posterior(
+    F: np.ndarray,
+    actions: np.ndarray,
+    *,
+    eta: float,
+    delta: float = 0.05,
+    alpha: float | Sequence[float] = 1.0,
+    mask: np.ndarray | None = None,
+    factorised: bool = False,
+) -> GridPosterior:
+    """Enumerate the exact posterior over the delta-grid (fixed eta).
+
+    Parameters
+    ----------
+    F : array_like, shape (T, N, A)
+        Unit Q-values.
+    actions : array_like of int, shape (T,)
+        Observed actions.
+    eta : float
+        Fixed inverse temperature.
+    delta : float, default 0.05
+        Grid step.
+    alpha : float or sequence of float, default 1.0
+        Dirichlet concentration of the grid prior (:func:`grid_log_prior`).
+    mask : array_like of bool, shape (T,), optional
+        ``False`` for padding steps.
+    factorised : bool, default False
+        Use the paper's factorised likelihood (Eq. 14).
+
+    Returns
+    -------
+    GridPosterior
+    """
+    F, actions, mask = check_data(F, actions, mask)
+    eta = _require_eta(eta)
+    alpha_vec = check_alpha(alpha, F.shape[1])
+    counts = grid_counts(F.shape[1], delta)
+    log_post = _log_posterior_table(counts, F, actions, mask, eta, alpha_vec, factorised)
+    log_prob = log_post - np.logaddexp.reduce(log_post)
+    prob = np.exp(log_prob)
+    grid = counts / grid_units(delta)
+    mean = prob @ grid
+    sd = np.sqrt(np.maximum(prob @ (grid - mean) ** 2, 0.0))
+    return GridPosterior(grid, counts, log_prob, mean, sd)
+
+
+def _require_eta(eta: float | None) -> float:
+    eta = check_eta(eta)
+    if eta is None:
+        raise InputError("Gridwalk needs a fixed eta (Algorithm 1 treats eta as known)")
+    return eta
+
+
+# --------------------------------------------------------------------------- the sampler
+
+
+@partial(
+    jax.jit,
+    static_argnames=("proposal", "n_units", "draws", "warmup", "factorised"),
+)
+def _run_chains(
+    keys: jax.Array,
+    table: jax.Array | None,
+    F: jax.Array,
+    actions: jax.Array,
+    mask: jax.Array,
+    eta: jax.Array,
+    alpha: jax.Array,
+    *,
+    proposal: Proposal,
+    n_units: int,
+    draws: int,
+    warmup: int,
+    factorised: bool,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Positions (C, D, N), log densities (C, D) and acceptance probabilities (C, D)."""
+    if table is not None:
+
+        def logdensity_fn(counts: jax.Array) -> jax.Array:
+            return table[grid_index(counts, n_units)]
+    else:
+
+        def logdensity_fn(counts: jax.Array) -> jax.Array:
+            w = counts.astype(F.dtype) / n_units
+            ll = log_likelihood(F, actions, w, eta, mask=mask, factorised=factorised)
+            return ll + _dm_log_pmf(counts, alpha)
+
+    kernel = build_kernel(proposal, n_units)
+
+    def one_chain(key: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        key_init, key_warmup, key_draws = jax.random.split(key, 3)
+        state = init(_sample_grid_prior(key_init, alpha, n_units), logdensity_fn)
+
+        def burn(s: GridwalkState, k: jax.Array) -> tuple[GridwalkState, None]:
+            return kernel(k, s, logdensity_fn)[0], None
+
+        def keep(s: GridwalkState, k: jax.Array):
+            s, info = kernel(k, s, logdensity_fn)
+            return s, (s.position, s.logdensity, info.acceptance_rate)
+
+        state, _ = jax.lax.scan(burn, state, jax.random.split(key_warmup, warmup))
+        _, out = jax.lax.scan(keep, state, jax.random.split(key_draws, draws))
+        return out
+
+    return jax.vmap(one_chain)(keys)
+
+
+def run_gridwalk(
+    F: np.ndarray,
+    actions: np.ndarray,
+    *,
+    eta: float,
+    delta: float = 0.05,
+    alpha: float | Sequence[float] = 1.0,
+    proposal: Proposal = "neighbour",
+    mask: np.ndarray | None = None,
+    modules: Sequence[str] | None = None,
+    draws: int = 5000,
+    warmup: int = 1000,
+    chains: int = 4,
+    seed: int = 0,
+    factorised: bool = False,
+    cache: bool | None = None,
+    log_likelihood: bool = True,
+    posterior_predictive: bool = True,
+) -> xr.DataTree:
+    """Sample the grid posterior of the module weights with Gridwalk (Algorithm 1).
+
+    Parameters
+    ----------
+    F : array_like, shape (T, N, A)
+        Unit Q-values.
+    actions : array_like of int, shape (T,)
+        Observed actions.
+    eta : float
+        Fixed inverse temperature (Algorithm 1 treats it as known).
+    delta : float, default 0.05
+        Grid step; ``1/delta`` must be an integer.
+    alpha : float or sequence of float, default 1.0
+        Dirichlet concentration of the grid prior (see the module docstring).
+    proposal : {"neighbour", "uniform"}, default "neighbour"
+        Neighbour moves (PolicyWalk) or the printed independence proposal.
+    mask : array_like of bool, shape (T,), optional
+        ``False`` for padding steps.
+    modules : sequence of str, optional
+        Module names.
+    draws, warmup, chains : int
+        Kept draws and discarded burn-in steps per chain, and number of chains (run in
+        parallel with :func:`jax.vmap`).
+    seed : int
+        Seed of the PRNG key.
+    factorised : bool, default False
+        Use the paper's factorised likelihood (Eq. 14), as the paper did.
+    cache : bool, optional
+        Tabulate the log posterior of every grid point once and let the chains index it.
+        Default: when the grid has no more points than the chains make proposals (and at
+        most four million).
+    log_likelihood, posterior_predictive : bool, default True
+        Attach the pointwise log-likelihood and posterior-predictive actions.
+
+    Returns
+    -------
+    xarray.DataTree
+        As :func:`~bayes_modirl.inference.nuts.run_nuts`; ``sample_stats`` holds
+        ``acceptance_rate`` and ``lp`` (log posterior up to a constant).
+    """
+    F, actions, mask = check_data(F, actions, mask)
+    n_modules = F.shape[1]
+    modules = check_modules(modules, n_modules)
+    alpha_vec = check_alpha(alpha, n_modules)
+    eta = _require_eta(eta)
+    n_units = grid_units(delta)
+    if min(draws, chains) < 1 or warmup < 0:
+        raise ValueError("draws and chains must be positive and warmup non-negative")
+    n_points = math.comb(n_units + n_modules - 1, n_modules - 1)
+    if cache is None:
+        cache = n_points <= min(chains * (draws + warmup), _MAX_CACHED_POINTS)
+    table = None
+    if cache:
+        counts = grid_counts(n_modules, delta)
+        log_post = _log_posterior_table(counts, F, actions, mask, eta, alpha_vec, factorised)
+        table = jnp.asarray(log_post)
+
+    key_chains, key_predict = jax.random.split(jax.random.key(seed))
+    positions, lp, acceptance = _run_chains(
+        jax.random.split(key_chains, chains),
+        table,
+        jnp.asarray(F),
+        jnp.asarray(actions),
+        jnp.asarray(mask),
+        jnp.asarray(eta),
+        jnp.asarray(alpha_vec),
+        proposal=proposal,
+        n_units=n_units,
+        draws=int(draws),
+        warmup=int(warmup),
+        factorised=bool(factorised),
+    )
+    attrs = fit_attrs(
+        "gridwalk",
+        modules,
+        alpha=alpha_vec,
+        eta=eta,
+        delta=delta,
+        proposal=proposal,
+        grid_prior="dirichlet-multinomial",
+        seed=seed,
+        draws=draws,
+        warmup=warmup,
+        chains=chains,
+        factorised=factorised,
+        cache=cache,
+    )
+    return build_datatree(
+        posterior={"w": np.asarray(positions) / n_units},
+        sample_stats={"lp": np.asarray(lp), "acceptance_rate": np.asarray(acceptance)},
+        F=F,
+        actions=actions,
+        mask=mask,
+        alpha=alpha_vec,
+        eta=eta,
+        modules=modules,
+        factorised=factorised,
+        key=key_predict,
+        attrs=attrs,
+        log_likelihood=log_likelihood,
+        posterior_predictive=posterior_predictive,
+    )
