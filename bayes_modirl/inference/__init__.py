@@ -5,6 +5,8 @@ Pure functions over arrays: a feature tensor ``F`` of shape (T, N, A) with
 """
 
 from bayes_modirl.inference._validate import DEFAULT_MODULES
+from bayes_modirl.inference.api import METHODS, FitResult, fit_arrays
+from bayes_modirl.inference.compilation import enable_compilation_cache
 from bayes_modirl.inference.gridwalk import (
     GridPosterior,
     GridwalkInfo,
@@ -28,14 +30,19 @@ from bayes_modirl.inference.likelihood import (
 )
 from bayes_modirl.inference.mle import fit_mle
 from bayes_modirl.inference.model import ETA_PRIOR, FactorisedSoftmax, modirl_model
+from bayes_modirl.inference.nuts import run_nuts
 from bayes_modirl.inference.paper_ml import PAPER_LAMBDA2, fit_paper_ml
 from bayes_modirl.inference.point import PointEstimate
+from bayes_modirl.inference.summary import DEFAULT_CI_PROB, summarize
 
 __all__ = [
+    "DEFAULT_CI_PROB",
     "DEFAULT_MODULES",
     "ETA_PRIOR",
+    "METHODS",
     "PAPER_LAMBDA2",
     "FactorisedSoftmax",
+    "FitResult",
     "GridPosterior",
     "GridwalkInfo",
     "GridwalkState",
@@ -43,6 +50,8 @@ __all__ = [
     "action_log_probs",
     "action_logits",
     "build_kernel",
+    "enable_compilation_cache",
+    "fit_arrays",
     "fit_mle",
     "fit_paper_ml",
     "grid_counts",
@@ -55,6 +64,8 @@ __all__ = [
     "modirl_model",
     "pointwise_log_likelihood",
     "run_gridwalk",
+    "run_nuts",
     "simplex_grid",
     "simulate_actions",
+    "summarize",
 ]

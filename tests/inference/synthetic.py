@@ -14,6 +14,9 @@ import numpy as np
 SPREADS = (0.4, 0.2, 0.45)
 """Action spread of the target, obstacle and walkway modules' unit Q-values."""
 
+NUTS_OPTIONS = {"draws": 1000, "warmup": 300, "chains": 4}
+"""Sampler settings shared by the NUTS tests, so that they share compilations."""
+
 
 def unit_q_features(
     rng: np.random.Generator, n_steps: int, spreads=SPREADS, n_actions: int = 5
@@ -44,3 +47,11 @@ def dataset(seed: int, n_steps: int, w, eta: float) -> tuple[np.ndarray, np.ndar
     rng = np.random.default_rng(seed)
     F = unit_q_features(rng, n_steps, SPREADS if len(w) == 3 else (0.3,) * len(w))
     return F, softmax_actions(rng, F, np.asarray(w), eta)
+
+
+def padded(F: np.ndarray, actions: np.ndarray, length: int):
+    """Pad features and actions to ``length`` steps; returns ``(F, actions, mask)``."""
+    extra = length - len(actions)
+    F_pad = np.concatenate([F, np.zeros((extra, *F.shape[1:]))])
+    actions_pad = np.concatenate([actions, np.zeros(extra, dtype=actions.dtype)])
+    return F_pad, actions_pad, np.arange(length) < len(actions)

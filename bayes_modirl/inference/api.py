@@ -1,0 +1,172 @@
+"""One array-level entry point for every estimator: :func:`fit_arrays`.
+
+The workflow layer (files, subjects, the CLI) calls this function once per fit; it chooses
+the estimator, checks the arguments once, times the fit and summarises it in the JSON
+schema's per-fit shape.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import xarray as xr
+
+from bayes_modirl.errors import InputError
+from bayes_modirl.inference._datatree import fit_attrs, point_datatree
+from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
+from bayes_modirl.inference.gridwalk import run_gridwalk
+from bayes_modirl.inference.mle import fit_mle
+from bayes_modirl.inference.nuts import run_nuts
+from bayes_modirl.inference.paper_ml import fit_paper_ml
+from bayes_modirl.inference.point import PointEstimate
+from bayes_modirl.inference.summary import DEFAULT_CI_PROB, summarize
+
+__all__ = ["METHODS", "FitResult", "fit_arrays"]
+
+Method = Literal["nuts", "gridwalk", "mle", "paper-ml", "paper-rml"]
+METHODS: tuple[str, ...] = ("nuts", "gridwalk", "mle", "paper-ml", "paper-rml")
+"""Estimators known to :func:`fit_arrays`."""
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """The outcome of one fit.
+
+    Attributes
+    ----------
+    method : str
+        The estimator (one of :data:`METHODS`).
+    modules : tuple of str
+        Module names, in order.
+    summary : dict
+        The JSON schema's per-fit object without ``subject`` and ``seconds``: ``n_steps``,
+        ``weights`` (``mean``, ``sd``, ``hdi_low``, ``hdi_high``), ``eta`` (or ``None``
+        when fixed), ``beta``, ``diagnostics`` (see :mod:`bayes_modirl.inference.summary`).
+    seconds : float
+        Wall-clock time of the fit and its summary.
+    datatree : xarray.DataTree
+        The posterior (samplers) or the point estimate (optimisers), with the data and the
+        configuration; ready for ``to_netcdf``.
+    point : PointEstimate or None
+        The point estimate, for the optimisers.
+    """
+
+    method: str
+    modules: tuple[str, ...]
+    summary: dict[str, Any]
+    seconds: float
+    datatree: xr.DataTree
+    point: PointEstimate | None = None
+
+
+def fit_arrays(
+    F: np.ndarray,
+    actions: np.ndarray,
+    *,
+    method: Method = "nuts",
+    eta: float | None = None,
+    alpha: float | Sequence[float] = 1.0,
+    delta: float = 0.05,
+    seed: int = 0,
+    mask: np.ndarray | None = None,
+    modules: Sequence[str] | None = None,
+    ci_prob: float = DEFAULT_CI_PROB,
+    **options: Any,
+) -> FitResult:
+    """Fit the module weights of one data set with the chosen estimator.
+
+    Parameters
+    ----------
+    F : array_like, shape (T, N, A)
+        Unit Q-values ``F[t, n, a] = Q1^(n)(s_t^(n), a)``.
+    actions : array_like of int, shape (T,)
+        Observed actions in ``[0, A)``.
+    method : {"nuts", "gridwalk", "mle", "paper-ml", "paper-rml"}, default "nuts"
+        ``"nuts"``: :func:`~bayes_modirl.inference.nuts.run_nuts`;
+        ``"gridwalk"``: :func:`~bayes_modirl.inference.gridwalk.run_gridwalk` (eta fixed);
+        ``"mle"``: :func:`~bayes_modirl.inference.mle.fit_mle` (MAP when alpha > 1);
+        ``"paper-ml"`` / ``"paper-rml"``: :func:`~bayes_modirl.inference.paper_ml.fit_paper_ml`
+        (Eq. 20 / Eq. 24, eta fixed, alpha must be 1).
+    eta : float, optional
+        Fixed inverse temperature; ``None`` (default) estimates it.
+    alpha : float or sequence of float, default 1.0
+        Dirichlet concentration of the weights' prior.
+    delta : float, default 0.05
+        Gridwalk's grid step (ignored by the other methods).
+    seed : int, default 0
+        Seed of the samplers (the optimisers are deterministic).
+    mask : array_like of bool, shape (T,), optional
+        ``False`` for padding steps.
+    modules : sequence of str, optional
+        Module names (default: target, obstacle, walkway for three modules).
+    ci_prob : float, default 0.94
+        Probability of the summary's interval.
+    **options
+        Passed to the estimator (e.g. ``draws``, ``chains``, ``warmup``, ``proposal``,
+        ``factorised``, ``eta_prior``, ``lambda2``).
+
+    Returns
+    -------
+    FitResult
+
+    Raises
+    ------
+    InputError
+        For bad arrays or arguments, an estimator that needs a fixed eta given none, or
+        ``alpha`` other than 1 for the paper's maximum-likelihood estimators.
+    """
+    start = time.perf_counter()
+    if method not in METHODS:
+        raise InputError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
+    F, actions, mask = check_data(F, actions, mask)
+    modules = check_modules(modules, F.shape[1])
+    alpha_vec = check_alpha(alpha, F.shape[1])
+    eta = check_eta(eta)
+
+    point = None
+    common = {"mask": mask, "factorised": options.pop("factorised", False)}
+    if method == "nuts":
+        dt = run_nuts(
+            F, actions, eta=eta, alpha=alpha_vec, seed=seed, modules=modules, **common, **options
+        )
+    elif method == "gridwalk":
+        dt = run_gridwalk(
+            F,
+            actions,
+            eta=eta,
+            alpha=alpha_vec,
+            delta=delta,
+            seed=seed,
+            modules=modules,
+            **common,
+            **options,
+        )
+    else:
+        if method == "mle":
+            point = fit_mle(F, actions, eta=eta, alpha=alpha_vec, **common, **options)
+        else:
+            if np.any(alpha_vec != 1.0):
+                raise InputError(
+                    f"{method} is a maximum-likelihood estimator and takes no prior; "
+                    f"alpha must be 1, got {alpha_vec.tolist()}"
+                )
+            point = fit_paper_ml(
+                F, actions, eta=eta, regularised=method == "paper-rml", **common, **options
+            )
+        attrs = fit_attrs(
+            method, modules, alpha=alpha_vec, eta=eta, factorised=common["factorised"], **options
+        )
+        dt = point_datatree(point, F=F, actions=actions, mask=mask, modules=modules, attrs=attrs)
+    summary = summarize(point if point is not None else dt, ci_prob=ci_prob)
+    return FitResult(
+        method=method,
+        modules=modules,
+        summary=summary,
+        seconds=time.perf_counter() - start,
+        datatree=dt,
+        point=point,
+    )

@@ -1,0 +1,233 @@
+"""NUTS on the NumPyro model, compiled once per data shape.
+
+:func:`run_nuts` samples the posterior of :func:`~bayes_modirl.inference.model.modirl_model`
+with NumPyro's NUTS kernel and returns an ArviZ DataTree (see
+:mod:`bayes_modirl.inference._datatree` for its layout).
+
+Warm-up, sampling and all chains run inside one :func:`jax.jit`-compiled function whose data
+(``F``, actions, mask, alpha, a fixed eta, the eta prior) are traced arguments. A second fit
+with arrays of the same shape and the same sampler settings therefore reuses the compiled
+program and costs only the sampling arithmetic; pad subjects to a common number of steps
+and pass a ``mask`` to share one compilation across subjects. (``numpyro.infer.MCMC`` with
+``jit_model_args=True`` retraces its collection loop on every call, which is what this
+avoids.) Chains run one after another (``"sequential"``, :func:`jax.lax.map`) or in lockstep
+(``"vectorized"``, :func:`jax.vmap`); no device count is set here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from functools import partial
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import xarray as xr
+from numpyro.infer.hmc import hmc
+from numpyro.infer.util import initialize_model
+
+from bayes_modirl.inference._datatree import build_datatree, fit_attrs
+from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
+from bayes_modirl.inference.model import ETA_PRIOR, modirl_model
+
+__all__ = ["run_nuts"]
+
+ChainMethod = Literal["sequential", "vectorized"]
+
+
+@partial(
+    jax.jit,
+    static_argnames=(
+        "warmup",
+        "draws",
+        "chains",
+        "chain_method",
+        "target_accept",
+        "max_tree_depth",
+        "factorised",
+    ),
+)
+def _sample(
+    key: jax.Array,
+    F: jax.Array,
+    actions: jax.Array,
+    mask: jax.Array,
+    alpha: jax.Array,
+    eta: jax.Array | None,
+    eta_prior_loc: jax.Array,
+    eta_prior_scale: jax.Array,
+    *,
+    warmup: int,
+    draws: int,
+    chains: int,
+    chain_method: ChainMethod,
+    target_accept: float,
+    max_tree_depth: int,
+    factorised: bool,
+) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
+    """All chains of NUTS: constrained draws and per-draw statistics, shape (C, D, ...)."""
+    model = partial(modirl_model, factorised=factorised)
+    model_args = (F, actions, mask, alpha, eta, eta_prior_loc, eta_prior_scale)
+
+    def one_chain(chain_key: jax.Array) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
+        init_key, run_key = jax.random.split(chain_key)
+        info = initialize_model(init_key, model, model_args=model_args)
+        init_kernel, sample_kernel = hmc(info.potential_fn, algo="NUTS")
+        state = init_kernel(
+            info.param_info,
+            warmup,
+            target_accept_prob=target_accept,
+            max_tree_depth=max_tree_depth,
+            rng_key=run_key,
+        )
+
+        def step(s, _):
+            s = sample_kernel(s)
+            stats = {
+                "diverging": s.diverging,
+                "n_steps": s.num_steps,
+                "acceptance_rate": s.accept_prob,
+                "energy": s.energy,
+                "lp": -s.potential_energy,
+                "step_size": s.adapt_state.step_size,
+            }
+            return s, (s.z, stats)
+
+        # One scan over warm-up and draws: the NUTS kernel is compiled once, not twice.
+        _, (z, stats) = jax.lax.scan(step, state, None, length=warmup + draws)
+        z, stats = jax.tree.map(lambda x: x[warmup:], (z, stats))
+        constrained = jax.vmap(info.postprocess_fn)(z)
+        return {k: constrained[k] for k in ("w", "eta") if k in constrained}, stats
+
+    keys = jax.random.split(key, chains)
+    if chain_method == "vectorized":
+        return jax.vmap(one_chain)(keys)
+    return jax.lax.map(one_chain, keys)
+
+
+def run_nuts(
+    F: np.ndarray,
+    actions: np.ndarray,
+    *,
+    eta: float | None = None,
+    alpha: float | Sequence[float] = 1.0,
+    mask: np.ndarray | None = None,
+    modules: Sequence[str] | None = None,
+    draws: int = 1000,
+    warmup: int = 500,
+    chains: int = 4,
+    seed: int = 0,
+    chain_method: ChainMethod = "sequential",
+    target_accept: float = 0.8,
+    max_tree_depth: int = 10,
+    eta_prior: tuple[float, float] = ETA_PRIOR,
+    factorised: bool = False,
+    log_likelihood: bool = True,
+    posterior_predictive: bool = True,
+) -> xr.DataTree:
+    """Sample the posterior of the module weights (and eta) with NUTS.
+
+    Parameters
+    ----------
+    F : array_like, shape (T, N, A)
+        Unit Q-values ``F[t, n, a]``.
+    actions : array_like of int, shape (T,)
+        Observed actions.
+    eta : float, optional
+        Fixed inverse temperature; ``None`` (default) infers it under the LogNormal prior
+        ``eta_prior`` (see :mod:`bayes_modirl.inference.model`).
+    alpha : float or sequence of float, default 1.0
+        Dirichlet concentration of the weights (scalar or one per module).
+    mask : array_like of bool, shape (T,), optional
+        ``False`` for padding steps.
+    modules : sequence of str, optional
+        Module names for the ``module`` coordinate.
+    draws, warmup, chains : int
+        Kept draws and warm-up (adaptation) iterations per chain, and number of chains.
+    seed : int
+        Seed of the PRNG key; the same seed and data give the same draws.
+    chain_method : {"sequential", "vectorized"}
+        Run chains one after another (fastest on CPU) or vectorised with :func:`jax.vmap`.
+    target_accept : float, default 0.8
+        Target acceptance probability of the step-size adaptation.
+    max_tree_depth : int, default 10
+        Maximum NUTS tree depth.
+    eta_prior : (float, float)
+        ``(loc, scale)`` of the LogNormal prior of a free eta.
+    factorised : bool, default False
+        Use the paper's factorised likelihood (Eq. 14) instead of the joint softmax.
+    log_likelihood, posterior_predictive : bool, default True
+        Attach the pointwise log-likelihood and posterior-predictive actions.
+
+    Returns
+    -------
+    xarray.DataTree
+        Groups ``posterior`` (``w``, ``beta``, ``eta`` when free), ``sample_stats``
+        (``diverging``, ``n_steps``, ``tree_depth``, ``reached_max_tree_depth``,
+        ``acceptance_rate``, ``energy``, ``lp``, ``step_size``), ``log_likelihood``,
+        ``posterior_predictive``, ``observed_data``, ``constant_data``; the configuration in
+        the root attributes.
+    """
+    F, actions, mask = check_data(F, actions, mask)
+    modules = check_modules(modules, F.shape[1])
+    alpha_vec = check_alpha(alpha, F.shape[1])
+    eta = check_eta(eta)
+    if chain_method not in ("sequential", "vectorized"):
+        raise ValueError(f"chain_method must be 'sequential' or 'vectorized', got {chain_method!r}")
+    if min(draws, chains) < 1 or warmup < 0:
+        raise ValueError("draws and chains must be positive and warmup non-negative")
+
+    key_sample, key_predict = jax.random.split(jax.random.key(seed))
+    draws_out, stats = _sample(
+        key_sample,
+        jnp.asarray(F),
+        jnp.asarray(actions),
+        jnp.asarray(mask),
+        jnp.asarray(alpha_vec),
+        None if eta is None else jnp.asarray(eta),
+        jnp.asarray(eta_prior[0]),
+        jnp.asarray(eta_prior[1]),
+        warmup=int(warmup),
+        draws=int(draws),
+        chains=int(chains),
+        chain_method=chain_method,
+        target_accept=float(target_accept),
+        max_tree_depth=int(max_tree_depth),
+        factorised=bool(factorised),
+    )
+    stats = {k: np.asarray(v) for k, v in stats.items()}
+    stats["tree_depth"] = np.floor(np.log2(np.maximum(stats["n_steps"], 1))).astype(int) + 1
+    stats["reached_max_tree_depth"] = stats["tree_depth"] >= max_tree_depth
+
+    attrs = fit_attrs(
+        "nuts",
+        modules,
+        alpha=alpha_vec,
+        eta=eta,
+        eta_prior_loc=None if eta is not None else eta_prior[0],
+        eta_prior_scale=None if eta is not None else eta_prior[1],
+        seed=seed,
+        draws=draws,
+        warmup=warmup,
+        chains=chains,
+        chain_method=chain_method,
+        target_accept=target_accept,
+        max_tree_depth=max_tree_depth,
+        factorised=factorised,
+    )
+    return build_datatree(
+        posterior={k: np.asarray(v) for k, v in draws_out.items()},
+        sample_stats=stats,
+        F=F,
+        actions=actions,
+        mask=mask,
+        alpha=alpha_vec,
+        eta=eta,
+        modules=modules,
+        factorised=factorised,
+        key=key_predict,
+        attrs=attrs,
+        log_likelihood=log_likelihood,
+        posterior_predictive=posterior_predictive,
+    )
