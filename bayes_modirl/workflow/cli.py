@@ -73,6 +73,25 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("layout", type=Path, help="layout.csv (trial, kind, x, y, ...)")
     e.add_argument("--out", type=Path, required=True, help="steps.csv to write")
 
+    f = sub.add_parser("fit", help="fit module weights to steps.csv")
+    f.add_argument("steps", type=Path, help="steps.csv (subject, trial, step, action, s_...)")
+    f.add_argument(
+        "--method",
+        choices=["nuts", "gridwalk", "mle", "paper-ml", "paper-rml"],
+        default="nuts",
+        help="estimator (nuts)",
+    )
+    f.add_argument("--eta", default="free", help="fixed inverse temperature, or 'free' (free)")
+    f.add_argument("--alpha", type=_positive_float, default=1.0, help="Dirichlet prior (1)")
+    f.add_argument("--delta", type=_positive_float, default=0.05, help="Gridwalk grid step")
+    f.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    f.add_argument("--by-subject", action="store_true", help="one fit per subject")
+    f.add_argument("--draws", type=_positive_int, default=None, help="draws per chain")
+    f.add_argument("--warmup", type=_positive_int, default=None, help="warm-up per chain")
+    f.add_argument("--chains", type=_positive_int, default=None, help="chains")
+    f.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    f.add_argument("--out", type=Path, default=None, help="folder for NetCDF + summary.csv")
+
     x = sub.add_parser("example", help="rebuild the bundled synthetic example study")
     x.add_argument("--out", type=Path, default=None, help="folder (default: data/example)")
 
@@ -123,6 +142,43 @@ def _cmd_encode(args: argparse.Namespace) -> None:
     print(args.out)
 
 
+def _cmd_fit(args: argparse.Namespace) -> None:
+    from bayes_modirl.workflow.fit import fit, parse_eta, write_json_stdout
+
+    eta = parse_eta(args.eta)
+    if args.method in ("gridwalk", "paper-ml", "paper-rml") and eta is None:
+        raise InputError(f"--method {args.method} needs a fixed --eta NUMBER")
+    options = {
+        k: v
+        for k, v in (("draws", args.draws), ("warmup", args.warmup), ("chains", args.chains))
+        if v is not None
+    }
+    if options and args.method not in ("nuts", "gridwalk"):
+        raise InputError(f"--draws/--warmup/--chains apply to nuts and gridwalk, not {args.method}")
+    if args.method in ("nuts", "gridwalk"):
+        from bayes_modirl.inference import enable_compilation_cache
+
+        enable_compilation_cache()
+    result = fit(
+        args.steps,
+        method=args.method,
+        eta=eta,
+        alpha=args.alpha,
+        delta=args.delta,
+        seed=args.seed,
+        by_subject=args.by_subject,
+        **options,
+    )
+    if args.out is not None:
+        result.save(args.out)
+    if args.json:
+        write_json_stdout(result.to_json())
+    else:
+        print(result.summary().round(4).to_string(index=False))
+        if args.out is not None:
+            print(f"wrote {args.out}/")
+
+
 def _cmd_example(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.example import EXAMPLE_DIR, write_example
 
@@ -171,6 +227,7 @@ COMMANDS = {
     "demo": _cmd_demo,
     "simulate": _cmd_simulate,
     "encode": _cmd_encode,
+    "fit": _cmd_fit,
     "example": _cmd_example,
     "qtables": _cmd_qtables,
     "plot": _cmd_plot,
