@@ -49,7 +49,7 @@ def slsqp_on_simplex(F, actions, eta, alpha=1.0, lower=0.0):
 
 @pytest.fixture(scope="module")
 def interior():
-    return dataset(21, 1000, [0.5, 0.3, 0.2], 15.0)
+    return dataset(21, 600, [0.5, 0.3, 0.2], 15.0)
 
 
 def test_eta_free_beta_equals_statsmodels_conditional_logit(interior):
@@ -96,7 +96,7 @@ def test_boundary_estimate_sits_on_the_face_when_the_unconstrained_optimum_is_ou
 
 
 def test_map_with_alpha_above_one_equals_slsqp():
-    F, actions = dataset(24, 300, (0.6, 0.4, 0.0), 10.0)
+    F, actions = dataset(24, 600, (0.6, 0.4, 0.0), 10.0)
     alpha = np.array([2.0, 3.0, 1.5])
     est = fit_mle(F, actions, eta=10.0, alpha=alpha)
     assert est.method == "map" and est.converged

@@ -3,8 +3,9 @@
 import arviz_stats
 import numpy as np
 import pytest
+from scipy.stats import chisquare
 
-from bayes_modirl.inference import nuts
+from bayes_modirl.inference import ETA_PRIOR, nuts
 from bayes_modirl.inference.gridwalk import grid_posterior, run_gridwalk
 from bayes_modirl.inference.nuts import run_nuts
 from tests.inference.synthetic import NUTS_OPTIONS, dataset, padded
@@ -125,30 +126,38 @@ def test_vectorized_chains_sample_the_same_posterior():
 
 
 @pytest.mark.slow
-def test_simulation_based_calibration():
-    """Ranks of the true weights among posterior draws are uniform (Talts et al. 2018)."""
-    rng = np.random.default_rng(59)
-    n_reps, n_thin = 200, 99
+@pytest.mark.parametrize("eta_free", [False, True])
+def test_simulation_based_calibration(eta_free):
+    """Ranks of the truth among posterior draws are uniform (Talts et al. 2018).
+
+    Weights (and, when free, eta) are drawn from the model's prior, actions simulated, and
+    the rank of each true value among 99 thinned draws of one chain recorded.
+    """
+    rng = np.random.default_rng(59 + eta_free)
+    n_reps, n_kept, thin = 400, 99, 4
     ranks = []
     for rep in range(n_reps):
         w_true = rng.dirichlet(np.ones(3))
-        F, actions = dataset(1000 + rep, 60, w_true, 8.0)
+        eta = float(rng.lognormal(*ETA_PRIOR)) if eta_free else 8.0
+        F, actions = dataset(1000 + rep, 60, w_true, eta)
         dt = run_nuts(
             F,
             actions,
-            eta=8.0,
+            eta=None if eta_free else eta,
             seed=rep,
-            draws=4 * n_thin,
+            draws=n_kept * thin,
             warmup=300,
             chains=1,
             log_likelihood=False,
             posterior_predictive=False,
         )
-        draws = dt["posterior"]["w"].values[0, ::4]  # thin to about independent draws
-        ranks.append((draws < w_true).sum(axis=0))
-    ranks = np.array(ranks)  # (reps, N), each uniform on 0..n_thin
-    from scipy.stats import chisquare
-
-    for n in range(3):
-        counts = np.bincount(ranks[:, n] * 10 // (n_thin + 1), minlength=10)
+        post = dt["posterior"]
+        draws = post["w"].values[0, ::thin]  # (n_kept, N), thinned to nearly independent
+        rank = list((draws < w_true).sum(axis=0))
+        if eta_free:
+            rank.append(int((post["eta"].values[0, ::thin] < eta).sum()))
+        ranks.append(rank)
+    ranks = np.array(ranks)  # (reps, parameters), each uniform on 0..n_kept
+    for column in ranks.T:
+        counts = np.bincount(column * 10 // (n_kept + 1), minlength=10)
         assert chisquare(counts).pvalue > 1e-3, counts

@@ -25,7 +25,7 @@ def printed_gradient(F, actions, w, eta):
 
 @pytest.fixture(scope="module")
 def interior():
-    return dataset(31, 500, [0.5, 0.3, 0.2], ETA)
+    return dataset(31, 600, [0.5, 0.3, 0.2], ETA)
 
 
 @pytest.fixture(scope="module")
