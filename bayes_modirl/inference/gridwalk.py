@@ -146,6 +146,14 @@ def grid_index(counts: ArrayLike, n_units: int) -> np.ndarray | jax.Array:
     return xp.sum(binomials[bars, j + 1], axis=-1)
 
 
+def _counts_between(bars: ArrayLike, size: int) -> np.ndarray | jax.Array:
+    """Stars and bars: counts (..., N) between sorted bar positions (..., N - 1) in [0, size)."""
+    xp = jnp if isinstance(bars, jax.Array) else np
+    lead = bars.shape[:-1]
+    edges = xp.concatenate([xp.full((*lead, 1), -1), bars, xp.full((*lead, 1), size)], axis=-1)
+    return (xp.diff(edges, axis=-1) - 1).astype(xp.int32)
+
+
 def grid_counts(n_modules: int, delta: float) -> np.ndarray:
     """Integer counts of every grid point, in index order.
 
@@ -166,10 +174,7 @@ def grid_counts(n_modules: int, delta: float) -> np.ndarray:
     size = n_units + n_modules - 1
     combos = list(itertools.combinations(range(size), n_modules - 1))
     bars = np.array(combos, dtype=np.int64).reshape(len(combos), n_modules - 1)
-    edges = np.concatenate(
-        [np.full((len(bars), 1), -1), bars, np.full((len(bars), 1), size)], axis=1
-    )
-    counts = (np.diff(edges, axis=1) - 1).astype(np.int32)
+    counts = _counts_between(bars, size)
     order = grid_index(counts, n_units)
     out = np.empty_like(counts)
     out[order] = counts
@@ -298,8 +303,7 @@ def _propose_uniform(n_units: int) -> Callable[[jax.Array, jax.Array], tuple[jax
         n_modules = position.shape[0]
         size = n_units + n_modules - 1
         bars = jnp.sort(jax.random.choice(key, size, shape=(n_modules - 1,), replace=False))
-        edges = jnp.concatenate([jnp.array([-1]), bars, jnp.array([size])])
-        return (jnp.diff(edges) - 1).astype(jnp.int32), jnp.array(True)
+        return _counts_between(bars, size), jnp.array(True)
 
     return propose
 
