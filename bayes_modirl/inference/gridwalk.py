@@ -582,7 +582,9 @@ def run_gridwalk(
     seed : int
         Seed of the PRNG key.
     factorised : bool, default False
-        Use the paper's factorised likelihood (Eq. 14), as the paper did.
+        Use the paper's factorised likelihood (Eq. 14), as the paper did. The
+        ``log_likelihood`` group then holds Eq. 14's per-step factors, which are not
+        normalised over actions.
     cache : bool, optional
         Tabulate the log posterior of every grid point once and let the chains index it.
         Default: when the grid has no more points than the chains make proposals (and at

@@ -156,7 +156,9 @@ def run_nuts(
     eta_prior : (float, float)
         ``(loc, scale)`` of the LogNormal prior of a free eta.
     factorised : bool, default False
-        Use the paper's factorised likelihood (Eq. 14) instead of the joint softmax.
+        Use the paper's factorised likelihood (Eq. 14) instead of the joint softmax. The
+        ``log_likelihood`` group then holds Eq. 14's per-step factors, which are not
+        normalised over actions (so PSIS-LOO on them is not meaningful).
     log_likelihood, posterior_predictive : bool, default True
         Attach the pointwise log-likelihood and posterior-predictive actions.
 

@@ -126,6 +126,16 @@ def test_vectorized_chains_sample_the_same_posterior():
 
 
 @pytest.mark.slow
+def test_factorised_nuts_agrees_with_the_factorised_grid_posterior():
+    F, actions = dataset(60, 300, (0.5, 0.3, 0.2), 10.0)
+    dt = run_nuts(F, actions, eta=10.0, seed=7, factorised=True, **QUICK)
+    gp = grid_posterior(F, actions, eta=10.0, delta=0.01, factorised=True)
+    mean = dt["posterior"]["w"].mean(("chain", "draw")).values
+    mcse = arviz_stats.mcse(dt, var_names=["w"])["w"].values
+    assert np.all(np.abs(mean - gp.mean) < 4 * mcse), (mean, gp.mean, mcse)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("eta_free", [False, True])
 def test_simulation_based_calibration(eta_free):
     """Ranks of the truth among posterior draws are uniform (Talts et al. 2018).
