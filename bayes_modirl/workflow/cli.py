@@ -7,6 +7,7 @@ no traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -50,9 +51,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="Bayesian modular inverse reinforcement learning.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    d = sub.add_parser("demo", help="simulate a small study, fit it and summarise")
+    d = sub.add_parser("demo", help="encode and fit the bundled example study, write a report")
     d.add_argument("--out", type=Path, default=Path("report"), help="report folder (report/)")
-    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    d.add_argument("--draws", type=_positive_int, default=500, help="draws per chain (500)")
+    d.add_argument("--warmup", type=_positive_int, default=500, help="warm-up per chain (500)")
+    d.add_argument("--chains", type=_positive_int, default=4, help="chains (4)")
+    d.add_argument(
+        "--quick", action="store_true", help="a small run: 2 subjects per group, short chains"
+    )
 
     s = sub.add_parser("simulate", help="simulate walkers and write the study's CSV files")
     s.add_argument(
@@ -86,6 +93,16 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--delta", type=_positive_float, default=0.05, help="Gridwalk grid step")
     f.add_argument("--seed", type=int, default=0, help="random seed (0)")
     f.add_argument("--by-subject", action="store_true", help="one fit per subject")
+    f.add_argument(
+        "--hierarchical", action="store_true", help="joint fit of all subjects with a population"
+    )
+    f.add_argument("--groups", type=Path, default=None, help="subjects.csv: subject,group")
+    f.add_argument(
+        "--population",
+        choices=["logistic-normal", "dirichlet"],
+        default="logistic-normal",
+        help="population model of --hierarchical (logistic-normal)",
+    )
     f.add_argument("--draws", type=_positive_int, default=None, help="draws per chain")
     f.add_argument("--warmup", type=_positive_int, default=None, help="warm-up per chain")
     f.add_argument("--chains", type=_positive_int, default=None, help="chains")
@@ -114,6 +131,20 @@ def build_parser() -> argparse.ArgumentParser:
     pt.add_argument("--trials", help="comma-separated trials (default: up to 6)")
     pt.add_argument("--out", type=Path, required=True, help="PNG file")
     return p
+
+
+def _use_all_cores(chains: int | None = None) -> None:
+    """Expose enough CPU devices to JAX for NUTS chains to run in parallel.
+
+    One device per chain (at least one per core): with more chains than cores the chains
+    share the cores, which still beats running them one after another. Must run before JAX
+    starts; has no effect when ``XLA_FLAGS`` already sets the host device count.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags and "jax" not in sys.modules:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+        n = max(cores, chains or 4)
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}"
 
 
 def _cmd_simulate(args: argparse.Namespace) -> None:
@@ -145,6 +176,7 @@ def _cmd_encode(args: argparse.Namespace) -> None:
 def _cmd_fit(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.fit import fit, parse_eta, write_json_stdout
 
+    _use_all_cores(args.chains)
     eta = parse_eta(args.eta)
     if args.method in ("gridwalk", "paper-ml", "paper-rml") and eta is None:
         raise InputError(f"--method {args.method} needs a fixed --eta NUMBER")
@@ -155,6 +187,10 @@ def _cmd_fit(args: argparse.Namespace) -> None:
     }
     if options and args.method not in ("nuts", "gridwalk"):
         raise InputError(f"--draws/--warmup/--chains apply to nuts and gridwalk, not {args.method}")
+    if args.hierarchical and args.by_subject:
+        raise InputError("choose one of --hierarchical and --by-subject")
+    if args.groups is not None and not args.hierarchical:
+        raise InputError("--groups applies to --hierarchical fits")
     if args.method in ("nuts", "gridwalk"):
         from bayes_modirl.inference import enable_compilation_cache
 
@@ -167,6 +203,9 @@ def _cmd_fit(args: argparse.Namespace) -> None:
         delta=args.delta,
         seed=args.seed,
         by_subject=args.by_subject,
+        hierarchical=args.hierarchical,
+        groups=args.groups,
+        population=args.population,
         **options,
     )
     if args.out is not None:
@@ -218,9 +257,13 @@ def _cmd_plot(args: argparse.Namespace) -> None:
 
 
 def _cmd_demo(args: argparse.Namespace) -> None:
+    _use_all_cores(2 if args.quick else args.chains)
     from bayes_modirl.workflow.demo import run_demo
 
-    run_demo(args.out, seed=args.seed)
+    if args.quick:
+        run_demo(args.out, seed=args.seed, draws=60, warmup=60, chains=2, max_subjects=2)
+    else:
+        run_demo(args.out, seed=args.seed, draws=args.draws, warmup=args.warmup, chains=args.chains)
 
 
 COMMANDS = {

@@ -1,50 +1,198 @@
-"""``bayes-modirl demo``: the main job on a small simulated study."""
+"""``bayes-modirl demo``: the main job on the bundled example study.
+
+Encodes the raw trajectories of ``data/example/``, fits the hierarchical model with one
+population per group, prints every subject's weights with intervals, η and R-hat, and the
+difference between the groups, and writes a report folder:
+
+* ``fit.nc`` (the DataTree), ``summary.csv``, ``fit.json``, ``steps.csv``;
+* ``forest.png`` (subject and population weights, with the truth of the synthetic data),
+  ``simplex.png`` (population posteriors on the simplex), ``group_difference.png``;
+* ``trajectories_<subject>.png`` (observed walks with posterior predictive walks) and
+  ``ppc_actions_<subject>.png`` (action frequencies against the posterior predictive) for one
+  subject of each group; ``value_functions.png``.
+"""
 
 from __future__ import annotations
 
+import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from bayes_modirl.workflow import plots
-from bayes_modirl.workflow.simulate import simulate_study, write_study
+from bayes_modirl.workflow import plots, report
+from bayes_modirl.workflow.encode import encode_files, layouts_from_table
+from bayes_modirl.workflow.example import EXAMPLE_DIR
+from bayes_modirl.workflow.fit import fit, read_groups
+from bayes_modirl.workflow.io import read_layout, read_trajectories, write_steps
+from bayes_modirl.workflow.predict import (
+    action_frequency_check,
+    plot_action_frequencies,
+    posterior_draws,
+    predict_walks,
+)
 from bayes_modirl.world.qtables import load_qtables
 
 
-def behaviour_summary(study) -> pd.DataFrame:
-    """Per-subject behaviour statistics of a simulated study (paper Fig. 2's measures)."""
-    ep = study.episodes
-    subj = study.steps.groupby(["subject", "trial"], sort=False).size().index.get_level_values(0)
-    df = pd.DataFrame(
-        {
-            "subject": np.asarray(subj),
-            "on_walkway": ep.on_walkway.mean(axis=1),
-            "targets_touched": ep.targets_touched,
-            "obstacle_contacts": ep.obstacle_contacts,
-        }
-    )
-    return df.groupby("subject", sort=False).mean()
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
 
 
-def run_demo(out: Path | str = "report", *, seed: int = 0) -> None:
-    """Simulate three walkers with different goals, write their files and pictures, summarise."""
+def _interval(row: pd.Series) -> str:
+    return f"{row['mean']:.2f} [{row['hdi_low']:.2f}, {row['hdi_high']:.2f}]"
+
+
+def subject_table(
+    summary: pd.DataFrame, groups: dict[str, str], truth: dict[str, dict] | None
+) -> str:
+    """The printed per-subject table: weights with intervals, η, R-hat (and the truth).
+
+    ``truth`` maps subject (or ``population:<group>``) to its true weights by module.
+    """
+    rows = []
+    for subject, g in summary.groupby("subject", sort=False):
+        g = g.set_index("module")
+        row = {"subject": subject, "group": groups.get(subject, "")}
+        for m in g.index:
+            row[m] = _interval(g.loc[m])
+        eta = g["eta_mean"].iloc[0]
+        row["eta"] = "" if pd.isna(eta) else f"{eta:.1f}"
+        rhat = g["r_hat_max"].iloc[0]
+        row["r_hat"] = "" if pd.isna(rhat) else f"{rhat:.3f}"
+        if truth and subject in truth:
+            row["true w"] = "(" + ", ".join(f"{v:.2f}" for v in truth[subject].values()) + ")"
+        rows.append(row)
+    return pd.DataFrame(rows).to_string(index=False)
+
+
+def difference_table(dt) -> str:
+    """The printed group difference: mean, 94 % HDI and P(> 0) per module."""
+    diff = dt["posterior"].dataset["w_diff"]
+    lines = []
+    for c in diff["contrast"].values:
+        for m in diff["module"].values:
+            x = diff.sel(contrast=c, module=m).values.ravel()
+            lo, hi = report._hdi(x, 0.94)
+            lines.append(
+                f"  {m:>9} ({c}): {x.mean():+.3f}  94% HDI [{lo:+.3f}, {hi:+.3f}]  "
+                f"P(>0) = {np.mean(x > 0):.3f}"
+            )
+    return "\n".join(lines)
+
+
+def run_demo(
+    out: Path | str = "report",
+    *,
+    data: Path | str = EXAMPLE_DIR,
+    seed: int = 0,
+    draws: int = 500,
+    warmup: int = 500,
+    chains: int = 4,
+    max_subjects: int | None = None,
+) -> dict:
+    """Run the demo; returns the fit's JSON object (also written as ``fit.json``).
+
+    Parameters
+    ----------
+    out
+        Report folder.
+    data
+        Folder with ``trajectories.csv``, ``layout.csv``, ``subjects.csv`` (and optionally
+        ``truth.json``).
+    seed, draws, warmup, chains
+        NUTS settings.
+    max_subjects
+        Fit only the first subjects of each group (for a quick run).
+    """
     t0 = time.perf_counter()
-    out = Path(out)
+    out, data = Path(out), Path(data)
     q = load_qtables()
-    weights = np.array([[0.5, 0.3, 0.2], [0.8, 0.1, 0.1], [0.1, 0.2, 0.7]])
-    study = simulate_study(
-        weights, 30.0, n_subjects=3, n_trials=2, n_steps=300, seed=seed, qtables=q
+    _say(f"[1/4] encoding {data}/trajectories.csv ...")
+    steps, enc = encode_files(data / "trajectories.csv", data / "layout.csv", q.config)
+    _say(f"      {enc}")
+    groups = read_groups(data / "subjects.csv")
+    truth = (
+        json.loads((data / "truth.json").read_text()) if (data / "truth.json").exists() else None
     )
-    write_study(study, out / "data")
+    if max_subjects is not None:
+        keep = pd.Series(groups).groupby(pd.Series(groups)).head(max_subjects).index
+        steps = steps[steps["subject"].isin(keep)].reset_index(drop=True)
+    n_subj = steps["subject"].nunique()
+    _say(
+        f"[2/4] hierarchical NUTS fit: {n_subj} subjects, {len(steps)} steps, "
+        f"{chains} chains x ({warmup} warm-up + {draws} draws) ..."
+    )
+    res = fit(
+        steps,
+        hierarchical=True,
+        groups=groups,
+        qtables=q,
+        seed=seed,
+        draws=draws,
+        warmup=warmup,
+        chains=chains,
+        progress=True,
+    )
+    dt = res.datatree
+    summary = res.summary()
+    _say(f"      done in {res.fits[0].seconds:.0f} s")
+
+    _say(f"[3/4] writing {out}/ ...")
+    res.save(out)
+    write_steps(steps, out / "steps.csv")
+    true_w = truth["weights"] if truth else None
+    if truth and "group_weights" in truth:
+        true_w = {**true_w, **{f"population:{g}": w for g, w in truth["group_weights"].items()}}
+    report.plot_forest(summary, out / "forest.png", truth=true_w)
+    pop_truth = (
+        {g: np.array(list(w.values())) for g, w in truth["group_weights"].items()}
+        if truth and "group_weights" in truth
+        else None
+    )
+    report.plot_simplex(dt, out / "simplex.png", truth=pop_truth)
+    has_groups = "w_diff" in dt["posterior"].dataset
+    if has_groups:
+        report.plot_group_difference(dt, out / "group_difference.png")
     plots.plot_value_functions(q, out / "value_functions.png")
-    for s in study.truth["weights"]:
-        plots.plot_trajectories(
-            study.trajectories, study.layout, out / f"trajectories_{s}.png", subject=s
+
+    _say("[4/4] posterior predictive walks and action-frequency checks ...")
+    traj = read_trajectories(data / "trajectories.csv")
+    lay = read_layout(data / "layout.csv")
+    layouts = layouts_from_table(lay)
+    per_group = pd.Series(groups)[list(dict.fromkeys(steps["subject"]))]
+    shown = per_group.groupby(per_group).head(1).index.tolist()
+    for s in shown:
+        w, eta = posterior_draws(dt, subject=s, n=20, seed=seed)
+        mine = traj[traj["subject"] == s]
+        trials = list(dict.fromkeys(mine["trial"]))[:2]
+        frames = []
+        for trial in trials:
+            first = mine[mine["trial"] == trial].iloc[:2]
+            xy0 = first[["x", "y"]].to_numpy()[0]
+            h0 = float(first["heading"].iloc[0]) if "heading" in first else 0.0
+            key = (s, trial) if "subject" in lay.columns else (trial,)
+            n_steps = int((steps["subject"] == s).sum() / max(1, len(set(mine["trial"]))))
+            walks = predict_walks(
+                w, eta, layouts[key], q, n_steps=n_steps, seed=seed, start_xy=xy0, start_heading=h0
+            )
+            frames.append(walks.assign(subject=s, trial=trial))
+        report.plot_predictive_trajectories(
+            traj, lay, pd.concat(frames), out / f"trajectories_{s}.png", subject=s, trials=trials
         )
-    summary = behaviour_summary(study)
-    truth = pd.DataFrame(study.truth["weights"]).T
-    print("Simulated study (synthetic): 3 subjects x 2 trials x 300 steps, eta = 30")
-    print(pd.concat([truth, summary], axis=1).round(3).to_string())
-    print(f"\nwrote {out}/ in {time.perf_counter() - t0:.1f} s")
+        w, eta = posterior_draws(dt, subject=s, n=200, seed=seed)
+        check = action_frequency_check(steps[steps["subject"] == s], w, eta, q, seed=seed)
+        plot_action_frequencies(
+            check, q, out / f"ppc_actions_{s}.png", title=f"subject {s}: " + "action frequencies"
+        )
+
+    print(f"\nbayes-modirl demo — {data} (synthetic example study: true weights known)\n")
+    print(subject_table(summary, groups, true_w))
+    if has_groups:
+        print("\nDifference of population weights between groups:")
+        print(difference_table(dt))
+    div = int(dt["sample_stats"].dataset["diverging"].values.sum())
+    print(f"\ndivergent transitions: {div}")
+    print(f"report written to {out}/ in {time.perf_counter() - t0:.0f} s")
+    return res.to_json()

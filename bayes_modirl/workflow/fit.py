@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Sequence
+import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,18 +29,31 @@ POOLED = None
 
 @dataclass(frozen=True)
 class SubjectFit:
-    """One fit: its subject (``None`` when pooled) and the inference result."""
+    """One entry of a study fit.
+
+    Attributes
+    ----------
+    subject
+        Subject label; ``None`` for a pooled fit; ``"population"`` (or
+        ``"population:<group>"``) for a hierarchical model's population.
+    summary
+        The per-fit numbers of the ``--json`` schema (``n_steps``, ``weights``, ``eta``,
+        ``beta``, ``diagnostics``).
+    seconds
+        Wall time of the fit (for a hierarchical fit, of the whole model).
+    datatree
+        This fit's posterior or point estimate (``None`` inside a hierarchical fit, whose
+        one DataTree is :attr:`StudyFit.datatree`).
+    """
 
     subject: str | None
-    result: Any  # bayes_modirl.inference.FitResult (imported lazily: JAX is heavy)
+    summary: dict[str, Any]
+    seconds: float
+    datatree: Any = None
 
     def to_json(self) -> dict[str, Any]:
         """The per-fit object of the ``--json`` schema."""
-        return {
-            "subject": self.subject,
-            **self.result.summary,
-            "seconds": round(self.result.seconds, 4),
-        }
+        return {"subject": self.subject, **self.summary, "seconds": round(self.seconds, 4)}
 
 
 @dataclass(frozen=True)
@@ -59,6 +73,7 @@ class StudyFit:
     method: str
     modules: tuple[str, ...]
     fits: list[SubjectFit]
+    datatree: Any = None
 
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` object: ``{"method", "modules", "fits": [...]}``."""
@@ -72,7 +87,7 @@ class StudyFit:
         """One row per fit and module: mean, sd, interval of the weights; η; diagnostics."""
         rows = []
         for f in self.fits:
-            s = f.result.summary
+            s = f.summary
             for n, m in enumerate(self.modules):
                 rows.append(
                     {
@@ -94,21 +109,32 @@ class StudyFit:
         return pd.DataFrame(rows)
 
     def save(self, out: Path | str) -> list[Path]:
-        """Write every fit's DataTree as NetCDF and ``summary.csv`` (+ ``fit.json``) to ``out``.
+        """Write the DataTree(s) as NetCDF and ``summary.csv`` (+ ``fit.json``) to ``out``.
 
-        Files: ``fit.nc`` for a pooled fit, ``fit_<subject>.nc`` per subject. All are staged
-        and moved into place only when complete.
+        Files: ``fit.nc`` for a pooled or hierarchical fit, ``fit_<subject>.nc`` per subject
+        otherwise. All are staged and moved into place only when complete.
         """
         out = Path(out)
         written = []
+        trees = (
+            {"fit.nc": self.datatree}
+            if self.datatree is not None
+            else {
+                ("fit.nc" if f.subject is None else f"fit_{_safe(f.subject)}.nc"): f.datatree
+                for f in self.fits
+            }
+        )
         with staged_folder(out) as stage:
-            for f in self.fits:
-                name = "fit.nc" if f.subject is None else f"fit_{_safe(f.subject)}.nc"
-                f.result.datatree.to_netcdf(stage / name, engine="h5netcdf")
+            for name, tree in trees.items():
+                tree.to_netcdf(stage / name, engine="h5netcdf")
                 written.append(out / name)
             self.summary().to_csv(stage / "summary.csv", index=False)
             (stage / "fit.json").write_text(json.dumps(self.to_json(), indent=2) + "\n")
         return [*written, out / "summary.csv", out / "fit.json"]
+
+
+def _entry(subject: str | None, res: Any) -> SubjectFit:
+    return SubjectFit(subject, res.summary, res.seconds, res.datatree)
 
 
 def _safe(name: str) -> str:
@@ -158,6 +184,83 @@ def subject_arrays(
     return F, actions, mask
 
 
+def read_groups(groups: pd.DataFrame | Mapping[str, str] | str | Path) -> dict[str, str]:
+    """Subject → group from a mapping, a table or a ``subjects.csv`` (``subject, group``)."""
+    if isinstance(groups, Mapping):
+        return {str(k): str(v) for k, v in groups.items()}
+    from bayes_modirl.workflow.io import read_csv, require_columns, text_column
+
+    where = "subjects"
+    if isinstance(groups, str | Path):
+        where = str(groups)
+        groups = read_csv(groups, "subjects")
+    require_columns(groups, where, ["subject", "group"])
+    subj = text_column(groups, where, "subject")
+    grp = text_column(groups, where, "group")
+    return dict(zip(subj, grp, strict=True))
+
+
+def fit_hierarchical(
+    steps: pd.DataFrame,
+    qtables: QTables,
+    *,
+    groups: Mapping[str, str] | None = None,
+    eta: float | None = None,
+    population: str = "logistic-normal",
+    seed: int = 0,
+    ci_prob: float | None = None,
+    **options: Any,
+) -> StudyFit:
+    """Fit the hierarchical model to validated steps (see :func:`fit`)."""
+    from bayes_modirl.inference import DEFAULT_CI_PROB, summarize
+    from bayes_modirl.inference.hierarchical import (
+        population_view,
+        run_hierarchical,
+        subject_view,
+    )
+
+    start = time.perf_counter()
+    subjects = list(dict.fromkeys(steps["subject"]))
+    if groups is None and "group" in steps.columns:
+        groups = dict(zip(steps["subject"], steps["group"], strict=True))
+    if groups is not None:
+        missing = [s for s in subjects if s not in groups]
+        if missing:
+            raise InputError(f"no group given for subject {missing[0]!r}")
+        labels = list(dict.fromkeys(groups[s] for s in subjects))
+        group = np.array([labels.index(groups[s]) for s in subjects])
+    else:
+        labels, group = ["all"], np.zeros(len(subjects), int)
+    F, actions, mask = subject_arrays(steps, qtables, subjects)
+    keys = steps["subject"] + ":" + steps["trial"]
+    trial_labels = list(dict.fromkeys(keys))
+    trial = np.zeros(mask.shape, int)
+    for i, (_, g) in enumerate(steps.assign(_k=keys).groupby("subject", sort=False)):
+        trial[i, : len(g)] = [trial_labels.index(k) for k in g["_k"]]
+    dt = run_hierarchical(
+        F,
+        actions,
+        mask,
+        group=group,
+        trial=trial,
+        eta=eta,
+        population=population,
+        subjects=subjects,
+        groups=labels,
+        trials=trial_labels,
+        modules=qtables.modules,
+        seed=seed,
+        **options,
+    )
+    seconds = time.perf_counter() - start
+    prob = ci_prob or DEFAULT_CI_PROB
+    fits = [SubjectFit(s, summarize(subject_view(dt, s), ci_prob=prob), seconds) for s in subjects]
+    for g in labels:
+        name = "population" if len(labels) == 1 else f"population:{g}"
+        fits.append(SubjectFit(name, summarize(population_view(dt, g), ci_prob=prob), seconds))
+    return StudyFit("nuts-hierarchical", qtables.modules, fits, dt)
+
+
 def fit(
     steps: pd.DataFrame | str | Path,
     *,
@@ -167,6 +270,9 @@ def fit(
     delta: float = 0.05,
     seed: int = 0,
     by_subject: bool = False,
+    hierarchical: bool = False,
+    groups: pd.DataFrame | Mapping[str, str] | str | Path | None = None,
+    population: str = "logistic-normal",
     qtables: QTables | None = None,
     progress: bool | None = None,
     **options: Any,
@@ -191,6 +297,14 @@ def fit(
         Seed of the samplers; the same seed gives identical draws.
     by_subject
         Fit every subject separately (one compiled sampler for all) instead of pooling.
+    hierarchical
+        Fit all subjects jointly with a population model (NUTS only); see
+        :mod:`bayes_modirl.inference.hierarchical`.
+    groups
+        Subject → group (a mapping, a table or a ``subjects.csv``) for a hierarchical fit;
+        default: the steps' ``group`` column if present, else one population.
+    population
+        ``"logistic-normal"`` (default) or ``"dirichlet"``.
     qtables
         Unit Q-tables (default: the default world's).
     progress
@@ -213,11 +327,23 @@ def fit(
             steps, "steps", modules=cfg.modules, n_states=cfg.n_states, n_actions=cfg.n_actions
         )
     eta_value = parse_eta(eta)
+    if hierarchical:
+        if method != "nuts":
+            raise InputError(f"hierarchical fits use NUTS, not {method}")
+        return fit_hierarchical(
+            steps,
+            qtables,
+            groups=None if groups is None else read_groups(groups),
+            eta=eta_value,
+            population=population,
+            seed=seed,
+            **options,
+        )
     common = dict(method=method, eta=eta_value, alpha=alpha, delta=delta, modules=cfg.modules)
     if not by_subject:
         F, actions, _ = subject_arrays(steps.assign(subject="all"), qtables, ["all"])
         res = fit_arrays(F[0], actions[0], seed=seed, **common, **options)
-        return StudyFit(method, cfg.modules, [SubjectFit(POOLED, res)])
+        return StudyFit(method, cfg.modules, [_entry(POOLED, res)])
 
     subjects = list(dict.fromkeys(steps["subject"]))
     F, actions, mask = subject_arrays(steps, qtables, subjects)
@@ -230,7 +356,7 @@ def fit(
     )
     for i, s in enumerate(bar):
         res = fit_arrays(F[i], actions[i], mask=mask[i], seed=seed + i, **common, **options)
-        fits.append(SubjectFit(s, res))
+        fits.append(_entry(s, res))
     return StudyFit(method, cfg.modules, fits)
 
 

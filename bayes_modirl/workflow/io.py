@@ -167,7 +167,8 @@ def validate_steps(
     Returns
     -------
     pandas.DataFrame
-        Columns ``subject`` and ``trial`` as text, the others as int64, rows in file order.
+        Columns ``subject`` and ``trial`` as text, the others as int64, rows in file order;
+        an optional ``group`` column (text) is kept.
     """
     cols = [*STEP_ID_COLUMNS, *state_columns(modules)]
     require_columns(df, path, cols)
@@ -181,6 +182,14 @@ def validate_steps(
     )
     for c in state_columns(modules):
         out[c] = integer_in_range(df, path, c, 0, n_states - 1)
+    if "group" in df.columns:
+        out["group"] = text_column(df, path, "group").to_numpy()
+        per_subject = out.groupby("subject")["group"].nunique()
+        if (per_subject > 1).any():
+            raise InputError(
+                f"{path}, column 'group': subject {per_subject[per_subject > 1].index[0]!r} "
+                "is in more than one group"
+            )
     dup = out.duplicated(["subject", "trial", "step"]).to_numpy()
     if dup.any():
         i = _first_bad(dup)
@@ -217,7 +226,7 @@ def read_steps(path: Path | str, qtables: QTables | None = None) -> pd.DataFrame
 def write_steps(df: pd.DataFrame, path: Path | str) -> Path:
     """Atomically write an encoded-steps table (columns in the canonical order)."""
     states = [c for c in df.columns if c.startswith("s_")]
-    cols = [*STEP_ID_COLUMNS, *states]
+    cols = [*STEP_ID_COLUMNS, *states, *(["group"] if "group" in df.columns else [])]
     return atomic_write(path, lambda p: df[cols].to_csv(p, index=False))
 
 

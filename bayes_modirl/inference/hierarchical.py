@@ -1,0 +1,374 @@
+"""Hierarchical models over subjects (and groups of subjects).
+
+Data of S subjects are padded to a common number of steps T and masked, so one compiled model
+serves any cohort of that shape:
+
+- ``F`` (S, T, N, A), ``actions`` (S, T), ``mask`` (S, T) bool;
+- ``group`` (S,) int in ``[0, G)``: each group has its own population.
+
+Two population models of the weights are offered.
+
+``"logistic-normal"`` (default, non-centred)
+    ``μ_g ~ ZeroSumNormal(1)`` (N,), ``σ_g ~ HalfNormal(1)`` (N,),
+    ``z_s ~ ZeroSumNormal(1)`` (N,), ``w_s = softmax(μ_{g(s)} + σ_{g(s)} ⊙ z_s)``. The
+    population weights reported are ``softmax(μ_g)``, the weights of the group's median
+    subject. Softmax ignores a constant added to all logits; the zero-sum constraints remove
+    that direction from μ and z, which keeps NUTS's trees short.
+
+``"dirichlet"``
+    ``m_g ~ Dirichlet(1)``, ``κ_g ~ LogNormal(log 20, 1)``, ``w_s ~ Dirichlet(κ_g m_g)``;
+    ``m_g`` are the population weights (the group's mean subject).
+
+Inverse temperatures: fixed (one number for everyone) or ``log η_s = ν_{g(s)} + τ ξ_s`` with
+``ν_g ~ Normal(log 10, 1.5)`` (the prior of the single-subject model on the log scale),
+``τ ~ HalfNormal(0.5)``, ``ξ_s ~ Normal(0, 1)``; the population value is ``exp(ν_g)``.
+
+Deterministic sites: ``pop_w`` (G, N), ``pop_eta`` (G,) when η is free, and ``w_diff``
+(G − 1, N) = ``pop_w[g] − pop_w[0]`` (each group against the first) when G > 1.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import numpyro
+import numpyro.distributions as dist
+import xarray as xr
+from arviz_base import from_dict
+from jax.typing import ArrayLike
+
+from bayes_modirl.inference.model import ETA_PRIOR
+
+__all__ = [
+    "POPULATIONS",
+    "hierarchical_model",
+    "population_view",
+    "run_hierarchical",
+    "subject_view",
+]
+
+Population = Literal["logistic-normal", "dirichlet"]
+POPULATIONS: tuple[str, ...] = ("logistic-normal", "dirichlet")
+
+
+def hierarchical_model(
+    F: ArrayLike,
+    actions: ArrayLike | None,
+    mask: ArrayLike,
+    group: ArrayLike,
+    eta: ArrayLike | None = None,
+    *,
+    n_groups: int = 1,
+    population: Population = "logistic-normal",
+) -> None:
+    """NumPyro model of a cohort: subject weights drawn from group populations.
+
+    Parameters
+    ----------
+    F : array_like, shape (S, T, N, A)
+        Unit Q-values per subject and (padded) step.
+    actions : array_like of int, shape (S, T), optional
+        Observed actions (``None`` to sample them).
+    mask : array_like of bool, shape (S, T)
+        ``False`` marks padding.
+    group : array_like of int, shape (S,)
+        Group index of each subject, in ``[0, n_groups)``.
+    eta : float, optional
+        Fixed inverse temperature of every subject; ``None`` infers subject values.
+    n_groups : int
+        Number of groups G (static: it shapes the model).
+    population : {"logistic-normal", "dirichlet"}
+        Population model of the weights (see the module docstring).
+
+    Notes
+    -----
+    Sample sites: population parameters (``mu``, ``sigma``, ``z`` or ``m``, ``kappa``),
+    ``w`` (S, N), ``eta_nu``, ``eta_tau``, ``eta_xi`` when η is free; deterministic ``eta``
+    (S,), ``pop_w``, ``pop_eta``, ``w_diff``; observed ``action`` (S, T).
+    """
+    F = jnp.asarray(F)
+    S, T, N, _ = F.shape
+    group = jnp.asarray(group)
+    with numpyro.plate("group", n_groups, dim=-1):
+        if population == "logistic-normal":
+            mu = numpyro.sample("mu", dist.ZeroSumNormal(1.0, event_shape=(N,)))
+            sigma = numpyro.sample("sigma", dist.HalfNormal(1.0).expand([N]).to_event(1))
+            pop_w = jax.nn.softmax(mu, axis=-1)
+        elif population == "dirichlet":
+            m = numpyro.sample("m", dist.Dirichlet(jnp.ones(N)))
+            kappa = numpyro.sample("kappa", dist.LogNormal(math.log(20.0), 1.0))
+            pop_w = m
+        else:
+            raise ValueError(f"population must be one of {POPULATIONS}, got {population!r}")
+        if eta is None:
+            nu = numpyro.sample("eta_nu", dist.Normal(ETA_PRIOR[0], ETA_PRIOR[1]))
+    numpyro.deterministic("pop_w", pop_w)
+    if n_groups > 1:
+        numpyro.deterministic("w_diff", pop_w[1:] - pop_w[:1])
+    if eta is None:
+        tau = numpyro.sample("eta_tau", dist.HalfNormal(0.5))
+        numpyro.deterministic("pop_eta", jnp.exp(nu))
+    with numpyro.plate("subject", S, dim=-1):
+        if population == "logistic-normal":
+            z = numpyro.sample("z", dist.ZeroSumNormal(1.0, event_shape=(N,)))
+            w = numpyro.deterministic("w", jax.nn.softmax(mu[group] + sigma[group] * z, axis=-1))
+        else:
+            w = numpyro.sample("w", dist.Dirichlet(kappa[group, None] * m[group]))
+        if eta is None:
+            xi = numpyro.sample("eta_xi", dist.Normal(0.0, 1.0))
+            eta_s = numpyro.deterministic("eta", jnp.exp(nu[group] + tau * xi))
+        else:
+            eta_s = jnp.broadcast_to(jnp.asarray(eta, F.dtype), (S,))
+    logits = eta_s[:, None, None] * jnp.einsum("stna,sn->sta", F, w)
+    with (
+        numpyro.plate("subject_obs", S, dim=-2),
+        numpyro.plate("step", T, dim=-1),
+        numpyro.handlers.mask(mask=jnp.asarray(mask)),
+    ):
+        numpyro.sample("action", dist.Categorical(logits=logits), obs=actions)
+
+
+# ---------------------------------------------------------------------------------------
+# sampling and output
+
+
+def run_hierarchical(
+    F: np.ndarray,
+    actions: np.ndarray,
+    mask: np.ndarray,
+    *,
+    group: np.ndarray | None = None,
+    trial: np.ndarray | None = None,
+    eta: float | None = None,
+    population: Population = "logistic-normal",
+    subjects: Sequence[str] | None = None,
+    groups: Sequence[str] | None = None,
+    trials: Sequence[str] | None = None,
+    modules: Sequence[str] | None = None,
+    draws: int = 1000,
+    warmup: int = 1000,
+    chains: int = 4,
+    seed: int = 0,
+    target_accept: float = 0.9,
+    progress: bool = False,
+) -> xr.DataTree:
+    """Sample a hierarchical model with NUTS and return an ArviZ DataTree.
+
+    Chains run in parallel when the process has at least as many JAX devices as chains
+    (see :func:`numpyro.set_host_device_count`), else one after another.
+
+    Parameters
+    ----------
+    F : numpy.ndarray, shape (S, T, N, A)
+        Padded unit Q-values per subject.
+    actions : numpy.ndarray of int, shape (S, T)
+    mask : numpy.ndarray of bool, shape (S, T)
+        False on padding.
+    group : numpy.ndarray of int, shape (S,), optional
+        Group index of each subject (default: one group).
+    trial : numpy.ndarray of int, shape (S, T), optional
+        Index of each step's trial in ``trials`` (for the log-likelihood grouped by trial);
+        default: one trial per subject.
+    eta : float, optional
+        Fixed inverse temperature (default: subject values are inferred).
+    population : {"logistic-normal", "dirichlet"}
+        Population model of the weights.
+    subjects, groups, trials, modules : sequences of str, optional
+        Labels of the coordinates.
+    draws, warmup, chains, seed, target_accept
+        NUTS settings.
+    progress : bool
+        NumPyro's progress bar.
+
+    Returns
+    -------
+    xarray.DataTree
+        ``posterior``: ``w`` (subject, module), ``eta`` (subject), ``pop_w`` (group, module),
+        ``pop_eta`` (group), ``w_diff`` (contrast, module) and the population parameters;
+        ``sample_stats``: ``diverging``, ``n_steps``, ``acceptance_rate``, ``energy``;
+        ``log_likelihood``: ``trial`` (one value per trial: leave-one-trial-out);
+        ``observed_data``: ``action`` (subject, step); ``constant_data``: ``mask``,
+        ``group``; the configuration in the root attributes.
+    """
+    from numpyro.infer import MCMC, NUTS
+
+    from bayes_modirl.inference._datatree import fit_attrs
+
+    F = np.asarray(F, dtype=np.float32)
+    S, T, N, _ = F.shape
+    actions = np.where(mask, actions, 0).astype(np.int32)
+    group = np.zeros(S, int) if group is None else np.asarray(group, int)
+    G = int(group.max()) + 1
+    subjects = list(subjects) if subjects is not None else [f"S{i + 1:02d}" for i in range(S)]
+    groups = list(groups) if groups is not None else [f"G{g + 1}" for g in range(G)]
+    modules = list(modules) if modules is not None else [f"m{n}" for n in range(N)]
+    if trial is None:
+        trial = np.repeat(np.arange(S)[:, None], T, axis=1)
+        trials = subjects
+    trials = list(trials) if trials is not None else [str(i) for i in range(trial.max() + 1)]
+    if population not in POPULATIONS:
+        raise ValueError(f"population must be one of {POPULATIONS}, got {population!r}")
+
+    method = "parallel" if jax.local_device_count() >= chains else "sequential"
+    kernel = NUTS(hierarchical_model, target_accept_prob=target_accept)
+    mcmc = MCMC(
+        kernel,
+        num_warmup=warmup,
+        num_samples=draws,
+        num_chains=chains,
+        chain_method=method,
+        progress_bar=progress,
+    )
+    args = (jnp.asarray(F), jnp.asarray(actions), jnp.asarray(mask), jnp.asarray(group), eta)
+    kwargs = {"n_groups": G, "population": population}
+    mcmc.run(
+        jax.random.key(seed),
+        *args,
+        **kwargs,
+        extra_fields=("diverging", "num_steps", "accept_prob", "energy"),
+    )
+    samples = mcmc.get_samples(group_by_chain=True)
+    extra = mcmc.get_extra_fields(group_by_chain=True)
+    per_trial = _log_likelihood_by_trial(samples, args, kwargs, trial, mask, len(trials))
+    keep_sites = ("w", "eta", "pop_w", "pop_eta", "w_diff", "mu", "sigma", "m", "kappa", "eta_tau")
+    post = {k: np.asarray(v) for k, v in samples.items() if k in keep_sites}
+    contrasts = [f"{g} - {groups[0]}" for g in groups[1:]]
+    dims = {
+        "w": ["subject", "module"],
+        "eta": ["subject"],
+        "pop_w": ["group", "module"],
+        "pop_eta": ["group"],
+        "w_diff": ["contrast", "module"],
+        "mu": ["group", "module"],
+        "sigma": ["group", "module"],
+        "m": ["group", "module"],
+        "kappa": ["group"],
+        "trial": ["trial"],
+        "action": ["subject", "step"],
+        "mask": ["subject", "step"],
+        "group": ["subject"],
+    }
+    coords = {
+        "subject": subjects,
+        "module": modules,
+        "group": groups,
+        "trial": trials,
+        "step": np.arange(T),
+    }
+    if contrasts:
+        coords["contrast"] = contrasts
+    stats = {
+        "diverging": np.asarray(extra["diverging"]),
+        "n_steps": np.asarray(extra["num_steps"]),
+        "acceptance_rate": np.asarray(extra["accept_prob"]),
+        "energy": np.asarray(extra["energy"]),
+    }
+    attrs = fit_attrs(
+        "nuts-hierarchical",
+        tuple(modules),
+        population=population,
+        eta=eta,
+        seed=seed,
+        draws=draws,
+        warmup=warmup,
+        chains=chains,
+        chain_method=method,
+        target_accept=target_accept,
+    )
+    data = {
+        "posterior": post,
+        "sample_stats": stats,
+        "log_likelihood": {"trial": per_trial},
+        "observed_data": {"action": np.where(mask, actions, -1)},
+        "constant_data": {"mask": np.asarray(mask), "group": group},
+    }
+    return from_dict(data, coords=coords, dims=dims, attrs={"/": attrs})
+
+
+def _log_likelihood_by_trial(
+    samples: dict[str, jax.Array],
+    args: tuple,
+    kwargs: dict,
+    trial: np.ndarray,
+    mask: np.ndarray,
+    n_trials: int,
+    chunk: int = 100,
+) -> np.ndarray:
+    """Log-likelihood of each trial under each draw, shape (C, D, n_trials).
+
+    Computed in chunks of draws so that the pointwise (S, T) values of all draws never sit
+    in memory at once.
+    """
+    from numpyro.infer import log_likelihood as numpyro_log_likelihood
+
+    seg = jnp.asarray(np.where(mask, trial, n_trials).ravel())
+
+    @jax.jit
+    def by_trial(part: dict[str, jax.Array]) -> jax.Array:
+        ll = numpyro_log_likelihood(hierarchical_model, part, *args, batch_ndims=1, **kwargs)
+        flat = ll["action"].reshape(ll["action"].shape[0], -1)
+        sums = jax.vmap(lambda r: jax.ops.segment_sum(r, seg, num_segments=n_trials + 1))(flat)
+        return sums[:, :n_trials]
+
+    C, D = next(iter(samples.values())).shape[:2]
+    out = np.zeros((C, D, n_trials))
+    for c in range(C):
+        for start in range(0, D, chunk):
+            part = {k: v[c, start : start + chunk] for k, v in samples.items()}
+            out[c, start : start + chunk] = np.asarray(by_trial(part))
+    return out
+
+
+def subject_view(dt: xr.DataTree, subject: str) -> xr.DataTree:
+    """One subject of a hierarchical fit, shaped like a single-subject fit.
+
+    The result has ``posterior`` (``w``, ``eta`` when free, ``beta``), the fit's
+    ``sample_stats`` and the subject's ``observed_data``, so that
+    :func:`~bayes_modirl.inference.summary.summarize` applies.
+    """
+    post = dt["posterior"].dataset.sel(subject=subject)
+    out = {"w": post["w"]}
+    if "eta" in post:
+        out["eta"] = post["eta"]
+        out["beta"] = post["w"] * post["eta"]
+    else:
+        eta = float(dt.attrs["eta"])
+        out["beta"] = post["w"] * eta
+    obs = dt["observed_data"].dataset.sel(subject=subject)
+    mask = dt["constant_data"].dataset["mask"].sel(subject=subject).values
+    observed = xr.Dataset({"action": ("step", obs["action"].values[mask])})
+    return xr.DataTree.from_dict(
+        {
+            "posterior": xr.Dataset(out).drop_vars("subject", errors="ignore"),
+            "sample_stats": dt["sample_stats"].dataset,
+            "observed_data": observed,
+        }
+    )
+
+
+def population_view(dt: xr.DataTree, group: str) -> xr.DataTree:
+    """A group's population weights (and η), shaped like a single-subject posterior."""
+    post = dt["posterior"].dataset.sel(group=group)
+    out = {"w": post["pop_w"]}
+    if "pop_eta" in post:
+        out["eta"] = post["pop_eta"]
+        out["beta"] = post["pop_w"] * post["pop_eta"]
+    else:
+        out["beta"] = post["pop_w"] * float(dt.attrs["eta"])
+    mask = dt["constant_data"].dataset["mask"]
+    in_group = dt["constant_data"].dataset["group"].values == list(
+        dt["posterior"].dataset["group"].values
+    ).index(group)
+    n = int(mask.values[in_group].sum())
+    return xr.DataTree.from_dict(
+        {
+            "posterior": xr.Dataset(out).drop_vars("group", errors="ignore"),
+            "sample_stats": dt["sample_stats"].dataset,
+            "observed_data": xr.Dataset({"action": ("step", np.zeros(n, np.int8))}),
+        }
+    )
