@@ -191,7 +191,8 @@ def run_hierarchical(
         ``posterior``: ``w`` (subject, module), ``eta`` (subject), ``pop_w`` (group, module),
         ``pop_eta`` (group), ``w_diff`` (contrast, module) and the population parameters;
         ``sample_stats``: ``diverging``, ``n_steps``, ``acceptance_rate``, ``energy``;
-        ``log_likelihood``: ``trial`` (one value per trial: leave-one-trial-out);
+        ``log_likelihood``: ``action_by_trial`` (the log-likelihood of each trial's actions,
+        for leave-one-trial-out LOO);
         ``observed_data``: ``action`` (subject, step); ``constant_data``: ``mask``,
         ``group``; the configuration in the root attributes.
     """
@@ -248,7 +249,7 @@ def run_hierarchical(
         "sigma": ["group", "module"],
         "m": ["group", "module"],
         "kappa": ["group"],
-        "trial": ["trial"],
+        "action_by_trial": ["trial"],
         "action": ["subject", "step"],
         "mask": ["subject", "step"],
         "group": ["subject"],
@@ -283,7 +284,7 @@ def run_hierarchical(
     data = {
         "posterior": post,
         "sample_stats": stats,
-        "log_likelihood": {"trial": per_trial},
+        "log_likelihood": {"action_by_trial": per_trial},
         "observed_data": {"action": np.where(mask, actions, -1)},
         "constant_data": {"mask": np.asarray(mask), "group": group},
     }

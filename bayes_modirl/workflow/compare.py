@@ -32,7 +32,8 @@ def log_likelihood_by_trial(dt: xr.DataTree, trial: Sequence[str]) -> xr.DataTre
     Returns
     -------
     xarray.DataTree
-        ``posterior`` and ``log_likelihood/trial`` (chain, draw, trial).
+        ``posterior`` and ``log_likelihood/action`` (chain, draw, trial): the log-likelihood
+        of each trial's actions.
     """
     ll = dt["log_likelihood"].dataset["action"]
     labels = np.asarray(trial)[ll["step"].values]
@@ -40,7 +41,7 @@ def log_likelihood_by_trial(dt: xr.DataTree, trial: Sequence[str]) -> xr.DataTre
     summed = np.stack(
         [ll.values[..., labels == u].sum(axis=-1) for u in uniq], axis=-1
     )  # (C, D, K)
-    ds = xr.Dataset({"trial": (("chain", "draw", "trial"), summed)}, coords={"trial": uniq})
+    ds = xr.Dataset({"action": (("chain", "draw", "trial"), summed)}, coords={"trial": uniq})
     return xr.DataTree.from_dict(
         {"posterior": dt["posterior"].dataset, "log_likelihood": ds}, name=dt.name
     )
