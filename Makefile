@@ -28,7 +28,7 @@ lint: $(STAMP)
 	$(PY) -m ruff format --check .
 
 bench: $(STAMP)
-	$(PY) benchmarks/run.py
+	$(PY) benchmarks/inference_bench.py
 
 # Re-resolve the newest versions allowed by pyproject.toml and write them to requirements.lock.
 lock:

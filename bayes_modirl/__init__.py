@@ -8,12 +8,21 @@ The public surface, by layer:
 * world — :class:`WorldConfig`, :func:`load_qtables`, :class:`QTables`, :class:`Walkway`,
   :class:`Layout`, :func:`sample_layout`, :func:`simulate` (array level);
 * workflow — :func:`simulate_study`, :func:`write_study`, :func:`read_steps`,
-  :func:`write_steps`, :func:`steps_arrays`, :func:`plot_value_functions`,
-  :func:`plot_trajectories`.
+  :func:`write_steps`, :func:`steps_arrays`, :func:`encode_files`, :func:`encode_study`,
+  :func:`fit` (pooled, per subject or hierarchical), :func:`compare_module_sets`,
+  :func:`predict_walks`, :func:`posterior_draws`, :func:`action_frequency_check`, and the
+  plots :func:`plot_value_functions`, :func:`plot_trajectories`, :func:`plot_forest`,
+  :func:`plot_simplex`, :func:`plot_group_difference`, :func:`plot_action_frequencies`.
+
+The array-level inference layer is :mod:`bayes_modirl.inference` (imported on first use:
+JAX starts only when something is fitted).
 """
 
 from bayes_modirl._version import __version__
 from bayes_modirl.errors import BayesModirlError, InputError
+from bayes_modirl.workflow.compare import compare_module_sets
+from bayes_modirl.workflow.encode import EncodingReport, encode_files, encode_study
+from bayes_modirl.workflow.fit import StudyFit, SubjectFit, fit
 from bayes_modirl.workflow.io import (
     read_layout,
     read_steps,
@@ -23,6 +32,13 @@ from bayes_modirl.workflow.io import (
     write_steps,
 )
 from bayes_modirl.workflow.plots import plot_trajectories, plot_value_functions
+from bayes_modirl.workflow.predict import (
+    action_frequency_check,
+    plot_action_frequencies,
+    posterior_draws,
+    predict_walks,
+)
+from bayes_modirl.workflow.report import plot_forest, plot_group_difference, plot_simplex
 from bayes_modirl.workflow.simulate import Study, parse_weights, simulate_study, write_study
 from bayes_modirl.world.config import MODULES, WorldConfig
 from bayes_modirl.world.geometry import Walkway
@@ -33,19 +49,33 @@ from bayes_modirl.world.walker import Episodes, simulate
 __all__ = [
     "MODULES",
     "BayesModirlError",
+    "EncodingReport",
     "Episodes",
     "InputError",
     "Layout",
     "QTables",
     "Study",
+    "StudyFit",
+    "SubjectFit",
     "Walkway",
     "WorldConfig",
     "__version__",
+    "action_frequency_check",
+    "compare_module_sets",
     "compute_qtables",
+    "encode_files",
+    "encode_study",
+    "fit",
     "load_qtables",
     "parse_weights",
+    "plot_action_frequencies",
+    "plot_forest",
+    "plot_group_difference",
+    "plot_simplex",
     "plot_trajectories",
     "plot_value_functions",
+    "posterior_draws",
+    "predict_walks",
     "read_layout",
     "read_steps",
     "read_trajectories",
