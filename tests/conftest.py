@@ -3,11 +3,6 @@
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# two CPU devices, so that hierarchical NUTS runs two chains in parallel on CI's two cores
-if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
-    ).strip()
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import pytest

@@ -159,8 +159,7 @@ def run_hierarchical(
 ) -> xr.DataTree:
     """Sample a hierarchical model with NUTS and return an ArviZ DataTree.
 
-    Chains run in parallel when the process has at least as many JAX devices as chains
-    (see :func:`numpyro.set_host_device_count`), else one after another.
+    Chains run one after another (see the comment in the code for why not in parallel).
 
     Parameters
     ----------
@@ -215,7 +214,10 @@ def run_hierarchical(
     if population not in POPULATIONS:
         raise ValueError(f"population must be one of {POPULATIONS}, got {population!r}")
 
-    method = "parallel" if jax.local_device_count() >= chains else "sequential"
+    # Chains run one after another: NumPyro's "parallel" chains on host CPU devices leave
+    # the process in a state where every later XLA compilation takes gigabytes of memory
+    # (seen with jax 0.12), which a long analysis session cannot afford.
+    method = "sequential"
     kernel = NUTS(hierarchical_model, target_accept_prob=target_accept)
     mcmc = MCMC(
         kernel,
@@ -233,9 +235,9 @@ def run_hierarchical(
         **kwargs,
         extra_fields=("diverging", "num_steps", "accept_prob", "energy"),
     )
-    samples = mcmc.get_samples(group_by_chain=True)
+    samples = {k: np.asarray(v) for k, v in mcmc.get_samples(group_by_chain=True).items()}
     extra = mcmc.get_extra_fields(group_by_chain=True)
-    per_trial = _log_likelihood_by_trial(samples, args, kwargs, trial, mask, len(trials))
+    per_trial = _log_likelihood_by_trial(samples, F, actions, mask, eta, trial, len(trials))
     keep_sites = ("w", "eta", "pop_w", "pop_eta", "w_diff", "mu", "sigma", "m", "kappa", "eta_tau")
     post = {k: np.asarray(v) for k, v in samples.items() if k in keep_sites}
     contrasts = [f"{g} - {groups[0]}" for g in groups[1:]]
@@ -292,36 +294,41 @@ def run_hierarchical(
 
 
 def _log_likelihood_by_trial(
-    samples: dict[str, jax.Array],
-    args: tuple,
-    kwargs: dict,
-    trial: np.ndarray,
+    samples: dict[str, np.ndarray],
+    F: np.ndarray,
+    actions: np.ndarray,
     mask: np.ndarray,
+    eta: float | None,
+    trial: np.ndarray,
     n_trials: int,
-    chunk: int = 100,
+    chunk: int = 50,
 ) -> np.ndarray:
     """Log-likelihood of each trial under each draw, shape (C, D, n_trials).
 
-    Computed in chunks of draws so that the pointwise (S, T) values of all draws never sit
-    in memory at once.
+    Computed in NumPy from the draws' deterministic subject weights ``w`` (and ``eta``), in
+    chunks of draws so that the pointwise (S, T) values of all draws never sit in memory at
+    once. (NumPy rather than JAX: after NumPyro's parallel chains, a new JAX compilation in
+    the same process can take gigabytes on CPU.)
     """
-    from numpyro.infer import log_likelihood as numpyro_log_likelihood
+    from scipy.special import log_softmax
 
-    seg = jnp.asarray(np.where(mask, trial, n_trials).ravel())
-
-    @jax.jit
-    def by_trial(part: dict[str, jax.Array]) -> jax.Array:
-        ll = numpyro_log_likelihood(hierarchical_model, part, *args, batch_ndims=1, **kwargs)
-        flat = ll["action"].reshape(ll["action"].shape[0], -1)
-        sums = jax.vmap(lambda r: jax.ops.segment_sum(r, seg, num_segments=n_trials + 1))(flat)
-        return sums[:, :n_trials]
-
-    C, D = next(iter(samples.values())).shape[:2]
+    F = np.asarray(F, np.float64)
+    mask = np.asarray(mask)
+    chosen = np.asarray(actions)[..., None]
+    w_all = np.asarray(samples["w"], np.float64)
+    C, D = w_all.shape[:2]
+    eta_all = np.asarray(samples["eta"]) if eta is None else np.full(w_all.shape[:3], eta)
+    onehot = np.zeros((mask.size, n_trials))
+    rows = np.flatnonzero(mask.ravel())
+    onehot[rows, np.asarray(trial).ravel()[rows]] = 1.0
     out = np.zeros((C, D, n_trials))
     for c in range(C):
         for start in range(0, D, chunk):
-            part = {k: v[c, start : start + chunk] for k, v in samples.items()}
-            out[c, start : start + chunk] = np.asarray(by_trial(part))
+            sl = slice(start, start + chunk)
+            logits = eta_all[c, sl][..., None, None] * np.einsum("stna,dsn->dsta", F, w_all[c, sl])
+            logp = log_softmax(logits, axis=-1)
+            ll = np.take_along_axis(logp, chosen[None], axis=-1)[..., 0]  # (d, S, T)
+            out[c, sl] = ll.reshape(ll.shape[0], -1) @ onehot
     return out
 
 

@@ -7,7 +7,6 @@ no traceback.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -133,20 +132,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _use_all_cores(chains: int | None = None) -> None:
-    """Expose enough CPU devices to JAX for NUTS chains to run in parallel.
-
-    One device per chain (at least one per core): with more chains than cores the chains
-    share the cores, which still beats running them one after another. Must run before JAX
-    starts; has no effect when ``XLA_FLAGS`` already sets the host device count.
-    """
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags and "jax" not in sys.modules:
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-        n = max(cores, chains or 4)
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}"
-
-
 def _cmd_simulate(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.simulate import parse_weights, simulate_study, write_study
 
@@ -167,6 +152,8 @@ def _cmd_encode(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.encode import encode_files
     from bayes_modirl.workflow.io import write_steps
 
+    if args.out.is_dir():
+        raise InputError(f"--out {args.out}: is a folder; expected the steps.csv to write")
     steps, report = encode_files(args.trajectories, args.layout)
     write_steps(steps, args.out)
     print(report, file=sys.stderr)
@@ -176,7 +163,6 @@ def _cmd_encode(args: argparse.Namespace) -> None:
 def _cmd_fit(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.fit import fit, parse_eta, write_json_stdout
 
-    _use_all_cores(args.chains)
     eta = parse_eta(args.eta)
     if args.method in ("gridwalk", "paper-ml", "paper-rml") and eta is None:
         raise InputError(f"--method {args.method} needs a fixed --eta NUMBER")
@@ -257,7 +243,6 @@ def _cmd_plot(args: argparse.Namespace) -> None:
 
 
 def _cmd_demo(args: argparse.Namespace) -> None:
-    _use_all_cores(2 if args.quick else args.chains)
     from bayes_modirl.workflow.demo import run_demo
 
     if args.quick:
@@ -284,6 +269,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         COMMANDS[args.command](args)
     except BayesModirlError as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a path that cannot be read or written
+        print(
+            f"{PROG}: error: {e.filename}: {e.strerror or e}"
+            if e.filename
+            else f"{PROG}: error: {e}",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
