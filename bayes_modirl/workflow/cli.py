@@ -192,6 +192,7 @@ def _cmd_fit(args: argparse.Namespace) -> None:
         hierarchical=args.hierarchical,
         groups=args.groups,
         population=args.population,
+        progress=True if args.hierarchical else None,
         **options,
     )
     if args.out is not None:

@@ -308,7 +308,8 @@ def fit(
     qtables
         Unit Q-tables (default: the default world's).
     progress
-        Show a progress bar over subjects on stderr (default: when fitting several).
+        Show progress on stderr: a bar over subjects (default: when fitting several), or
+        NumPyro's per-chain bar for a hierarchical fit (default: off).
     **options
         Passed to the estimator (``draws``, ``warmup``, ``chains``, ``proposal``, ...).
 
@@ -337,6 +338,7 @@ def fit(
             eta=eta_value,
             population=population,
             seed=seed,
+            progress=bool(progress),
             **options,
         )
     common = dict(method=method, eta=eta_value, alpha=alpha, delta=delta, modules=cfg.modules)
