@@ -132,3 +132,20 @@ def test_encode_cli(sim, tmp_path, capsys):
     )
     assert "encoded 4 trials" in capsys.readouterr().err
     assert len(read_steps(out)) == len(st.steps)
+
+
+def test_subjects_with_different_numbers_of_trials_and_layout_per_subject(qtables):
+    a = simulate_study(
+        [0.5, 0.3, 0.2], 30.0, n_subjects=1, n_trials=3, n_steps=80, seed=1, qtables=qtables
+    )
+    b = simulate_study(
+        [0.2, 0.3, 0.5], 30.0, n_subjects=1, n_trials=1, n_steps=80, seed=2, qtables=qtables
+    )
+    traj = pd.concat([a.trajectories, b.trajectories.assign(subject="S02")])
+    lay = pd.concat([a.layout, b.layout.assign(subject="S02")])
+    steps, report = encode_study(traj.astype({"trial": str}), lay.astype({"trial": str}))
+    assert report.n_trials == 4
+    assert steps.groupby("subject")["trial"].nunique().to_dict() == {"S01": 3, "S02": 1}
+    cols = ["action", *state_columns()]
+    ref = pd.concat([a.steps, b.steps.assign(subject="S02")])[cols].to_numpy()
+    assert (steps[cols].to_numpy() == ref).mean() > 0.995

@@ -74,3 +74,16 @@ def test_touched_targets_vanish(qtables):
     t = ep.touched_at[0, 0]
     assert 0 <= t < 15
     assert np.all(ep.states[0, t + 1 :, 0] == 10 * 11 + 5)  # distance ∞, bearing 0
+
+
+def test_walkway_follower_follows_a_polyline(qtables):
+    """With walkway weight only, the walker stays on an L-shaped walkway round the corner."""
+    from bayes_modirl.world.geometry import Walkway
+    from bayes_modirl.world.layout import sample_layout
+
+    bend = Walkway(np.array([[0.0, 0.0], [15.0, 0.0], [15.0, 25.0]]), 1.5)
+    rng = np.random.default_rng(2)
+    lays = [sample_layout(qtables.config, rng, walkway=bend) for _ in range(8)]
+    ep = simulate(lays, np.array([0.0, 0.0, 1.0]), 30.0, qtables, 250, rng)
+    assert ep.on_walkway.mean() > 0.95
+    assert np.all(ep.xy[:, -1, 1] > 5.0)  # went round the corner, northwards
