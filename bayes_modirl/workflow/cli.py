@@ -108,6 +108,15 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     f.add_argument("--out", type=Path, default=None, help="folder for NetCDF + summary.csv")
 
+    r = sub.add_parser("reproduce", help="reproduce the paper's figures (PNG + CSV)")
+    r.add_argument(
+        "figure",
+        choices=["fig2", "fig3", "fig4", "fig5", "fig6", "fig7a", "fig7b", "fig7c", "fig7d", "all"],
+    )
+    r.add_argument("--quick", action="store_true", help="small sizes (seconds, not hours)")
+    r.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    r.add_argument("--out", type=Path, required=True, help="output folder")
+
     x = sub.add_parser("example", help="rebuild the bundled synthetic example study")
     x.add_argument("--out", type=Path, default=None, help="folder (default: data/example)")
 
@@ -205,6 +214,13 @@ def _cmd_fit(args: argparse.Namespace) -> None:
             print(f"wrote {args.out}/")
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> None:
+    from bayes_modirl.workflow.experiments import reproduce
+
+    for name in reproduce(args.figure, args.out, quick=args.quick, seed=args.seed):
+        print(f"{args.out}/{name}.csv")
+
+
 def _cmd_example(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.example import EXAMPLE_DIR, write_example
 
@@ -258,6 +274,7 @@ COMMANDS = {
     "encode": _cmd_encode,
     "fit": _cmd_fit,
     "example": _cmd_example,
+    "reproduce": _cmd_reproduce,
     "qtables": _cmd_qtables,
     "plot": _cmd_plot,
 }
@@ -269,7 +286,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         COMMANDS[args.command](args)
     except BayesModirlError as e:
-        print(f"{PROG}: error: {e}", file=sys.stderr)
+        # one line, even where the message quotes a name that holds a line break
+        message = str(e).replace("\r", "\\r").replace("\n", "\\n")
+        print(f"{PROG}: error: {message}", file=sys.stderr)
         return 2
     except OSError as e:  # a path that cannot be read or written
         print(
