@@ -30,11 +30,7 @@ Deterministic sites: ``pop_w`` (G, N), ``pop_eta`` (G,) when η is free, and ``w
 from __future__ import annotations
 
 import math
-import os
-import sys
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor, as_completed
-from functools import partial
 from typing import Literal
 
 import jax
@@ -163,7 +159,7 @@ def run_hierarchical(
 ) -> xr.DataTree:
     """Sample a hierarchical model with NUTS and return an ArviZ DataTree.
 
-    Each chain is one compiled program; chains run in threads, one per CPU core.
+    Chains run one after another (see the comment in the code for why not in parallel).
 
     Parameters
     ----------
@@ -186,7 +182,7 @@ def run_hierarchical(
     draws, warmup, chains, seed, target_accept
         NUTS settings.
     progress : bool
-        A progress bar over finished chains on stderr.
+        NumPyro's progress bar.
 
     Returns
     -------
@@ -199,6 +195,8 @@ def run_hierarchical(
         ``observed_data``: ``action`` (subject, step); ``constant_data``: ``mask``,
         ``group``; the configuration in the root attributes.
     """
+    from numpyro.infer import MCMC, NUTS
+
     from bayes_modirl.inference._datatree import fit_attrs
 
     F = np.asarray(F, dtype=np.float32)
@@ -216,54 +214,29 @@ def run_hierarchical(
     if population not in POPULATIONS:
         raise ValueError(f"population must be one of {POPULATIONS}, got {population!r}")
 
-    # One compiled program runs a whole chain; chains run in threads, one per core (XLA
-    # releases the GIL). Not NumPyro's "parallel" chains: those need host CPU devices, after
-    # which every later XLA compilation in the process takes gigabytes of memory (jax 0.12).
-    static = {
-        "warmup": int(warmup),
-        "draws": int(draws),
-        "n_groups": G,
-        "population": population,
-        "target_accept": float(target_accept),
-    }
-    data = (
-        jnp.asarray(F),
-        jnp.asarray(actions),
-        jnp.asarray(mask),
-        jnp.asarray(group),
-        None if eta is None else jnp.asarray(eta, jnp.float32),
+    # Chains run one after another: NumPyro's "parallel" chains on host CPU devices leave
+    # the process in a state where every later XLA compilation takes gigabytes of memory
+    # (seen with jax 0.12), which a long analysis session cannot afford.
+    method = "sequential"
+    kernel = NUTS(hierarchical_model, target_accept_prob=target_accept)
+    mcmc = MCMC(
+        kernel,
+        num_warmup=warmup,
+        num_samples=draws,
+        num_chains=chains,
+        chain_method=method,
+        progress_bar=progress,
     )
-    keys = jax.random.split(jax.random.key(seed), chains)
-    compiled = _chain.lower(keys[0], *data, **static).compile()
-    workers = max(
-        1,
-        min(
-            chains,
-            len(os.sched_getaffinity(0))
-            if hasattr(os, "sched_getaffinity")
-            else (os.cpu_count() or 1),
-        ),
+    args = (jnp.asarray(F), jnp.asarray(actions), jnp.asarray(mask), jnp.asarray(group), eta)
+    kwargs = {"n_groups": G, "population": population}
+    mcmc.run(
+        jax.random.key(seed),
+        *args,
+        **kwargs,
+        extra_fields=("diverging", "num_steps", "accept_prob", "energy"),
     )
-    from tqdm.auto import tqdm
-
-    results: list = [None] * chains
-    with (
-        ThreadPoolExecutor(workers) as pool,
-        tqdm(
-            total=chains, desc="NUTS chains", unit="chain", disable=not progress, file=sys.stderr
-        ) as bar,
-    ):
-        futures = {
-            pool.submit(lambda k: jax.device_get(compiled(k, *data)), k): i
-            for i, k in enumerate(keys)
-        }
-        for fut in as_completed(futures):
-            results[futures[fut]] = fut.result()
-            bar.update()
-    samples = {k: np.stack([r[0][k] for r in results]) for k in results[0][0]}
-    extra = {k: np.stack([r[1][k] for r in results]) for k in results[0][1]}
-    method = f"threads({workers})"
-
+    samples = {k: np.asarray(v) for k, v in mcmc.get_samples(group_by_chain=True).items()}
+    extra = mcmc.get_extra_fields(group_by_chain=True)
     per_trial = _log_likelihood_by_trial(samples, F, actions, mask, eta, trial, len(trials))
     keep_sites = ("w", "eta", "pop_w", "pop_eta", "w_diff", "mu", "sigma", "m", "kappa", "eta_tau")
     post = {k: np.asarray(v) for k, v in samples.items() if k in keep_sites}
@@ -292,7 +265,12 @@ def run_hierarchical(
     }
     if contrasts:
         coords["contrast"] = contrasts
-    stats = {k: np.asarray(v) for k, v in extra.items()}
+    stats = {
+        "diverging": np.asarray(extra["diverging"]),
+        "n_steps": np.asarray(extra["num_steps"]),
+        "acceptance_rate": np.asarray(extra["accept_prob"]),
+        "energy": np.asarray(extra["energy"]),
+    }
     attrs = fit_attrs(
         "nuts-hierarchical",
         tuple(modules),
@@ -313,47 +291,6 @@ def run_hierarchical(
         "constant_data": {"mask": np.asarray(mask), "group": group},
     }
     return from_dict(data, coords=coords, dims=dims, attrs={"/": attrs})
-
-
-@partial(jax.jit, static_argnames=("warmup", "draws", "n_groups", "population", "target_accept"))
-def _chain(
-    key: jax.Array,
-    F: jax.Array,
-    actions: jax.Array,
-    mask: jax.Array,
-    group: jax.Array,
-    eta: jax.Array | None,
-    *,
-    warmup: int,
-    draws: int,
-    n_groups: int,
-    population: str,
-    target_accept: float,
-) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
-    """One NUTS chain of :func:`hierarchical_model`: constrained draws (with deterministic
-    sites) and per-draw statistics, each with a leading draw axis."""
-    from numpyro.infer.hmc import hmc
-    from numpyro.infer.util import initialize_model
-
-    model = partial(hierarchical_model, n_groups=n_groups, population=population)
-    init_key, run_key = jax.random.split(key)
-    info = initialize_model(init_key, model, model_args=(F, actions, mask, group, eta))
-    init_kernel, sample_kernel = hmc(info.potential_fn, algo="NUTS")
-    state = init_kernel(info.param_info, warmup, target_accept_prob=target_accept, rng_key=run_key)
-    state = jax.lax.fori_loop(0, warmup, lambda _, s: sample_kernel(s), state)
-
-    def draw(s, _):
-        s = sample_kernel(s)
-        stats = {
-            "diverging": s.diverging,
-            "n_steps": s.num_steps,
-            "acceptance_rate": s.accept_prob,
-            "energy": s.energy,
-        }
-        return s, (s.z, stats)
-
-    _, (z, stats) = jax.lax.scan(draw, state, None, length=draws)
-    return jax.vmap(info.postprocess_fn)(z), stats
 
 
 def _log_likelihood_by_trial(
