@@ -87,8 +87,8 @@ def run_demo(
     *,
     data: Path | str = EXAMPLE_DIR,
     seed: int = 0,
-    draws: int = 500,
-    warmup: int = 500,
+    draws: int = 300,
+    warmup: int = 300,
     chains: int = 4,
     max_subjects: int | None = None,
 ) -> dict:
