@@ -13,10 +13,13 @@ from bayes_modirl.workflow.io import state_columns
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.geometry import Walkway
 from bayes_modirl.world.layout import Layout
-from bayes_modirl.world.trajectory import encode_trajectory
+from bayes_modirl.world.trajectory import encode_trajectory, resample_by_arc_length
 
 #: Fewest usable samples a trial needs (two steps of arc length after resampling).
 MIN_SAMPLES = 3
+#: Most model steps in one trial (133 km at the default step length): a longer path means
+#: positions that are not in metres, or a stray sample, and would not fit in memory.
+MAX_STEPS = 1_000_000
 
 
 @dataclass
@@ -69,8 +72,16 @@ def layouts_from_table(layout: pd.DataFrame, where: str = "layout") -> dict[tupl
         if len(widths) != 1:
             raise InputError(f"{where}: {label} has path rows of different widths")
         pts = path[["x", "y"]].to_numpy()
-        if np.any(np.hypot(*np.diff(pts, axis=0).T) == 0):
+        seg = np.diff(pts, axis=0)
+        if np.any(np.hypot(*seg.T) == 0):
             raise InputError(f"{where}: {label} repeats a walkway centre-line point")
+        with np.errstate(over="ignore", under="ignore"):
+            seg2 = np.sum(seg**2, axis=1)  # what the walkway geometry divides by
+        if not np.all(np.isfinite(seg2) & (seg2 > 0)):
+            raise InputError(
+                f"{where}: {label} has walkway centre-line points too close together or too "
+                "far apart to measure (positions are in metres)"
+            )
         out[tuple(str(k) for k in key)] = Layout(
             Walkway(pts, float(widths[0])),
             g.loc[g["kind"] == "target", ["x", "y"]].to_numpy(),
@@ -134,11 +145,21 @@ def encode_study(
         h0 = None
         if "heading" in g.columns and np.isfinite(g["heading"].iloc[0]):
             h0 = float(g["heading"].iloc[0])
-        enc = encode_trajectory(g[["x", "y"]].to_numpy(), layouts[key], cfg, initial_heading=h0)
-        if len(enc.actions) < 1:
+        xy = g[["x", "y"]].to_numpy()
+        with np.errstate(over="ignore", invalid="ignore"):
+            length = float(np.hypot(*np.diff(xy, axis=0).T).sum())
+        if not length <= MAX_STEPS * cfg.step_length:
+            raise InputError(
+                f"{where}: the path is {length:.3g} m long, more than {MAX_STEPS} model steps "
+                "(positions must be in metres; check for a stray sample)"
+            )
+        # the steps encoding will give, checked first: with none it has nothing to index
+        n_steps = len(resample_by_arc_length(xy, cfg.step_length)) - 1 - (h0 is None)
+        if n_steps < 1:
             raise InputError(
                 f"{where} is shorter than two model steps ({2 * cfg.step_length:g} m of path)"
             )
+        enc = encode_trajectory(xy, layouts[key], cfg, initial_heading=h0)
         df = pd.DataFrame(
             {
                 "subject": subject,

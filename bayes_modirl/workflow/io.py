@@ -16,7 +16,9 @@ an editor shows it, the header being line 1) or the column, and what was expecte
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import csv
+import re
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -43,21 +45,88 @@ def state_columns(modules: Sequence[str] = MODULES) -> list[str]:
 
 
 def read_csv(path: Path | str, what: str) -> pd.DataFrame:
-    """Read a CSV with every cell as text (validation converts), or raise an InputError."""
+    """Read a CSV with every cell as text (validation converts), or raise an InputError.
+
+    The header is read as a row of its own, so that a repeated column name is an error (not
+    renamed to ``name.1``) and a first row with one field too many is an error (not taken
+    as an index). Blank lines are skipped; messages give the line an editor shows.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: {what} file not found")
     try:
-        df = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+        raw = pd.read_csv(
+            path, header=None, dtype=str, keep_default_na=False, skipinitialspace=True
+        )
     except pd.errors.EmptyDataError:
         raise InputError(f"{path}: {what} file is empty (expected a header row)") from None
-    except (pd.errors.ParserError, UnicodeDecodeError) as e:
+    except UnicodeDecodeError:
+        line, byte = _undecodable_line(path)
+        raise InputError(
+            f"{path}, line {line}: not UTF-8 text (byte 0x{byte:02x}); save the file as UTF-8"
+        ) from None
+    except pd.errors.ParserError as e:
         msg = str(e).strip().splitlines()[-1]
+        m = re.search(r"Expected (\d+) fields in line \d+, saw (\d+)", msg)
+        if m:
+            line = next((n for n, row in _records(path) if len(row) > int(m[1])), None)
+            if line is not None:
+                raise InputError(
+                    f"{path}, line {line}: {m[2]} fields, but the header has {m[1]}"
+                ) from None
         raise InputError(f"{path}: not a readable CSV file ({msg})") from None
-    df.columns = [str(c).strip() for c in df.columns]
+    names = [str(c).strip() for c in raw.iloc[0]]
+    names = [c or f"Unnamed: {i}" for i, c in enumerate(names)]
+    seen: set[str] = set()
+    for c in names:
+        if c in seen:
+            raise InputError(
+                f"{path}, line {_file_line(path, 0)}: column {c!r} appears more than once"
+            )
+        seen.add(c)
+    df = raw.iloc[1:].reset_index(drop=True)
+    df.columns = names
     if len(df) == 0:
         raise InputError(f"{path}: {what} file has a header but no rows")
+    df.attrs["source"] = str(path)
     return df
+
+
+def _records(path: Path | str) -> Iterator[tuple[int, list[str]]]:
+    """The non-blank CSV records of a file with the line each starts on (header first).
+
+    Parses as :func:`read_csv` does; used only to place an error, so it is read again
+    only when there is one.
+    """
+    with open(path, encoding="utf-8-sig", errors="replace", newline="") as f:
+        reader = csv.reader(f, skipinitialspace=True)
+        start = 1
+        try:
+            for row in reader:
+                if len(row) > 1 or any(c.strip() for c in row):
+                    yield start, row
+                start = reader.line_num + 1
+        except csv.Error:
+            return
+
+
+def _file_line(path: Path | str, record: int) -> int:
+    """Line on which CSV record ``record`` (0 = header) starts."""
+    for k, (line, _) in enumerate(_records(path)):
+        if k == record:
+            return line
+    return record + 1
+
+
+def _undecodable_line(path: Path | str) -> tuple[int, int]:
+    """Line and value of the first byte that is not UTF-8."""
+    with open(path, "rb") as f:
+        for n, line in enumerate(f, 1):
+            try:
+                line.decode("utf-8")
+            except UnicodeDecodeError as e:
+                return n, line[e.start]
+    return 1, 0
 
 
 def require_columns(df: pd.DataFrame, path: Path | str, columns: Sequence[str]) -> None:
@@ -74,8 +143,15 @@ def _first_bad(mask: np.ndarray) -> int:
     return int(np.flatnonzero(mask)[0])
 
 
-def _line(i: int) -> int:
-    return i + 2  # header is line 1
+def _line(df: pd.DataFrame, i: int) -> int:
+    """Editor line of row ``i`` of ``df`` (the header is line 1, blank lines count).
+
+    A table from :func:`read_csv` knows its file, and its index labels are its rows there.
+    """
+    source = df.attrs.get("source")
+    if source is None:
+        return i + 2
+    return _file_line(source, int(df.index[i]) + 1)
 
 
 def text_column(df: pd.DataFrame, path: Path | str, col: str) -> pd.Series:
@@ -84,7 +160,7 @@ def text_column(df: pd.DataFrame, path: Path | str, col: str) -> pd.Series:
     bad = (s == "").to_numpy()
     if bad.any():
         i = _first_bad(bad)
-        raise InputError(f"{path}, line {_line(i)}, column {col!r}: empty value")
+        raise InputError(f"{path}, line {_line(df, i)}, column {col!r}: empty value")
     return s
 
 
@@ -112,14 +188,17 @@ def numeric_column(
     if bad.any():
         i = _first_bad(bad)
         raise InputError(
-            f"{path}, line {_line(i)}, column {col!r}: expected {kind}, got {raw.iloc[i]!r}"
+            f"{path}, line {_line(df, i)}, column {col!r}: expected {kind}, got {raw.iloc[i]!r}"
         )
     if integer:
-        frac = num != np.round(num)
+        # beyond 2**53 a float no longer holds every integer (nor does int64 beyond 2**63)
+        frac = (num != np.round(num)) | (np.abs(num) >= 2.0**53)
         if frac.any():
             i = _first_bad(frac)
             raise InputError(
-                f"{path}, line {_line(i)}, column {col!r}: expected an integer, got {raw.iloc[i]!r}"
+                f"{path}, line {_line(df, i)}, column {col!r}: expected an integer"
+                f"{' of at most 15 digits' if np.abs(num[i]) >= 2.0**53 else ''}, "
+                f"got {raw.iloc[i]!r}"
             )
         return num.astype(np.int64)
     return np.where(empty, np.nan, num)
@@ -134,7 +213,7 @@ def integer_in_range(
     if bad.any():
         i = _first_bad(bad)
         raise InputError(
-            f"{path}, line {_line(i)}, column {col!r}: {v[i]} is out of range {low}..{high}"
+            f"{path}, line {_line(df, i)}, column {col!r}: {v[i]} is out of range {low}..{high}"
         )
     return v
 
@@ -194,7 +273,7 @@ def validate_steps(
     if dup.any():
         i = _first_bad(dup)
         raise InputError(
-            f"{path}, line {_line(i)}: step {out['step'].iloc[i]} of subject "
+            f"{path}, line {_line(df, i)}: step {out['step'].iloc[i]} of subject "
             f"{out['subject'].iloc[i]!r}, trial {out['trial'].iloc[i]!r} appears twice"
         )
     return out
@@ -299,7 +378,7 @@ def validate_layout(df: pd.DataFrame, path: Path | str = "layout") -> pd.DataFra
     if bad.any():
         i = _first_bad(bad)
         raise InputError(
-            f"{path}, line {_line(i)}, column 'kind': unknown object kind "
+            f"{path}, line {_line(df, i)}, column 'kind': unknown object kind "
             f"{df['kind'].iloc[i]!r} (expected one of {', '.join(LAYOUT_KINDS)})"
         )
     out = pd.DataFrame(
@@ -321,7 +400,7 @@ def validate_layout(df: pd.DataFrame, path: Path | str = "layout") -> pd.DataFra
         if bad.any():
             i = _first_bad(bad)
             raise InputError(
-                f"{path}, line {_line(i)}, column 'width': path rows need a positive width"
+                f"{path}, line {_line(df, i)}, column 'width': path rows need a positive width"
             )
     return out
 
