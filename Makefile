@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench lock clean-venv
+.PHONY: demo test test-slow lint bench lock clean-venv notebooks
 
 $(STAMP): requirements.lock pyproject.toml
 	@test -x $(PY) || "$$(sh scripts/find-python.sh)" -m venv $(VENV)
@@ -41,3 +41,6 @@ lock:
 
 clean-venv:
 	rm -rf $(VENV)
+
+notebooks: $(STAMP)
+	$(PY) scripts/run_notebooks.py
