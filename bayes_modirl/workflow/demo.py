@@ -74,7 +74,7 @@ def difference_table(dt) -> str:
     for c in diff["contrast"].values:
         for m in diff["module"].values:
             x = diff.sel(contrast=c, module=m).values.ravel()
-            lo, hi = report._hdi(x, 0.94)
+            lo, hi = report.hdi_interval(x, 0.94)
             lines.append(
                 f"  {m:>9} ({c}): {x.mean():+.3f}  94% HDI [{lo:+.3f}, {hi:+.3f}]  "
                 f"P(>0) = {np.mean(x > 0):.3f}"

@@ -29,7 +29,7 @@ from matplotlib.figure import Figure
 from bayes_modirl.errors import InputError
 from bayes_modirl.workflow.files import atomic_write, staged_folder
 from bayes_modirl.workflow.plots import plot_value_functions, save
-from bayes_modirl.workflow.report import _ternary
+from bayes_modirl.workflow.report import ternary_xy
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.encoders import (
     heading_edges,
@@ -114,10 +114,6 @@ def rms(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2, axis=-1))
 
 
-def _features(run: Run, states: np.ndarray) -> np.ndarray:
-    return run.qtables.features(states)
-
-
 # --------------------------------------------------------------------------------------
 # Fig. 2
 
@@ -172,7 +168,7 @@ def fig3(run: Run) -> None:
     from bayes_modirl.inference import fit_mle, log_likelihood
 
     ep, _ = walk(run, PAPER_W[None], 300, seed=run.seed)
-    F = _features(run, ep.states[0])
+    F = run.qtables.features(ep.states[0])
     est = fit_mle(F, ep.actions[0], eta=ETA)
     V = run.qtables.state_values()
     fig_a = plot_value_functions(run.qtables)
@@ -182,12 +178,12 @@ def fig3(run: Run) -> None:
     ll = np.array([float(log_likelihood(F, ep.actions[0], w, ETA)) for w in grid])
     fig_c = Figure(figsize=(6, 5.2), layout="constrained")
     ax = fig_c.subplots()
-    p = _ternary(grid)
+    p = ternary_xy(grid)
     tc = ax.tricontourf(p[:, 0], p[:, 1], ll - ll.max(), levels=30)
     fig_c.colorbar(tc, ax=ax, label="log-likelihood − max")
-    t = _ternary(PAPER_W)
+    t = ternary_xy(PAPER_W)
     ax.plot(*t, "*", color="w", mec="k", ms=14, label="truth")
-    e = _ternary(est.w)
+    e = ternary_xy(est.w)
     ax.plot(*e, "o", color="r", mec="k", ms=7, label="MLE")
     ax.legend()
     ax.set_aspect("equal")
@@ -214,7 +210,7 @@ def fig4(run: Run) -> None:
     jobs = [(i, r, m) for i in range(len(grid)) for r in range(n_rep) for m in reps if r < reps[m]]
     for i, r, m in run.bar(jobs, "fig4 fits"):
         b = i * n_rep + r
-        w_hat = estimate(_features(run, ep.states[b]), ep.actions[b], m, seed=b)
+        w_hat = estimate(run.qtables.features(ep.states[b]), ep.actions[b], m, seed=b)
         rows.append(
             {
                 "grid": i,
@@ -228,7 +224,7 @@ def fig4(run: Run) -> None:
     agg = df.groupby(["grid", "estimator"])["rms"].mean().unstack()
     fig = Figure(figsize=(3.6 * len(reps), 3.6), layout="constrained")
     axes = fig.subplots(1, len(reps))
-    p = _ternary(grid)
+    p = ternary_xy(grid)
     vmax = float(np.nanmax(agg.to_numpy()))
     for ax, m in zip(axes, reps, strict=True):
         sc = ax.scatter(
@@ -275,7 +271,7 @@ def fig5(run: Run) -> None:
     for j, (name, w) in enumerate(cases.items()):
         w = np.asarray(w, float)
         ep, lays = walk(run, w[None], 300, seed=run.seed + j)
-        est = fit_mle(_features(run, ep.states[0]), ep.actions[0], eta=ETA).w
+        est = fit_mle(run.qtables.features(ep.states[0]), ep.actions[0], eta=ETA).w
         start = {
             "start_xy": np.repeat(ep.xy[:, 0], k, 0),
             "start_heading": np.repeat(ep.heading[:, 0], k),
@@ -350,7 +346,7 @@ def fig6(run: Run) -> None:
     rows = []
     for i, w in enumerate(run.bar(grid, "fig6 weights")):
         ep, lays = walk(run, w[None], 300, seed=run.seed + i)
-        est = fit_mle(_features(run, ep.states[0]), ep.actions[0], eta=ETA).w
+        est = fit_mle(run.qtables.features(ep.states[0]), ep.actions[0], eta=ETA).w
         start = {
             "start_xy": np.repeat(ep.xy[:, 0], k, 0),
             "start_heading": np.repeat(ep.heading[:, 0], k),
@@ -370,7 +366,7 @@ def fig6(run: Run) -> None:
     df = pd.DataFrame(rows)
     fig = Figure(figsize=(8, 3.8), layout="constrained")
     axes = fig.subplots(1, 2)
-    p = _ternary(grid)
+    p = ternary_xy(grid)
     vmax = df[["same_weights_rms_m", "estimated_weights_rms_m"]].to_numpy().max()
     for ax, col, title in zip(
         axes,
@@ -474,7 +470,7 @@ def fig7a(run: Run) -> None:
     def one(v: float, r: int):
         ep, _ = walk(run, PAPER_W[None], longest, seed=run.seed + r)
         T = int(v)
-        return _features(run, ep.states[0, :T]), ep.actions[0, :T], PAPER_W
+        return run.qtables.features(ep.states[0, :T]), ep.actions[0, :T], PAPER_W
 
     _error_curve(run, "fig7a", values, one, "state–action pairs", reps)
 
@@ -490,7 +486,7 @@ def fig7b(run: Run) -> None:
         w = _random_weights(rng)
         ep, _ = walk(run, w[None], 300, seed=run.seed + r)
         noisy = perturb_states(ep.states[0], v, cfg, np.random.default_rng(10_000 + r))
-        return _features(run, noisy), ep.actions[0], w
+        return run.qtables.features(noisy), ep.actions[0], w
 
     _error_curve(run, "fig7b", values, one, "perturbation probability α", reps)
 
@@ -504,7 +500,7 @@ def _objects_curve(run: Run, name: str, field_: str) -> None:
         w = _random_weights(rng)
         cfg = run.qtables.config.replace(**{field_: int(v)})
         ep, _ = walk(run, w[None], 300, seed=run.seed + r, config=cfg)
-        return _features(run, ep.states[0]), ep.actions[0], w
+        return run.qtables.features(ep.states[0]), ep.actions[0], w
 
     label = "targets" if field_ == "n_targets" else "obstacles"
     _error_curve(run, name, values, one, f"number of {label} along the walkway", reps)

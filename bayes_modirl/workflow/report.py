@@ -19,7 +19,7 @@ from bayes_modirl.workflow.plots import save
 MODULE_COLORS = {"target": "#e377c2", "obstacle": "#1f77b4", "walkway": "#7f7f7f"}
 
 
-def _hdi(x: np.ndarray, prob: float) -> tuple[float, float]:
+def hdi_interval(x: np.ndarray, prob: float) -> tuple[float, float]:
     """Narrowest interval holding ``prob`` of the draws ``x`` (1-D)."""
     x = np.sort(np.ravel(x))
     k = max(1, int(np.floor(prob * len(x))))
@@ -74,7 +74,7 @@ def plot_forest(
     return save(fig, path)
 
 
-def _ternary(w: np.ndarray) -> np.ndarray:
+def ternary_xy(w: np.ndarray) -> np.ndarray:
     """Barycentric (…, 3) → 2-D points of an equilateral triangle (target at the top)."""
     corners = np.array([[0.5, np.sqrt(3) / 2], [0.0, 0.0], [1.0, 0.0]])  # target, obst, walk
     return np.asarray(w) @ corners
@@ -112,7 +112,7 @@ def plot_simplex(
     other = [d for d in da.dims if d not in ("chain", "draw", "module")]
     fig = Figure(figsize=(6, 5.4), layout="constrained")
     ax = fig.subplots()
-    tri = _ternary(np.eye(3))
+    tri = ternary_xy(np.eye(3))
     ax.fill(tri[:, 0], tri[:, 1], color="#f4f4f4", ec="k", lw=1, zorder=1)
     for k in np.linspace(0.2, 0.8, 4):  # grid lines of constant weight
         for i in range(3):
@@ -120,7 +120,7 @@ def plot_simplex(
             a[i] = k
             b = a.copy()
             a[(i + 1) % 3], b[(i + 2) % 3] = 1 - k, 1 - k
-            p = _ternary(np.stack([a, b]))
+            p = ternary_xy(np.stack([a, b]))
             ax.plot(p[:, 0], p[:, 1], color="#cccccc", lw=0.6, zorder=1.5)
     labels = [None] if not other else list(da[other[0]].values)
     rng = np.random.default_rng(0)
@@ -129,12 +129,12 @@ def plot_simplex(
         draws = x.stack(sample=("chain", "draw")).transpose("sample", "module").values
         if len(draws) > max_draws:
             draws = draws[rng.choice(len(draws), max_draws, replace=False)]
-        p = _ternary(draws)
+        p = ternary_xy(draws)
         ax.scatter(p[:, 0], p[:, 1], s=3, alpha=0.25, color=f"C{j}", label=lab, lw=0, zorder=2)
-        c = _ternary(draws.mean(axis=0))
+        c = ternary_xy(draws.mean(axis=0))
         ax.plot(c[0], c[1], "o", color=f"C{j}", mec="k", ms=7, zorder=3)
         if truth is not None and lab in truth:
-            t = _ternary(np.asarray(truth[lab]))
+            t = ternary_xy(np.asarray(truth[lab]))
             ax.plot(t[0], t[1], "*", color=f"C{j}", mec="k", ms=14, zorder=4)
     for (x, y), m, off in zip(tri, modules, [(0, 8), (-10, -14), (10, -14)], strict=True):
         ax.annotate(f"{m} = 1", (x, y), textcoords="offset points", xytext=off, ha="center")
@@ -163,7 +163,7 @@ def plot_group_difference(dt: xr.DataTree, path: Path | str | None = None) -> Fi
             x = diff.sel(contrast=c, module=m).values.ravel()
             ax.hist(x, bins=50, color=MODULE_COLORS.get(m, "C0"), alpha=0.8)
             ax.axvline(0, color="k", lw=1)
-            lo, hi = _hdi(x, 0.94)
+            lo, hi = hdi_interval(x, 0.94)
             ax.axvspan(lo, hi, color="k", alpha=0.08)
             p = float(np.mean(x > 0))
             ax.set_title(f"{m}: {c}\nP(> 0) = {p:.3f}", fontsize=9)
