@@ -24,6 +24,7 @@ from bayes_modirl.inference.gridwalk import (
 from bayes_modirl.inference.likelihood import (
     action_log_probs,
     action_logits,
+    counts_log_likelihood,
     log_likelihood,
     pointwise_log_likelihood,
     simulate_actions,
@@ -33,6 +34,7 @@ from bayes_modirl.inference.model import ETA_PRIOR, FactorisedSoftmax, modirl_mo
 from bayes_modirl.inference.nuts import run_nuts
 from bayes_modirl.inference.paper_ml import PAPER_LAMBDA2, fit_paper_ml
 from bayes_modirl.inference.point import PointEstimate
+from bayes_modirl.inference.sufficient import Collapsed, collapse
 from bayes_modirl.inference.summary import DEFAULT_CI_PROB, summarize
 
 __all__ = [
@@ -41,6 +43,7 @@ __all__ = [
     "ETA_PRIOR",
     "METHODS",
     "PAPER_LAMBDA2",
+    "Collapsed",
     "FactorisedSoftmax",
     "FitResult",
     "GridPosterior",
@@ -50,6 +53,8 @@ __all__ = [
     "action_log_probs",
     "action_logits",
     "build_kernel",
+    "collapse",
+    "counts_log_likelihood",
     "enable_compilation_cache",
     "fit_arrays",
     "fit_mle",

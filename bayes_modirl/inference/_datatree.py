@@ -11,7 +11,9 @@ attributes, and every diagnostic or plot works the same on either:
 - ``posterior_predictive``: ``action`` (chain, draw, step), from
   :class:`numpyro.infer.Predictive` on the same model;
 - ``observed_data``: ``action`` (step);
-- ``constant_data``: ``F`` (step, module, action) and, when eta was fixed, ``eta``;
+- ``constant_data``: ``F`` (step, module, action) and, when eta was fixed, ``eta``; for a fit
+  on collapsed data (:mod:`bayes_modirl.inference.sufficient`), ``F`` (row, module, action)
+  holds the distinct rows and ``step_row`` (step) the row of each step;
 - root attributes: the fit configuration (see :func:`fit_attrs`).
 
 Point estimates get a smaller tree of the same style (:func:`point_datatree`).
@@ -134,6 +136,7 @@ def build_datatree(
     attrs: Mapping[str, Any],
     log_likelihood: bool = True,
     posterior_predictive: bool = True,
+    step_row: np.ndarray | None = None,
 ) -> xr.DataTree:
     """Build the fit's DataTree from posterior draws.
 
@@ -143,7 +146,7 @@ def build_datatree(
         ``w`` of shape (C, D, N) and, when eta was inferred, ``eta`` of shape (C, D).
     sample_stats : mapping
         Sampler statistics of shape (C, D).
-    F : numpy.ndarray, shape (T, N, A)
+    F : numpy.ndarray, shape (T, N, A), or (U, N, A) with ``step_row``
     actions : numpy.ndarray of int, shape (T,)
     mask : numpy.ndarray of bool, shape (T,)
     alpha : numpy.ndarray, shape (N,)
@@ -158,6 +161,9 @@ def build_datatree(
         Root attributes (from :func:`fit_attrs`).
     log_likelihood, posterior_predictive : bool, default True
         Whether to compute and attach these groups.
+    step_row : numpy.ndarray of int, shape (T,), optional
+        For collapsed data: ``F`` holds distinct rows and step ``t`` has row
+        ``F[step_row[t]]`` (``-1`` on masked steps).
 
     Returns
     -------
@@ -169,18 +175,21 @@ def build_datatree(
     samples = {"w": jnp.asarray(w)}
     if eta is None:
         samples["eta"] = jnp.asarray(eta_draws)
-    ll, pred = _pointwise_and_predictive(
-        key,
-        samples,
-        jnp.asarray(F),
-        jnp.asarray(actions),
-        jnp.asarray(mask),
-        jnp.asarray(alpha),
-        None if eta is None else jnp.asarray(eta),
-        factorised=factorised,
-        log_lik=log_likelihood,
-        predictive=posterior_predictive,
-    )
+    ll = pred = None
+    if log_likelihood or posterior_predictive:
+        F_steps = F if step_row is None else F[np.maximum(step_row, 0)]
+        ll, pred = _pointwise_and_predictive(
+            key,
+            samples,
+            jnp.asarray(F_steps),
+            jnp.asarray(actions),
+            jnp.asarray(mask),
+            jnp.asarray(alpha),
+            None if eta is None else jnp.asarray(eta),
+            factorised=factorised,
+            log_lik=log_likelihood,
+            predictive=posterior_predictive,
+        )
 
     post = {"w": w, "beta": beta}
     if eta is None:
@@ -188,7 +197,7 @@ def build_datatree(
     data = {
         "posterior": post,
         "sample_stats": {k: np.asarray(v) for k, v in sample_stats.items()},
-        **_data_groups(F, actions, mask, eta),
+        **_data_groups(F, actions, mask, eta, step_row),
     }
     if ll is not None:
         data["log_likelihood"] = {"action": np.asarray(ll)[..., mask]}
@@ -196,7 +205,11 @@ def build_datatree(
         data["posterior_predictive"] = {
             "action": np.asarray(pred)[..., mask].astype(np.min_scalar_type(F.shape[2] - 1))
         }
-    return from_dict(data, coords=_coords(F, mask, modules), dims=_DIMS, attrs={"/": dict(attrs)})
+    dims = _DIMS if step_row is None else {**_DIMS, "F": ["row", "module", "action"]}
+    coords = _coords(F, mask, modules)
+    if step_row is not None:
+        coords["row"] = np.arange(F.shape[0])
+    return from_dict(data, coords=coords, dims=dims, attrs={"/": dict(attrs)})
 
 
 _DIMS = {
@@ -205,6 +218,7 @@ _DIMS = {
     "w_sd": ["module"],
     "action": ["step"],
     "F": ["step", "module", "action"],
+    "step_row": ["step"],
 }
 
 
@@ -217,14 +231,22 @@ def _coords(F: np.ndarray, mask: np.ndarray, modules: tuple[str, ...]) -> dict[s
 
 
 def _data_groups(
-    F: np.ndarray, actions: np.ndarray, mask: np.ndarray, eta: float | None
+    F: np.ndarray,
+    actions: np.ndarray,
+    mask: np.ndarray,
+    eta: float | None,
+    step_row: np.ndarray | None = None,
 ) -> dict[str, dict[str, np.ndarray]]:
     """``observed_data`` and ``constant_data`` groups of the real (unmasked) steps."""
-    constant = {"F": np.asarray(F)[mask]}
+    real = slice(None) if mask.all() else mask  # a view, not a copy, of long recordings
+    if step_row is None:
+        constant = {"F": np.asarray(F)[real]}
+    else:
+        constant = {"F": np.asarray(F), "step_row": np.asarray(step_row)[real]}
     if eta is not None:
         constant["eta"] = np.asarray(eta)
     return {
-        "observed_data": {"action": np.asarray(actions)[mask]},
+        "observed_data": {"action": np.asarray(actions)[real]},
         "constant_data": constant,
     }
 

@@ -32,6 +32,11 @@ weight-dependent factor that is not normalised over actions:
 
 The two agree when N = 1 and differ otherwise.
 
+Steps with the same feature row contribute the same term, so data collapsed to distinct rows
+``u`` with action counts ``C[u, a]`` (see :mod:`bayes_modirl.inference.sufficient`) give the
+same log-likelihood, ``sum_u sum_a C[u, a] log p(a | F_u)``, at the cost of U rows instead of
+T steps: :func:`counts_log_likelihood`.
+
 All functions are pure JAX, accept any leading batch shape through :func:`jax.vmap`, and use
 ``log_softmax`` (max-subtracted log-sum-exp), so they stay finite for ``eta`` up to 1e3 and
 beyond in float32.
@@ -46,6 +51,7 @@ from jax.typing import ArrayLike
 __all__ = [
     "action_log_probs",
     "action_logits",
+    "counts_log_likelihood",
     "log_likelihood",
     "pointwise_log_likelihood",
     "simulate_actions",
@@ -162,6 +168,41 @@ def log_likelihood(
     jax.Array, shape ()
     """
     return jnp.sum(pointwise_log_likelihood(F, actions, w, eta, mask=mask, factorised=factorised))
+
+
+def counts_log_likelihood(
+    F: ArrayLike,
+    counts: ArrayLike,
+    w: ArrayLike,
+    eta: ArrayLike = 1.0,
+    *,
+    factorised: bool = False,
+) -> jax.Array:
+    """Total log-likelihood of collapsed data: rows with the number of times each action was taken.
+
+    Equal to :func:`log_likelihood` of the steps the rows stand for (up to rounding).
+
+    Parameters
+    ----------
+    F : array_like, shape (U, N, A)
+        Distinct feature rows.
+    counts : array_like, shape (U, A)
+        ``counts[u, a]``: number of steps in row ``u`` that took action ``a`` (any
+        non-negative weights work; rows of zeros, e.g. padding, contribute nothing).
+    w : array_like, shape (N,)
+        Module weights.
+    eta : float or array_like, shape ()
+        Inverse temperature.
+    factorised : bool, default False
+        Use the paper's factorised Eq. 14 instead of the joint softmax.
+
+    Returns
+    -------
+    jax.Array, shape ()
+    """
+    logp = action_log_probs(F, w, eta, factorised=factorised)
+    counts = jnp.asarray(counts, logp.dtype)
+    return jnp.sum(jnp.where(counts > 0, counts * logp, 0.0))
 
 
 def simulate_actions(key: jax.Array, F: ArrayLike, w: ArrayLike, eta: ArrayLike) -> jax.Array:

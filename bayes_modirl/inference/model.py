@@ -34,7 +34,11 @@ import numpyro
 import numpyro.distributions as dist
 from jax.typing import ArrayLike
 
-from bayes_modirl.inference.likelihood import action_log_probs, action_logits
+from bayes_modirl.inference.likelihood import (
+    action_log_probs,
+    action_logits,
+    counts_log_likelihood,
+)
 
 __all__ = ["ETA_PRIOR", "FactorisedSoftmax", "modirl_model"]
 
@@ -71,6 +75,7 @@ def modirl_model(
     eta: ArrayLike | None = None,
     eta_prior_loc: ArrayLike = ETA_PRIOR[0],
     eta_prior_scale: ArrayLike = ETA_PRIOR[1],
+    counts: ArrayLike | None = None,
     *,
     factorised: bool = False,
 ) -> None:
@@ -95,6 +100,12 @@ def modirl_model(
         ``LogNormal(eta_prior_loc, eta_prior_scale)`` prior (see the module docstring).
     eta_prior_loc, eta_prior_scale : float
         Parameters of the LogNormal prior of a free eta.
+    counts : array_like, shape (T, A), optional
+        Collapsed data (see :mod:`bayes_modirl.inference.sufficient`): ``F`` holds distinct
+        rows and ``counts[u, a]`` the number of steps in row ``u`` that took action ``a``;
+        ``actions`` and ``mask`` are then unused. The likelihood enters as the factor
+        ``action_counts`` (:func:`~bayes_modirl.inference.likelihood.counts_log_likelihood`),
+        which equals the summed log-likelihood of those steps.
     factorised : bool, default False
         Observe actions through the paper's factorised Eq. 14 (:class:`FactorisedSoftmax`)
         instead of the joint softmax. For replication of the paper only.
@@ -102,7 +113,7 @@ def modirl_model(
     Notes
     -----
     Sample sites: ``w`` (N,), ``eta`` () when free, deterministic ``beta`` (N,), and the
-    observed ``action`` (T,).
+    observed ``action`` (T,) (or the factor ``action_counts`` () for collapsed data).
     """
     F = jnp.asarray(F)
     T, N, _ = F.shape
@@ -111,6 +122,10 @@ def modirl_model(
     if eta is None:
         eta = numpyro.sample("eta", dist.LogNormal(eta_prior_loc, eta_prior_scale))
     numpyro.deterministic("beta", eta * w)
+    if counts is not None:
+        ll = counts_log_likelihood(F, counts, w, eta, factorised=factorised)
+        numpyro.factor("action_counts", ll)
+        return
     if factorised:
         obs_dist = FactorisedSoftmax(logits=action_log_probs(F, w, eta, factorised=True))
     else:

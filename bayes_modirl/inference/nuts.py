@@ -5,13 +5,26 @@ with NumPyro's NUTS kernel and returns an ArviZ DataTree (see
 :mod:`bayes_modirl.inference._datatree` for its layout).
 
 Warm-up, sampling and all chains run inside one :func:`jax.jit`-compiled function whose data
-(``F``, actions, mask, alpha, a fixed eta, the eta prior) are traced arguments. A second fit
-with arrays of the same shape and the same sampler settings therefore reuses the compiled
-program and costs only the sampling arithmetic; pad subjects to a common number of steps
-and pass a ``mask`` to share one compilation across subjects. (``numpyro.infer.MCMC`` with
+(``F``, actions, mask or action counts, alpha, a fixed eta, the eta prior) are traced
+arguments. A second fit with arrays of the same shape and the same sampler settings therefore
+reuses the compiled program and costs only the sampling arithmetic. The data are padded (with
+a ``False`` mask, or zero counts) to a shape bucket
+(:func:`~bayes_modirl.inference.sufficient.bucket_size`, four sizes per doubling), so data
+sets of similar length share one compilation as well; pad subjects to a common number of
+steps to share it exactly. (``numpyro.infer.MCMC`` with
 ``jit_model_args=True`` retraces its collection loop on every call, which is what this
 avoids.) Chains run one after another (``"sequential"``, :func:`jax.lax.map`) or in lockstep
 (``"vectorized"``, :func:`jax.vmap`); no device count is set here.
+
+Long recordings
+---------------
+From :data:`~bayes_modirl.inference.sufficient.COLLAPSE_MIN_STEPS` steps on, the steps are
+collapsed by default to their distinct feature rows with per-action counts, an exact
+sufficient statistic (:mod:`bayes_modirl.inference.sufficient`), whenever that makes the
+sampled arrays smaller; each gradient then costs by distinct rows, not by steps, and the
+posterior is the same. Collapsed data can also be given directly (``counts``). The pointwise
+log-likelihood and posterior-predictive groups hold one value per step and draw; by default
+they are attached only while that is at most :data:`MAX_POINTWISE` values.
 """
 
 from __future__ import annotations
@@ -27,11 +40,24 @@ import xarray as xr
 from numpyro.infer.hmc import hmc
 from numpyro.infer.util import initialize_model
 
+from bayes_modirl.errors import InputError
+from bayes_modirl.inference import sufficient
 from bayes_modirl.inference._datatree import build_datatree, fit_attrs
 from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
 from bayes_modirl.inference.model import ETA_PRIOR, modirl_model
+from bayes_modirl.inference.sufficient import (
+    COLLAPSE_MIN_STEPS,
+    Collapsed,
+    bucket_size,
+    check_counts,
+    expand_counts,
+    pad_rows,
+)
 
-__all__ = ["run_nuts"]
+__all__ = ["MAX_POINTWISE", "run_nuts"]
+
+MAX_POINTWISE: int = 100_000_000
+"""Most values (chains x draws x steps) of a default pointwise group (0.4 GB in float32)."""
 
 ChainMethod = Literal["sequential", "vectorized"]
 
@@ -57,6 +83,7 @@ def _sample(
     eta: jax.Array | None,
     eta_prior_loc: jax.Array,
     eta_prior_scale: jax.Array,
+    counts: jax.Array | None = None,
     *,
     warmup: int,
     draws: int,
@@ -66,9 +93,13 @@ def _sample(
     max_tree_depth: int,
     factorised: bool,
 ) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
-    """All chains of NUTS: constrained draws and per-draw statistics, shape (C, D, ...)."""
+    """All chains of NUTS: constrained draws and per-draw statistics, shape (C, D, ...).
+
+    Either ``actions`` and ``mask`` (one row per step) or ``counts`` (collapsed rows) carry
+    the observations; the other is ``None``.
+    """
     model = partial(modirl_model, factorised=factorised)
-    model_args = (F, actions, mask, alpha, eta, eta_prior_loc, eta_prior_scale)
+    model_args = (F, actions, mask, alpha, eta, eta_prior_loc, eta_prior_scale, counts)
 
     def one_chain(chain_key: jax.Array) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
         init_key, run_key = jax.random.split(chain_key)
@@ -106,13 +137,31 @@ def _sample(
     return jax.lax.map(one_chain, keys)
 
 
+def _collapsed_if_it_pays(
+    F: np.ndarray, actions: np.ndarray, mask: np.ndarray, wanted: bool | None
+) -> Collapsed | None:
+    """The collapsed data, or ``None`` to sample step by step (see the module docstring)."""
+    if wanted is False or (wanted is None and mask.sum() < COLLAPSE_MIN_STEPS):
+        return None
+    rows = sufficient.collapse(F, actions, mask)
+    if wanted is None and bucket_size(rows.n_rows) >= bucket_size(len(F)):
+        return None
+    return rows
+
+
+def _pointwise(flag: bool | None, n_values: int) -> bool:
+    return n_values <= MAX_POINTWISE if flag is None else bool(flag)
+
+
 def run_nuts(
     F: np.ndarray,
-    actions: np.ndarray,
+    actions: np.ndarray | None,
     *,
     eta: float | None = None,
     alpha: float | Sequence[float] = 1.0,
     mask: np.ndarray | None = None,
+    counts: np.ndarray | None = None,
+    collapse: bool | None = None,
     modules: Sequence[str] | None = None,
     draws: int = 1000,
     warmup: int = 500,
@@ -123,17 +172,17 @@ def run_nuts(
     max_tree_depth: int = 10,
     eta_prior: tuple[float, float] = ETA_PRIOR,
     factorised: bool = False,
-    log_likelihood: bool = True,
-    posterior_predictive: bool = True,
+    log_likelihood: bool | None = None,
+    posterior_predictive: bool | None = None,
 ) -> xr.DataTree:
     """Sample the posterior of the module weights (and eta) with NUTS.
 
     Parameters
     ----------
     F : array_like, shape (T, N, A)
-        Unit Q-values ``F[t, n, a]``.
-    actions : array_like of int, shape (T,)
-        Observed actions.
+        Unit Q-values ``F[t, n, a]``; with ``counts``, the distinct rows (U, N, A).
+    actions : array_like of int, shape (T,), or None
+        Observed actions; ``None`` when ``counts`` are given.
     eta : float, optional
         Fixed inverse temperature; ``None`` (default) infers it under the LogNormal prior
         ``eta_prior`` (see :mod:`bayes_modirl.inference.model`).
@@ -141,6 +190,15 @@ def run_nuts(
         Dirichlet concentration of the weights (scalar or one per module).
     mask : array_like of bool, shape (T,), optional
         ``False`` for padding steps.
+    counts : array_like of int, shape (U, A), optional
+        Collapsed data instead of ``actions``: ``counts[u, a]`` steps had row ``F[u]`` and
+        took action ``a`` (see :mod:`bayes_modirl.inference.sufficient`). The DataTree then
+        describes the ``counts.sum()`` steps ordered by row and action.
+    collapse : bool, optional
+        Sample on the data collapsed to distinct rows (``True``), step by step (``False``),
+        or (``None``, default) collapse from
+        :data:`~bayes_modirl.inference.sufficient.COLLAPSE_MIN_STEPS` steps on when that
+        makes the sampled arrays smaller. The posterior is the same either way.
     modules : sequence of str, optional
         Module names for the ``module`` coordinate.
     draws, warmup, chains : int
@@ -159,8 +217,9 @@ def run_nuts(
         Use the paper's factorised likelihood (Eq. 14) instead of the joint softmax. The
         ``log_likelihood`` group then holds Eq. 14's per-step factors, which are not
         normalised over actions (so PSIS-LOO on them is not meaningful).
-    log_likelihood, posterior_predictive : bool, default True
-        Attach the pointwise log-likelihood and posterior-predictive actions.
+    log_likelihood, posterior_predictive : bool, optional
+        Attach the pointwise log-likelihood and posterior-predictive actions (one value per
+        chain, draw and step). Default: when that is at most :data:`MAX_POINTWISE` values.
 
     Returns
     -------
@@ -169,9 +228,27 @@ def run_nuts(
         (``diverging``, ``n_steps``, ``tree_depth``, ``reached_max_tree_depth``,
         ``acceptance_rate``, ``energy``, ``lp``, ``step_size``), ``log_likelihood``,
         ``posterior_predictive``, ``observed_data``, ``constant_data``; the configuration in
-        the root attributes.
+        the root attributes (``n_rows``: the rows sampled on, ``collapsed``: whether they
+        were distinct rows). ``constant_data`` holds ``F`` per step, or for collapsed data
+        ``F`` per distinct row (dim ``row``) and ``step_row`` (the row of each step).
+
+    Raises
+    ------
+    InputError
+        For bad arrays or arguments.
     """
-    F, actions, mask = check_data(F, actions, mask)
+    if counts is not None:
+        if actions is not None or mask is not None:
+            raise InputError("give either actions (and a mask) or counts, not both")
+        F, counts = check_counts(F, counts)
+        actions, step_row = expand_counts(counts)
+        mask = np.ones(len(actions), bool)
+        rows = Collapsed(F, counts, step_row)
+    else:
+        if actions is None:
+            raise InputError("actions are missing (give actions, or counts for collapsed data)")
+        F, actions, mask = check_data(F, actions, mask)
+        rows = _collapsed_if_it_pays(F, actions, mask, collapse)
     modules = check_modules(modules, F.shape[1])
     alpha_vec = check_alpha(alpha, F.shape[1])
     eta = check_eta(eta)
@@ -180,16 +257,25 @@ def run_nuts(
     if min(draws, chains) < 1 or warmup < 0:
         raise ValueError("draws and chains must be positive and warmup non-negative")
 
+    if rows is None:
+        size = bucket_size(len(F))
+        F_in, actions_in, mask_in = (jnp.asarray(a) for a in pad_rows(size, F, actions, mask))
+        counts_in = None
+    else:
+        size = bucket_size(rows.n_rows)
+        F_in, counts_in = (jnp.asarray(a) for a in pad_rows(size, rows.F, rows.counts))
+        actions_in = mask_in = None
     key_sample, key_predict = jax.random.split(jax.random.key(seed))
     draws_out, stats = _sample(
         key_sample,
-        jnp.asarray(F),
-        jnp.asarray(actions),
-        jnp.asarray(mask),
+        F_in,
+        actions_in,
+        mask_in,
         jnp.asarray(alpha_vec),
         None if eta is None else jnp.asarray(eta),
         jnp.asarray(eta_prior[0]),
         jnp.asarray(eta_prior[1]),
+        counts_in,
         warmup=int(warmup),
         draws=int(draws),
         chains=int(chains),
@@ -198,10 +284,12 @@ def run_nuts(
         max_tree_depth=int(max_tree_depth),
         factorised=bool(factorised),
     )
+    del F_in, counts_in, actions_in, mask_in
     stats = {k: np.asarray(v) for k, v in stats.items()}
     stats["tree_depth"] = np.floor(np.log2(np.maximum(stats["n_steps"], 1))).astype(int) + 1
     stats["reached_max_tree_depth"] = stats["tree_depth"] >= max_tree_depth
 
+    n_values = int(chains) * int(draws) * int(mask.sum())
     attrs = fit_attrs(
         "nuts",
         modules,
@@ -217,11 +305,13 @@ def run_nuts(
         target_accept=target_accept,
         max_tree_depth=max_tree_depth,
         factorised=factorised,
+        collapsed=rows is not None,
+        n_rows=int(mask.sum()) if rows is None else rows.n_rows,
     )
     return build_datatree(
         posterior={k: np.asarray(v) for k, v in draws_out.items()},
         sample_stats=stats,
-        F=F,
+        F=F if rows is None else rows.F,
         actions=actions,
         mask=mask,
         alpha=alpha_vec,
@@ -230,6 +320,7 @@ def run_nuts(
         factorised=factorised,
         key=key_predict,
         attrs=attrs,
-        log_likelihood=log_likelihood,
-        posterior_predictive=posterior_predictive,
+        log_likelihood=_pointwise(log_likelihood, n_values),
+        posterior_predictive=_pointwise(posterior_predictive, n_values),
+        step_row=None if rows is None else rows.step_row,
     )
