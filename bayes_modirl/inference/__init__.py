@@ -7,6 +7,8 @@ Pure functions over arrays: a feature tensor ``F`` of shape (T, N, A) with
 from bayes_modirl.inference._validate import DEFAULT_MODULES
 from bayes_modirl.inference.api import METHODS, FitResult, fit_arrays
 from bayes_modirl.inference.compilation import enable_compilation_cache
+from bayes_modirl.inference.compiled_nuts import compile_nuts
+from bayes_modirl.inference.diagnostics import SamplerWarning, sampler_diagnostics
 from bayes_modirl.inference.gridwalk import (
     GridPosterior,
     GridwalkInfo,
@@ -20,6 +22,10 @@ from bayes_modirl.inference.gridwalk import (
     init,
     run_gridwalk,
     simplex_grid,
+)
+from bayes_modirl.inference.identifiability import (
+    IdentifiabilityWarning,
+    identifiability_problems,
 )
 from bayes_modirl.inference.likelihood import (
     action_log_probs,
@@ -49,11 +55,14 @@ __all__ = [
     "GridPosterior",
     "GridwalkInfo",
     "GridwalkState",
+    "IdentifiabilityWarning",
     "PointEstimate",
+    "SamplerWarning",
     "action_log_probs",
     "action_logits",
     "build_kernel",
     "collapse",
+    "compile_nuts",
     "counts_log_likelihood",
     "enable_compilation_cache",
     "fit_arrays",
@@ -64,12 +73,14 @@ __all__ = [
     "grid_log_prior",
     "grid_posterior",
     "grid_units",
+    "identifiability_problems",
     "init",
     "log_likelihood",
     "modirl_model",
     "pointwise_log_likelihood",
     "run_gridwalk",
     "run_nuts",
+    "sampler_diagnostics",
     "simplex_grid",
     "simulate_actions",
     "summarize",

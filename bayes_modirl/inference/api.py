@@ -19,6 +19,7 @@ from bayes_modirl.errors import InputError
 from bayes_modirl.inference._datatree import fit_attrs, point_datatree
 from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
 from bayes_modirl.inference.gridwalk import run_gridwalk
+from bayes_modirl.inference.identifiability import identifiability_problems, warn_identifiability
 from bayes_modirl.inference.mle import fit_mle
 from bayes_modirl.inference.nuts import run_nuts
 from bayes_modirl.inference.paper_ml import fit_paper_ml
@@ -118,6 +119,16 @@ def fit_arrays(
     InputError
         For bad arrays or arguments, an estimator that needs a fixed eta given none, or
         ``alpha`` other than 1 for the paper's maximum-likelihood estimators.
+
+    Warns
+    -----
+    IdentifiabilityWarning
+        When the data cannot identify the weights (see
+        :mod:`~bayes_modirl.inference.identifiability`).
+    SamplerWarning
+        When the draws show divergences, R-hat above 1.01 or a low ESS (see
+        :mod:`~bayes_modirl.inference.diagnostics`). Both lists also appear in the
+        summary's ``diagnostics["warnings"]``.
     """
     start = time.perf_counter()
     if method not in METHODS:
@@ -126,6 +137,8 @@ def fit_arrays(
     modules = check_modules(modules, F.shape[1])
     alpha_vec = check_alpha(alpha, F.shape[1])
     eta = check_eta(eta)
+    unidentified = identifiability_problems(F, actions, mask, eta_free=eta is None, modules=modules)
+    warn_identifiability(unidentified)
 
     point = None
     common = {"mask": mask, "factorised": options.pop("factorised", False)}
@@ -158,10 +171,16 @@ def fit_arrays(
                 F, actions, eta=eta, regularised=method == "paper-rml", **common, **options
             )
         attrs = fit_attrs(
-            method, modules, alpha=alpha_vec, eta=eta, factorised=common["factorised"], **options
+            method,
+            modules,
+            alpha=alpha_vec,
+            eta=eta,
+            seed=seed,
+            factorised=common["factorised"],
+            **options,
         )
         dt = point_datatree(point, F=F, actions=actions, mask=mask, modules=modules, attrs=attrs)
-    summary = summarize(point if point is not None else dt, ci_prob=ci_prob)
+    summary = summarize(dt, ci_prob=ci_prob, data_problems=unidentified)
     return FitResult(
         method=method,
         modules=modules,

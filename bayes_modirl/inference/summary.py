@@ -8,18 +8,28 @@
         "weights": {"mean": [...], "sd": [...], "hdi_low": [...], "hdi_high": [...]},
         "eta": {"mean": float, "sd": float | None} or None,   # None when eta was fixed
         "beta": [...],                                         # point estimates of eta * w
-        "diagnostics": {"r_hat_max": ..., "ess_bulk_min": ..., "divergences": ...},
+        "diagnostics": {"r_hat_max": ..., "ess_bulk_min": ..., "ess_tail_min": ...,
+                        "divergences": ..., "warnings": [...]},
     }
 
 Lists are in module order. For a posterior, ``mean``/``sd`` are posterior moments, the
 interval is the highest-density interval of probability ``ci_prob`` (default 0.94, ArviZ's
 former default; ArviZ 1.x's own default is an 0.89 equal-tailed interval), ``beta`` is the
-posterior mean of ``eta * w``, R-hat is rank-normalised split R-hat and ESS is the bulk ESS,
-both over ``w`` and a free ``eta``, and ``divergences`` counts NUTS divergent transitions
-(``None`` for Gridwalk, which has none to count). For a point estimate, ``mean`` is the
-estimate, ``sd`` the Laplace standard error (``None`` where not defined), the interval is the
-Wald interval ``mean +- z sd`` clipped to [0, 1], and the diagnostics are ``None``.
-Undefined numbers (e.g. R-hat of a single chain) are ``None``, never NaN.
+posterior mean of ``eta * w``, R-hat is rank-normalised split R-hat and ESS the bulk and tail
+ESS, all over ``w`` and a free ``eta``, and ``divergences`` counts NUTS divergent transitions
+(``None`` for Gridwalk, which has none to count). ``warnings`` lists problems with the draws
+in plain words, each with a remedy (see :mod:`bayes_modirl.inference.diagnostics`); when
+there are any, :func:`summarize` also issues them as a
+:class:`~bayes_modirl.inference.diagnostics.SamplerWarning`. For a point estimate, ``mean``
+is the estimate, ``sd`` the Laplace standard error (``None`` where not defined), the
+interval is the Wald interval ``mean +- z sd`` clipped to [0, 1], the sampler diagnostics
+are ``None`` and ``warnings`` says whether the optimiser failed to converge. In both cases
+``warnings`` starts with the data's identifiability problems
+(:mod:`~bayes_modirl.inference.identifiability`), when the fit stores its data. Undefined
+numbers (e.g. R-hat of constant draws) are ``None``, never NaN.
+
+A saved fit summarises to the same numbers: :func:`summarize` accepts the DataTree of a
+point estimate (group ``point_estimate``) as well as a posterior.
 """
 
 from __future__ import annotations
@@ -32,6 +42,12 @@ import numpy as np
 import scipy.stats
 import xarray as xr
 
+from bayes_modirl.inference.diagnostics import (
+    sampler_diagnostics,
+    sampler_problems,
+    warn_sampler_problems,
+)
+from bayes_modirl.inference.identifiability import identifiability_problems
 from bayes_modirl.inference.point import PointEstimate
 
 __all__ = ["DEFAULT_CI_PROB", "summarize"]
@@ -55,14 +71,7 @@ def _summarize_posterior(dt: xr.DataTree, ci_prob: float) -> dict[str, Any]:
     sample_dims = ("chain", "draw")
     parameters = ["w"] + (["eta"] if "eta" in post else [])
     interval = arviz_stats.hdi(dt, prob=ci_prob, var_names=["w"])["w"]
-    rhat = arviz_stats.rhat(dt, var_names=parameters).dataset
-    ess = arviz_stats.ess(dt, var_names=parameters, method="bulk").dataset
-    rhat_all = np.concatenate([np.ravel(rhat[v].values) for v in parameters])
-    ess_all = np.concatenate([np.ravel(ess[v].values) for v in parameters])
-    stats = dt["sample_stats"].dataset if "sample_stats" in dt.children else None
-    divergences = None
-    if stats is not None and "diverging" in stats:
-        divergences = int(stats["diverging"].values.sum())
+    diagnostics = sampler_diagnostics(dt, parameters)
     eta = None
     if "eta" in post:
         eta = {
@@ -80,9 +89,11 @@ def _summarize_posterior(dt: xr.DataTree, ci_prob: float) -> dict[str, Any]:
         "eta": eta,
         "beta": _numbers(post["beta"].mean(sample_dims).values),
         "diagnostics": {
-            "r_hat_max": _number(np.nanmax(rhat_all)) if np.any(np.isfinite(rhat_all)) else None,
-            "ess_bulk_min": _number(np.nanmin(ess_all)) if np.any(np.isfinite(ess_all)) else None,
-            "divergences": divergences,
+            "r_hat_max": diagnostics["r_hat_max"],
+            "ess_bulk_min": diagnostics["ess_bulk_min"],
+            "ess_tail_min": diagnostics["ess_tail_min"],
+            "divergences": diagnostics["divergences"],
+            "warnings": sampler_problems(diagnostics, eta_free="eta" in post),
         },
     }
 
@@ -99,17 +110,69 @@ def _summarize_point(est: PointEstimate, ci_prob: float) -> dict[str, Any]:
     eta = None
     if est.eta_free:
         eta = {"mean": _number(est.eta), "sd": None if est.eta_sd is None else _number(est.eta_sd)}
+    problems = []
+    if not est.converged:
+        problems.append(
+            f"the optimiser did not converge ({est.message}); the estimate may not be the "
+            f"optimum: check the data for identifiability or use a sampler (--method nuts)"
+        )
     return {
         "n_steps": int(est.n_steps),
         "weights": {"mean": _numbers(est.w), "sd": sd, "hdi_low": low, "hdi_high": high},
         "eta": eta,
         "beta": _numbers(est.beta),
-        "diagnostics": {"r_hat_max": None, "ess_bulk_min": None, "divergences": None},
+        "diagnostics": {
+            "r_hat_max": None,
+            "ess_bulk_min": None,
+            "ess_tail_min": None,
+            "divergences": None,
+            "warnings": problems,
+        },
     }
 
 
+def _point_from_datatree(dt: xr.DataTree) -> PointEstimate:
+    """The :class:`PointEstimate` stored in a point estimate's DataTree (see ``fit_arrays``)."""
+    point = dt["point_estimate"].dataset
+    attrs = dt.attrs
+    optional = {k: np.asarray(point[k].values) for k in ("w_sd", "eta_sd") if k in point}
+    return PointEstimate(
+        method=str(attrs.get("method", "point")),
+        w=np.asarray(point["w"].values),
+        eta=float(point["eta"].values),
+        beta=np.asarray(point["beta"].values),
+        eta_free=attrs.get("eta") == "free",
+        n_steps=int(dt["observed_data"].dataset["action"].size),
+        log_likelihood=float(point["log_likelihood"].values),
+        converged=bool(attrs.get("converged", 1)),
+        message=str(attrs.get("message", "")),
+        iterations=int(attrs.get("iterations", 0)),
+        objective=float(attrs.get("objective", np.nan)),
+        w_sd=optional.get("w_sd"),
+        eta_sd=None if "eta_sd" not in optional else float(optional["eta_sd"]),
+    )
+
+
+def _data_problems(dt: xr.DataTree) -> list[str]:
+    """Identifiability problems of the data stored in a fit's DataTree (none if not stored)."""
+    if "constant_data" not in dt.children or "F" not in dt["constant_data"].dataset:
+        return []
+    if "observed_data" not in dt.children:
+        return []
+    return identifiability_problems(
+        dt["constant_data"].dataset["F"].values,
+        dt["observed_data"].dataset["action"].values,
+        eta_free=dt.attrs.get("eta") == "free",
+        modules=[str(m) for m in dt["constant_data"].dataset["module"].values],
+    )
+
+
 def summarize(
-    fit: xr.DataTree | PointEstimate, *, ci_prob: float = DEFAULT_CI_PROB
+    fit: xr.DataTree | PointEstimate,
+    *,
+    ci_prob: float = DEFAULT_CI_PROB,
+    warn: bool = True,
+    data_problems: list[str] | None = None,
 ) -> dict[str, Any]:
     """Summarise a fit in the JSON schema's per-fit shape (without ``subject``/``seconds``).
 
@@ -117,10 +180,19 @@ def summarize(
     ----------
     fit : xarray.DataTree or PointEstimate
         A DataTree from :func:`~bayes_modirl.inference.nuts.run_nuts` or
-        :func:`~bayes_modirl.inference.gridwalk.run_gridwalk`, or a point estimate.
+        :func:`~bayes_modirl.inference.gridwalk.run_gridwalk` (or a view of a hierarchical
+        fit), the DataTree of a point estimate (as saved by ``fit_arrays``), or a point
+        estimate.
     ci_prob : float, default 0.94
         Probability of the highest-density interval (posterior) or Wald interval (point
         estimate).
+    warn : bool, default True
+        Issue the sampler's problems as a
+        :class:`~bayes_modirl.inference.diagnostics.SamplerWarning`.
+    data_problems : list of str, optional
+        Identifiability problems of the data, listed first in ``warnings`` (see
+        :mod:`~bayes_modirl.inference.identifiability`). Default: computed from the data
+        stored in the DataTree (``constant_data`` ``F`` and the observed actions), if any.
 
     Returns
     -------
@@ -129,6 +201,16 @@ def summarize(
     """
     if not 0 < ci_prob < 1:
         raise ValueError(f"ci_prob must lie in (0, 1), got {ci_prob}")
+    if data_problems is None:
+        data_problems = _data_problems(fit) if isinstance(fit, xr.DataTree) else []
+    if isinstance(fit, xr.DataTree) and "point_estimate" in fit.children:
+        fit = _point_from_datatree(fit)
     if isinstance(fit, PointEstimate):
-        return _summarize_point(fit, ci_prob)
-    return _summarize_posterior(fit, ci_prob)
+        summary = _summarize_point(fit, ci_prob)
+    else:
+        summary = _summarize_posterior(fit, ci_prob)
+    problems = summary["diagnostics"]["warnings"]
+    if warn:
+        warn_sampler_problems(problems, stacklevel=2)
+    summary["diagnostics"]["warnings"] = list(data_problems) + problems
+    return summary

@@ -30,7 +30,13 @@ def _check_schema(summary, n_modules, eta_free):
     assert set(summary["weights"]) == {"mean", "sd", "hdi_low", "hdi_high"}
     assert all(len(v) == n_modules for v in summary["weights"].values())
     assert len(summary["beta"]) == n_modules
-    assert set(summary["diagnostics"]) == {"r_hat_max", "ess_bulk_min", "divergences"}
+    assert set(summary["diagnostics"]) == {
+        "r_hat_max",
+        "ess_bulk_min",
+        "ess_tail_min",
+        "divergences",
+        "warnings",
+    }
     assert (summary["eta"] is None) == (not eta_free)
     json.dumps(summary, allow_nan=False)  # strict JSON: no NaN
 
@@ -120,7 +126,9 @@ def test_point_summary_is_the_estimate_with_a_wald_interval(data):
     assert result.summary["diagnostics"] == {
         "r_hat_max": None,
         "ess_bulk_min": None,
+        "ess_tail_min": None,
         "divergences": None,
+        "warnings": [],
     }
 
 

@@ -47,7 +47,13 @@ def test_json_schema_pooled_mle(study_dir, capsys):
     assert f["subject"] is None and f["n_steps"] == 1200 and f["eta"] is None
     assert set(f["weights"]) == {"mean", "sd", "hdi_low", "hdi_high"}
     assert all(len(v) == 3 for v in f["weights"].values())
-    assert set(f["diagnostics"]) == {"r_hat_max", "ess_bulk_min", "divergences"}
+    assert set(f["diagnostics"]) == {
+        "r_hat_max",
+        "ess_bulk_min",
+        "ess_tail_min",
+        "divergences",
+        "warnings",
+    }
     assert np.isclose(sum(f["weights"]["mean"]), 1.0)
 
 

@@ -1,0 +1,210 @@
+r"""Checks that the data can identify the module weights, and a warning when they cannot.
+
+The likelihood depends on the weights only through the action logits
+``eta * sum_n w_n F[t, n, a]``, and softmax ignores what is common to all actions. With the
+*centred* features ``X[t, a, n] = F[t, n, a] - mean_b F[t, n, b]`` stacked into a
+``(T * A, N)`` matrix, two weight vectors give the same action probabilities at every step
+exactly when their difference ``d`` (times eta) satisfies ``X d = 0``. So:
+
+- eta free (only ``beta = eta * w`` is identified): the weights are not identified when
+  ``X`` has a null space;
+- eta fixed (``w`` on the simplex): they are not identified when a null vector of ``X`` sums
+  to zero (a change of the weights that keeps their sum changes nothing).
+
+A module whose unit Q-values are equal for every action at every step (a zero column of
+``X``) carries no information about the chosen actions: with eta free its weight is not
+identified at all; with eta fixed it is pinned only by the sum-to-one constraint, as one
+minus the other weights, i.e. by how deterministically the *other* modules' preferences are
+followed.
+
+Two more situations make the data nearly uninformative:
+
+- every observed action is the same;
+- the observed actions are *separable* (eta free): some non-negative ``beta`` makes every
+  chosen action at least as good as every other one, strictly somewhere. The likelihood then
+  grows without bound as eta grows, so eta's posterior follows its prior's upper tail and no
+  maximum-likelihood estimate exists. Found by a small linear programme.
+
+:func:`identifiability_problems` returns these as sentences; :func:`warn_identifiability`
+issues them as an :class:`IdentifiabilityWarning`. The estimators still return finite
+numbers in all these cases; the warning says how far to trust them.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.optimize
+
+__all__ = ["IdentifiabilityWarning", "identifiability_problems", "warn_identifiability"]
+
+MAX_SEPARATION_ROWS: int = 500_000
+"""Largest linear programme (steps x other actions) solved for the separation check."""
+
+RANK_RTOL: float = 1e-6
+"""Singular values of the centred design below this fraction of the largest count as zero."""
+
+
+class IdentifiabilityWarning(UserWarning):
+    """The data cannot (or can barely) identify the module weights."""
+
+
+def _centred_design(F: np.ndarray) -> np.ndarray:
+    """``X[t, a, n] = F[t, n, a] - mean_b F[t, n, b]``, shape (T, A, N), in float64."""
+    F = np.asarray(F, dtype=np.float64)
+    return np.moveaxis(F - F.mean(axis=2, keepdims=True), 1, 2)
+
+
+def _tolerance(F: np.ndarray) -> float:
+    """Largest action spread that counts as none: rounding error of ``F``'s dtype."""
+    scale = max(1.0, float(np.max(np.abs(F))))
+    eps = np.finfo(F.dtype).eps if np.issubdtype(F.dtype, np.floating) else np.finfo(float).eps
+    return 64 * float(eps) * scale
+
+
+def _gram_and_spread(F: np.ndarray, chunk: int = 65_536) -> tuple[np.ndarray, np.ndarray]:
+    """``X^T X`` (N, N) of the stacked centred design and each column's largest ``|X|`` (N,).
+
+    Accumulated over chunks of steps, so memory stays bounded for long recordings.
+    """
+    N = F.shape[1]
+    gram = np.zeros((N, N))
+    spread = np.zeros(N)
+    for start in range(0, len(F), chunk):
+        X = _centred_design(F[start : start + chunk]).reshape(-1, N)
+        gram += X.T @ X
+        spread = np.maximum(spread, np.abs(X).max(axis=0))
+    return gram, spread
+
+
+def _null_space(gram: np.ndarray, rtol: float = RANK_RTOL) -> np.ndarray:
+    """Orthonormal basis (N, k) of the null space of ``X`` from its Gram matrix ``X^T X``.
+
+    Directions whose singular value is below ``rtol`` times the largest count as null.
+    """
+    eigenvalues, vectors = np.linalg.eigh(gram)
+    largest = max(float(eigenvalues[-1]), 0.0)
+    return vectors[:, eigenvalues <= (rtol**2) * largest] if largest > 0 else vectors
+
+
+def _separable(X: np.ndarray, actions: np.ndarray) -> bool:
+    """Is there ``beta >= 0`` making every chosen action weakly best, strictly somewhere?"""
+    T, A, N = X.shape
+    chosen = X[np.arange(T), actions]  # (T, N)
+    others = np.ones((T, A), dtype=bool)
+    others[np.arange(T), actions] = False
+    D = (chosen[:, None, :] - X)[others]  # (T * (A - 1), N): chosen minus each other action
+    if D.shape[0] > MAX_SEPARATION_ROWS:
+        return False
+    scale = max(1.0, float(np.max(np.abs(D))))
+    D = D / scale
+    res = scipy.optimize.linprog(
+        np.zeros(N),
+        A_ub=np.vstack([-D, -D.sum(axis=0, keepdims=True)]),
+        b_ub=np.concatenate([np.zeros(len(D)), [-1.0]]),
+        bounds=[(0, None)] * N,
+        method="highs",
+    )
+    return bool(res.status == 0)
+
+
+def identifiability_problems(
+    F: np.ndarray,
+    actions: np.ndarray,
+    mask: np.ndarray | None = None,
+    *,
+    eta_free: bool,
+    modules: Sequence[str] | None = None,
+) -> list[str]:
+    """Reasons why the data cannot identify the weights (empty when there are none).
+
+    Parameters
+    ----------
+    F : numpy.ndarray, shape (T, N, A)
+        Unit Q-values.
+    actions : numpy.ndarray of int, shape (T,)
+        Observed actions.
+    mask : numpy.ndarray of bool, shape (T,), optional
+        ``False`` for padding steps, which are ignored.
+    eta_free : bool
+        Whether eta is inferred (then only ``beta = eta * w`` is identified).
+    modules : sequence of str, optional
+        Module names for the messages.
+
+    Returns
+    -------
+    list of str
+    """
+    F = np.asarray(F)
+    actions = np.asarray(actions)
+    if mask is not None:
+        F, actions = F[np.asarray(mask)], actions[np.asarray(mask)]
+    T, N, _ = F.shape
+    names = list(modules) if modules is not None else [f"module_{n}" for n in range(N)]
+    problems = []
+
+    if np.all(actions == actions[0]):
+        problems.append(
+            f"all {T} observed actions are action {int(actions[0])}: the choices never vary, "
+            f"so the data only say which modules favour that action and the weights stay "
+            f"close to their prior; record more varied behaviour"
+            + (" or fix eta, which otherwise grows without bound" if eta_free else "")
+        )
+
+    gram, spread = _gram_and_spread(F)
+    silent = [n for n in range(N) if spread[n] <= _tolerance(F)]
+    for n in silent:
+        problems.append(
+            f"module {names[n]!r}: its unit Q-values are the same for every action at every "
+            f"step, so the chosen actions carry no information about its weight; "
+            + (
+                "with eta free its weight is not identified (its posterior is its prior)"
+                if eta_free
+                else "with eta fixed it is set only by the sum-to-one constraint, as one minus "
+                "the other weights"
+            )
+        )
+    null = _null_space(gram)
+    if eta_free:
+        hidden = null
+        extra = null.shape[1] > len(silent)
+    else:
+        # null vectors d of X with sum(d) = 0: changes of w that keep the simplex and the logits
+        sums = np.ones(N) @ null  # (k,), the sum of each orthonormal null vector
+        if np.linalg.norm(sums) <= RANK_RTOL:
+            hidden = null
+        else:  # the null vectors orthogonal to ``sums`` in the null space's coordinates
+            hidden = null @ np.linalg.svd(sums[None, :], full_matrices=True)[2][1:].T
+        extra = hidden.shape[1] > 0
+    if extra:
+        involved = [names[n] for n in range(N) if np.max(np.abs(hidden[n]), initial=0.0) > 1e-6]
+        problems.append(
+            f"the data cannot separate the weights of {', '.join(repr(m) for m in involved)}: "
+            f"their unit Q-values are (nearly) linearly dependent across actions, so some "
+            f"changes of these weights leave every action probability (almost) unchanged and "
+            f"only combinations of them are estimated; drop or merge modules"
+        )
+    if (
+        eta_free
+        and T * (F.shape[2] - 1) <= MAX_SEPARATION_ROWS
+        and _separable(_centred_design(F), actions)
+    ):
+        problems.append(
+            "the observed actions are separable: some weights make every chosen action at "
+            "least as good as all the others, so the likelihood grows without bound as eta "
+            "grows and eta's posterior follows its prior's upper tail; fix eta (--eta NUMBER) "
+            "or use more data"
+        )
+    return problems
+
+
+def warn_identifiability(problems: Sequence[str], *, stacklevel: int = 2) -> None:
+    """Issue one :class:`IdentifiabilityWarning` listing ``problems`` (nothing when empty)."""
+    if problems:
+        warnings.warn(
+            "weights not identified: " + "; ".join(problems),
+            IdentifiabilityWarning,
+            stacklevel=stacklevel + 1,
+        )
