@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench lock clean-venv notebooks
+.PHONY: demo test test-slow lint bench bench-quick bench-lock lock clean-venv notebooks
 
 $(STAMP): requirements.lock pyproject.toml
 	@test -x $(PY) || "$$(sh scripts/find-python.sh)" -m venv $(VENV)
@@ -27,8 +27,32 @@ lint: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 
-bench: $(STAMP)
-	$(PY) benchmarks/inference_bench.py
+# Benchmarks (docs/performance.md). PyMC, the NUTS comparison's peer, lives in its own
+# environment .venv-bench, pinned by benchmarks/requirements.lock, so that it never enters
+# requirements.lock. BENCH_ARGS passes options, e.g. `make bench BENCH_ARGS="--only gridwalk"`.
+BENCH_VENV := .venv-bench
+BENCH_STAMP := $(BENCH_VENV)/.installed
+
+$(BENCH_STAMP): benchmarks/requirements.lock
+	@test -x $(BENCH_VENV)/bin/python || "$$(sh scripts/find-python.sh)" -m venv $(BENCH_VENV)
+	$(BENCH_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(BENCH_VENV)/bin/python -m pip install --quiet -r benchmarks/requirements.lock
+	@touch $(BENCH_STAMP)
+
+bench: $(STAMP) $(BENCH_STAMP)
+	$(PY) benchmarks/run.py --pymc-python $(BENCH_VENV)/bin/python $(BENCH_ARGS)
+
+bench-quick: $(STAMP) $(BENCH_STAMP)
+	$(PY) benchmarks/run.py --quick --pymc-python $(BENCH_VENV)/bin/python --out out/bench-quick.json $(BENCH_ARGS)
+
+# Re-resolve the benchmark environment (PyMC's newest release) into benchmarks/requirements.lock.
+bench-lock:
+	rm -rf .benchlockvenv && "$$(sh scripts/find-python.sh)" -m venv .benchlockvenv
+	.benchlockvenv/bin/pip install --quiet pymc
+	( echo '# Exact versions of the benchmark-only environment .venv-bench (PyMC for the NUTS comparison).'; \
+	  echo '# Made with Python 3.12 by `make bench-lock`; `make bench` installs from it. Not a runtime or test dependency.'; \
+	  .benchlockvenv/bin/pip freeze --all | grep -v "^pip==" ) > benchmarks/requirements.lock
+	rm -rf .benchlockvenv
 
 # Re-resolve the newest versions allowed by pyproject.toml and write them to requirements.lock.
 lock:
