@@ -89,7 +89,8 @@ def hierarchical_model(
     -----
     Sample sites: population parameters (``mu``, ``sigma``, ``z`` or ``m``, ``kappa``),
     ``w`` (S, N), ``eta_nu``, ``eta_tau``, ``eta_xi`` when η is free; deterministic ``eta``
-    (S,), ``pop_w``, ``pop_eta``, ``w_diff``; observed ``action`` (S, T).
+    (S,), ``pop_w``, ``pop_eta``, ``w_diff``. With ``actions`` given, their log-likelihood
+    enters as the factor ``action``; with ``actions=None``, ``action`` (S, T) is sampled.
     """
     F = jnp.asarray(F)
     S, T, N, _ = F.shape
@@ -124,13 +125,64 @@ def hierarchical_model(
             eta_s = numpyro.deterministic("eta", jnp.exp(nu[group] + tau * xi))
         else:
             eta_s = jnp.broadcast_to(jnp.asarray(eta, F.dtype), (S,))
-    logits = eta_s[:, None, None] * jnp.einsum("stna,sn->sta", F, w)
-    with (
-        numpyro.plate("subject_obs", S, dim=-2),
-        numpyro.plate("step", T, dim=-1),
-        numpyro.handlers.mask(mask=jnp.asarray(mask)),
-    ):
-        numpyro.sample("action", dist.Categorical(logits=logits), obs=actions)
+    logits = action_logits(F, eta_s[:, None] * w)
+    mask = jnp.asarray(mask)
+    if actions is None:
+        with (
+            numpyro.plate("subject_obs", S, dim=-2),
+            numpyro.plate("step", T, dim=-1),
+            numpyro.handlers.mask(mask=mask),
+        ):
+            numpyro.sample("action", dist.Categorical(logits=logits))
+    else:
+        numpyro.factor("action", masked_log_likelihood(logits, jnp.asarray(actions), mask))
+
+
+def action_logits(F: ArrayLike, beta: ArrayLike) -> jax.Array:
+    """Logits of the actions, ``Σ_n β_sn F[s, t, n, a]``.
+
+    Written as N fused multiply-adds rather than an einsum: on CPU, XLA lowers the
+    einsum to a batched dot with tiny inner dimensions, which is several times slower.
+
+    Parameters
+    ----------
+    F : array_like, shape (S, T, N, A)
+    beta : array_like, shape (S, N)
+        Scaled weights ``η_s w_s``.
+
+    Returns
+    -------
+    jax.Array, shape (S, T, A)
+    """
+    F = jnp.asarray(F)
+    beta = jnp.asarray(beta)
+    out = F[:, :, 0, :] * beta[:, 0, None, None]
+    for n in range(1, F.shape[2]):
+        out = out + F[:, :, n, :] * beta[:, n, None, None]
+    return out
+
+
+def masked_log_likelihood(logits: ArrayLike, actions: ArrayLike, mask: ArrayLike) -> jax.Array:
+    """Summed log-probability of the chosen actions over unmasked steps.
+
+    Each step's ``log softmax`` is formed before summing (not as ``Σ chosen logits −
+    Σ logsumexp``, whose two large sums cancel catastrophically in float32).
+
+    Parameters
+    ----------
+    logits : array_like, shape (S, T, A)
+    actions : array_like of int, shape (S, T)
+    mask : array_like of bool, shape (S, T)
+
+    Returns
+    -------
+    jax.Array, shape ()
+    """
+    logits = jnp.asarray(logits)
+    shifted = logits - jax.lax.stop_gradient(logits.max(-1, keepdims=True))
+    chosen = jnp.take_along_axis(shifted, jnp.asarray(actions)[..., None], axis=-1)[..., 0]
+    logp = chosen - jnp.log(jnp.sum(jnp.exp(shifted), axis=-1))
+    return jnp.sum(jnp.where(mask, logp, 0.0))
 
 
 # ---------------------------------------------------------------------------------------
@@ -155,11 +207,14 @@ def run_hierarchical(
     chains: int = 4,
     seed: int = 0,
     target_accept: float = 0.9,
+    workers: int | None = None,
     progress: bool = False,
 ) -> xr.DataTree:
     """Sample a hierarchical model with NUTS and return an ArviZ DataTree.
 
-    Chains run one after another (see the comment in the code for why not in parallel).
+    On a multi-core CPU the chains run in parallel worker processes
+    (:func:`~bayes_modirl.inference.chains.sample_chains`); the draws are the same for any
+    number of workers.
 
     Parameters
     ----------
@@ -181,8 +236,11 @@ def run_hierarchical(
         Labels of the coordinates.
     draws, warmup, chains, seed, target_accept
         NUTS settings.
+    workers : int, optional
+        Worker processes for the chains (default: one per chain up to the CPU cores; 0 runs
+        them one after another in this process).
     progress : bool
-        NumPyro's progress bar.
+        A progress bar over all chains.
 
     Returns
     -------
@@ -195,9 +253,8 @@ def run_hierarchical(
         ``observed_data``: ``action`` (subject, step); ``constant_data``: ``mask``,
         ``group``; the configuration in the root attributes.
     """
-    from numpyro.infer import MCMC, NUTS
-
     from bayes_modirl.inference._datatree import fit_attrs
+    from bayes_modirl.inference.chains import sample_chains
 
     F = np.asarray(F, dtype=np.float32)
     S, T, N, _ = F.shape
@@ -214,29 +271,21 @@ def run_hierarchical(
     if population not in POPULATIONS:
         raise ValueError(f"population must be one of {POPULATIONS}, got {population!r}")
 
-    # Chains run one after another: NumPyro's "parallel" chains on host CPU devices leave
-    # the process in a state where every later XLA compilation takes gigabytes of memory
-    # (seen with jax 0.12), which a long analysis session cannot afford.
-    method = "sequential"
-    kernel = NUTS(hierarchical_model, target_accept_prob=target_accept)
-    mcmc = MCMC(
-        kernel,
-        num_warmup=warmup,
-        num_samples=draws,
-        num_chains=chains,
-        chain_method=method,
-        progress_bar=progress,
-    )
-    args = (jnp.asarray(F), jnp.asarray(actions), jnp.asarray(mask), jnp.asarray(group), eta)
+    args = (F, actions, np.asarray(mask), group, eta)
     kwargs = {"n_groups": G, "population": population}
-    mcmc.run(
-        jax.random.key(seed),
-        *args,
-        **kwargs,
-        extra_fields=("diverging", "num_steps", "accept_prob", "energy"),
+    samples, extra, n_workers = sample_chains(
+        hierarchical_model,
+        args,
+        kwargs,
+        chains=chains,
+        warmup=warmup,
+        draws=draws,
+        seed=seed,
+        target_accept=target_accept,
+        workers=workers,
+        progress=progress,
+        desc=f"NUTS, {S} subjects",
     )
-    samples = {k: np.asarray(v) for k, v in mcmc.get_samples(group_by_chain=True).items()}
-    extra = mcmc.get_extra_fields(group_by_chain=True)
     per_trial = _log_likelihood_by_trial(samples, F, actions, mask, eta, trial, len(trials))
     keep_sites = ("w", "eta", "pop_w", "pop_eta", "w_diff", "mu", "sigma", "m", "kappa", "eta_tau")
     post = {k: np.asarray(v) for k, v in samples.items() if k in keep_sites}
@@ -280,7 +329,7 @@ def run_hierarchical(
         draws=draws,
         warmup=warmup,
         chains=chains,
-        chain_method=method,
+        chain_method=f"{n_workers} worker processes" if n_workers else "sequential",
         target_accept=target_accept,
     )
     data = {

@@ -128,3 +128,29 @@ def test_cli_hierarchical_json(cohort, tmp_path, capsys):
     assert res["method"] == "nuts-hierarchical"
     assert [f["subject"] for f in res["fits"]][-2:] == ["population:A", "population:B"]
     assert all(f["eta"]["mean"] > 0 for f in res["fits"])
+
+
+def test_cohort_log_likelihood_matches_numpy_reference():
+    """The model's factor equals a per-step NumPy log-softmax, padding excluded, in float32."""
+    from scipy.special import log_softmax
+
+    from bayes_modirl.inference.hierarchical import action_logits, masked_log_likelihood
+
+    rng = np.random.default_rng(0)
+    S, T, N, A = 3, 400, 3, 5
+    F = rng.normal(0, 3, (S, T, N, A)).astype(np.float32)
+    beta = rng.uniform(1, 40, (S, N))
+    actions = rng.integers(0, A, (S, T))
+    mask = np.arange(T)[None, :] < np.array([[400], [250], [17]])
+    ref_logits = np.einsum("stna,sn->sta", F.astype(np.float64), beta)
+    ref = np.take_along_axis(log_softmax(ref_logits, -1), actions[..., None], -1)[..., 0]
+    ref_total = ref[mask].sum()
+    logits = action_logits(F, beta.astype(np.float32))
+    np.testing.assert_allclose(np.asarray(logits), ref_logits, rtol=1e-5, atol=1e-3)
+    got = float(masked_log_likelihood(logits, actions, mask))
+    # float32 per-step terms: the total is accurate to ~1e-6 relative, not to the cancellation
+    # error of large sums (which would be ~1e-2 relative here)
+    assert abs(got - ref_total) < 1e-5 * abs(ref_total) + 1e-2, (got, ref_total)
+    # padding really is excluded: changing padded actions changes nothing
+    other = np.where(mask, actions, (actions + 1) % A)
+    assert float(masked_log_likelihood(logits, other, mask)) == got

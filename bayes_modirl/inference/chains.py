@@ -1,0 +1,242 @@
+"""NUTS chains of a NumPyro model, run in parallel worker processes on a multi-core CPU.
+
+On CPU, XLA runs one NUTS chain on one core, so a 4-chain fit on 2 cores takes twice as long
+sequentially as it has to. NumPyro's own parallel chains need several host "devices", set
+before JAX starts, and after them later compilations in the same process can take gigabytes
+of memory. Here each worker is a fresh process (``spawn``) that runs whole chains and sends
+back the draws, so the calling process is left as it was.
+
+Chain ``c`` always starts from the key ``fold_in(key(seed), c)`` and is run by the same
+compiled code, so the draws do not depend on how many workers there are (or whether there
+are any): a fit is reproduced exactly from its seed on any machine.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import os
+import queue as queue_mod
+import sys
+import traceback
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import numpy as np
+
+__all__ = ["available_cores", "sample_chains"]
+
+EXTRA_FIELDS: tuple[str, ...] = ("diverging", "num_steps", "accept_prob", "energy")
+_REPORT_EVERY = 10  # iterations between progress messages from a chain
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - macOS, Windows
+        return os.cpu_count() or 1
+
+
+def _run_chains(
+    model: Callable[..., None],
+    model_args: tuple,
+    model_kwargs: dict[str, Any],
+    chain_ids: Sequence[int],
+    seed: int,
+    warmup: int,
+    draws: int,
+    target_accept: float,
+    report: Callable[[int, int], None] | None = None,
+) -> dict[int, tuple[dict[str, np.ndarray], dict[str, np.ndarray]]]:
+    """Run the chains ``chain_ids`` one after another; one compiled NUTS step serves all.
+
+    Returns, per chain, the draws of every site (``draws``, ...) — sampled and deterministic,
+    on the constrained scale — and the extra fields (``draws``,).
+    """
+    from numpyro.infer import NUTS
+
+    kernel = NUTS(model, target_accept_prob=target_accept)
+    args = tuple(jax.numpy.asarray(a) if isinstance(a, np.ndarray) else a for a in model_args)
+    step = jax.jit(lambda state, a: kernel.sample(state, a, model_kwargs))
+    out = {}
+    for c in chain_ids:
+        key = jax.random.fold_in(jax.random.key(seed), c)
+        state = kernel.init(key, warmup, None, args, model_kwargs)
+        zs, extra = [], {k: [] for k in EXTRA_FIELDS}
+        for i in range(warmup + draws):
+            state = step(state, args)
+            if i >= warmup:
+                zs.append(state.z)
+                for k in EXTRA_FIELDS:
+                    extra[k].append(getattr(state, k))
+            if report is not None and ((i + 1) % _REPORT_EVERY == 0 or i + 1 == warmup + draws):
+                report(c, i + 1)
+        z = jax.tree.map(lambda *xs: jax.numpy.stack(xs), *zs)
+        post = jax.vmap(kernel.postprocess_fn(args, model_kwargs))(z)
+        out[c] = (
+            {k: np.asarray(v) for k, v in post.items()},
+            {k: np.asarray(jax.numpy.stack(v)) for k, v in extra.items()},
+        )
+    return out
+
+
+def _worker(wid, model, model_args, model_kwargs, chain_ids, job, q, cache):
+    """Entry point of a worker process: runs its chains, sends progress and results to ``q``."""
+    try:
+        if cache:
+            from bayes_modirl.inference.compilation import enable_compilation_cache
+
+            enable_compilation_cache(cache)
+        report = lambda c, i: q.put(("progress", c, i))  # noqa: E731
+        out = _run_chains(model, model_args, model_kwargs, chain_ids, *job, report=report)
+        q.put(("done", wid, out))
+    except BaseException:  # the caller re-raises it
+        q.put(("error", wid, traceback.format_exc()))
+
+
+def sample_chains(
+    model: Callable[..., None],
+    model_args: tuple,
+    model_kwargs: dict[str, Any] | None = None,
+    *,
+    chains: int = 4,
+    warmup: int = 1000,
+    draws: int = 1000,
+    seed: int = 0,
+    target_accept: float = 0.9,
+    workers: int | None = None,
+    progress: bool = False,
+    desc: str = "NUTS",
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], int]:
+    """Run ``chains`` NUTS chains of ``model``, in worker processes where that pays.
+
+    Parameters
+    ----------
+    model
+        A NumPyro model defined at module level (workers import it by name).
+    model_args, model_kwargs
+        Its arguments: arrays and ``None`` in ``model_args`` (traced), static options in
+        ``model_kwargs``.
+    chains, warmup, draws, seed, target_accept
+        NUTS settings; chain ``c`` uses the key ``fold_in(key(seed), c)``.
+    workers
+        Worker processes; default: one per chain up to the CPU cores available, and none
+        (in-process) on one core or when JAX's backend is not the CPU (an accelerator runs
+        its chains in this process).
+    progress
+        A progress bar over all chains' iterations (warm-up and draws).
+    desc
+        Label of the progress bar.
+
+    Returns
+    -------
+    samples : dict of numpy.ndarray
+        Every site, shape (chains, draws, ...).
+    extra : dict of numpy.ndarray
+        ``diverging``, ``num_steps``, ``accept_prob``, ``energy``, shape (chains, draws).
+    workers : int
+        The number of worker processes used (0: in-process).
+    """
+    from tqdm.auto import tqdm
+
+    model_kwargs = dict(model_kwargs or {})
+    if workers is None:
+        on_cpu = jax.default_backend() == "cpu"
+        workers = min(chains, available_cores()) if on_cpu else 0
+        if workers < 2:
+            workers = 0
+    total = chains * (warmup + draws)
+    bar = tqdm(total=total, desc=desc, disable=not progress, unit="it", smoothing=0.1)
+    done = dict.fromkeys(range(chains), 0)
+
+    def advance(c: int, i: int) -> None:
+        bar.update(i - done[c])
+        done[c] = i
+
+    try:
+        if workers == 0:
+            results = _run_chains(
+                model, model_args, model_kwargs, range(chains), seed, warmup, draws,
+                target_accept, report=advance,
+            )  # fmt: skip
+        else:
+            results = _run_in_workers(
+                model, model_args, model_kwargs, chains, workers, seed, warmup, draws,
+                target_accept, advance,
+            )  # fmt: skip
+    finally:
+        bar.close()
+    per_chain = [results[c] for c in range(chains)]
+    samples = {k: np.stack([p[0][k] for p in per_chain]) for k in per_chain[0][0]}
+    extra = {k: np.stack([p[1][k] for p in per_chain]) for k in EXTRA_FIELDS}
+    return samples, extra, workers
+
+
+def _run_in_workers(
+    model, model_args, model_kwargs, chains, workers, seed, warmup, draws, target_accept, advance
+):
+    """Start ``workers`` processes, each running every ``workers``-th chain; gather results."""
+    cache = jax.config.jax_compilation_cache_dir  # the workers share the caller's cache
+    host_args = tuple(np.asarray(a) if isinstance(a, jax.Array) else a for a in model_args)
+    job = (seed, warmup, draws, target_accept)
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    procs = [
+        ctx.Process(
+            target=_worker,
+            args=(w, model, host_args, model_kwargs, range(w, chains, workers), job, q, cache),
+            daemon=True,
+        )
+        for w in range(workers)
+    ]
+    results: dict[int, Any] = {}
+    with _main_module_hidden():
+        for p in procs:
+            p.start()
+    try:
+        finished: set[int] = set()
+        while len(finished) < workers:
+            try:
+                kind, who, payload = q.get(timeout=1.0)
+            except queue_mod.Empty:
+                dead = [w for w, p in enumerate(procs) if w not in finished and not p.is_alive()]
+                if dead and q.empty():
+                    raise RuntimeError(
+                        f"NUTS worker process {dead[0]} exited with code "
+                        f"{procs[dead[0]].exitcode} before returning its chains"
+                    ) from None
+                continue
+            if kind == "progress":
+                advance(who, payload)
+            elif kind == "done":
+                results.update(payload)
+                finished.add(who)
+            else:
+                raise RuntimeError(f"NUTS worker process {who} failed:\n{payload}")
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+            p.join()
+    return results
+
+
+@contextlib.contextmanager
+def _main_module_hidden():
+    """Keep ``spawn`` from re-running the user's ``__main__`` script in the workers.
+
+    A spawned process normally imports the parent's main script first, which re-runs a
+    script without an ``if __name__ == "__main__"`` guard. The workers need nothing from it
+    (the model is imported by name), so the script is hidden while they start.
+    """
+    main = sys.modules["__main__"]
+    saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__}
+    main.__dict__.pop("__file__", None)
+    main.__spec__ = None
+    try:
+        yield
+    finally:
+        main.__dict__.pop("__spec__", None)
+        main.__dict__.update(saved)
