@@ -53,6 +53,9 @@ __all__ = [
 ]
 
 Population = Literal["logistic-normal", "dirichlet"]
+#: Steps × chains × iterations below which the chains run in this process: a worker process
+#: takes seconds to start and compile, which only pays on fits of more than ~20 s.
+PARALLEL_MIN_WORK = 10_000_000
 POPULATIONS: tuple[str, ...] = ("logistic-normal", "dirichlet")
 
 
@@ -237,8 +240,9 @@ def run_hierarchical(
     draws, warmup, chains, seed, target_accept
         NUTS settings.
     workers : int, optional
-        Worker processes for the chains (default: one per chain up to the CPU cores; 0 runs
-        them one after another in this process).
+        Worker processes for the chains (default: one per chain up to the CPU cores, for
+        fits of at least ``PARALLEL_MIN_WORK`` steps × chains × iterations; 0 runs them one
+        after another in this process).
     progress : bool
         A progress bar over all chains.
 
@@ -273,6 +277,8 @@ def run_hierarchical(
 
     args = (F, actions, np.asarray(mask), group, eta)
     kwargs = {"n_groups": G, "population": population}
+    if workers is None and int(np.sum(mask)) * chains * (warmup + draws) < PARALLEL_MIN_WORK:
+        workers = 0  # starting worker processes (seconds each) would cost more than it saves
     samples, extra, n_workers = sample_chains(
         hierarchical_model,
         args,
