@@ -209,7 +209,7 @@ def run_hierarchical(
     warmup: int = 1000,
     chains: int = 4,
     seed: int = 0,
-    target_accept: float = 0.9,
+    target_accept: float = 0.95,
     workers: int | None = None,
     progress: bool = False,
 ) -> xr.DataTree:
@@ -238,7 +238,9 @@ def run_hierarchical(
     subjects, groups, trials, modules : sequences of str, optional
         Labels of the coordinates.
     draws, warmup, chains, seed, target_accept
-        NUTS settings.
+        NUTS settings. The target acceptance is higher than NumPyro's default 0.8: on the
+        bundled example study 0.8 and 0.9 left a divergent transition after warm-up and 0.95
+        none, at 10 % more leapfrog steps.
     workers : int, optional
         Worker processes for the chains (default: one per chain up to the CPU cores, for
         fits of at least ``PARALLEL_MIN_WORK`` steps × chains × iterations; 0 runs them one
