@@ -117,6 +117,21 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0, help="random seed (0)")
     r.add_argument("--out", type=Path, required=True, help="output folder")
 
+    c = sub.add_parser(
+        "calibrate", help="simulation-based calibration of the samplers (ranks, tests, plots)"
+    )
+    c.add_argument(
+        "--quick", action="store_true", help="a small run (minutes) instead of the full size"
+    )
+    c.add_argument("--out", type=Path, default=Path("calibration"), help="folder (calibration/)")
+    c.add_argument(
+        "--samplers",
+        default="all",
+        help="comma-separated: nuts, nuts-eta-free, gridwalk, hierarchical (all)",
+    )
+    c.add_argument("--sims", type=_positive_int, default=None, help="simulations per sampler")
+    c.add_argument("--seed", type=int, default=0, help="random seed (0)")
+
     x = sub.add_parser("example", help="rebuild the bundled synthetic example study")
     x.add_argument("--out", type=Path, default=None, help="folder (default: data/example)")
 
@@ -221,6 +236,37 @@ def _cmd_reproduce(args: argparse.Namespace) -> None:
         print(f"{args.out}/{name}.csv")
 
 
+def _cmd_calibrate(args: argparse.Namespace) -> None:
+    import dataclasses
+
+    from bayes_modirl.inference import enable_compilation_cache
+    from bayes_modirl.workflow.calibrate import FULL, QUICK, SAMPLERS, calibrate, format_report
+
+    settings = QUICK if args.quick else FULL
+    if args.sims is not None:
+        settings = dataclasses.replace(
+            settings, simulations=args.sims, hierarchical_simulations=args.sims
+        )
+    names = list(SAMPLERS) if args.samplers == "all" else args.samplers.split(",")
+    enable_compilation_cache()
+    command = " ".join(
+        [f"{PROG} calibrate"]
+        + (["--quick"] if args.quick else [])
+        + ([f"--samplers {args.samplers}"] if args.samplers != "all" else [])
+        + ([f"--sims {args.sims}"] if args.sims is not None else [])
+        + [f"--seed {args.seed}", f"--out {args.out}"]
+    )
+    report = calibrate(
+        args.out,
+        settings=settings,
+        samplers=[n.strip() for n in names],
+        seed=args.seed,
+        command=command,
+    )
+    print(format_report(report))
+    print(f"wrote {args.out}/")
+
+
 def _cmd_example(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.example import EXAMPLE_DIR, write_example
 
@@ -277,6 +323,7 @@ COMMANDS = {
     "reproduce": _cmd_reproduce,
     "qtables": _cmd_qtables,
     "plot": _cmd_plot,
+    "calibrate": _cmd_calibrate,
 }
 
 

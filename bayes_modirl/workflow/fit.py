@@ -7,11 +7,12 @@ is compiled once and reused for every subject.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from bayes_modirl.errors import InputError
+from bayes_modirl.provenance import package_versions
 from bayes_modirl.workflow.files import staged_folder
 from bayes_modirl.workflow.io import read_steps, state_columns, validate_steps
 from bayes_modirl.world.qtables import QTables, load_qtables
@@ -68,23 +70,38 @@ class StudyFit:
         Module names, in order.
     fits
         One :class:`SubjectFit` per subject, or a single pooled one.
+    datatree
+        The one DataTree of a hierarchical fit (``None`` otherwise).
+    seed
+        The seed the fit was made with.
+    versions
+        Versions of Python, the package and its libraries when the fit was made
+        (:func:`~bayes_modirl.provenance.package_versions`).
     """
 
     method: str
     modules: tuple[str, ...]
     fits: list[SubjectFit]
     datatree: Any = None
+    seed: int | None = None
+    versions: dict[str, str] = field(default_factory=package_versions)
 
     def to_json(self) -> dict[str, Any]:
-        """The ``--json`` object: ``{"method", "modules", "fits": [...]}``."""
+        """The ``--json`` object: ``{"method", "modules", "seed", "versions", "fits": [...]}``."""
         return {
             "method": self.method,
             "modules": list(self.modules),
+            "seed": self.seed,
+            "versions": dict(self.versions),
             "fits": [f.to_json() for f in self.fits],
         }
 
     def summary(self) -> pd.DataFrame:
-        """One row per fit and module: mean, sd, interval of the weights; η; diagnostics."""
+        """One row per fit and module: mean, sd, interval of the weights; η; diagnostics.
+
+        ``warnings`` holds the fit's diagnostic warnings joined by ``" | "`` (empty when
+        there are none).
+        """
         rows = []
         for f in self.fits:
             s = f.summary
@@ -102,8 +119,10 @@ class StudyFit:
                         "eta_sd": None if s["eta"] is None else s["eta"]["sd"],
                         "r_hat_max": s["diagnostics"]["r_hat_max"],
                         "ess_bulk_min": s["diagnostics"]["ess_bulk_min"],
+                        "ess_tail_min": s["diagnostics"].get("ess_tail_min"),
                         "divergences": s["diagnostics"]["divergences"],
                         "n_steps": s["n_steps"],
+                        "warnings": " | ".join(s["diagnostics"].get("warnings", [])),
                     }
                 )
         return pd.DataFrame(rows)
@@ -331,7 +350,7 @@ def fit(
     if hierarchical:
         if method != "nuts":
             raise InputError(f"hierarchical fits use NUTS, not {method}")
-        return fit_hierarchical(
+        result = fit_hierarchical(
             steps,
             qtables,
             groups=None if groups is None else read_groups(groups),
@@ -341,11 +360,12 @@ def fit(
             progress=bool(progress),
             **options,
         )
+        return dataclasses.replace(result, seed=seed)
     common = dict(method=method, eta=eta_value, alpha=alpha, delta=delta, modules=cfg.modules)
     if not by_subject:
         F, actions, _ = subject_arrays(steps.assign(subject="all"), qtables, ["all"])
         res = fit_arrays(F[0], actions[0], seed=seed, **common, **options)
-        return StudyFit(method, cfg.modules, [_entry(POOLED, res)])
+        return StudyFit(method, cfg.modules, [_entry(POOLED, res)], seed=seed)
 
     subjects = list(dict.fromkeys(steps["subject"]))
     F, actions, mask = subject_arrays(steps, qtables, subjects)
@@ -359,7 +379,75 @@ def fit(
     for i, s in enumerate(bar):
         res = fit_arrays(F[i], actions[i], mask=mask[i], seed=seed + i, **common, **options)
         fits.append(_entry(s, res))
-    return StudyFit(method, cfg.modules, fits)
+    return StudyFit(method, cfg.modules, fits, seed=seed)
+
+
+def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
+    """Reload a fit saved by :meth:`StudyFit.save`, with its summaries recomputed.
+
+    The DataTrees are read from the NetCDF files and every summary is computed again from
+    them, so a reloaded fit reproduces the saved ``fit.json`` (a test checks it); the seed,
+    versions and fit times come from ``fit.json``.
+
+    Parameters
+    ----------
+    out
+        The folder given to :meth:`StudyFit.save`.
+    ci_prob
+        Interval probability of the summaries (default: the package's, 0.94, which is what a
+        fit uses unless told otherwise).
+
+    Returns
+    -------
+    StudyFit
+    """
+    import xarray as xr
+
+    from bayes_modirl.inference import DEFAULT_CI_PROB, summarize
+    from bayes_modirl.inference.hierarchical import population_view, subject_view
+
+    out = Path(out)
+    try:
+        meta = json.loads((out / "fit.json").read_text())
+        method, modules, entries = meta["method"], tuple(meta["modules"]), meta["fits"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
+        raise InputError(f"{out / 'fit.json'}: not a saved fit ({e})") from None
+    prob = ci_prob or DEFAULT_CI_PROB
+
+    def read(name: str) -> xr.DataTree:
+        path = out / name
+        try:
+            with xr.open_datatree(path, engine="h5netcdf") as tree:
+                return tree.load()
+        except (OSError, ValueError) as e:
+            raise InputError(f"{path}: cannot read the saved fit ({e})") from None
+
+    fits, datatree = [], None
+    if method == "nuts-hierarchical":
+        datatree = read("fit.nc")
+        groups = [str(g) for g in datatree["posterior"].dataset["group"].values]
+        for e in entries:
+            subject = e["subject"]
+            if subject == "population":
+                view = population_view(datatree, groups[0])
+            elif str(subject).startswith("population:"):
+                view = population_view(datatree, subject.split(":", 1)[1])
+            else:
+                view = subject_view(datatree, subject)
+            fits.append(SubjectFit(subject, summarize(view, ci_prob=prob), e["seconds"]))
+    else:
+        for e in entries:
+            subject = e["subject"]
+            tree = read("fit.nc" if subject is None else f"fit_{_safe(subject)}.nc")
+            fits.append(SubjectFit(subject, summarize(tree, ci_prob=prob), e["seconds"], tree))
+    return StudyFit(
+        method,
+        modules,
+        fits,
+        datatree,
+        seed=meta.get("seed"),
+        versions=meta.get("versions") or {},
+    )
 
 
 def write_json_stdout(obj: Any) -> None:

@@ -12,6 +12,7 @@ import pandas as pd
 
 from bayes_modirl._version import __version__
 from bayes_modirl.errors import InputError
+from bayes_modirl.provenance import package_versions
 from bayes_modirl.workflow.files import staged_folder, write_json
 from bayes_modirl.workflow.io import state_columns
 from bayes_modirl.world.config import MODULES, WorldConfig
@@ -217,6 +218,7 @@ def write_study(study: Study, out: Path | str) -> list[Path]:
     """Write ``trajectories.csv``, ``layout.csv``, ``steps.csv`` and ``truth.json`` to ``out``.
 
     All four are staged and moved into place only once every file is complete.
+    ``truth.json`` also records the versions of the package and its libraries.
 
     Returns
     -------
@@ -229,7 +231,7 @@ def write_study(study: Study, out: Path | str) -> list[Path]:
         study.trajectories.to_csv(stage / names[0], index=False, float_format="%.6f")
         study.layout.to_csv(stage / names[1], index=False, float_format="%.6f")
         study.steps.to_csv(stage / names[2], index=False)
-        write_json(stage / names[3], study.truth)
+        write_json(stage / names[3], {**study.truth, "versions": package_versions()})
     return [out / n for n in names]
 
 
