@@ -3,7 +3,8 @@
 Each cohort is simulated with subject weights drawn around the population's
 (``Dirichlet(20 * W_TRUE)``), then fitted with :func:`bayes_modirl.fit` (``hierarchical=True``,
 eta free, one population): the time a user waits, summaries included. The time per leapfrog
-step (draw phase) shows how the cost of one gradient grows with the cohort.
+step shows how the cost of one gradient grows with the cohort. The fit time grows linearly
+with chains x (warm-up + draws), so the benchmark uses fewer than a real analysis would.
 """
 
 from __future__ import annotations
@@ -50,6 +51,13 @@ def run(ctx: Context) -> list[Result]:
         results += [
             Result(GROUP, f"{case}: fit", seconds, "s", note=note),
             Result(GROUP, f"{case}: leapfrog steps per draw", leapfrogs / draws_total, ""),
+            Result(
+                GROUP,
+                f"{case}: time per leapfrog step",
+                1e3 * seconds / (leapfrogs * (s.hier_warmup + s.hier_draws) / s.hier_draws),
+                "ms",
+                note="warm-up assumed as long as the draws",
+            ),
         ]
         details[case] = {
             "seconds": seconds,

@@ -1,4 +1,8 @@
-"""Peak resident memory of ``bayes-modirl demo`` (the package's main job), as its own process."""
+"""Peak resident memory of ``bayes-modirl demo`` (the package's main job), as its own process.
+
+Two figures: the demo process's own peak (``VmHWM``) and the peak of its memory summed with
+that of the worker processes it starts (hierarchical chains may run in workers).
+"""
 
 from __future__ import annotations
 
@@ -24,8 +28,16 @@ def run(ctx: Context) -> list[Result]:
         "wall": proc.wall,
         "cpu": proc.cpu,
         "max_rss_mib": proc.max_rss_mib,
+        "tree_rss_mib": proc.tree_rss_mib,
     }
     return [
         Result(GROUP, f"bayes-modirl demo ({args}): peak RSS", proc.max_rss_mib, "MiB"),
+        Result(
+            GROUP,
+            f"bayes-modirl demo ({args}): peak RSS with worker processes",
+            proc.tree_rss_mib,
+            "MiB",
+            note="sum over the process tree",
+        ),
         Result(GROUP, f"bayes-modirl demo ({args}): wall time", proc.wall, "s"),
     ]

@@ -68,6 +68,7 @@ def run_worker(
         "process_wall": proc.wall,
         "process_cpu": proc.cpu,
         "max_rss_mib": proc.max_rss_mib,
+        "tree_rss_mib": proc.tree_rss_mib,
         "fit_seconds": report["seconds"],
         "start_to_first_fit": report["start_to_first_fit"],
         "import_seconds": report["import_seconds"],

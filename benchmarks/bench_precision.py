@@ -1,7 +1,9 @@
 """float32 (JAX's default, what the package runs in) against float64.
 
 - log-likelihood and its gradient at many parameter values, float32 against float64, for
-  data of increasing length (the rounding error of a sum grows with T);
+  data of increasing length (the rounding error of a sum grows with T), and the error of
+  log-likelihood *differences* between points about 1 % apart, which is what NUTS's
+  acceptance step and Gridwalk's Metropolis ratio use;
 - one warm NUTS fit in each precision, same data and seed: posterior means compared in MCSE
   units, and the time each takes;
 - the cost of one log-likelihood gradient in each precision.
@@ -47,6 +49,11 @@ def run(ctx: Context) -> list[Result]:
     rng = np.random.default_rng(0)
     w = rng.dirichlet(np.ones(3), size=N_POINTS)
     eta = np.exp(rng.uniform(np.log(1.0), np.log(100.0), size=N_POINTS))
+    # Each point's neighbour, about 1 % away (a leapfrog step or a posterior sd): NUTS and
+    # Metropolis use differences of log L between such points, not log L itself.
+    w_near = w * np.exp(0.01 * rng.normal(size=w.shape))
+    w = np.concatenate([w, w_near / w_near.sum(axis=1, keepdims=True)])
+    eta = np.concatenate([eta, eta * np.exp(0.01 * rng.normal(size=N_POINTS))])
     results, details = [], {}
     for T in s.precision_steps:
         F, actions = _tiled(T)
@@ -63,22 +70,31 @@ def run(ctx: Context) -> list[Result]:
         g64 = np.concatenate([gw64, ge64[:, None]], axis=1)
         g32 = np.concatenate([gw32, ge32[:, None]], axis=1)
         grad_err = np.linalg.norm(g32 - g64, axis=1) / np.linalg.norm(g64, axis=1)
+        err = v32 - v64
+        diff_err = np.abs(err[N_POINTS:] - err[:N_POINTS])
         case = f"T={T}"
         results += [
             Result(
                 GROUP,
                 f"{case}: max |log L32 - log L64|",
-                float(np.max(np.abs(v32 - v64))),
+                float(np.max(np.abs(err))),
+                "nats",
+                note=f"relative {np.max(np.abs(err / v64)):.1e}, {2 * N_POINTS} (w, eta)",
+            ),
+            Result(
+                GROUP,
+                f"{case}: max error of log L differences, 1 % apart",
+                float(np.max(diff_err)),
                 "nats",
                 "<= 0.1",
-                f"{N_POINTS} (w, eta)",
             ),
             Result(GROUP, f"{case}: max relative gradient error", float(np.max(grad_err)), ""),
             Result(GROUP, f"{case}: gradient time float64 / float32", grad64 / grad32, "x"),
         ]
         details[case] = {
-            "max_abs_loglik_diff": float(np.max(np.abs(v32 - v64))),
-            "max_rel_loglik_diff": float(np.max(np.abs(v32 - v64) / np.abs(v64))),
+            "max_abs_loglik_diff": float(np.max(np.abs(err))),
+            "max_rel_loglik_diff": float(np.max(np.abs(err / v64))),
+            "max_neighbour_difference_error": float(np.max(diff_err)),
             "max_rel_grad_err": float(np.max(grad_err)),
             "gradient_seconds_float32": grad32,
             "gradient_seconds_float64": grad64,

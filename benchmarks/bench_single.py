@@ -16,6 +16,7 @@ from __future__ import annotations
 import statistics
 import sys
 import time
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -34,14 +35,20 @@ __all__ = ["GROUP", "gradient_seconds", "run"]
 GROUP = "single-fit"
 
 
-def gradient_seconds(F: np.ndarray, actions: np.ndarray, n: int = 2000) -> float:
+def gradient_seconds(
+    F: np.ndarray,
+    actions: np.ndarray,
+    n: int = 2000,
+    loglik: Callable[..., jax.Array] = bi.log_likelihood,
+) -> float:
     """Seconds per value-and-gradient of the log-likelihood in (w, eta), inside a compiled loop.
 
     The loop is what NUTS runs between draws; its cost per iteration is the arithmetic of
-    one leapfrog step's gradient without Python dispatch.
+    one leapfrog step's gradient without Python dispatch. ``loglik(F, actions, w, eta)``
+    defaults to the package's :func:`~bayes_modirl.inference.log_likelihood`.
     """
     Fj, aj = jnp.asarray(F), jnp.asarray(actions)
-    grad = jax.value_and_grad(bi.log_likelihood, argnums=(2, 3))
+    grad = jax.value_and_grad(loglik, argnums=(2, 3))
 
     def loop(F, actions, w, eta):
         def body(_, carry):

@@ -64,7 +64,10 @@ class ProcessResult:
     cpu : float
         User + system CPU seconds of the child (and of children it waited for).
     max_rss_mib : float
-        Peak resident memory of the child (or of its largest waited-for descendant), MiB.
+        Peak resident memory of the child process, MiB (its own, not its children's).
+    tree_rss_mib : float
+        Peak of the summed resident memory of the child and its descendants (worker
+        processes), MiB, sampled every 20 ms.
     returncode : int
     output : str
         Its stdout and stderr, interleaved.
@@ -73,6 +76,7 @@ class ProcessResult:
     wall: float
     cpu: float
     max_rss_mib: float
+    tree_rss_mib: float
     returncode: int
     output: str
 
@@ -84,10 +88,15 @@ def run_process(
     cwd: str | Path | None = None,
     timeout: float = 1800.0,
 ) -> ProcessResult:
-    """Run a command to completion and measure it with ``wait4`` (POSIX).
+    """Run a command to completion and measure its wall time, CPU time and peak memory.
 
-    The child's output goes to a temporary file (no pipe can fill up); a child still running
-    after ``timeout`` seconds is killed with its process group.
+    Peak memory is the child's ``VmHWM`` (high-water mark of its resident set since its
+    ``exec``), read from ``/proc`` every 20 ms while it runs (the last reading is the peak
+    up to 20 ms before exit), and the peak of the resident memory summed over the child
+    and the processes it starts. (``wait4``'s ``ru_maxrss`` would not do: it includes the
+    memory of the forked benchmark process before ``exec``.) Where ``/proc`` is missing,
+    ``ru_maxrss`` is used. The child's output goes to a temporary file (no pipe can fill
+    up); a child still running after ``timeout`` seconds is killed with its process group.
 
     Raises
     ------
@@ -106,10 +115,16 @@ def run_process(
         )
         killer = threading.Timer(timeout, os.killpg, (proc.pid, signal.SIGKILL))
         killer.start()
+        done = threading.Event()
+        peak = [0.0, 0.0]
+        watcher = threading.Thread(target=_watch_memory, args=(proc.pid, done, peak), daemon=True)
+        watcher.start()
         try:
             _, status, usage = os.wait4(proc.pid, 0)
         finally:
+            done.set()
             killer.cancel()
+            watcher.join()
         wall = time.perf_counter() - start
         proc.returncode = os.waitstatus_to_exitcode(status)
         log.seek(0)
@@ -120,10 +135,46 @@ def run_process(
     return ProcessResult(
         wall=wall,
         cpu=usage.ru_utime + usage.ru_stime,
-        max_rss_mib=usage.ru_maxrss / 1024.0,  # KiB on Linux
+        max_rss_mib=peak[0] or usage.ru_maxrss / 1024.0,  # KiB on Linux
+        tree_rss_mib=max(peak[1], peak[0]),
         returncode=proc.returncode,
         output=output,
     )
+
+
+def _status_kib(pid: int, field: str) -> int:
+    """A ``/proc/<pid>/status`` field in KiB (0 if the process or the field is gone)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith(field):
+                return int(line.split()[1])
+    except (OSError, ValueError):
+        pass
+    return 0
+
+
+def _descendants(pid: int) -> list[int]:
+    """``pid`` and every process below it (from ``/proc/<pid>/task/*/children``)."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        for children in Path(f"/proc/{p}/task").glob("*/children"):
+            try:
+                todo += [int(c) for c in children.read_text().split()]
+            except (OSError, ValueError):
+                pass
+    return out
+
+
+def _watch_memory(pid: int, done: threading.Event, peak: list[float]) -> None:
+    """Until ``done``: ``peak[0]`` = largest ``VmHWM`` of ``pid`` and ``peak[1]`` = largest
+    sum of ``VmRSS`` over ``pid`` and its descendants (worker processes), both in MiB."""
+    while not done.is_set():
+        peak[0] = max(peak[0], _status_kib(pid, "VmHWM:") / 1024.0)
+        tree = sum(_status_kib(p, "VmRSS:") for p in _descendants(pid))
+        peak[1] = max(peak[1], tree / 1024.0)
+        done.wait(0.02)
 
 
 class CompileCounter:

@@ -11,7 +11,7 @@ from typing import Any, TextIO
 
 from bayes_modirl.workflow.files import atomic_write
 
-__all__ = ["Result", "format_table", "write_json"]
+__all__ = ["Result", "format_markdown", "format_table", "write_json"]
 
 
 @dataclass(frozen=True)
@@ -94,6 +94,22 @@ def format_table(results: Iterable[Result], out: TextIO) -> None:
         print("  ".join(cells).rstrip(), file=out)
         if k == 0:
             print("  ".join("-" * w for w in widths), file=out)
+
+
+def format_markdown(rows: Iterable[dict[str, Any]], out: TextIO) -> None:
+    """Print result rows of a JSON file (``Result.to_json`` objects) as one Markdown table per
+    benchmark, for docs/performance.md."""
+    by_group: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        by_group.setdefault(r["group"], []).append(r)
+    for group, items in by_group.items():
+        print(f"\n`{group}`\n", file=out)
+        print("| case | value | unit | goal | met | note |", file=out)
+        print("| --- | ---: | --- | --- | --- | --- |", file=out)
+        for r in items:
+            met = {True: "met", False: "**not met**", None: ""}[r["met"]]
+            cells = [r["case"], _number(r["value"]), r["unit"], r["goal"] or "", met, r["note"]]
+            print("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |", file=out)
 
 
 def write_json(path: Path | str, payload: dict[str, Any]) -> Path:

@@ -12,12 +12,16 @@ Benchmarks, in the order they run (hierarchical fits and the demo's memory last)
 - ``float32``: float32 against float64 (log-likelihood error, posterior, speed);
 - ``nuts-vs-pymc``: NUTS ESS/s against PyMC, cold processes and warm fits;
 - ``single-fit``: warm and cold single-subject fits, breakdown, compilations over subjects;
+- ``nuts-profile``: what fewer leapfrog steps, a cheaper gradient or fewer rows would buy;
 - ``hierarchical``: hierarchical fit time against the number of subjects;
 - ``memory``: peak memory of ``bayes-modirl demo``.
 
-JAX chooses the device (a GPU when one is present); the JSON file records it, with the
-processor, cores, memory, package versions and the load average before and after (the
-machine may be shared). docs/performance.md explains each figure.
+JAX chooses the device (a GPU when one is present). The JSON file has ``runs`` (for each
+run: the command, the sizes and the machine -- processor, cores, memory, JAX devices,
+package versions, git commit, load average before and after, since the machine may be
+shared), ``results`` (the table's rows, each with the index of its run) and ``details``
+(per-benchmark numbers behind the rows). ``--merge`` replaces only the benchmarks run now
+in an existing file. docs/performance.md explains each figure.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
+import json
 import sys
 import tempfile
 import traceback
@@ -41,11 +46,12 @@ from benchmarks import (  # noqa: E402
     bench_memory,
     bench_nuts,
     bench_precision,
+    bench_profile,
     bench_single,
 )
 from benchmarks.config import FULL, QUICK, Context  # noqa: E402
 from benchmarks.machine import describe_machine, load_average  # noqa: E402
-from benchmarks.report import Result, format_table, write_json  # noqa: E402
+from benchmarks.report import Result, format_markdown, format_table, write_json  # noqa: E402
 
 BENCHMARKS = {
     m.GROUP: m.run
@@ -54,6 +60,7 @@ BENCHMARKS = {
         bench_precision,
         bench_nuts,
         bench_single,
+        bench_profile,
         bench_hierarchical,
         bench_memory,
     )
@@ -87,11 +94,26 @@ def main(argv: list[str] | None = None) -> int:
         help="Python of the environment with PyMC (default: .venv-bench/bin/python if present)",
     )
     parser.add_argument("--no-pymc", action="store_true", help="skip the PyMC runs")
+    parser.add_argument(
+        "--markdown",
+        type=Path,
+        metavar="JSON",
+        help="print the results of an earlier run as Markdown tables and exit (runs nothing)",
+    )
+    parser.add_argument(
+        "--merge",
+        action="store_true",
+        help="replace only the benchmarks run now in an existing --out file, keep the others",
+    )
     args = parser.parse_args(argv)
+    if args.markdown:
+        format_markdown(json.loads(args.markdown.read_text())["results"], sys.stdout)
+        return 0
 
     names = [n for n in (args.only or BENCHMARKS) if n not in args.skip]
     # Short benchmark chains trip the package's sampler warnings; the JSON keeps diagnostics.
     warnings.filterwarnings("ignore", message="sampler trouble")
+    warnings.filterwarnings("ignore", message="weights not identified")
     sizes = QUICK if args.quick else FULL
     pymc_python = None if args.no_pymc else args.pymc_python
     started = datetime.datetime.now(datetime.UTC)
@@ -116,17 +138,33 @@ def main(argv: list[str] | None = None) -> int:
             results += rows
             format_table(rows, sys.stderr)
     machine["load_average_end"] = load_average()
-    payload = {
+    this_run = {
         "command": ["benchmarks/run.py", *(sys.argv[1:] if argv is None else argv)],
+        "benchmarks": names,
         "quick": args.quick,
         "started": started.isoformat(timespec="seconds"),
         "finished": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "machine": machine,
         "sizes": dataclasses.asdict(sizes),
-        "results": [r.to_json() for r in results],
-        "details": ctx.details,
     }
-    write_json(args.out, payload)
+    runs, rows, details = [], [], {}
+    if args.merge and args.out.exists():
+        old = json.loads(args.out.read_text())
+        runs = [r for r in old["runs"] if set(r["benchmarks"]) - set(names)]
+        kept = {id(r): i for i, r in enumerate(old["runs"])}
+        renumber = {kept[id(r)]: i for i, r in enumerate(runs)}
+        rows = [
+            {**r, "run": renumber[r["run"]]}
+            for r in old["results"]
+            if r["group"] not in names and r["run"] in renumber
+        ]
+        details = {k: v for k, v in old["details"].items() if k not in names}
+    rows += [{**r.to_json(), "run": len(runs)} for r in results]
+    runs.append(this_run)
+    order = list(BENCHMARKS)
+    rows.sort(key=lambda r: order.index(r["group"]) if r["group"] in order else len(order))
+    details.update(ctx.details)
+    write_json(args.out, {"runs": runs, "results": rows, "details": details})
     format_table(results, sys.stdout)
     print(f"\nwrote {args.out}", file=sys.stderr)
     if failed:

@@ -92,11 +92,16 @@ def test_compile_counter_counts_each_compilation():
     assert first.total == 1 and again.total == 0 and new_shape.total == 1
 
 
-def test_run_process_measures_peak_memory():
-    code = "import numpy as np; x = np.ones(200 * 2**20 // 8); print(x.sum())"
-    proc = run_process([sys.executable, "-c", code])
-    assert proc.max_rss_mib > 200
-    assert proc.wall > 0 and "26214400" in proc.output
+def test_run_process_measures_the_childs_own_peak_memory():
+    code = "import numpy as np, time; x = np.ones({} * 2**20 // 8); time.sleep(0.2); print(x.sum())"
+    small = run_process([sys.executable, "-c", code.format(1)])
+    big = run_process([sys.executable, "-c", code.format(300)])
+    assert 300 < big.max_rss_mib < small.max_rss_mib + 330
+    assert small.max_rss_mib < 200  # not this (large) process's memory before exec
+    assert big.wall > 0.2 and "39321600" in big.output
+    spawn = "import subprocess, sys; subprocess.run([sys.executable, '-c', {!r}], check=True)"
+    tree = run_process([sys.executable, "-c", spawn.format(code.format(300))])
+    assert tree.max_rss_mib < 200 < 300 < tree.tree_rss_mib
     with pytest.raises(RuntimeError, match="exited with 3"):
         run_process([sys.executable, "-c", "import sys; sys.exit(3)"])
 
@@ -106,12 +111,26 @@ def test_run_writes_table_and_json(tmp_path, monkeypatch, capsys, qtables):
     out = tmp_path / "bench.json"
     assert run.main(["--quick", "--only", "gridwalk", "--no-pymc", "--out", str(out)]) == 0
     payload = json.loads(out.read_text())
-    machine = payload["machine"]
+    machine = payload["runs"][0]["machine"]
     assert machine["cores"] >= 1 and machine["jax_devices"] and machine["versions"]["jax"]
     groups = {r["group"] for r in payload["results"]}
     assert groups == {"gridwalk"}
     assert all(r["value"] is not None for r in payload["results"])
     assert "speed-up" in capsys.readouterr().out
+    # --merge keeps the rows of benchmarks not run again
+    payload["results"].append({**payload["results"][0], "group": "other"})
+    payload["runs"][0]["benchmarks"].append("other")
+    out.write_text(json.dumps(payload))
+    assert (
+        run.main(["--quick", "--only", "gridwalk", "--no-pymc", "--out", str(out), "--merge"]) == 0
+    )
+    merged = json.loads(out.read_text())
+    assert [r["group"] for r in merged["results"]].count("other") == 1
+    assert len(merged["runs"]) == 2
+    capsys.readouterr()
+    assert run.main(["--markdown", str(out)]) == 0
+    assert "| case | value |" in capsys.readouterr().out
+    assert {r["run"] for r in merged["results"] if r["group"] == "gridwalk"} == {1}
     with pytest.raises(SystemExit):
         run.main(["--only", "nonsense"])
 
