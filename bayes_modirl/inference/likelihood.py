@@ -33,9 +33,9 @@ weight-dependent factor that is not normalised over actions:
 The two agree when N = 1 and differ otherwise.
 
 Steps with the same feature row contribute the same term, so data collapsed to distinct rows
-``u`` with action counts ``C[u, a]`` (see :mod:`bayes_modirl.inference.sufficient`) give the
-same log-likelihood, ``sum_u sum_a C[u, a] log p(a | F_u)``, at the cost of U rows instead of
-T steps: :func:`counts_log_likelihood`.
+``u`` with action counts ``C[a, u]`` (see :mod:`bayes_modirl.inference.sufficient`) give the
+same log-likelihood, ``sum_u sum_a C[a, u] log p(a | F_u)``, at the cost of U rows instead of
+T steps: :func:`counts_log_likelihood`, which takes its arrays with the rows last.
 
 All functions are pure JAX, accept any leading batch shape through :func:`jax.vmap`, and use
 ``log_softmax`` (max-subtracted log-sum-exp), so they stay finite for ``eta`` up to 1e3 and
@@ -178,16 +178,21 @@ def counts_log_likelihood(
     *,
     factorised: bool = False,
 ) -> jax.Array:
-    """Total log-likelihood of collapsed data: rows with the number of times each action was taken.
+    """Total log-likelihood of collapsed data, rows last: ``sum C[a, u] log p(a | F[:, :, u])``.
 
-    Equal to :func:`log_likelihood` of the steps the rows stand for (up to rounding).
+    Equal to :func:`log_likelihood` of the steps the rows stand for (up to rounding). The
+    arrays put the rows on the last axis, so that every operation runs along long contiguous
+    vectors (on a CPU this is several times faster than reducing over the five actions of each
+    row in the (T, N, A) layout); see :mod:`bayes_modirl.inference.sufficient` for the
+    collapse and the transposition.
 
     Parameters
     ----------
-    F : array_like, shape (U, N, A)
-        Distinct feature rows.
-    counts : array_like, shape (U, A)
-        ``counts[u, a]``: number of steps in row ``u`` that took action ``a`` (any
+    F : array_like, shape (N, A, U)
+        Distinct feature rows, ``F[n, a, u]`` the unit Q-value of module n and action a in
+        row u.
+    counts : array_like, shape (A, U)
+        ``counts[a, u]``: number of steps in row ``u`` that took action ``a`` (any
         non-negative weights work; rows of zeros, e.g. padding, contribute nothing).
     w : array_like, shape (N,)
         Module weights.
@@ -200,9 +205,16 @@ def counts_log_likelihood(
     -------
     jax.Array, shape ()
     """
-    logp = action_log_probs(F, w, eta, factorised=factorised)
-    counts = jnp.asarray(counts, logp.dtype)
-    return jnp.sum(jnp.where(counts > 0, counts * logp, 0.0))
+    F = jnp.asarray(F)
+    beta = jnp.asarray(eta, F.dtype) * jnp.asarray(w, F.dtype)
+    counts = jnp.asarray(counts, F.dtype)
+    if factorised:
+        z = beta[:, None, None] * F  # (N, A, U)
+        logp = jnp.sum(z - jax.nn.logsumexp(z, axis=1, keepdims=True), axis=0)
+    else:
+        z = jnp.sum(beta[:, None, None] * F, axis=0)  # (A, U)
+        logp = z - jax.nn.logsumexp(z, axis=0)
+    return jnp.sum(counts * logp)
 
 
 def simulate_actions(key: jax.Array, F: ArrayLike, w: ArrayLike, eta: ArrayLike) -> jax.Array:

@@ -100,12 +100,13 @@ def modirl_model(
         ``LogNormal(eta_prior_loc, eta_prior_scale)`` prior (see the module docstring).
     eta_prior_loc, eta_prior_scale : float
         Parameters of the LogNormal prior of a free eta.
-    counts : array_like, shape (T, A), optional
-        Collapsed data (see :mod:`bayes_modirl.inference.sufficient`): ``F`` holds distinct
-        rows and ``counts[u, a]`` the number of steps in row ``u`` that took action ``a``;
-        ``actions`` and ``mask`` are then unused. The likelihood enters as the factor
-        ``action_counts`` (:func:`~bayes_modirl.inference.likelihood.counts_log_likelihood`),
-        which equals the summed log-likelihood of those steps.
+    counts : array_like, shape (A, U), optional
+        Collapsed data, rows last (see :mod:`bayes_modirl.inference.sufficient`): ``F`` then
+        has shape (N, A, U) and holds distinct rows, and ``counts[a, u]`` is the number of
+        steps in row ``u`` that took action ``a``; ``actions`` and ``mask`` are unused. The
+        likelihood enters as the factor ``action_counts``
+        (:func:`~bayes_modirl.inference.likelihood.counts_log_likelihood`), which equals the
+        summed log-likelihood of those steps.
     factorised : bool, default False
         Observe actions through the paper's factorised Eq. 14 (:class:`FactorisedSoftmax`)
         instead of the joint softmax. For replication of the paper only.
@@ -116,7 +117,7 @@ def modirl_model(
     observed ``action`` (T,) (or the factor ``action_counts`` () for collapsed data).
     """
     F = jnp.asarray(F)
-    T, N, _ = F.shape
+    N = F.shape[1] if counts is None else F.shape[0]
     concentration = jnp.broadcast_to(jnp.asarray(alpha, dtype=F.dtype), (N,))
     w = numpyro.sample("w", dist.Dirichlet(concentration))
     if eta is None:
@@ -130,5 +131,8 @@ def modirl_model(
         obs_dist = FactorisedSoftmax(logits=action_log_probs(F, w, eta, factorised=True))
     else:
         obs_dist = dist.Categorical(logits=action_logits(F, w, eta))
-    with numpyro.plate("step", T), numpyro.handlers.mask(mask=True if mask is None else mask):
+    with (
+        numpyro.plate("step", F.shape[0]),
+        numpyro.handlers.mask(mask=True if mask is None else mask),
+    ):
         numpyro.sample("action", obs_dist, obs=actions)

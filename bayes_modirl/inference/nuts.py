@@ -5,16 +5,18 @@ with NumPyro's NUTS kernel and returns an ArviZ DataTree (see
 :mod:`bayes_modirl.inference._datatree` for its layout).
 
 Warm-up, sampling and all chains run inside one :func:`jax.jit`-compiled function whose data
-(``F``, actions, mask or action counts, alpha, a fixed eta, the eta prior) are traced
-arguments. A second fit with arrays of the same shape and the same sampler settings therefore
-reuses the compiled program and costs only the sampling arithmetic. The data are padded (with
-a ``False`` mask, or zero counts) to a shape bucket
+(``F`` and the action counts of its rows, alpha, a fixed eta, the eta prior) are traced
+arguments; steps that are not collapsed are rows of their own with a single count, and the
+rows are put on the last axis, where the likelihood vectorises best
+(:func:`~bayes_modirl.inference.likelihood.counts_log_likelihood`). A second fit with arrays
+of the same shape and the same sampler settings therefore reuses the compiled program and
+costs only the sampling arithmetic. The rows are padded (with zero counts) to a shape bucket
 (:func:`~bayes_modirl.inference.sufficient.bucket_size`, four sizes per doubling), so data
 sets of similar length share one compilation as well; pad subjects to a common number of
-steps to share it exactly. (``numpyro.infer.MCMC`` with
-``jit_model_args=True`` retraces its collection loop on every call, which is what this
-avoids.) Chains run one after another (``"sequential"``, :func:`jax.lax.map`) or in lockstep
-(``"vectorized"``, :func:`jax.vmap`); no device count is set here.
+steps to share it exactly. (``numpyro.infer.MCMC`` with ``jit_model_args=True`` retraces its
+collection loop on every call, which is what this avoids.) Chains run one after another
+(``"sequential"``, :func:`jax.lax.map`) or in lockstep (``"vectorized"``, :func:`jax.vmap`);
+no device count is set here.
 
 Long recordings
 ---------------
@@ -51,7 +53,9 @@ from bayes_modirl.inference.sufficient import (
     bucket_size,
     check_counts,
     expand_counts,
+    one_hot_counts,
     pad_rows,
+    rows_last,
 )
 
 __all__ = ["MAX_POINTWISE", "run_nuts"]
@@ -77,13 +81,11 @@ ChainMethod = Literal["sequential", "vectorized"]
 def _sample(
     key: jax.Array,
     F: jax.Array,
-    actions: jax.Array,
-    mask: jax.Array,
+    counts: jax.Array,
     alpha: jax.Array,
     eta: jax.Array | None,
     eta_prior_loc: jax.Array,
     eta_prior_scale: jax.Array,
-    counts: jax.Array | None = None,
     *,
     warmup: int,
     draws: int,
@@ -95,11 +97,10 @@ def _sample(
 ) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
     """All chains of NUTS: constrained draws and per-draw statistics, shape (C, D, ...).
 
-    Either ``actions`` and ``mask`` (one row per step) or ``counts`` (collapsed rows) carry
-    the observations; the other is ``None``.
+    The data are rows last: ``F`` (N, A, U) and action counts (A, U).
     """
     model = partial(modirl_model, factorised=factorised)
-    model_args = (F, actions, mask, alpha, eta, eta_prior_loc, eta_prior_scale, counts)
+    model_args = (F, None, None, alpha, eta, eta_prior_loc, eta_prior_scale, counts)
 
     def one_chain(chain_key: jax.Array) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
         init_key, run_key = jax.random.split(chain_key)
@@ -257,25 +258,21 @@ def run_nuts(
     if min(draws, chains) < 1 or warmup < 0:
         raise ValueError("draws and chains must be positive and warmup non-negative")
 
-    if rows is None:
-        size = bucket_size(len(F))
-        F_in, actions_in, mask_in = (jnp.asarray(a) for a in pad_rows(size, F, actions, mask))
-        counts_in = None
-    else:
-        size = bucket_size(rows.n_rows)
-        F_in, counts_in = (jnp.asarray(a) for a in pad_rows(size, rows.F, rows.counts))
-        actions_in = mask_in = None
+    # one form for the sampler: rows (distinct, or one per step) with action counts, padded
+    # to a shape bucket and transposed to rows last
+    F_rows, counts_rows = (
+        (F, one_hot_counts(actions, mask, F.shape[2])) if rows is None else rows[:2]
+    )
+    F_in, counts_in = rows_last(*pad_rows(bucket_size(len(F_rows)), F_rows, counts_rows))
     key_sample, key_predict = jax.random.split(jax.random.key(seed))
     draws_out, stats = _sample(
         key_sample,
-        F_in,
-        actions_in,
-        mask_in,
+        jnp.asarray(F_in),
+        jnp.asarray(counts_in),
         jnp.asarray(alpha_vec),
         None if eta is None else jnp.asarray(eta),
         jnp.asarray(eta_prior[0]),
         jnp.asarray(eta_prior[1]),
-        counts_in,
         warmup=int(warmup),
         draws=int(draws),
         chains=int(chains),
@@ -284,7 +281,7 @@ def run_nuts(
         max_tree_depth=int(max_tree_depth),
         factorised=bool(factorised),
     )
-    del F_in, counts_in, actions_in, mask_in
+    del F_in, counts_in, F_rows, counts_rows
     stats = {k: np.asarray(v) for k, v in stats.items()}
     stats["tree_depth"] = np.floor(np.log2(np.maximum(stats["n_steps"], 1))).astype(int) + 1
     stats["reached_max_tree_depth"] = stats["tree_depth"] >= max_tree_depth

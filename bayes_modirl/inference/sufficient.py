@@ -17,12 +17,15 @@ number of distinct rows U, which grows far more slowly than the number of steps 
 :func:`collapse` finds the distinct rows exactly (rows are compared by their bit patterns,
 through a 64-bit hash that is then verified row by row). :func:`bucket_size` and
 :func:`pad_rows` pad the rows to a few fixed sizes with zero counts, so that compiled samplers
-are reused across data sets of different sizes.
+are reused across data sets of different sizes, and :func:`rows_last` puts the rows on the
+last axis, the layout :func:`~bayes_modirl.inference.likelihood.counts_log_likelihood` takes.
+Uncollapsed steps are the special case of one row per step with a single count
+(:func:`one_hot_counts`), so a sampler needs only the one form.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -35,7 +38,9 @@ __all__ = [
     "check_counts",
     "collapse",
     "expand_counts",
+    "one_hot_counts",
     "pad_rows",
+    "rows_last",
 ]
 
 COLLAPSE_MIN_STEPS: int = 8192
@@ -211,6 +216,50 @@ def expand_counts(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     U, A = counts.shape
     cells = np.repeat(np.arange(U * A), counts.ravel())
     return (cells % A).astype(np.int32), cells // A
+
+
+def one_hot_counts(actions: np.ndarray, mask: np.ndarray, n_actions: int) -> np.ndarray:
+    """Steps as rows of their own: ``counts[t, a] = mask[t] * (actions[t] == a)``.
+
+    Parameters
+    ----------
+    actions : numpy.ndarray of int, shape (T,)
+    mask : numpy.ndarray of bool, shape (T,)
+    n_actions : int
+        Number of actions A.
+
+    Returns
+    -------
+    numpy.ndarray of int64, shape (T, A)
+    """
+    counts = np.zeros((len(actions), n_actions), np.int64)
+    counts[np.arange(len(actions)), actions] = mask
+    return counts
+
+
+def rows_last(
+    F: np.ndarray, counts: np.ndarray, dtype: Any = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Transpose collapsed data to the rows-last layout of the samplers.
+
+    Parameters
+    ----------
+    F : numpy.ndarray, shape (U, N, A)
+    counts : numpy.ndarray, shape (U, A)
+    dtype : numpy dtype, optional
+        Floating type of both outputs (default: ``F``'s).
+
+    Returns
+    -------
+    F : numpy.ndarray, shape (N, A, U)
+    counts : numpy.ndarray of float, shape (A, U)
+        Counts as floats (exact up to 2**24 steps per row and action in float32).
+    """
+    dtype = F.dtype if dtype is None else np.dtype(dtype)
+    return (
+        np.ascontiguousarray(np.moveaxis(F, 0, -1), dtype=dtype),
+        np.ascontiguousarray(counts.T, dtype=dtype),
+    )
 
 
 def bucket_size(n: int, minimum: int = 64) -> int:

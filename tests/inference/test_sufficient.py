@@ -25,7 +25,9 @@ from bayes_modirl.inference.sufficient import (
     check_counts,
     collapse,
     expand_counts,
+    one_hot_counts,
     pad_rows,
+    rows_last,
 )
 from tests.inference.synthetic import NUTS_OPTIONS, softmax_actions, unit_q_features
 
@@ -89,8 +91,10 @@ def test_collapsed_log_likelihood_and_gradient_equal_the_steps(factorised, eta):
     def full(w, eta):
         return log_likelihood(F, actions, w, eta, factorised=factorised)
 
+    F_t, counts_t = rows_last(c.F, c.counts)
+
     def rows(w, eta):
-        return counts_log_likelihood(c.F, c.counts, w, eta, factorised=factorised)
+        return counts_log_likelihood(F_t, counts_t, w, eta, factorised=factorised)
 
     with jax.enable_x64(True):
         v_full, g_full = jax.value_and_grad(full, argnums=(0, 1))(jnp.asarray(w), jnp.asarray(eta))
@@ -103,12 +107,12 @@ def test_collapsed_log_likelihood_and_gradient_equal_the_steps(factorised, eta):
 def test_padding_rows_with_zero_counts_changes_nothing():
     F, actions = repeated_rows(2, 500, 20)
     c = collapse(F, actions)
-    F_pad, counts_pad = pad_rows(bucket_size(c.n_rows), c.F, c.counts)
+    padded = rows_last(*pad_rows(bucket_size(c.n_rows), c.F, c.counts))
     w = np.array([0.3, 0.3, 0.4])
     with jax.enable_x64(True):
         np.testing.assert_allclose(
-            float(counts_log_likelihood(F_pad, counts_pad, w, 9.0)),
-            float(counts_log_likelihood(c.F, c.counts, w, 9.0)),
+            float(counts_log_likelihood(*padded, w, 9.0)),
+            float(counts_log_likelihood(*rows_last(c.F, c.counts), w, 9.0)),
             rtol=1e-14,
         )
 
@@ -116,7 +120,7 @@ def test_padding_rows_with_zero_counts_changes_nothing():
 @pytest.mark.parametrize("eta", [None, 6.0])
 def test_model_density_with_counts_equals_the_density_of_the_steps(eta):
     F, actions = repeated_rows(3, 400, 15)
-    c = collapse(F, actions)
+    F_t, counts_t = rows_last(*collapse(F, actions)[:2])
     params = {"w": jnp.asarray([0.3, 0.5, 0.2])}
     if eta is None:
         params["eta"] = jnp.asarray(12.0)
@@ -124,8 +128,18 @@ def test_model_density_with_counts_equals_the_density_of_the_steps(eta):
     with jax.enable_x64(True):
         steps, _ = log_density(modirl_model, (F, actions, None, alpha, eta, *ETA_PRIOR), {}, params)
         rows, _ = log_density(
-            modirl_model, (c.F, None, None, alpha, eta, *ETA_PRIOR, c.counts), {}, params
+            modirl_model, (F_t, None, None, alpha, eta, *ETA_PRIOR, counts_t), {}, params
         )
+    np.testing.assert_allclose(float(rows), float(steps), rtol=1e-12)
+
+
+def test_steps_as_one_hot_rows_give_the_step_likelihood():
+    F, actions = repeated_rows(11, 200, 200)
+    mask = np.arange(200) % 4 != 0
+    w = np.array([0.6, 0.1, 0.3])
+    with jax.enable_x64(True):
+        rows = counts_log_likelihood(*rows_last(F, one_hot_counts(actions, mask, 5)), w, 4.0)
+        steps = log_likelihood(F, actions, w, 4.0, mask=mask)
     np.testing.assert_allclose(float(rows), float(steps), rtol=1e-12)
 
 
@@ -234,12 +248,12 @@ def test_data_sets_in_one_bucket_share_a_compilation(step_and_row_fits):
     assert nuts._sample._cache_size() == size
 
 
-def test_pointwise_groups_of_a_collapsed_fit_are_per_step():
-    F, actions = repeated_rows(10, 300, 10)
-    dt = run_nuts(F, actions, eta=20.0, collapse=True, draws=50, warmup=50, chains=2, seed=0)
+def test_pointwise_groups_of_a_collapsed_fit_are_per_step(step_and_row_fits):
+    F, actions = repeated_rows(10, 300, 10)  # 10 rows: the compiled sampler of the fixture
+    dt = run_nuts(F, actions, eta=20.0, collapse=True, seed=0, **NUTS_OPTIONS)
     ll = dt["log_likelihood"]["action"].values
-    assert ll.shape == (2, 50, 300)
+    assert ll.shape == (4, 1000, 300)
     w = dt["posterior"]["w"].values[1, 7]
     expected = np.asarray(log_likelihood(F, actions, w, 20.0))
     np.testing.assert_allclose(ll[1, 7].sum(), expected, rtol=1e-4)
-    assert dt["posterior_predictive"]["action"].shape == (2, 50, 300)
+    assert dt["posterior_predictive"]["action"].shape == (4, 1000, 300)
