@@ -35,6 +35,16 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _nonnegative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {v}")
+    return v
+
+
 def _positive_float(text: str) -> float:
     try:
         v = float(text)
@@ -78,6 +88,13 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("trajectories", type=Path, help="trajectories.csv (subject, trial, x, y, ...)")
     e.add_argument("layout", type=Path, help="layout.csv (trial, kind, x, y, ...)")
     e.add_argument("--out", type=Path, required=True, help="steps.csv to write")
+    e.add_argument(
+        "--chunk-rows",
+        type=_nonnegative_int,
+        default=None,
+        help="rows read at a time, for bounded memory (default: 200000 for files over "
+        "64 MiB, else the whole file; 0: the whole file)",
+    )
 
     f = sub.add_parser("fit", help="fit module weights to steps.csv")
     f.add_argument("steps", type=Path, help="steps.csv (subject, trial, step, action, s_...)")
@@ -173,13 +190,13 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
 
 
 def _cmd_encode(args: argparse.Namespace) -> None:
-    from bayes_modirl.workflow.encode import encode_files
-    from bayes_modirl.workflow.io import write_steps
+    from bayes_modirl.workflow.encode import encode_to_csv
 
     if args.out.is_dir():
         raise InputError(f"--out {args.out}: is a folder; expected the steps.csv to write")
-    steps, report = encode_files(args.trajectories, args.layout)
-    write_steps(steps, args.out)
+    report = encode_to_csv(
+        args.trajectories, args.layout, args.out, chunk_rows=args.chunk_rows, progress=None
+    )
     print(report, file=sys.stderr)
     print(args.out)
 

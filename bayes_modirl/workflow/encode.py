@@ -1,7 +1,15 @@
-"""Encoding raw trajectory CSVs (``trajectories.csv`` + ``layout.csv``) into ``steps.csv``."""
+"""Encoding raw trajectory CSVs (``trajectories.csv`` + ``layout.csv``) into ``steps.csv``.
+
+Long recordings are read in chunks of rows and written trial by trial
+(:func:`encode_to_csv`), so that memory stays bounded however long the file; a trial may
+straddle chunks. The steps are the same as those of reading the whole file.
+"""
 
 from __future__ import annotations
 
+import itertools
+import sys
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -118,18 +126,36 @@ def encode_study(
         ``subject, trial, step, action, s_<module>...``.
     report : EncodingReport
     """
-    cfg = config or WorldConfig()
-    layouts = layouts_from_table(layout, names[1])
-    per_subject = "subject" in layout.columns
-    report = EncodingReport()
-    frames = []
-    for (subject, trial), g in trajectories.groupby(["subject", "trial"], sort=False):
+    encoder = _TrialEncoder(layout, config, names)
+    frames = [
+        encoder.encode(subject, trial, g)
+        for (subject, trial), g in trajectories.groupby(["subject", "trial"], sort=False)
+    ]
+    return pd.concat(frames, ignore_index=True), encoder.report
+
+
+class _TrialEncoder:
+    """Encodes one trial's validated samples at a time, checking them and keeping the report."""
+
+    def __init__(
+        self, layout: pd.DataFrame, config: WorldConfig | None, names: tuple[str, str]
+    ) -> None:
+        self.cfg = config or WorldConfig()
+        self.layouts = layouts_from_table(layout, names[1])
+        self.per_subject = "subject" in layout.columns
+        self.names = names
+        self.report = EncodingReport()
+        self.columns = state_columns(self.cfg.modules)
+
+    def encode(self, subject: str, trial: str, g: pd.DataFrame) -> pd.DataFrame:
+        """The steps of one trial (its samples ``g``, in file order)."""
+        cfg, names, report = self.cfg, self.names, self.report
         where = f"{names[0]}: subject {subject}, trial {trial}"
-        key = (subject, trial) if per_subject else (trial,)
-        if key not in layouts:
+        key = (subject, trial) if self.per_subject else (trial,)
+        if key not in self.layouts:
             raise InputError(
                 f"{names[1]}: no layout for "
-                + (f"subject {subject}, trial {trial}" if per_subject else f"trial {trial}")
+                + (f"subject {subject}, trial {trial}" if self.per_subject else f"trial {trial}")
                 + f" (needed by {names[0]})"
             )
         if "t" in g.columns and g["t"].notna().all():
@@ -159,7 +185,7 @@ def encode_study(
             raise InputError(
                 f"{where} is shorter than two model steps ({2 * cfg.step_length:g} m of path)"
             )
-        enc = encode_trajectory(xy, layouts[key], cfg, initial_heading=h0)
+        enc = encode_trajectory(xy, self.layouts[key], cfg, initial_heading=h0)
         df = pd.DataFrame(
             {
                 "subject": subject,
@@ -168,23 +194,187 @@ def encode_study(
                 "action": enc.actions,
             }
         )
-        for n, c in enumerate(state_columns(cfg.modules)):
+        for n, c in enumerate(self.columns):
             df[c] = enc.states[:, n]
-        frames.append(df)
         report.n_trials += 1
         report.n_steps += len(df)
-    return pd.concat(frames, ignore_index=True), report
+        return df
+
+
+def _trials_in_chunks(chunks: Iterator[pd.DataFrame], where: str) -> Iterator[pd.DataFrame]:
+    """The samples of one trial at a time from validated chunks of a trajectory file.
+
+    A trial may straddle chunks: its rows are held back until a row of another trial (or the
+    end of the file) shows that it is complete. Each trial's rows must be contiguous.
+    """
+    pending: pd.DataFrame | None = None
+    finished: set[tuple[str, str]] = set()
+    for chunk in chunks:
+        if pending is not None:
+            chunk = pd.concat([pending, chunk])
+        subject, trial = chunk["subject"].to_numpy(), chunk["trial"].to_numpy()
+        starts = np.flatnonzero(
+            np.concatenate([[True], (subject[1:] != subject[:-1]) | (trial[1:] != trial[:-1])])
+        )
+        for i, j in itertools.pairwise(starts.tolist()):  # all but the last trial
+            yield _checked_trial(chunk.iloc[i:j], finished, where)
+        pending = chunk.iloc[starts[-1] :]
+    if pending is not None:
+        yield _checked_trial(pending, finished, where)
+
+
+def _checked_trial(g: pd.DataFrame, finished: set[tuple[str, str]], where: str) -> pd.DataFrame:
+    key = (g["subject"].iloc[0], g["trial"].iloc[0])
+    if key in finished:
+        from bayes_modirl.workflow.io import _line
+
+        raise InputError(
+            f"{where}, line {_line(g, 0)}: subject {key[0]}, trial {key[1]} continues after "
+            "rows of other trials; reading in chunks needs each trial's rows together (sort "
+            "the file by subject and trial, or read it whole)"
+        )
+    finished.add(key)
+    return g
+
+
+def _chunked(path: Path, chunk_rows: int | None) -> int | None:
+    """Rows per chunk for a file (``None``: read whole)."""
+    from bayes_modirl.workflow.io import CHUNK_BYTES, CHUNK_ROWS
+
+    if chunk_rows is None:
+        return CHUNK_ROWS if path.is_file() and path.stat().st_size > CHUNK_BYTES else None
+    if chunk_rows < 0:
+        raise InputError(f"chunk_rows must be 0 (read whole) or positive, got {chunk_rows}")
+    return chunk_rows or None
+
+
+def iter_encoded(
+    trajectories: Path | str,
+    layout: Path | str,
+    config: WorldConfig | None = None,
+    *,
+    chunk_rows: int | None = None,
+) -> tuple[Iterator[pd.DataFrame], EncodingReport]:
+    """Encode ``trajectories.csv`` trial by trial, reading it in chunks of rows.
+
+    Parameters
+    ----------
+    trajectories, layout
+        The files.
+    config
+        World configuration (default :class:`WorldConfig()`).
+    chunk_rows
+        Rows read at a time; ``0`` reads the whole file at once; ``None`` (default) reads
+        files above :data:`~bayes_modirl.workflow.io.CHUNK_BYTES` in chunks of
+        :data:`~bayes_modirl.workflow.io.CHUNK_ROWS` rows and smaller files whole. Memory
+        then stays at a chunk (plus one trial); the steps are those of :func:`encode_files`.
+        In chunks, each trial's rows must be contiguous in the file.
+
+    Returns
+    -------
+    steps : iterator of pandas.DataFrame
+        One encoded trial at a time (``subject, trial, step, action, s_<module>...``).
+    report : EncodingReport
+        Complete once the iterator is exhausted.
+    """
+    from bayes_modirl.workflow.io import read_csv_chunks, read_layout, validate_trajectories
+
+    trajectories = Path(trajectories)
+    encoder = _TrialEncoder(read_layout(layout), config, (str(trajectories), str(layout)))
+    rows = _chunked(trajectories, chunk_rows)
+    chunks = (
+        validate_trajectories(c, trajectories)
+        for c in read_csv_chunks(trajectories, "trajectories", rows)
+    )
+    if rows is None:  # whole: the rows of a trial need not be contiguous
+        whole = next(chunks)
+        trials = (g for _, g in whole.groupby(["subject", "trial"], sort=False))
+    else:
+        trials = _trials_in_chunks(chunks, str(trajectories))
+    steps = (encoder.encode(g["subject"].iloc[0], g["trial"].iloc[0], g) for g in trials)
+    return steps, encoder.report
 
 
 def encode_files(
-    trajectories: Path | str, layout: Path | str, config: WorldConfig | None = None
+    trajectories: Path | str,
+    layout: Path | str,
+    config: WorldConfig | None = None,
+    *,
+    chunk_rows: int | None = None,
 ) -> tuple[pd.DataFrame, EncodingReport]:
-    """Read, validate and encode ``trajectories.csv`` and ``layout.csv``."""
-    from bayes_modirl.workflow.io import read_layout, read_trajectories
+    """Read, validate and encode ``trajectories.csv`` and ``layout.csv``.
 
-    return encode_study(
-        read_trajectories(trajectories),
-        read_layout(layout),
-        config,
-        names=(str(trajectories), str(layout)),
-    )
+    ``chunk_rows`` is that of :func:`iter_encoded`; the steps are held in memory (use
+    :func:`encode_to_csv` for recordings too long for that).
+    """
+    steps, report = iter_encoded(trajectories, layout, config, chunk_rows=chunk_rows)
+    return pd.concat(list(steps), ignore_index=True), report
+
+
+def encode_to_csv(
+    trajectories: Path | str,
+    layout: Path | str,
+    out: Path | str,
+    config: WorldConfig | None = None,
+    *,
+    chunk_rows: int | None = None,
+    progress: bool | None = False,
+) -> EncodingReport:
+    """Encode ``trajectories.csv`` and ``layout.csv`` straight into a ``steps.csv``.
+
+    The steps are written trial by trial into a temporary file that replaces ``out`` only
+    when all are done, so memory stays bounded (see :func:`iter_encoded`) and an error
+    leaves no partial file.
+
+    Parameters
+    ----------
+    trajectories, layout
+        The input files.
+    out
+        The ``steps.csv`` to write.
+    config
+        World configuration (default :class:`WorldConfig()`).
+    chunk_rows
+        See :func:`iter_encoded`.
+    progress
+        Show a progress bar of the steps written on stderr (``None``: when stderr is a
+        terminal).
+
+    Returns
+    -------
+    EncodingReport
+    """
+    from tqdm.auto import tqdm
+
+    from bayes_modirl.workflow.files import atomic_write
+    from bayes_modirl.workflow.io import STEP_ID_COLUMNS
+
+    steps, report = iter_encoded(trajectories, layout, config, chunk_rows=chunk_rows)
+    columns = [*STEP_ID_COLUMNS, *state_columns((config or WorldConfig()).modules)]
+
+    def write(path: Path) -> None:
+        with (
+            open(path, "w", newline="") as f,
+            tqdm(
+                desc="encoding",
+                unit="step",
+                disable=None if progress is None else not progress,
+                file=sys.stderr,
+            ) as bar,
+        ):
+            f.write(",".join(columns) + "\n")
+            batch: list[pd.DataFrame] = []
+            size = 0
+            for trial in steps:
+                batch.append(trial)
+                size += len(trial)
+                if size >= 100_000:
+                    pd.concat(batch)[columns].to_csv(f, header=False, index=False)
+                    bar.update(size)
+                    batch, size = [], 0
+            if batch:
+                pd.concat(batch)[columns].to_csv(f, header=False, index=False)
+                bar.update(size)
+
+    atomic_write(out, write)
+    return report

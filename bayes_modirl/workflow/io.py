@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import re
 from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,12 @@ def state_columns(modules: Sequence[str] = MODULES) -> list[str]:
 # generic validation
 
 
+#: Files larger than this many bytes are read in chunks by the encoder by default.
+CHUNK_BYTES = 64 * 2**20
+#: Rows per chunk of a chunked read.
+CHUNK_ROWS = 200_000
+
+
 def read_csv(path: Path | str, what: str) -> pd.DataFrame:
     """Read a CSV with every cell as text (validation converts), or raise an InputError.
 
@@ -51,13 +58,81 @@ def read_csv(path: Path | str, what: str) -> pd.DataFrame:
     renamed to ``name.1``) and a first row with one field too many is an error (not taken
     as an index). Blank lines are skipped; messages give the line an editor shows.
     """
+    chunks = list(read_csv_chunks(path, what, None))
+    return chunks[0]
+
+
+def read_csv_chunks(
+    path: Path | str, what: str, chunk_rows: int | None = CHUNK_ROWS
+) -> Iterator[pd.DataFrame]:
+    """Read a CSV as :func:`read_csv` does, ``chunk_rows`` data rows at a time.
+
+    Every chunk has the file's column names, text cells, the ``source`` attribute and index
+    labels that continue from chunk to chunk (label ``i`` is the ``i``-th data record), so
+    messages from the validators name the right line. Memory stays at one chunk.
+
+    Parameters
+    ----------
+    path
+        The CSV file.
+    what
+        What the file is (``"trajectories"``, ...), for messages.
+    chunk_rows
+        Data rows per chunk; ``None`` reads the whole file as one chunk.
+
+    Yields
+    ------
+    pandas.DataFrame
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: {what} file not found")
-    try:
-        raw = pd.read_csv(
-            path, header=None, dtype=str, keep_default_na=False, skipinitialspace=True
+    names: list[str] | None = None
+    rows = 0
+    with _csv_errors(path, what):
+        raw_chunks = pd.read_csv(
+            path,
+            header=None,
+            dtype=str,
+            keep_default_na=False,
+            skipinitialspace=True,
+            chunksize=chunk_rows,  # the first chunk holds the header and one row fewer
         )
+        for raw in [raw_chunks] if chunk_rows is None else raw_chunks:
+            if names is None:
+                names = _header(path, raw.iloc[0])
+                raw = raw.iloc[1:]
+            df = raw.set_axis(raw.index - 1)
+            if df.shape[1] != len(names):  # defensive: pandas keeps the first chunk's width
+                raise InputError(f"{path}: rows have {df.shape[1]} fields, the header {len(names)}")
+            df.columns = names
+            df.attrs["source"] = str(path)
+            rows += len(df)
+            if len(df):
+                yield df
+    if rows == 0:
+        raise InputError(f"{path}: {what} file has a header but no rows")
+
+
+def _header(path: Path, first: pd.Series) -> list[str]:
+    """Column names from the header record; a repeated name is an error."""
+    names = [str(c).strip() for c in first]
+    names = [c or f"Unnamed: {i}" for i, c in enumerate(names)]
+    seen: set[str] = set()
+    for c in names:
+        if c in seen:
+            raise InputError(
+                f"{path}, line {_file_line(path, 0)}: column {c!r} appears more than once"
+            )
+        seen.add(c)
+    return names
+
+
+@contextmanager
+def _csv_errors(path: Path, what: str) -> Iterator[None]:
+    """Turn pandas' parsing errors into one InputError naming the file and line."""
+    try:
+        yield
     except pd.errors.EmptyDataError:
         raise InputError(f"{path}: {what} file is empty (expected a header row)") from None
     except UnicodeDecodeError:
@@ -75,21 +150,6 @@ def read_csv(path: Path | str, what: str) -> pd.DataFrame:
                     f"{path}, line {line}: {m[2]} fields, but the header has {m[1]}"
                 ) from None
         raise InputError(f"{path}: not a readable CSV file ({msg})") from None
-    names = [str(c).strip() for c in raw.iloc[0]]
-    names = [c or f"Unnamed: {i}" for i, c in enumerate(names)]
-    seen: set[str] = set()
-    for c in names:
-        if c in seen:
-            raise InputError(
-                f"{path}, line {_file_line(path, 0)}: column {c!r} appears more than once"
-            )
-        seen.add(c)
-    df = raw.iloc[1:].reset_index(drop=True)
-    df.columns = names
-    if len(df) == 0:
-        raise InputError(f"{path}: {what} file has a header but no rows")
-    df.attrs["source"] = str(path)
-    return df
 
 
 def _records(path: Path | str) -> Iterator[tuple[int, list[str]]]:
