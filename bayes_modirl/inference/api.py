@@ -108,7 +108,10 @@ def fit_arrays(
         Probability of the summary's interval.
     **options
         Passed to the estimator (e.g. ``draws``, ``chains``, ``warmup``, ``proposal``,
-        ``factorised``, ``eta_prior``, ``lambda2``).
+        ``factorised``, ``eta_prior``, ``lambda2``). NUTS collapses long recordings to
+        their distinct feature rows automatically (an exact sufficient statistic, the same
+        posterior; ``collapse=True``/``False`` forces the choice, see
+        :func:`~bayes_modirl.inference.nuts.run_nuts`).
 
     Returns
     -------
