@@ -232,6 +232,7 @@ def fit_hierarchical(
 ) -> StudyFit:
     """Fit the hierarchical model to validated steps (see :func:`fit`)."""
     from bayes_modirl.inference import DEFAULT_CI_PROB, summarize
+    from bayes_modirl.inference.diagnostics import warn_sampler_problems
     from bayes_modirl.inference.hierarchical import (
         population_view,
         run_hierarchical,
@@ -273,10 +274,22 @@ def fit_hierarchical(
     )
     seconds = time.perf_counter() - start
     prob = ci_prob or DEFAULT_CI_PROB
-    fits = [SubjectFit(s, summarize(subject_view(dt, s), ci_prob=prob), seconds) for s in subjects]
+    views = {s: subject_view(dt, s) for s in subjects}
     for g in labels:
-        name = "population" if len(labels) == 1 else f"population:{g}"
-        fits.append(SubjectFit(name, summarize(population_view(dt, g), ci_prob=prob), seconds))
+        views["population" if len(labels) == 1 else f"population:{g}"] = population_view(dt, g)
+    fits = [
+        SubjectFit(k, summarize(v, ci_prob=prob, warn=False), seconds) for k, v in views.items()
+    ]
+    # one warning for the whole fit: the views share the chains, so most problems (e.g.
+    # divergences) would otherwise repeat once per subject
+    where: dict[str, list[str]] = {}
+    for f in fits:
+        for problem in f.summary["diagnostics"]["warnings"]:
+            where.setdefault(problem, []).append(f.subject)
+    warn_sampler_problems(
+        [p if len(w) == len(fits) else f"{p} [{', '.join(w)}]" for p, w in where.items()],
+        stacklevel=3,
+    )
     return StudyFit("nuts-hierarchical", qtables.modules, fits, dt)
 
 

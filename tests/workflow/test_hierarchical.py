@@ -154,3 +154,20 @@ def test_cohort_log_likelihood_matches_numpy_reference():
     # padding really is excluded: changing padded actions changes nothing
     other = np.where(mask, actions, (actions + 1) % A)
     assert float(masked_log_likelihood(logits, other, mask)) == got
+
+
+def test_sampler_trouble_is_one_warning_per_fit(cohort, qtables):
+    """Subjects share the chains: their problems come as one warning, not one per subject."""
+    import warnings
+
+    from bayes_modirl.inference import SamplerWarning
+
+    steps, _, _ = cohort
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        res = fit(steps, hierarchical=True, qtables=qtables, draws=20, warmup=20, chains=2)
+    trouble = [r for r in record if issubclass(r.category, SamplerWarning)]
+    assert len(trouble) == 1, [str(r.message)[:80] for r in trouble]
+    assert "ESS" in str(trouble[0].message)
+    # each subject's summary still lists its own problems
+    assert all(f.summary["diagnostics"]["warnings"] for f in res.fits)
