@@ -309,6 +309,15 @@ def validate_steps(
         Columns ``subject`` and ``trial`` as text, the others as int64, rows in file order;
         an optional ``group`` column (text) is kept.
     """
+    out = _step_rows(df, path, modules, n_states, n_actions)
+    _check_step_table(out, df, path)
+    return out
+
+
+def _step_rows(
+    df: pd.DataFrame, path: Path | str, modules: Sequence[str], n_states: int, n_actions: int
+) -> pd.DataFrame:
+    """The checks of :func:`validate_steps` that look at one row at a time."""
     cols = [*STEP_ID_COLUMNS, *state_columns(modules)]
     require_columns(df, path, cols)
     out = pd.DataFrame(
@@ -323,6 +332,12 @@ def validate_steps(
         out[c] = integer_in_range(df, path, c, 0, n_states - 1)
     if "group" in df.columns:
         out["group"] = text_column(df, path, "group").to_numpy()
+    return out
+
+
+def _check_step_table(out: pd.DataFrame, lines: pd.DataFrame, path: Path | str) -> None:
+    """The checks of :func:`validate_steps` across rows; ``lines`` places row i in the file."""
+    if "group" in out.columns:
         per_subject = out.groupby("subject")["group"].nunique()
         if (per_subject > 1).any():
             raise InputError(
@@ -333,13 +348,19 @@ def validate_steps(
     if dup.any():
         i = _first_bad(dup)
         raise InputError(
-            f"{path}, line {_line(df, i)}: step {out['step'].iloc[i]} of subject "
+            f"{path}, line {_line(lines, i)}: step {out['step'].iloc[i]} of subject "
             f"{out['subject'].iloc[i]!r}, trial {out['trial'].iloc[i]!r} appears twice"
         )
-    return out
 
 
-def read_steps(path: Path | str, qtables: QTables | None = None) -> pd.DataFrame:
+def _shared_text(values: pd.Series) -> pd.Series:
+    """The same text column holding one object per distinct value (8 bytes a row)."""
+    return pd.Series(pd.Categorical(values)).astype(str)
+
+
+def read_steps(
+    path: Path | str, qtables: QTables | None = None, *, chunk_rows: int | None = None
+) -> pd.DataFrame:
     """Read and validate ``steps.csv``.
 
     Parameters
@@ -349,6 +370,10 @@ def read_steps(path: Path | str, qtables: QTables | None = None) -> pd.DataFrame
     qtables
         Q-tables whose module names and sizes define the valid columns and ranges (default:
         the default world's).
+    chunk_rows
+        Rows parsed at a time: ``0`` parses the whole file at once, ``None`` (default) files
+        above :data:`CHUNK_BYTES` in chunks of :data:`CHUNK_ROWS`. Parsing in chunks keeps
+        the text of one chunk in memory, not of the file; the table is the same.
 
     Returns
     -------
@@ -356,10 +381,29 @@ def read_steps(path: Path | str, qtables: QTables | None = None) -> pd.DataFrame
         See :func:`validate_steps`.
     """
     cfg = qtables.config if qtables is not None else WorldConfig()
-    df = read_csv(path, "steps")
-    return validate_steps(
-        df, path, modules=cfg.modules, n_states=cfg.n_states, n_actions=cfg.n_actions
-    )
+    sizes = (cfg.modules, cfg.n_states, cfg.n_actions)
+    path = Path(path)
+    if chunk_rows is None:
+        chunk_rows = CHUNK_ROWS if path.is_file() and path.stat().st_size > CHUNK_BYTES else 0
+    if chunk_rows < 0:
+        raise InputError(f"chunk_rows must be 0 (read whole) or positive, got {chunk_rows}")
+    if chunk_rows == 0:
+        return validate_steps(
+            read_csv(path, "steps"), path, modules=sizes[0], n_states=sizes[1], n_actions=sizes[2]
+        )
+    parts, labels = [], []
+    for chunk in read_csv_chunks(path, "steps", chunk_rows):
+        part = _step_rows(chunk, path, *sizes)
+        for c in ("subject", "trial", "group"):
+            if c in part.columns:
+                part[c] = _shared_text(part[c])
+        parts.append(part)
+        labels.append(chunk.index.to_numpy())
+    out = pd.concat(parts, ignore_index=True)
+    lines = pd.DataFrame(index=np.concatenate(labels))
+    lines.attrs["source"] = str(path)
+    _check_step_table(out, lines, path)
+    return out
 
 
 def write_steps(df: pd.DataFrame, path: Path | str) -> Path:

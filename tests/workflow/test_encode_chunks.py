@@ -146,3 +146,27 @@ def test_a_failed_encoding_leaves_no_file(files, tmp_path):
     with pytest.raises(InputError, match="no layout for subject S01, trial 3"):
         encode_to_csv(files[0], tmp_path / "layout.csv", out, chunk_rows=10)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["layout.csv"]
+
+
+@pytest.mark.parametrize("chunk_rows", [1, 5, 64, 1000])
+def test_steps_read_in_chunks_equal_the_whole_file(files, tmp_path, chunk_rows):
+    steps = encode_files(*files)[0].assign(
+        group=lambda d: np.where(d["subject"] == "S01", "a", "b")
+    )
+    write_steps(steps, tmp_path / "steps.csv")
+    whole = io.read_steps(tmp_path / "steps.csv", chunk_rows=0)
+    pd.testing.assert_frame_equal(
+        io.read_steps(tmp_path / "steps.csv", chunk_rows=chunk_rows), whole
+    )
+
+
+def test_a_step_repeated_in_a_later_chunk_names_its_line(files, tmp_path):
+    lines = (tmp_path / "steps.csv").open("w")
+    steps = encode_files(*files)[0]
+    body = steps.to_csv(index=False).splitlines()
+    body.insert(90, body[3])  # record 3 again, on line 91
+    lines.write("\n".join(body) + "\n")
+    lines.close()
+    for chunk_rows in (0, 7):
+        with pytest.raises(InputError, match=r"line 91: step 2 of subject 'S01'.* appears twice"):
+            io.read_steps(tmp_path / "steps.csv", chunk_rows=chunk_rows)
