@@ -158,20 +158,23 @@ class _TrialEncoder:
                 + (f"subject {subject}, trial {trial}" if self.per_subject else f"trial {trial}")
                 + f" (needed by {names[0]})"
             )
-        if "t" in g.columns and g["t"].notna().all():
-            g = g.sort_values("t", kind="stable")
-        ok = g["x"].notna() & g["y"].notna()
-        if (~ok).any():
+        # NumPy rather than pandas per trial: long recordings have tens of thousands
+        cols = {c: g[c].to_numpy() for c in ("t", "x", "y", "heading") if c in g.columns}
+        if "t" in cols and not np.isnan(cols["t"]).any():
+            order = np.argsort(cols["t"], kind="stable")
+            cols = {c: v[order] for c, v in cols.items()}
+        ok = ~(np.isnan(cols["x"]) | np.isnan(cols["y"]))
+        if not ok.all():
             report.dropped_samples[(subject, trial)] = int((~ok).sum())
-        g = g[ok]
-        if len(g) < MIN_SAMPLES:
+            cols = {c: v[ok] for c, v in cols.items()}
+        if len(cols["x"]) < MIN_SAMPLES:
             raise InputError(
-                f"{where} has {len(g)} usable samples; at least {MIN_SAMPLES} are needed"
+                f"{where} has {len(cols['x'])} usable samples; at least {MIN_SAMPLES} are needed"
             )
         h0 = None
-        if "heading" in g.columns and np.isfinite(g["heading"].iloc[0]):
-            h0 = float(g["heading"].iloc[0])
-        xy = g[["x", "y"]].to_numpy()
+        if "heading" in cols and np.isfinite(cols["heading"][0]):
+            h0 = float(cols["heading"][0])
+        xy = np.stack([cols["x"], cols["y"]], axis=1)
         with np.errstate(over="ignore", invalid="ignore"):
             length = float(np.hypot(*np.diff(xy, axis=0).T).sum())
         if not length <= MAX_STEPS * cfg.step_length:
@@ -192,10 +195,9 @@ class _TrialEncoder:
                 "trial": trial,
                 "step": np.arange(len(enc.actions)),
                 "action": enc.actions,
+                **{c: enc.states[:, n] for n, c in enumerate(self.columns)},
             }
         )
-        for n, c in enumerate(self.columns):
-            df[c] = enc.states[:, n]
         report.n_trials += 1
         report.n_steps += len(df)
         return df
