@@ -55,8 +55,8 @@ class Sizes:
     hier_subjects: tuple[int, ...] = (10, 50, 200)
     hier_steps: int = 1200
     hier_chains: int = 2
-    hier_draws: int = 250
-    hier_warmup: int = 250
+    hier_draws: int = 100
+    hier_warmup: int = 100
     demo_args: tuple[str, ...] = ()
 
 

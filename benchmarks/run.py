@@ -21,7 +21,8 @@ run: the command, the sizes and the machine -- processor, cores, memory, JAX dev
 package versions, git commit, load average before and after, since the machine may be
 shared), ``results`` (the table's rows, each with the index of its run) and ``details``
 (per-benchmark numbers behind the rows). ``--merge`` replaces only the benchmarks run now
-in an existing file. docs/performance.md explains each figure.
+in an existing file. The file is rewritten after every benchmark, so an interrupted run
+keeps what it finished. docs/performance.md explains each figure.
 """
 
 from __future__ import annotations
@@ -79,6 +80,26 @@ def _names(text: str) -> list[str]:
     return names
 
 
+def _combine(previous: dict | None, this_run: dict, results: list[Result], details: dict) -> dict:
+    """The JSON payload: this run's rows, plus those of ``previous`` for other benchmarks."""
+    done = set(this_run["benchmarks"])
+    runs, rows, kept_details = [], [], {}
+    if previous is not None:
+        index = {i: r for i, r in enumerate(previous["runs"]) if set(r["benchmarks"]) - done}
+        renumber = {i: k for k, i in enumerate(index)}
+        runs = list(index.values())
+        rows = [
+            {**r, "run": renumber[r["run"]]}
+            for r in previous["results"]
+            if r["group"] not in done and r["run"] in renumber
+        ]
+        kept_details = {k: v for k, v in previous["details"].items() if k not in done}
+    rows += [{**r.to_json(), "run": len(runs)} for r in results]
+    order = list(BENCHMARKS)
+    rows.sort(key=lambda r: order.index(r["group"]) if r["group"] in order else len(order))
+    return {"runs": [*runs, this_run], "results": rows, "details": {**kept_details, **details}}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the chosen benchmarks; returns 1 if one of them failed, else 0."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -124,7 +145,9 @@ def main(argv: list[str] | None = None) -> int:
         file=sys.stderr,
     )
     results: list[Result] = []
-    failed = []
+    failed: list[str] = []
+    done: list[str] = []
+    previous = json.loads(args.out.read_text()) if args.merge and args.out.exists() else None
     with tempfile.TemporaryDirectory(prefix="bayes-modirl-bench-") as workdir:
         ctx = Context(sizes=sizes, workdir=Path(workdir), pymc_python=pymc_python)
         for name in names:
@@ -137,34 +160,18 @@ def main(argv: list[str] | None = None) -> int:
                 rows = [Result(name, "FAILED", None, "", note=f"{type(exc).__name__}: {exc}"[:120])]
             results += rows
             format_table(rows, sys.stderr)
-    machine["load_average_end"] = load_average()
-    this_run = {
-        "command": ["benchmarks/run.py", *(sys.argv[1:] if argv is None else argv)],
-        "benchmarks": names,
-        "quick": args.quick,
-        "started": started.isoformat(timespec="seconds"),
-        "finished": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "machine": machine,
-        "sizes": dataclasses.asdict(sizes),
-    }
-    runs, rows, details = [], [], {}
-    if args.merge and args.out.exists():
-        old = json.loads(args.out.read_text())
-        runs = [r for r in old["runs"] if set(r["benchmarks"]) - set(names)]
-        kept = {id(r): i for i, r in enumerate(old["runs"])}
-        renumber = {kept[id(r)]: i for i, r in enumerate(runs)}
-        rows = [
-            {**r, "run": renumber[r["run"]]}
-            for r in old["results"]
-            if r["group"] not in names and r["run"] in renumber
-        ]
-        details = {k: v for k, v in old["details"].items() if k not in names}
-    rows += [{**r.to_json(), "run": len(runs)} for r in results]
-    runs.append(this_run)
-    order = list(BENCHMARKS)
-    rows.sort(key=lambda r: order.index(r["group"]) if r["group"] in order else len(order))
-    details.update(ctx.details)
-    write_json(args.out, {"runs": runs, "results": rows, "details": details})
+            done.append(name)
+            machine["load_average_end"] = load_average()
+            this_run = {
+                "command": ["benchmarks/run.py", *(sys.argv[1:] if argv is None else argv)],
+                "benchmarks": list(done),
+                "quick": args.quick,
+                "started": started.isoformat(timespec="seconds"),
+                "finished": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+                "machine": machine,
+                "sizes": dataclasses.asdict(sizes),
+            }
+            write_json(args.out, _combine(previous, this_run, results, ctx.details))
     format_table(results, sys.stdout)
     print(f"\nwrote {args.out}", file=sys.stderr)
     if failed:
