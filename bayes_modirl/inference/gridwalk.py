@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import time
 from collections.abc import Callable, Sequence
 from functools import partial
 from typing import Literal, NamedTuple
@@ -64,6 +65,7 @@ from jax.typing import ArrayLike
 from bayes_modirl.errors import InputError
 from bayes_modirl.inference._datatree import build_datatree, fit_attrs
 from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
+from bayes_modirl.inference.batch import BatchEstimate, check_batch, map_chunks
 from bayes_modirl.inference.likelihood import log_likelihood
 
 __all__ = [
@@ -78,6 +80,7 @@ __all__ = [
     "grid_units",
     "init",
     "run_gridwalk",
+    "run_gridwalk_batch",
     "simplex_grid",
 ]
 
@@ -486,11 +489,10 @@ def _require_eta(eta: float | None) -> float:
 # --------------------------------------------------------------------------- the sampler
 
 
-@partial(
-    jax.jit,
-    static_argnames=("proposal", "n_units", "draws", "warmup", "factorised"),
-)
-def _run_chains(
+_CHAIN_STATIC = ("proposal", "n_units", "draws", "warmup", "factorised")
+
+
+def _chains(
     keys: jax.Array,
     table: jax.Array | None,
     F: jax.Array,
@@ -535,6 +537,14 @@ def _run_chains(
         return out
 
     return jax.vmap(one_chain)(keys)
+
+
+_run_chains = jax.jit(_chains, static_argnames=_CHAIN_STATIC)
+
+
+def _chain_keys(seed: jax.Array, chains: int) -> jax.Array:
+    """The chains' keys of the fit seeded ``seed`` (as :func:`run_gridwalk` derives them)."""
+    return jax.random.split(jax.random.split(jax.random.key(seed))[0], chains)
 
 
 def run_gridwalk(
@@ -615,9 +625,9 @@ def run_gridwalk(
         log_post = _log_posterior_table(counts, F, actions, mask, eta, alpha_vec, factorised)
         table = jnp.asarray(log_post)
 
-    key_chains, key_predict = jax.random.split(jax.random.key(seed))
+    key_predict = jax.random.split(jax.random.key(seed))[1]
     positions, lp, acceptance = _run_chains(
-        jax.random.split(key_chains, chains),
+        _chain_keys(seed, chains),
         table,
         jnp.asarray(F),
         jnp.asarray(actions),
@@ -659,4 +669,159 @@ def run_gridwalk(
         attrs=attrs,
         log_likelihood=log_likelihood,
         posterior_predictive=posterior_predictive,
+    )
+
+
+# --------------------------------------------------------------------------- many data sets
+
+
+@partial(jax.jit, static_argnames=("factorised",))
+def _log_likelihood_tables(
+    weights: jax.Array,
+    F: jax.Array,
+    actions: jax.Array,
+    mask: jax.Array,
+    eta: jax.Array,
+    *,
+    factorised: bool,
+) -> jax.Array:
+    """Log-likelihood of every grid point for a chunk of data sets, shape (B, G)."""
+
+    def one(F: jax.Array, actions: jax.Array, mask: jax.Array) -> jax.Array:
+        return _log_likelihood_table(weights, F, actions, mask, eta, factorised=factorised)
+
+    return jax.vmap(one)(F, actions, mask)
+
+
+@partial(jax.jit, static_argnames=(*_CHAIN_STATIC, "chains"))
+def _summarise_chunk(
+    seeds: jax.Array,
+    tables: jax.Array | None,
+    F: jax.Array,
+    actions: jax.Array,
+    mask: jax.Array,
+    eta: jax.Array,
+    alpha: jax.Array,
+    *,
+    chains: int,
+    **static: object,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Posterior mean (B, N), sd (B, N) and mean acceptance (B,) of a chunk of data sets."""
+
+    def one(seed: jax.Array, table: jax.Array | None, F: jax.Array, actions, mask):
+        positions, _, acceptance = _chains(
+            _chain_keys(seed, chains), table, F, actions, mask, eta, alpha, **static
+        )
+        w = positions.reshape(-1, positions.shape[-1]).astype(jnp.float32) / static["n_units"]
+        return jnp.mean(w, axis=0), jnp.std(w, axis=0), jnp.mean(acceptance)
+
+    return jax.vmap(one)(seeds, tables, F, actions, mask)
+
+
+def run_gridwalk_batch(
+    F: np.ndarray,
+    actions: np.ndarray,
+    *,
+    eta: float,
+    delta: float = 0.05,
+    alpha: float | Sequence[float] = 1.0,
+    proposal: Proposal = "neighbour",
+    mask: np.ndarray | None = None,
+    draws: int = 5000,
+    warmup: int = 1000,
+    chains: int = 4,
+    seed: int | Sequence[int] = 0,
+    factorised: bool = False,
+    cache: bool | None = None,
+    chunk: int = 256,
+    progress: bool | None = None,
+) -> BatchEstimate:
+    """:func:`run_gridwalk` on B data sets at once, summarised by posterior means.
+
+    One compiled program runs every chain of a chunk of data sets (:func:`jax.vmap` over
+    data sets and chains). Data set ``b`` with seed ``seeds[b]`` gets exactly the chains of
+    ``run_gridwalk(F[b], actions[b], seed=seeds[b], ...)`` (the same keys, start points and
+    grid table), up to float32 round-off in the tabulated log-likelihood; only the summaries
+    are returned, not the draws.
+
+    Parameters
+    ----------
+    F : array_like, shape (B, T, N, A)
+        Unit Q-values of each data set.
+    actions : array_like of int, shape (B, T)
+        Observed actions.
+    eta, delta, alpha, proposal, draws, warmup, chains, factorised, cache
+        As for :func:`run_gridwalk` (the same for every data set; ``cache`` is decided
+        once for the batch by the same rule).
+    mask : array_like of bool, shape (B, T), optional
+        ``False`` for padding steps.
+    seed : int or sequence of int
+        One seed per data set, or a first seed ``s`` (data set ``b`` gets ``s + b``).
+    chunk : int, default 256
+        Data sets per compiled call.
+    progress : bool, optional
+        Progress bar over data sets (default: when there is more than one chunk).
+
+    Returns
+    -------
+    BatchEstimate
+        ``w`` (B, N) posterior means and ``w_sd`` (B, N) posterior sds over all kept draws;
+        ``details`` holds ``acceptance_rate`` (B,), the mean acceptance probability.
+    """
+    start = time.perf_counter()
+    F, actions, mask = check_batch(F, actions, mask)
+    n_data, _, n_modules, _ = F.shape
+    alpha_vec = check_alpha(alpha, n_modules)
+    eta = _require_eta(eta)
+    n_units = grid_units(delta)
+    if min(draws, chains) < 1 or warmup < 0:
+        raise ValueError("draws and chains must be positive and warmup non-negative")
+    seeds = np.asarray(seed, dtype=np.int64)
+    seeds = seeds + np.arange(n_data) if seeds.ndim == 0 else seeds
+    if seeds.shape != (n_data,):
+        raise InputError(f"seed must be one integer or {n_data} integers, got {seeds.shape}")
+    n_points = math.comb(n_units + n_modules - 1, n_modules - 1)
+    if cache is None:
+        cache = n_points <= min(chains * (draws + warmup), _MAX_CACHED_POINTS)
+    static = {
+        "proposal": proposal,
+        "n_units": n_units,
+        "draws": int(draws),
+        "warmup": int(warmup),
+        "factorised": bool(factorised),
+        "chains": int(chains),
+    }
+    consts = (jnp.asarray(eta), jnp.asarray(alpha_vec))
+
+    if cache:
+        counts = grid_counts(n_modules, delta)
+        log_prior = grid_log_prior(counts, alpha_vec)
+
+    def run(s_c: np.ndarray, F_c: np.ndarray, a_c: np.ndarray, m_c: np.ndarray):
+        tables = None
+        if cache:  # as _log_posterior_table: float64 sum, then the chains' float type
+            ll = _log_likelihood_tables(
+                jnp.asarray(counts / n_units),
+                jnp.asarray(F_c),
+                a_c,
+                m_c,
+                consts[0],
+                factorised=bool(factorised),
+            )
+            tables = jnp.asarray(np.asarray(ll, np.float64) + log_prior)
+        return _summarise_chunk(
+            jnp.asarray(s_c), tables, jnp.asarray(F_c), a_c, m_c, *consts, **static
+        )
+
+    mean, sd, acceptance = map_chunks(
+        run, (seeds, F, actions, mask), chunk=chunk, progress=progress, desc="Gridwalk fits"
+    )
+    return BatchEstimate(
+        method="gridwalk",
+        w=mean.astype(np.float64),
+        eta=np.full(n_data, eta),
+        converged=np.ones(n_data, bool),
+        seconds=time.perf_counter() - start,
+        w_sd=sd.astype(np.float64),
+        details={"acceptance_rate": acceptance.astype(np.float64)},
     )

@@ -29,7 +29,9 @@ delta method. They are Laplace approximations, poor for weights near zero.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -38,10 +40,12 @@ import scipy.optimize
 
 from bayes_modirl.errors import InputError
 from bayes_modirl.inference._validate import check_alpha, check_data, check_eta
+from bayes_modirl.inference.batch import BatchEstimate, check_batch, map_chunks
 from bayes_modirl.inference.likelihood import log_likelihood
+from bayes_modirl.inference.newton import minimise
 from bayes_modirl.inference.point import PointEstimate, simplex_tangent_basis
 
-__all__ = ["fit_mle"]
+__all__ = ["fit_mle", "fit_mle_batch"]
 
 
 def _log_posterior_natural(
@@ -59,13 +63,15 @@ def _log_posterior_natural(
 
     ``theta`` is ``beta`` (N,) when eta is free, else ``w`` (N,).
     """
+    flat = alpha == 1.0  # no prior term, so zero weights stay finite and differentiable
+    safe = jnp.where(flat, 1.0, theta)
     if eta_free:
         ll = log_likelihood(F, actions, theta, 1.0, mask=mask, factorised=factorised)
-        log_w = jnp.log(theta) - jnp.log(jnp.sum(theta))
+        log_w = jnp.log(safe) - jnp.log(jnp.sum(theta))
     else:
         ll = log_likelihood(F, actions, theta, eta, mask=mask, factorised=factorised)
-        log_w = jnp.log(theta)
-    return ll + jnp.sum(jnp.where(alpha == 1.0, 0.0, (alpha - 1.0) * log_w))
+        log_w = jnp.log(safe)
+    return ll + jnp.sum(jnp.where(flat, 0.0, (alpha - 1.0) * log_w))
 
 
 def _from_unconstrained(u: jax.Array, eta_free: bool) -> jax.Array:
@@ -82,9 +88,62 @@ def _negative_log_posterior(u: jax.Array, *args: jax.Array, eta_free: bool, fact
 _STATIC = ("eta_free", "factorised")
 _value_and_grad = jax.jit(jax.value_and_grad(_negative_log_posterior), static_argnames=_STATIC)
 _hessian = jax.jit(jax.hessian(_negative_log_posterior), static_argnames=_STATIC)
-_natural_grad = jax.jit(jax.grad(_log_posterior_natural), static_argnames=_STATIC)
-_natural_hessian = jax.jit(jax.hessian(_log_posterior_natural), static_argnames=_STATIC)
-_log_lik = jax.jit(log_likelihood, static_argnames=("factorised",))
+
+
+def _optimality(
+    theta: jax.Array,
+    F: jax.Array,
+    actions: jax.Array,
+    mask: jax.Array,
+    eta: jax.Array,
+    alpha: jax.Array,
+    *,
+    eta_free: bool,
+    factorised: bool,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The optimality report of an estimate ``theta`` (``beta`` when eta is free, else ``w``).
+
+    Returns the Hessian (N, N) of the log posterior in ``theta``, the log-likelihood and the
+    KKT residual (see the module docstring), for one data set.
+    """
+    args = (F, actions, mask, eta, alpha)
+    static = {"eta_free": eta_free, "factorised": factorised}
+    grad = jax.grad(_log_posterior_natural)(theta, *args, **static)
+    hess = jax.hessian(_log_posterior_natural)(theta, *args, **static)
+    if eta_free:
+        ll = log_likelihood(F, actions, theta, 1.0, mask=mask, factorised=factorised)
+        kkt = jnp.maximum(jnp.maximum(jnp.max(jnp.abs(theta * grad)), jnp.max(grad)), 0.0)
+    else:
+        ll = log_likelihood(F, actions, theta, eta, mask=mask, factorised=factorised)
+        excess = grad - theta @ grad
+        kkt = jnp.maximum(jnp.maximum(jnp.max(jnp.abs(theta * excess)), jnp.max(excess)), 0.0)
+    return hess, ll, kkt
+
+
+_optimality_jit = jax.jit(_optimality, static_argnames=_STATIC)
+
+
+def _check_prior(
+    alpha: float | Sequence[float], eta: float | None, n: int
+) -> tuple[np.ndarray, float | None]:
+    """The Dirichlet concentration (N,) and the fixed eta (``None`` when free), checked."""
+    alpha_vec = check_alpha(alpha, n)
+    if np.any(alpha_vec < 1):
+        raise InputError(
+            "a point estimate needs alpha >= 1: for alpha < 1 the Dirichlet density is "
+            "unbounded on the simplex faces and the posterior has no mode; use a sampler"
+        )
+    return alpha_vec, check_eta(eta)
+
+
+def _natural_estimates(
+    theta: np.ndarray, eta: float | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``w``, ``eta`` and ``beta`` from ``theta`` of shape (..., N)."""
+    if eta is None:
+        eta_hat = theta.sum(axis=-1)
+        return theta / eta_hat[..., None], eta_hat, theta
+    return theta, np.full(theta.shape[:-1], float(eta)), eta * theta
 
 
 def _laplace_sd(
@@ -156,13 +215,7 @@ def fit_mle(
     """
     F, actions, mask = check_data(F, actions, mask)
     n = F.shape[1]
-    alpha_vec = check_alpha(alpha, n)
-    if np.any(alpha_vec < 1):
-        raise InputError(
-            "a point estimate needs alpha >= 1: for alpha < 1 the Dirichlet density is "
-            "unbounded on the simplex faces and the posterior has no mode; use a sampler"
-        )
-    eta = check_eta(eta)
+    alpha_vec, eta = _check_prior(alpha, eta, n)
     eta_free = eta is None
     static = {"eta_free": eta_free, "factorised": bool(factorised)}
     n_real = int(mask.sum())
@@ -198,23 +251,9 @@ def fit_mle(
             )
         theta_j = _from_unconstrained(jnp.asarray(res.x), eta_free)
         theta = np.asarray(theta_j)
-        grad = np.asarray(_natural_grad(theta_j, *args, **static))
-        hess_nat = np.asarray(_natural_hessian(theta_j, *args, **static))
-        if eta_free:
-            beta, eta_hat = theta, float(theta.sum())
-            w = theta / eta_hat
-            ll = float(
-                _log_lik(args[0], args[1], theta_j, 1.0, mask=args[2], factorised=factorised)
-            )
-            kkt = max(float(np.max(np.abs(theta * grad))), float(np.max(grad)), 0.0)
-        else:
-            w, eta_hat = theta, eta
-            beta = eta * w
-            ll = float(
-                _log_lik(args[0], args[1], theta_j, args[3], mask=args[2], factorised=factorised)
-            )
-            mu = float(w @ grad)
-            kkt = max(float(np.max(np.abs(w * (grad - mu)))), float(np.max(grad - mu)), 0.0)
+        hess_nat, ll, kkt = (np.asarray(x) for x in _optimality_jit(theta_j, *args, **static))
+    w, eta_hat, beta = _natural_estimates(theta, eta)
+    ll, kkt = float(ll), float(kkt)
 
     # The KKT conditions decide: near the optimum trust-exact may stop with a "cannot
     # improve" status because the objective no longer changes in float64.
@@ -225,7 +264,7 @@ def fit_mle(
     return PointEstimate(
         method="mle" if np.all(alpha_vec == 1) else "map",
         w=w,
-        eta=eta_hat,
+        eta=float(eta_hat),
         beta=beta,
         eta_free=eta_free,
         n_steps=n_real,
@@ -237,4 +276,128 @@ def fit_mle(
         w_sd=w_sd,
         eta_sd=eta_sd,
         details={"kkt_residual": kkt},
+    )
+
+
+# --------------------------------------------------------------------------- many data sets
+
+
+@partial(jax.jit, static_argnames=(*_STATIC, "max_iter"))
+def _fit_chunk(
+    F: jax.Array,
+    actions: jax.Array,
+    mask: jax.Array,
+    eta: jax.Array,
+    alpha: jax.Array,
+    gtol: float,
+    *,
+    eta_free: bool,
+    factorised: bool,
+    max_iter: int,
+) -> tuple[jax.Array, ...]:
+    """Newton fits and their optimality report for a chunk of data sets (leading axis)."""
+    static = {"eta_free": eta_free, "factorised": factorised}
+    n = F.shape[-2]
+    theta0 = jnp.full(n, 1.0 / n, F.dtype)
+
+    def one(F: jax.Array, actions: jax.Array, mask: jax.Array) -> tuple[jax.Array, ...]:
+        def objective(theta: jax.Array) -> jax.Array:
+            return -_log_posterior_natural(theta, F, actions, mask, eta, alpha, **static)
+
+        tol = gtol * jnp.maximum(jnp.sum(mask), 1)
+        domain = "orthant" if eta_free else "simplex"
+        theta, _, _, it = minimise(objective, theta0, tol, domain=domain, max_iter=max_iter)
+        hess, ll, kkt = _optimality(theta, F, actions, mask, eta, alpha, **static)
+        return theta, hess, ll, kkt, it
+
+    return jax.vmap(one)(F, actions, mask)
+
+
+def fit_mle_batch(
+    F: np.ndarray,
+    actions: np.ndarray,
+    *,
+    eta: float | None = None,
+    alpha: float | Sequence[float] = 1.0,
+    mask: np.ndarray | None = None,
+    factorised: bool = False,
+    gtol: float = 1e-9,
+    max_iter: int = 100,
+    chunk: int = 1024,
+    progress: bool | None = None,
+) -> BatchEstimate:
+    """:func:`fit_mle` for B data sets at once, by an active-set Newton method compiled once
+    (:func:`~bayes_modirl.inference.newton.minimise`).
+
+    The optimisation runs in JAX, :func:`jax.vmap`-ed over the data sets, in float64, on
+    the objective of :func:`fit_mle`, with its convergence test (the KKT residual at most
+    1e-6 per real step). It works in the natural coordinates, where the problem is concave,
+    so a weight whose optimum is on the simplex boundary comes out as exactly 0 (the
+    bijection of :func:`fit_mle` leaves it at about 1e-8); otherwise both find the same
+    optimum to within the tolerance. Stopping: KKT residual at most ``gtol`` per real step.
+
+    Parameters
+    ----------
+    F : array_like, shape (B, T, N, A)
+        Unit Q-values of each data set.
+    actions : array_like of int, shape (B, T)
+        Observed actions.
+    eta, alpha, factorised, gtol
+        As for :func:`fit_mle` (the same for every data set).
+    mask : array_like of bool, shape (B, T), optional
+        ``False`` for padding steps (data sets of different lengths).
+    max_iter : int, default 100
+        Newton iterations at most.
+    chunk : int, default 1024
+        Data sets per compiled call.
+    progress : bool, optional
+        Progress bar over data sets (default: when there is more than one chunk).
+
+    Returns
+    -------
+    BatchEstimate
+        ``w`` (B, N), ``eta`` (B,), ``converged`` (B,), ``w_sd`` (B, N) (NaN where the
+        Laplace approximation is undefined); ``details`` holds ``beta`` (B, N),
+        ``log_likelihood``, ``kkt_residual`` and ``iterations`` (B,), and ``eta_sd`` (B,)
+        when eta is free.
+    """
+    start = time.perf_counter()
+    F, actions, mask = check_batch(F, actions, mask)
+    n = F.shape[2]
+    alpha_vec, eta = _check_prior(alpha, eta, n)
+    eta_free = eta is None
+    static = {"eta_free": eta_free, "factorised": bool(factorised), "max_iter": int(max_iter)}
+    with jax.enable_x64(True):
+        consts = (
+            jnp.asarray(1.0 if eta_free else eta, jnp.float64),
+            jnp.asarray(alpha_vec, jnp.float64),
+            float(gtol),
+        )
+
+        def run(F_c: np.ndarray, a_c: np.ndarray, m_c: np.ndarray) -> tuple[jax.Array, ...]:
+            return _fit_chunk(jnp.asarray(F_c, jnp.float64), a_c, m_c, *consts, **static)
+
+        theta, hess, ll, kkt, it = map_chunks(
+            run, (F, actions, mask), chunk=chunk, progress=progress, desc="MLE fits"
+        )
+    n_real = mask.sum(axis=1)
+    w, eta_hat, beta = _natural_estimates(theta, eta)
+    sds = [_laplace_sd(hess[b], theta[b], eta_free) for b in range(len(theta))]
+    w_sd = np.array([np.full(n, np.nan) if s is None else s for s, _ in sds])
+    details = {
+        "beta": beta,
+        "log_likelihood": ll,
+        "kkt_residual": kkt,
+        "iterations": it,
+    }
+    if eta_free:
+        details["eta_sd"] = np.array([np.nan if e is None else e for _, e in sds])
+    return BatchEstimate(
+        method="mle" if np.all(alpha_vec == 1) else "map",
+        w=w,
+        eta=eta_hat,
+        converged=kkt <= 1e-6 * np.maximum(n_real, 1),
+        seconds=time.perf_counter() - start,
+        w_sd=w_sd,
+        details=details,
     )

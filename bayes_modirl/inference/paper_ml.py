@@ -46,6 +46,7 @@ prior with ``alpha < 1``.
 
 from __future__ import annotations
 
+import time
 from functools import partial
 
 import jax
@@ -55,10 +56,12 @@ import scipy.optimize
 
 from bayes_modirl.errors import InputError
 from bayes_modirl.inference._validate import check_data, check_eta
+from bayes_modirl.inference.batch import BatchEstimate, check_batch, map_chunks
 from bayes_modirl.inference.likelihood import log_likelihood
+from bayes_modirl.inference.newton import minimise
 from bayes_modirl.inference.point import PointEstimate, simplex_tangent_basis
 
-__all__ = ["PAPER_LAMBDA2", "fit_paper_ml"]
+__all__ = ["PAPER_LAMBDA2", "fit_paper_ml", "fit_paper_ml_batch"]
 
 PAPER_LAMBDA2: float = 1e-4
 """The regularisation weight of Eq. 24 used in the paper's simulations."""
@@ -203,5 +206,141 @@ def fit_paper_ml(
         details={
             "max_residual": max_residual,
             "tangent_hessian_max_eigenvalue": top_eigenvalue,
+        },
+    )
+
+
+# --------------------------------------------------------------------------- many data sets
+
+
+def _smooth_l1(w: jax.Array, smoothness: jax.Array) -> jax.Array:
+    """Eq. 22's ``(w)_+ + (-w)_+`` summed over modules, whose gradient is ``tanh(a w / 2)``."""
+    return jnp.sum(jax.nn.softplus(smoothness * w) + jax.nn.softplus(-smoothness * w)) / smoothness
+
+
+@partial(jax.jit, static_argnames=("factorised", "max_iter"))
+def _fit_chunk(
+    F: jax.Array,
+    actions: jax.Array,
+    mask: jax.Array,
+    eta: jax.Array,
+    lambda2: jax.Array,
+    smoothness: jax.Array,
+    *,
+    factorised: bool,
+    max_iter: int,
+) -> tuple[jax.Array, ...]:
+    """Fits and their report for a chunk of data sets (leading axis)."""
+    n = F.shape[-2]
+
+    def one(F: jax.Array, actions: jax.Array, mask: jax.Array) -> tuple[jax.Array, ...]:
+        def objective(w: jax.Array) -> jax.Array:
+            ll = log_likelihood(F, actions, w, eta, mask=mask, factorised=factorised)
+            return lambda2 * _smooth_l1(w, smoothness) - ll
+
+        tol = 1e-10 * jnp.maximum(jnp.sum(mask), 1)
+        w0 = jnp.full(n, 1.0 / n, F.dtype)
+        w, grad, _, it = minimise(objective, w0, tol, domain="plane", max_iter=max_iter)
+        x = jnp.append(w, jnp.mean(grad))
+        r = _residual(x, F, actions, mask, eta, lambda2, smoothness, factorised=factorised)
+        ll = log_likelihood(F, actions, w, eta, mask=mask, factorised=factorised)
+        hess = jax.hessian(log_likelihood, argnums=2)(
+            F, actions, w, eta, mask=mask, factorised=factorised
+        )
+        return x, r, it, ll, hess
+
+    return jax.vmap(one)(F, actions, mask)
+
+
+def fit_paper_ml_batch(
+    F: np.ndarray,
+    actions: np.ndarray,
+    *,
+    eta: float,
+    regularised: bool = False,
+    lambda2: float = PAPER_LAMBDA2,
+    smoothness: float = 100.0,
+    mask: np.ndarray | None = None,
+    factorised: bool = False,
+    max_iter: int = 100,
+    chunk: int = 1024,
+    progress: bool | None = None,
+) -> BatchEstimate:
+    """:func:`fit_paper_ml` for B data sets at once, compiled once.
+
+    The zeros of Eq. 20's (or Eq. 24's) ``h`` are the stationary points of the
+    (regularised) log-likelihood on the plane ``sum(w) = 1``. The log-likelihood is concave
+    in ``w`` (the joint one and Eq. 14's alike) and the smoothed l1 term convex, so there is
+    at most one such point, the maximum on the plane. This function finds it by Newton's
+    method on the plane (:func:`~bayes_modirl.inference.newton.minimise`, float64,
+    :func:`jax.vmap`-ed over data sets) rather than by minimising ``h`` itself (a descent
+    on ``h`` can stop at a local minimum of ``h`` that is not a zero); where
+    :func:`fit_paper_ml` converges, both return the same weights to within round-off.
+    The report (residuals, multiplier, convergence test) is that of :func:`fit_paper_ml`.
+
+    Parameters
+    ----------
+    F : array_like, shape (B, T, N, A)
+        Unit Q-values of each data set.
+    actions : array_like of int, shape (B, T)
+        Observed actions.
+    eta, regularised, lambda2, smoothness, factorised
+        As for :func:`fit_paper_ml`.
+    mask : array_like of bool, shape (B, T), optional
+        ``False`` for padding steps.
+    max_iter : int, default 100
+        Newton steps at most.
+    chunk : int, default 1024
+        Data sets per compiled call.
+    progress : bool, optional
+        Progress bar over data sets (default: when there is more than one chunk).
+
+    Returns
+    -------
+    BatchEstimate
+        ``w`` (B, N) (not bounded to [0, 1]); ``details`` holds ``multiplier``,
+        ``log_likelihood``, ``objective``, ``max_residual``,
+        ``tangent_hessian_max_eigenvalue`` and ``iterations``, each (B,).
+    """
+    start = time.perf_counter()
+    F, actions, mask = check_batch(F, actions, mask)
+    eta = check_eta(eta)
+    if eta is None:
+        raise InputError("the paper's estimators need a fixed eta (the paper treats eta as known)")
+    n = F.shape[2]
+    static = {"factorised": bool(factorised), "max_iter": int(max_iter)}
+    with jax.enable_x64(True):
+        consts = (
+            jnp.asarray(eta, jnp.float64),
+            jnp.asarray(lambda2 if regularised else 0.0, jnp.float64),
+            jnp.asarray(smoothness, jnp.float64),
+        )
+
+        def run(F_c: np.ndarray, a_c: np.ndarray, m_c: np.ndarray) -> tuple[jax.Array, ...]:
+            return _fit_chunk(jnp.asarray(F_c, jnp.float64), a_c, m_c, *consts, **static)
+
+        x, r, it, ll, hess = map_chunks(
+            run, (F, actions, mask), chunk=chunk, progress=progress, desc="Eq. 20/24 fits"
+        )
+    max_residual = np.max(np.abs(r), axis=1)
+    if n > 1:
+        basis = simplex_tangent_basis(n)
+        top = np.linalg.eigvalsh(basis.T @ hess @ basis).max(axis=-1)
+    else:
+        top = np.full(len(x), np.nan)
+    w = x[:, :-1]
+    return BatchEstimate(
+        method="paper-rml" if regularised else "paper-ml",
+        w=w,
+        eta=np.full(len(w), eta),
+        converged=max_residual <= 1e-6 * np.maximum(mask.sum(axis=1), 1),
+        seconds=time.perf_counter() - start,
+        details={
+            "multiplier": x[:, -1],
+            "log_likelihood": ll,
+            "objective": np.sum(r**2, axis=1),
+            "max_residual": max_residual,
+            "tangent_hessian_max_eigenvalue": top,
+            "iterations": it,
         },
     )
