@@ -9,7 +9,8 @@ The public surface, by layer:
   :class:`Layout`, :func:`sample_layout`, :func:`simulate` (array level);
 * workflow — :func:`simulate_study`, :func:`write_study`, :func:`read_steps`,
   :func:`write_steps`, :func:`steps_arrays`, :func:`encode_files`, :func:`encode_study`,
-  :func:`fit` (pooled, per subject or hierarchical), :func:`compare_module_sets`,
+  :func:`fit` (pooled, per subject or hierarchical), :func:`load_fit`,
+  :func:`compare_module_sets`,
   :func:`predict_walks`, :func:`posterior_draws`, :func:`action_frequency_check`, and the
   plots :func:`plot_value_functions`, :func:`plot_trajectories`, :func:`plot_forest`,
   :func:`plot_simplex`, :func:`plot_group_difference`, :func:`plot_action_frequencies`.
@@ -22,7 +23,7 @@ from bayes_modirl._version import __version__
 from bayes_modirl.errors import BayesModirlError, InputError
 from bayes_modirl.workflow.compare import compare_module_sets
 from bayes_modirl.workflow.encode import EncodingReport, encode_files, encode_study
-from bayes_modirl.workflow.fit import StudyFit, SubjectFit, fit
+from bayes_modirl.workflow.fit import StudyFit, SubjectFit, fit, load_fit
 from bayes_modirl.workflow.io import (
     read_layout,
     read_steps,
@@ -66,6 +67,7 @@ __all__ = [
     "encode_files",
     "encode_study",
     "fit",
+    "load_fit",
     "load_qtables",
     "parse_weights",
     "plot_action_frequencies",

@@ -135,8 +135,8 @@ class CalibrationSettings:
         Probability of the plotted bands.
     """
 
-    simulations: int = 2000
-    hierarchical_simulations: int = 1000
+    simulations: int = 4000
+    hierarchical_simulations: int = 2000
     n_kept: int = 99
     bins: int = 20
     n_steps: int = 100
@@ -152,7 +152,7 @@ class CalibrationSettings:
     alpha: float = 1.0
     delta: float = 0.05
     target_accept: float = 0.8
-    hierarchical_target_accept: float = 0.9
+    hierarchical_target_accept: float = 0.95
     level: float = 0.01
     band_prob: float = 0.99
 
@@ -179,7 +179,7 @@ class CalibrationSettings:
 
 
 FULL = CalibrationSettings()
-"""The default size: 2,000 simulations per single-subject sampler, 1,000 hierarchical, L = 99."""
+"""The default size: 4,000 simulations per single-subject sampler, 2,000 hierarchical, L = 99."""
 
 QUICK = CalibrationSettings(
     simulations=100,
@@ -200,14 +200,30 @@ QUICK = CalibrationSettings(
 
 
 class Outcome(NamedTuple):
-    """One simulation's truth and posterior draws, before thinning and ranking."""
+    """One simulation's truth and posterior draws, before thinning and ranking.
 
-    truth: np.ndarray  # (P,)
-    draws: np.ndarray  # (C, D, P)
+    Attributes
+    ----------
+    truth : numpy.ndarray, shape (P,)
+        The parameters drawn from the prior.
+    draws : numpy.ndarray, shape (C, D, P)
+        Posterior draws of the same parameters.
+    divergences : int or None
+        NUTS divergent transitions (``None`` for Gridwalk).
+    """
+
+    truth: np.ndarray
+    draws: np.ndarray
     divergences: int | None
 
 
 class _Sampler(NamedTuple):
+    """A sampler under calibration: its ranked parameters and one simulate-and-fit step.
+
+    ``run(rng, fit_seed)`` draws from the prior (with ``rng``), simulates the data, fits with
+    ``fit_seed`` and returns an :class:`Outcome`; ``atol`` is the tie tolerance of the ranks.
+    """
+
     parameters: tuple[str, ...]
     run: Callable[[np.random.Generator, int], Outcome]
     max_thin: int
@@ -235,8 +251,14 @@ def _features(qtables: QTables, n_subjects: int, n_steps: int, seed: int) -> np.
     return qtables.features(states).reshape(n_subjects, n_steps, n, a)
 
 
-def _softmax_actions(rng: np.random.Generator, F: np.ndarray, w: np.ndarray, eta: float):
-    """One action per step from the joint softmax of ``eta * sum_n w_n F[t, n, :]``, (T,)."""
+def _softmax_actions(
+    rng: np.random.Generator, F: np.ndarray, w: np.ndarray, eta: float
+) -> np.ndarray:
+    """One action per step from the joint softmax of ``eta * sum_n w_n F[t, n, :]``.
+
+    NumPy only (independent of the package's JAX likelihood). ``F`` has shape (T, N, A) and
+    ``w`` shape (N,); returns int32 actions of shape (T,).
+    """
     logits = eta * np.einsum("tna,n->ta", F, w)
     p = np.exp(logits - logits.max(axis=1, keepdims=True))
     cdf = np.cumsum(p / p.sum(axis=1, keepdims=True), axis=1)
@@ -250,6 +272,7 @@ def _softmax_actions(rng: np.random.Generator, F: np.ndarray, w: np.ndarray, eta
 def _single_subject(
     name: str, settings: CalibrationSettings, F: np.ndarray, modules: tuple[str, ...]
 ) -> _Sampler:
+    """``nuts``, ``nuts-eta-free`` or ``gridwalk`` on features ``F`` of shape (T, N, A)."""
     from bayes_modirl.inference import ETA_PRIOR, run_gridwalk, run_nuts
 
     n_modules = F.shape[1]
@@ -311,6 +334,7 @@ def _single_subject(
 def _hierarchical(
     settings: CalibrationSettings, F: np.ndarray, modules: tuple[str, ...]
 ) -> _Sampler:
+    """The logistic-normal hierarchical model on a cohort's features ``F`` (S, T, N, A)."""
     import jax
     import jax.numpy as jnp
     from numpyro.infer import Predictive
@@ -505,9 +529,9 @@ def plot_ranks(
         r = np.asarray(ranks[name])
         counts = np.bincount(r * bins // (n_kept + 1), minlength=bins)
         top, bottom = axes[0, j], axes[1, j]
-        top.axhspan(low, high, color="0.85", lw=0)
-        top.axhline(n_ranks / bins, color="0.5", lw=0.8, ls="--")
-        top.bar(np.arange(bins), counts, width=1.0, color="C0", alpha=0.8)
+        top.bar(np.arange(bins), counts, width=1.0, color="C0", alpha=0.6)
+        top.axhspan(low, high, color="0.4", alpha=0.2, lw=0, zorder=3)
+        top.axhline(n_ranks / bins, color="0.3", lw=0.8, ls="--", zorder=4)
         top.set_xticks([])
         heading = name
         if p_values is not None:
@@ -663,7 +687,7 @@ def calibrate(
             band_prob=settings.band_prob,
             seed=seed,
         )
-        atomic_write(out / f"{name}.png", lambda p, fig=fig: fig.savefig(p, format="png", dpi=100))
+        atomic_write(out / f"{name}.png", lambda p, fig=fig: fig.savefig(p, format="png", dpi=90))
 
     report = {
         "command": command,
