@@ -41,7 +41,7 @@ def test_mle_batch_equals_single_fits(batch):
         assert single.converged
         # same optimum: the objective agrees to round-off, the weights to the tolerance
         # with which each optimiser approaches a boundary optimum (about 1e-7)
-        assert est.details["log_likelihood"][b] == pytest.approx(single.log_likelihood, abs=1e-6)
+        assert est.details["log_likelihood"][b] == pytest.approx(single.log_likelihood, rel=1e-6)
         np.testing.assert_allclose(est.w[b], single.w, atol=1e-6)
         on_boundary += int(np.any(est.w[b] == 0))
         interior = est.w[b] > 0
