@@ -75,6 +75,7 @@ ChainMethod = Literal["sequential", "vectorized"]
         "chain_method",
         "target_accept",
         "max_tree_depth",
+        "dense_mass",
         "factorised",
     ),
 )
@@ -93,6 +94,7 @@ def _sample(
     chain_method: ChainMethod,
     target_accept: float,
     max_tree_depth: int,
+    dense_mass: bool,
     factorised: bool,
 ) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
     """All chains of NUTS: constrained draws and per-draw statistics, shape (C, D, ...).
@@ -111,6 +113,7 @@ def _sample(
             warmup,
             target_accept_prob=target_accept,
             max_tree_depth=max_tree_depth,
+            dense_mass=dense_mass,
             rng_key=run_key,
         )
 
@@ -171,6 +174,7 @@ def run_nuts(
     chain_method: ChainMethod = "sequential",
     target_accept: float = 0.8,
     max_tree_depth: int = 10,
+    dense_mass: bool = False,
     eta_prior: tuple[float, float] = ETA_PRIOR,
     factorised: bool = False,
     log_likelihood: bool | None = None,
@@ -212,6 +216,10 @@ def run_nuts(
         Target acceptance probability of the step-size adaptation.
     max_tree_depth : int, default 10
         Maximum NUTS tree depth.
+    dense_mass : bool, default False
+        Adapt a dense mass matrix instead of a diagonal one. With a free eta the posterior
+        is a ridge (only ``beta = eta * w`` is well identified), which a dense metric
+        crosses in far fewer leapfrog steps; it costs nothing with N + 1 parameters.
     eta_prior : (float, float)
         ``(loc, scale)`` of the LogNormal prior of a free eta.
     factorised : bool, default False
@@ -279,6 +287,7 @@ def run_nuts(
         chain_method=chain_method,
         target_accept=float(target_accept),
         max_tree_depth=int(max_tree_depth),
+        dense_mass=bool(dense_mass),
         factorised=bool(factorised),
     )
     del F_in, counts_in, F_rows, counts_rows
@@ -301,6 +310,7 @@ def run_nuts(
         chain_method=chain_method,
         target_accept=target_accept,
         max_tree_depth=max_tree_depth,
+        dense_mass=dense_mass,
         factorised=factorised,
         collapsed=rows is not None,
         n_rows=int(mask.sum()) if rows is None else rows.n_rows,

@@ -171,3 +171,16 @@ def test_simulation_based_calibration(eta_free):
     for column in ranks.T:
         counts = np.bincount(column * 10 // (n_kept + 1), minlength=10)
         assert chisquare(counts).pvalue > 1e-3, counts
+
+
+def test_dense_mass_samples_the_same_posterior_in_fewer_steps():
+    F, actions = dataset(61, 1200, WEIGHTS[0], ETA)
+    diag, dense = (run_nuts(F, actions, seed=8, dense_mass=d, **QUICK) for d in (False, True))
+    _healthy(dense)
+    assert dense.attrs["dense_mass"] == 1
+    for var in ("w", "eta"):
+        means = [d["posterior"][var].mean(("chain", "draw")).values for d in (diag, dense)]
+        mcse = [arviz_stats.mcse(d, var_names=[var])[var].values for d in (diag, dense)]
+        assert np.all(np.abs(means[0] - means[1]) < 4 * np.hypot(*mcse)), (var, means, mcse)
+    steps = [float(d["sample_stats"]["n_steps"].mean()) for d in (diag, dense)]
+    assert steps[1] < steps[0], steps
