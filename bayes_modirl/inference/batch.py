@@ -116,7 +116,6 @@ def map_chunks(
     *,
     chunk: int,
     multiple: int = 1,
-    workers: int = 1,
     progress: bool | None = None,
     desc: str = "fits",
 ) -> Any:
@@ -135,10 +134,6 @@ def map_chunks(
         result.
     multiple : int, default 1
         The chunk size must be a multiple of this.
-    workers : int, default 1
-        Chunks run at once, in threads (a compiled JAX program releases the interpreter
-        while it runs, so each thread can keep one CPU core busy). The first chunk runs
-        alone, so that ``fn`` is compiled once.
     progress : bool, optional
         Show a progress bar over data sets on stderr (default: when there is more than one
         chunk).
@@ -149,30 +144,25 @@ def map_chunks(
     -------
     pytree of numpy.ndarray
         ``fn``'s outputs for all B data sets, leading axis B.
-    """
-    from concurrent.futures import ThreadPoolExecutor
 
+    Notes
+    -----
+    Chunks run one after another: on a CPU, JAX runs one compiled program at a time per
+    device, so threads would not run chunks in parallel.
+    """
     from tqdm.auto import tqdm
 
     n = len(batched[0])
     size = max(1, min(int(chunk), n))
     size = -(-size // multiple) * multiple
-    starts = list(range(0, n, size))
     if progress is None:
-        progress = len(starts) > 1
-
-    def one(start: int) -> Any:
-        stop = min(start + size, n)
-        index = np.minimum(np.arange(start, start + size), stop - 1)
-        out = fn(*(a[index] for a in batched))
-        return jax.tree.map(lambda x: np.asarray(x)[: stop - start], out)
-
+        progress = n > size
     outputs = []
     with tqdm(total=n, desc=desc, disable=not progress, file=sys.stderr, leave=False) as bar:
-        outputs.append(one(starts[0]))
-        bar.update(min(size, n))
-        with ThreadPoolExecutor(max_workers=max(1, int(workers))) as pool:
-            for start, out in zip(starts[1:], pool.map(one, starts[1:]), strict=True):
-                outputs.append(out)
-                bar.update(min(start + size, n) - start)
+        for start in range(0, n, size):
+            stop = min(start + size, n)
+            index = np.minimum(np.arange(start, start + size), stop - 1)
+            out = fn(*(a[index] for a in batched))
+            outputs.append(jax.tree.map(lambda x, k=stop - start: np.asarray(x)[:k], out))
+            bar.update(stop - start)
     return jax.tree.map(lambda *xs: np.concatenate(xs, axis=0), *outputs)

@@ -814,7 +814,11 @@ def run_gridwalk_batch(
         )
 
     mean, sd, acceptance = map_chunks(
-        run, (seeds, F, actions, mask), chunk=chunk, progress=progress, desc="Gridwalk fits"
+        run,
+        (seeds, F, actions, mask),
+        chunk=chunk,
+        progress=progress,
+        desc="Gridwalk fits",
     )
     return BatchEstimate(
         method="gridwalk",

@@ -367,19 +367,22 @@ def fit_mle_batch(
     alpha_vec, eta = _check_prior(alpha, eta, n)
     eta_free = eta is None
     static = {"eta_free": eta_free, "factorised": bool(factorised), "max_iter": int(max_iter)}
-    with jax.enable_x64(True):
-        consts = (
-            jnp.asarray(1.0 if eta_free else eta, jnp.float64),
-            jnp.asarray(alpha_vec, jnp.float64),
-            float(gtol),
-        )
 
-        def run(F_c: np.ndarray, a_c: np.ndarray, m_c: np.ndarray) -> tuple[jax.Array, ...]:
-            return _fit_chunk(jnp.asarray(F_c, jnp.float64), a_c, m_c, *consts, **static)
+    def run(F_c: np.ndarray, a_c: np.ndarray, m_c: np.ndarray) -> tuple[jax.Array, ...]:
+        with jax.enable_x64(True):  # in every thread that runs a chunk
+            return _fit_chunk(
+                jnp.asarray(F_c, jnp.float64),
+                a_c,
+                m_c,
+                jnp.asarray(1.0 if eta_free else eta, jnp.float64),
+                jnp.asarray(alpha_vec, jnp.float64),
+                float(gtol),
+                **static,
+            )
 
-        theta, hess, ll, kkt, it = map_chunks(
-            run, (F, actions, mask), chunk=chunk, progress=progress, desc="MLE fits"
-        )
+    theta, hess, ll, kkt, it = map_chunks(
+        run, (F, actions, mask), chunk=chunk, progress=progress, desc="MLE fits"
+    )
     n_real = mask.sum(axis=1)
     w, eta_hat, beta = _natural_estimates(theta, eta)
     sds = [_laplace_sd(hess[b], theta[b], eta_free) for b in range(len(theta))]

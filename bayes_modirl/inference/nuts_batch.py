@@ -5,8 +5,8 @@ once (:func:`~bayes_modirl.inference.compiled_nuts.compile_nuts`) and runs the w
 -- warm-up, draws, every chain -- for a chunk of data sets inside one compiled program. Each
 data set keeps its own step-size and mass-matrix adaptation. Data sets sampled in lockstep
 (``lanes``, :func:`jax.vmap`) cost, at every iteration, as much as the longest trajectory
-among them, so by default they are sampled one after another (:func:`jax.lax.map`), with
-chunks in parallel threads (``workers``). Only summaries come back (posterior mean and sd of
+among them, so by default they are sampled one after another (:func:`jax.lax.map`). Only
+summaries come back (posterior mean and sd of
 the weights, divergences), not the draws: this is for recovery studies such as the paper's
 Fig. 4, not for inspecting one posterior (use :func:`~bayes_modirl.inference.nuts.run_nuts`
 for that).
@@ -103,7 +103,6 @@ def run_nuts_batch(
     factorised: bool = False,
     chunk: int = 32,
     lanes: int = 1,
-    workers: int = 1,
     progress: bool | None = None,
 ) -> BatchEstimate:
     """Sample the posterior of B data sets with NUTS; return posterior means and sds.
@@ -132,8 +131,6 @@ def run_nuts_batch(
         sets in a chunk run one after another (:func:`jax.lax.map`). Lockstep shares the
         arithmetic but costs, at every iteration, the longest trajectory of the group: on
         a CPU one lane is fastest (measured in ``docs/paper_comparison.md``).
-    workers : int, default 1
-        Chunks sampled at once, one per thread (up to one per CPU core).
     progress : bool, optional
         Progress bar over data sets (default: when there is more than one chunk).
 
@@ -179,7 +176,6 @@ def run_nuts_batch(
         (seeds, F, actions, mask),
         chunk=chunk,
         multiple=lanes,
-        workers=workers,
         progress=progress,
         desc="NUTS fits",
     )

@@ -309,19 +309,26 @@ def fit_paper_ml_batch(
         raise InputError("the paper's estimators need a fixed eta (the paper treats eta as known)")
     n = F.shape[2]
     static = {"factorised": bool(factorised), "max_iter": int(max_iter)}
-    with jax.enable_x64(True):
-        consts = (
-            jnp.asarray(eta, jnp.float64),
-            jnp.asarray(lambda2 if regularised else 0.0, jnp.float64),
-            jnp.asarray(smoothness, jnp.float64),
-        )
 
-        def run(F_c: np.ndarray, a_c: np.ndarray, m_c: np.ndarray) -> tuple[jax.Array, ...]:
-            return _fit_chunk(jnp.asarray(F_c, jnp.float64), a_c, m_c, *consts, **static)
+    def run(F_c: np.ndarray, a_c: np.ndarray, m_c: np.ndarray) -> tuple[jax.Array, ...]:
+        with jax.enable_x64(True):  # in every thread that runs a chunk
+            return _fit_chunk(
+                jnp.asarray(F_c, jnp.float64),
+                a_c,
+                m_c,
+                jnp.asarray(eta, jnp.float64),
+                jnp.asarray(lambda2 if regularised else 0.0, jnp.float64),
+                jnp.asarray(smoothness, jnp.float64),
+                **static,
+            )
 
-        x, r, it, ll, hess = map_chunks(
-            run, (F, actions, mask), chunk=chunk, progress=progress, desc="Eq. 20/24 fits"
-        )
+    x, r, it, ll, hess = map_chunks(
+        run,
+        (F, actions, mask),
+        chunk=chunk,
+        progress=progress,
+        desc="Eq. 20/24 fits",
+    )
     max_residual = np.max(np.abs(r), axis=1)
     if n > 1:
         basis = simplex_tangent_basis(n)

@@ -142,3 +142,11 @@ def test_map_chunks_pads_and_concatenates():
     out = map_chunks(fn, (np.arange(10),), chunk=4, multiple=3, progress=False)
     assert seen == [6, 6]  # chunk rounded up to a multiple of 3; the last one padded
     np.testing.assert_array_equal(out["double"], 2 * np.arange(10))
+
+
+def test_every_chunk_is_fitted_in_float64(batch):
+    F, actions = batch
+    one = fit_mle_batch(F, actions, eta=ETA, chunk=len(F))
+    chunked = fit_mle_batch(F, actions, eta=ETA, chunk=1)
+    np.testing.assert_allclose(chunked.w, one.w, atol=1e-12)
+    assert chunked.details["log_likelihood"].dtype == np.float64
