@@ -11,8 +11,9 @@ The public surface, by layer:
   :func:`write_steps`, :func:`steps_arrays`, :func:`encode_files`, :func:`encode_study`,
   :func:`fit` (pooled, per subject or hierarchical), :func:`load_fit`,
   :func:`compare_module_sets`,
-  :func:`predict_walks`, :func:`posterior_draws`, :func:`action_frequency_check`, and the
-  plots :func:`plot_value_functions`, :func:`plot_trajectories`, :func:`plot_forest`,
+  :func:`predict_walks`, :func:`posterior_draws`, :func:`action_frequency_check`,
+  :func:`reproduce` (the paper's figures), :func:`compare_samplers` (Gridwalk against NUTS),
+  and the plots :func:`plot_value_functions`, :func:`plot_trajectories`, :func:`plot_forest`,
   :func:`plot_simplex`, :func:`plot_group_difference`, :func:`plot_action_frequencies`.
 
 The array-level inference layer is :mod:`bayes_modirl.inference` (imported on first use:
@@ -23,6 +24,7 @@ from bayes_modirl._version import __version__
 from bayes_modirl.errors import BayesModirlError, InputError
 from bayes_modirl.workflow.compare import compare_module_sets
 from bayes_modirl.workflow.encode import EncodingReport, encode_files, encode_study
+from bayes_modirl.workflow.experiments import EXPERIMENTS, FIGURES, FigureRun, reproduce
 from bayes_modirl.workflow.fit import StudyFit, SubjectFit, fit, load_fit
 from bayes_modirl.workflow.io import (
     read_layout,
@@ -40,6 +42,11 @@ from bayes_modirl.workflow.predict import (
     predict_walks,
 )
 from bayes_modirl.workflow.report import plot_forest, plot_group_difference, plot_simplex
+from bayes_modirl.workflow.sampler_comparison import (
+    compare_samplers,
+    extra_module_data,
+    plot_sampler_comparison,
+)
 from bayes_modirl.workflow.simulate import Study, parse_weights, simulate_study, write_study
 from bayes_modirl.world.config import MODULES, WorldConfig
 from bayes_modirl.world.geometry import Walkway
@@ -48,10 +55,13 @@ from bayes_modirl.world.qtables import QTables, compute_qtables, load_qtables
 from bayes_modirl.world.walker import Episodes, simulate
 
 __all__ = [
+    "EXPERIMENTS",
+    "FIGURES",
     "MODULES",
     "BayesModirlError",
     "EncodingReport",
     "Episodes",
+    "FigureRun",
     "InputError",
     "Layout",
     "QTables",
@@ -63,9 +73,11 @@ __all__ = [
     "__version__",
     "action_frequency_check",
     "compare_module_sets",
+    "compare_samplers",
     "compute_qtables",
     "encode_files",
     "encode_study",
+    "extra_module_data",
     "fit",
     "load_fit",
     "load_qtables",
@@ -73,6 +85,7 @@ __all__ = [
     "plot_action_frequencies",
     "plot_forest",
     "plot_group_difference",
+    "plot_sampler_comparison",
     "plot_simplex",
     "plot_trajectories",
     "plot_value_functions",
@@ -81,6 +94,7 @@ __all__ = [
     "read_layout",
     "read_steps",
     "read_trajectories",
+    "reproduce",
     "sample_layout",
     "simulate",
     "simulate_study",

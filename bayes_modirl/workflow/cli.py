@@ -128,11 +128,18 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="reproduce the paper's figures (PNG + CSV)")
     r.add_argument(
         "figure",
-        choices=["fig2", "fig3", "fig4", "fig5", "fig6", "fig7a", "fig7b", "fig7c", "fig7d", "all"],
+        choices=[
+            *("fig2", "fig3", "fig4", "fig5", "fig6", "fig7a", "fig7b", "fig7c", "fig7d"),
+            *("all", "gridwalk-vs-nuts"),
+        ],
+        help="a figure of the paper's section 6, all of them, or gridwalk-vs-nuts",
     )
     r.add_argument("--quick", action="store_true", help="small sizes (seconds, not hours)")
     r.add_argument("--seed", type=int, default=0, help="random seed (0)")
     r.add_argument("--out", type=Path, required=True, help="output folder")
+    r.add_argument(
+        "--force", action="store_true", help="remake figures whose outputs in --out are complete"
+    )
 
     c = sub.add_parser(
         "calibrate", help="simulation-based calibration of the samplers (ranks, tests, plots)"
@@ -247,10 +254,14 @@ def _cmd_fit(args: argparse.Namespace) -> None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> None:
+    from bayes_modirl.inference import enable_compilation_cache
     from bayes_modirl.workflow.experiments import reproduce
 
-    for name in reproduce(args.figure, args.out, quick=args.quick, seed=args.seed):
-        print(f"{args.out}/{name}.csv")
+    enable_compilation_cache()
+    runs = reproduce(args.figure, args.out, quick=args.quick, seed=args.seed, force=args.force)
+    for r in runs:
+        state = "made" if r.made else "complete, skipped (--force remakes it)"
+        print(f"{r.name}: {state}; {r.seconds:.1f} s; {', '.join(r.files)}")
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> None:

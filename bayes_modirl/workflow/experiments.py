@@ -1,33 +1,48 @@
 """The paper's experiments (§6), reproduced: ``bayes-modirl reproduce FIG --out DIR``.
 
-Each figure writes PNGs and a CSV of the numbers behind them. ``quick=True`` runs a small
-version (for the test suite); the default is the paper's size. All runs are seeded.
+Each figure writes PNGs and CSVs of the numbers behind them, then a manifest
+``<figure>.json`` (settings, files, wall time). A figure whose manifest is there with the
+same settings and all its files present is complete and is skipped, unless ``force=True``;
+every file is written atomically, so an interrupted run leaves no half-written output and
+the next run resumes with the first incomplete figure. ``quick=True`` runs a small version
+(for the test suite); the default is the paper's size. All runs are seeded.
 
-========  ==========================================================================
-fig2      trajectories for three weight sets, with behaviour statistics
-fig3      unit value functions; recovered scaled values; log-likelihood on the simplex
-fig4      RMS error of the estimated weights over the simplex grid of step 0.1
-fig5      trajectories from estimated and from perturbed weights
-fig6      RMS trajectory deviation across the weight grid
-fig7a     error against the number of state–action pairs
-fig7b     error against state-estimation noise (area-weighted perturbation α)
-fig7c/d   error against the number of targets / obstacles (10–100)
-========  ==========================================================================
+================  ========================================================================
+fig2              trajectories for three weight sets, with behaviour statistics
+fig3              unit value functions; recovered scaled values; log-likelihood on the simplex
+fig4              RMS error of the estimated weights over the simplex grid of step 0.1
+                  (66 weight vectors x 100 layouts), for every estimator
+fig5              trajectories from estimated and from perturbed weights
+fig6              RMS trajectory deviation across the weight grid
+fig7a             error against the number of state–action pairs
+fig7b             error against state-estimation noise (area-weighted perturbation α)
+fig7c/d           error against the number of targets / obstacles (10–100)
+gridwalk-vs-nuts  Gridwalk against NUTS for 3, 5 and 8 modules and several grid steps
+                  (:mod:`bayes_modirl.workflow.sampler_comparison`; not part of ``all``)
+================  ========================================================================
+
+Every fit of a sweep is batched: the data sets are simulated together (the walker is
+vectorised over episodes) and fitted by one compiled, :func:`jax.vmap`-ed estimator
+(:mod:`bayes_modirl.inference.batch`).
 """
 
 from __future__ import annotations
 
+import json
 import sys
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from bayes_modirl._version import __version__
 from bayes_modirl.errors import InputError
-from bayes_modirl.workflow.files import atomic_write, staged_folder
+from bayes_modirl.workflow.files import atomic_write, staged_folder, write_json
 from bayes_modirl.workflow.plots import plot_value_functions, save
 from bayes_modirl.workflow.report import ternary_xy
 from bayes_modirl.world.config import WorldConfig
@@ -37,16 +52,33 @@ from bayes_modirl.world.encoders import (
     split_state,
     walkway_distance_edges,
 )
-from bayes_modirl.world.layout import sample_layout
+from bayes_modirl.world.layout import Layout, sample_layout
 from bayes_modirl.world.qtables import QTables, load_qtables
 from bayes_modirl.world.walker import Episodes, simulate
 
 FIGURES = ("fig2", "fig3", "fig4", "fig5", "fig6", "fig7a", "fig7b", "fig7c", "fig7d")
+"""The paper's figures, in order (``"all"``)."""
+EXPERIMENTS = (*FIGURES, "gridwalk-vs-nuts")
+"""Everything :func:`reproduce` can make."""
 ETA = 30.0
 PAPER_W = np.array([0.5, 0.3, 0.2])
-#: Estimators of the Fig. 4 sweep, with how many layouts each gets per weight vector at
-#: full size (NUTS is the costly one).
-SWEEP_ESTIMATORS = {"paper-ml": 100, "paper-rml": 100, "mle": 100, "gridwalk": 100, "nuts": 10}
+
+#: Estimators of the Fig. 4 sweep. ``-eq14`` variants use the paper's factorised
+#: likelihood (Eq. 14); the others the joint softmax that the walker follows.
+SWEEP = ("paper-ml", "paper-rml", "paper-ml-eq14", "paper-rml-eq14", "mle", "gridwalk", "nuts")
+#: Settings of the samplers in sweeps, full size and quick: fewer draws than a single fit
+#: gets (posterior means of a 2-D posterior need few), the same for every data set.
+SWEEP_SAMPLERS = {
+    False: {
+        "gridwalk": {"delta": 0.05, "chains": 2, "draws": 1000, "warmup": 250},
+        "nuts": {"chains": 2, "draws": 200, "warmup": 200},
+    },
+    True: {
+        "gridwalk": {"delta": 0.05, "chains": 2, "draws": 200, "warmup": 100},
+        "nuts": {"chains": 2, "draws": 100, "warmup": 100},
+    },
+}
+_WALKS_PER_CHUNK = 660
 
 
 @dataclass(frozen=True)
@@ -66,6 +98,29 @@ class Run:
         return tqdm(iterable, desc=desc, total=total, disable=not self.progress, file=sys.stderr)
 
 
+@dataclass(frozen=True)
+class FigureRun:
+    """What :func:`reproduce` did for one figure.
+
+    Attributes
+    ----------
+    name : str
+        The figure (one of :data:`EXPERIMENTS`).
+    made : bool
+        ``True`` if it was made now, ``False`` if its outputs were complete and it was
+        skipped.
+    seconds : float
+        Wall time of the run that made the outputs (read from the manifest when skipped).
+    files : tuple of str
+        The output files, relative to the output folder (the manifest not included).
+    """
+
+    name: str
+    made: bool
+    seconds: float
+    files: tuple[str, ...]
+
+
 def simplex_weights(delta: float, n: int = 3) -> np.ndarray:
     """Every weight vector on the simplex grid of step ``delta``, shape (G, n)."""
     from bayes_modirl.inference import simplex_grid
@@ -73,40 +128,114 @@ def simplex_weights(delta: float, n: int = 3) -> np.ndarray:
     return np.asarray(simplex_grid(n, delta))
 
 
-def estimate(F: np.ndarray, actions: np.ndarray, method: str, seed: int = 0) -> np.ndarray:
-    """Weights estimated by one method with η known (= :data:`ETA`), shape (N,).
+def features(qtables: QTables, states: np.ndarray) -> np.ndarray:
+    """Feature tensors of many walks: states (B, T, N) → ``F`` of shape (B, T, N, A)."""
+    states = np.asarray(states)
+    F = qtables.features(states.reshape(-1, states.shape[-1]))
+    return F.reshape(*states.shape, F.shape[-1])
 
-    ``nuts`` and ``gridwalk`` give posterior means (2 chains; no predictive groups).
+
+def estimate_batch(
+    F: np.ndarray,
+    actions: np.ndarray,
+    method: str,
+    *,
+    quick: bool = False,
+    seed: int = 0,
+    progress: bool | None = None,
+):
+    """Weights of many data sets by one estimator with η known (= :data:`ETA`).
+
+    Parameters
+    ----------
+    F : numpy.ndarray, shape (B, T, N, A)
+        Feature tensors.
+    actions : numpy.ndarray of int, shape (B, T)
+        Observed actions.
+    method : str
+        One of :data:`SWEEP`; ``gridwalk`` and ``nuts`` give posterior means with the
+        settings of :data:`SWEEP_SAMPLERS`.
+    quick : bool
+        Quick sampler settings.
+    seed : int
+        First seed of the samplers (data set ``b`` gets ``seed + b``).
+    progress : bool, optional
+        Progress bar over data sets.
+
+    Returns
+    -------
+    BatchEstimate
     """
-    from bayes_modirl.inference import fit_mle, fit_paper_ml, run_gridwalk, run_nuts
+    from bayes_modirl.inference.gridwalk import run_gridwalk_batch
+    from bayes_modirl.inference.mle import fit_mle_batch
+    from bayes_modirl.inference.nuts_batch import run_nuts_batch
+    from bayes_modirl.inference.paper_ml import fit_paper_ml_batch
 
+    common = {"eta": ETA, "progress": progress}
     if method == "mle":
-        return fit_mle(F, actions, eta=ETA).w
-    if method in ("paper-ml", "paper-rml"):
-        return fit_paper_ml(F, actions, eta=ETA, regularised=method == "paper-rml").w
-    lean = {"log_likelihood": False, "posterior_predictive": False, "chains": 2, "seed": seed}
+        return fit_mle_batch(F, actions, **common)
+    if method.startswith("paper-"):
+        base = method.removesuffix("-eq14")
+        if base not in ("paper-ml", "paper-rml"):
+            raise InputError(f"unknown estimator {method!r}")
+        return fit_paper_ml_batch(
+            F,
+            actions,
+            regularised=base == "paper-rml",
+            factorised=method.endswith("-eq14"),
+            **common,
+        )
+    settings = SWEEP_SAMPLERS[bool(quick)]
+    if method == "gridwalk":
+        return run_gridwalk_batch(F, actions, seed=seed, **settings["gridwalk"], **common)
     if method == "nuts":
-        dt = run_nuts(F, actions, eta=ETA, draws=300, warmup=300, **lean)
-    elif method == "gridwalk":
-        dt = run_gridwalk(F, actions, eta=ETA, delta=0.05, draws=2000, warmup=500, **lean)
-    else:
-        raise InputError(f"unknown estimator {method!r}")
-    return dt["posterior"]["w"].mean(("chain", "draw")).values
+        return run_nuts_batch(F, actions, seed=seed, **settings["nuts"], **common)
+    raise InputError(f"unknown estimator {method!r} (expected one of {', '.join(SWEEP)})")
 
 
-def walk(
+def _concat_episodes(parts: Sequence[Episodes]) -> Episodes:
+    """Episodes of several simulations, in order (targets padded to a common number)."""
+    k = max(p.touched_at.shape[1] for p in parts)
+    touched = [
+        np.pad(p.touched_at, ((0, 0), (0, k - p.touched_at.shape[1])), constant_values=-1)
+        for p in parts
+    ]
+    fields = ("xy", "heading", "actions", "states", "obstacle_contacts", "on_walkway")
+    joined = {f: np.concatenate([getattr(p, f) for p in parts]) for f in fields}
+    return Episodes(touched_at=np.concatenate(touched), **joined)
+
+
+def walk_batch(
     run: Run,
     weights: np.ndarray,
     n_steps: int = 300,
     *,
     seed: int,
     config: WorldConfig | None = None,
-) -> tuple[Episodes, list]:
-    """One fresh layout per weight vector (rows of ``weights``), walked at η = 30."""
+    desc: str = "walks",
+) -> tuple[Episodes, list[Layout]]:
+    """One fresh layout per row of ``weights`` (B, N), walked ``n_steps`` at η = 30.
+
+    The walks are simulated in chunks of episodes, with a progress bar when there are
+    several chunks.
+    """
     cfg = config or run.qtables.config
     rng = np.random.default_rng(seed)
     layouts = [sample_layout(cfg, rng) for _ in range(len(weights))]
-    return simulate(layouts, weights, ETA, run.qtables, n_steps, rng), layouts
+    starts = range(0, len(weights), _WALKS_PER_CHUNK)
+    bar = run.bar(starts, desc, total=len(starts)) if len(starts) > 1 else starts
+    parts = [
+        simulate(
+            layouts[i : i + _WALKS_PER_CHUNK],
+            weights[i : i + _WALKS_PER_CHUNK],
+            ETA,
+            run.qtables,
+            n_steps,
+            rng,
+        )
+        for i in bar
+    ]
+    return (parts[0] if len(parts) == 1 else _concat_episodes(parts)), layouts
 
 
 def rms(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -114,11 +243,12 @@ def rms(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2, axis=-1))
 
 
-# --------------------------------------------------------------------------------------
-# Fig. 2
+def _random_weights(rng: np.random.Generator, size: int) -> np.ndarray:
+    """Weights uniform on the simplex, shape (size, 3)."""
+    return rng.dirichlet(np.ones(3), size=size)
 
 
-def fig2(run: Run) -> None:
+def fig2(run: Run) -> list[str]:
     """Trajectories for (0.5, 0.3, 0.2), target only, obstacle only; behaviour statistics."""
     sets = {"mixed (0.5, 0.3, 0.2)": PAPER_W, "target only": [1, 0, 0], "obstacle only": [0, 1, 0]}
     n = 3 if run.quick else 40
@@ -156,18 +286,20 @@ def fig2(run: Run) -> None:
         )
         ax.set_aspect("equal", adjustable="datalim")
     axes[-1].set_xlabel("x (m)")
-    _write(run, "fig2", fig, pd.DataFrame(rows))
+    return _write(run, "fig2", fig, pd.DataFrame(rows))
 
 
 # --------------------------------------------------------------------------------------
 # Fig. 3
 
 
-def fig3(run: Run) -> None:
+def fig3(run: Run) -> list[str]:
     """(a) unit value functions, (b) scaled by the estimated weights, (c) log-likelihood."""
+    import jax
+
     from bayes_modirl.inference import fit_mle, log_likelihood
 
-    ep, _ = walk(run, PAPER_W[None], 300, seed=run.seed)
+    ep, _ = walk_batch(run, PAPER_W[None], 300, seed=run.seed)
     F = run.qtables.features(ep.states[0])
     est = fit_mle(F, ep.actions[0], eta=ETA)
     V = run.qtables.state_values()
@@ -175,7 +307,8 @@ def fig3(run: Run) -> None:
     fig_b = plot_value_functions(run.qtables, values=est.w[:, None] * V)
     fig_b.suptitle(f"scaled value functions w·V₁, w = {np.round(est.w, 2).tolist()}")
     grid = simplex_weights(0.1 if run.quick else 0.02)
-    ll = np.array([float(log_likelihood(F, ep.actions[0], w, ETA)) for w in grid])
+    surface = jax.jit(jax.vmap(log_likelihood, in_axes=(None, None, 0, None)))
+    ll = np.asarray(surface(F, ep.actions[0], grid, ETA), dtype=float)
     fig_c = Figure(figsize=(6, 5.2), layout="constrained")
     ax = fig_c.subplots()
     p = ternary_xy(grid)
@@ -192,57 +325,132 @@ def fig3(run: Run) -> None:
         "log-likelihood on the simplex\n(top: target, left: obstacle, right: walkway)", fontsize=10
     )
     table = pd.DataFrame(grid, columns=list(run.qtables.modules)).assign(log_likelihood=ll)
-    _write(run, "fig3", {"a": fig_a, "b": fig_b, "c": fig_c}, table)
+    return _write(run, "fig3", {"a": fig_a, "b": fig_b, "c": fig_c}, table)
 
 
 # --------------------------------------------------------------------------------------
 # Fig. 4
 
 
-def fig4(run: Run) -> None:
-    """RMS error of the estimated weights across the simplex grid (step 0.1), per estimator."""
-    grid = simplex_weights(0.5 if run.quick else 0.1)
-    reps = {m: (2 if run.quick else r) for m, r in SWEEP_ESTIMATORS.items()}
-    n_rep = max(reps.values())
-    weights = np.repeat(grid, n_rep, axis=0)
-    ep, _ = walk(run, weights, 300, seed=run.seed)
+def _ternary_panel(ax, grid: np.ndarray, values: np.ndarray, title: str, vmax: float, size: float):
+    """Hexagons at the grid's weight vectors, coloured by ``values`` (G,)."""
+    p = ternary_xy(grid)
+    sc = ax.scatter(
+        p[:, 0], p[:, 1], c=values, s=size, cmap="viridis", vmin=0, vmax=vmax, marker="h"
+    )
+    ax.set_title(title, fontsize=9)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    return sc
+
+
+def sweep_summary(per_grid: pd.DataFrame) -> pd.DataFrame:
+    """Figures of a Fig. 4 sweep per estimator, from the mean RMS at each grid point.
+
+    Parameters
+    ----------
+    per_grid : pandas.DataFrame
+        One row per (grid point, estimator): ``estimator``, ``w_target``, ``w_obstacle``,
+        ``w_walkway``, ``rms`` (mean over layouts).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Per estimator: mean, median and largest RMS over the grid, the share of grid
+        points with RMS at most 0.1, 0.15 and 0.3, and the largest RMS where the target
+        or the obstacle weight is 0 (the paper's "two of the three tasks").
+    """
     rows = []
-    jobs = [(i, r, m) for i in range(len(grid)) for r in range(n_rep) for m in reps if r < reps[m]]
-    for i, r, m in run.bar(jobs, "fig4 fits"):
-        b = i * n_rep + r
-        w_hat = estimate(run.qtables.features(ep.states[b]), ep.actions[b], m, seed=b)
+    for m, g in per_grid.groupby("estimator", sort=False):
+        r = g["rms"]
+        two_tasks = (g["w_target"] == 0) | (g["w_obstacle"] == 0)
         rows.append(
             {
-                "grid": i,
-                **dict(zip(("w_target", "w_obstacle", "w_walkway"), grid[i], strict=True)),
-                "layout": r,
                 "estimator": m,
-                "rms": float(rms(w_hat, grid[i])),
+                "mean_rms": r.mean(),
+                "median_rms": r.median(),
+                "max_rms": r.max(),
+                "share_le_0.1": (r <= 0.1).mean(),
+                "share_le_0.15": (r <= 0.15).mean(),
+                "share_le_0.3": (r <= 0.3).mean(),
+                "max_rms_two_tasks": r[two_tasks].max(),
             }
         )
-    df = pd.DataFrame(rows)
-    agg = df.groupby(["grid", "estimator"])["rms"].mean().unstack()
-    fig = Figure(figsize=(3.6 * len(reps), 3.6), layout="constrained")
-    axes = fig.subplots(1, len(reps))
-    p = ternary_xy(grid)
-    vmax = float(np.nanmax(agg.to_numpy()))
-    for ax, m in zip(axes, reps, strict=True):
-        sc = ax.scatter(
-            p[:, 0],
-            p[:, 1],
-            c=agg[m].to_numpy(),
-            s=120 if run.quick else 90,
-            cmap="viridis",
-            vmin=0,
-            vmax=vmax,
-            marker="h",
+    return pd.DataFrame(rows)
+
+
+def fig4(run: Run) -> list[str]:
+    """RMS error of the estimated weights across the simplex grid (step 0.1), per estimator.
+
+    Writes ``fig4.csv`` (one row per data set and estimator: truth, estimate, RMS),
+    ``fig4_grid.csv`` (mean RMS per grid point), ``fig4_summary.csv`` (see
+    :func:`sweep_summary`) and ``fig4_timings.csv`` (wall time of the simulation and of
+    each estimator over all data sets, compilation included).
+    """
+    grid = simplex_weights(0.5 if run.quick else 0.1)
+    n_rep = 2 if run.quick else 100
+    weights = np.repeat(grid, n_rep, axis=0)
+    start = time.perf_counter()
+    ep, _ = walk_batch(run, weights, 300, seed=run.seed, desc="fig4 walks")
+    F = features(run.qtables, ep.states)
+    timings = [{"stage": "simulate", "datasets": len(F), "seconds": time.perf_counter() - start}]
+    frames = []
+    modules = run.qtables.modules
+    for m in SWEEP:
+        est = estimate_batch(
+            F, ep.actions, m, quick=run.quick, seed=run.seed, progress=run.progress
         )
-        ax.set_title(f"{m}: mean RMS {agg[m].mean():.3f}", fontsize=9)
-        ax.set_aspect("equal")
+        timings.append({"stage": m, "datasets": len(est), "seconds": est.seconds})
+        frame = pd.DataFrame(
+            {
+                "grid": np.repeat(np.arange(len(grid)), n_rep),
+                "layout": np.tile(np.arange(n_rep), len(grid)),
+                "estimator": m,
+                **{f"w_{k}": weights[:, i] for i, k in enumerate(modules)},
+                **{f"est_{k}": est.w[:, i] for i, k in enumerate(modules)},
+                "rms": rms(est.w, weights),
+                "converged": est.converged,
+            }
+        )
+        frames.append(frame)
+    df = pd.concat(frames, ignore_index=True)
+    timings.append(
+        {
+            "stage": "simulate + mle",
+            "datasets": len(F),
+            "seconds": timings[0]["seconds"] + timings[1 + SWEEP.index("mle")]["seconds"],
+        }
+    )
+    keys = ["grid", "estimator", *(f"w_{k}" for k in modules)]
+    per_grid = df.groupby(keys, sort=False)["rms"].mean().reset_index()
+    fig = Figure(figsize=(14, 7.4), layout="constrained")
+    axes = fig.subplots(2, 4).ravel()
+    vmax = float(per_grid["rms"].max())
+    for ax, m in zip(axes, SWEEP, strict=False):
+        g = per_grid[per_grid["estimator"] == m]
+        sc = _ternary_panel(
+            ax,
+            grid,
+            g["rms"].to_numpy(),
+            f"{m}: mean RMS {g['rms'].mean():.3f}, max {g['rms'].max():.3f}",
+            vmax,
+            140 if run.quick else 110,
+        )
+    for ax in axes[len(SWEEP) :]:
         ax.axis("off")
-    fig.colorbar(sc, ax=axes, label="RMS error of w")
+    fig.colorbar(sc, ax=axes, label=f"RMS error of w (mean over {n_rep} layouts)")
     fig.suptitle("RMS error across true weights (top: target, left: obstacle, right: walkway)")
-    _write(run, "fig4", fig, df)
+    return _write(
+        run,
+        "fig4",
+        fig,
+        {
+            "": df,
+            "_grid": per_grid,
+            "_summary": sweep_summary(per_grid),
+            "_timings": pd.DataFrame(timings),
+        },
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -254,7 +462,7 @@ def _trajectory_rms(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(np.sum((a - b) ** 2, axis=-1), axis=-1))
 
 
-def fig5(run: Run) -> None:
+def fig5(run: Run) -> list[str]:
     """The original walk, ten walks from estimated weights, and from perturbed weights."""
     from bayes_modirl.inference import fit_mle
 
@@ -270,7 +478,7 @@ def fig5(run: Run) -> None:
     k = 3 if run.quick else 10
     for j, (name, w) in enumerate(cases.items()):
         w = np.asarray(w, float)
-        ep, lays = walk(run, w[None], 300, seed=run.seed + j)
+        ep, lays = walk_batch(run, w[None], 300, seed=run.seed + j)
         est = fit_mle(run.qtables.features(ep.states[0]), ep.actions[0], eta=ETA).w
         start = {
             "start_xy": np.repeat(ep.xy[:, 0], k, 0),
@@ -317,7 +525,7 @@ def fig5(run: Run) -> None:
                     }
                 )
     axes[-1].set_xlabel("x (m)")
-    _write(run, "fig5", fig, pd.DataFrame(rows))
+    return _write(run, "fig5", fig, pd.DataFrame(rows))
 
 
 def _draw_layout(ax, lay) -> None:
@@ -335,51 +543,46 @@ def _draw_layout(ax, lay) -> None:
     ax.set_aspect("equal", adjustable="datalim")
 
 
-def fig6(run: Run) -> None:
+def fig6(run: Run) -> list[str]:
     """Across the weight grid: RMS deviation between walks with the same weights (a) and
     between the demonstrator's walk and walks from the estimated weights (b)."""
-    from bayes_modirl.inference import fit_mle
+    from bayes_modirl.inference.mle import fit_mle_batch
 
     grid = simplex_weights(0.5 if run.quick else 0.1)
     k = 3 if run.quick else 100
-    rng = np.random.default_rng(run.seed)
-    rows = []
-    for i, w in enumerate(run.bar(grid, "fig6 weights")):
-        ep, lays = walk(run, w[None], 300, seed=run.seed + i)
-        est = fit_mle(run.qtables.features(ep.states[0]), ep.actions[0], eta=ETA).w
-        start = {
-            "start_xy": np.repeat(ep.xy[:, 0], k, 0),
-            "start_heading": np.repeat(ep.heading[:, 0], k),
+    ep, lays = walk_batch(run, grid, 300, seed=run.seed)
+    est = fit_mle_batch(features(run.qtables, ep.states), ep.actions, eta=ETA).w
+    rng = np.random.default_rng(run.seed + 1)
+    start = {
+        "start_xy": np.repeat(ep.xy[:, 0], k, 0),
+        "start_heading": np.repeat(ep.heading[:, 0], k),
+    }
+    demo = np.repeat(ep.xy, k, axis=0)
+    repeated = [lay for lay in lays for _ in range(k)]
+    deviation = {}
+    for name, w in (("same_weights_rms_m", grid), ("estimated_weights_rms_m", est)):
+        again = simulate(repeated, np.repeat(w, k, axis=0), ETA, run.qtables, 300, rng, **start)
+        deviation[name] = _trajectory_rms(again.xy, demo).reshape(len(grid), k).mean(axis=1)
+    df = pd.DataFrame(
+        {
+            "grid": np.arange(len(grid)),
+            **{f"w_{m}": grid[:, i] for i, m in enumerate(run.qtables.modules)},
+            **{f"est_{m}": est[:, i] for i, m in enumerate(run.qtables.modules)},
+            **deviation,
         }
-        same = simulate(lays * k, w, ETA, run.qtables, 300, rng, **start)
-        fitted = simulate(lays * k, est, ETA, run.qtables, 300, rng, **start)
-        rows.append(
-            {
-                "grid": i,
-                "w_target": w[0],
-                "w_obstacle": w[1],
-                "w_walkway": w[2],
-                "same_weights_rms_m": float(_trajectory_rms(same.xy, ep.xy[0]).mean()),
-                "estimated_weights_rms_m": float(_trajectory_rms(fitted.xy, ep.xy[0]).mean()),
-            }
-        )
-    df = pd.DataFrame(rows)
+    )
     fig = Figure(figsize=(8, 3.8), layout="constrained")
     axes = fig.subplots(1, 2)
-    p = ternary_xy(grid)
-    vmax = df[["same_weights_rms_m", "estimated_weights_rms_m"]].to_numpy().max()
+    vmax = max(float(v.max()) for v in deviation.values())
     for ax, col, title in zip(
         axes,
         ["same_weights_rms_m", "estimated_weights_rms_m"],
         ["(a) same weights", "(b) estimated weights"],
         strict=True,
     ):
-        sc = ax.scatter(p[:, 0], p[:, 1], c=df[col], s=90, marker="h", vmin=0, vmax=vmax)
-        ax.set_title(title)
-        ax.set_aspect("equal")
-        ax.axis("off")
+        sc = _ternary_panel(ax, grid, df[col].to_numpy(), title, vmax, 90)
     fig.colorbar(sc, ax=axes, label="RMS deviation from the demonstrator's walk (m)")
-    _write(run, "fig6", fig, df)
+    return _write(run, "fig6", fig, df)
 
 
 # --------------------------------------------------------------------------------------
@@ -428,105 +631,200 @@ def perturb_states(
     return out
 
 
+#: Estimators of the Fig. 7 curves: the package's default and the paper's Eq. 24, on the
+#: joint likelihood and on the paper's factorised Eq. 14.
+CURVE_ESTIMATORS = ("mle", "paper-rml", "paper-rml-eq14")
+
+
 def _error_curve(
     run: Run,
     name: str,
     values: Sequence[float],
-    one: Callable[[float, int], tuple[np.ndarray, np.ndarray, np.ndarray]],
+    data: Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]],
     xlabel: str,
-    reps: int,
-) -> None:
-    """Mean ± sd of the RMS error of the MLE over ``reps`` walks for each value."""
-    from bayes_modirl.inference import fit_mle
+    log_x: bool = False,
+) -> list[str]:
+    """Mean ± sd of the RMS error over the data sets made for each value.
 
-    rows = []
-    jobs = [(v, r) for v in values for r in range(reps)]
-    for v, r in run.bar(jobs, f"{name} fits"):
-        F, actions, w_true = one(v, r)
-        w_hat = fit_mle(F, actions, eta=ETA).w
-        rows.append({"value": v, "rep": r, "rms": float(rms(w_hat, w_true))})
-    df = pd.DataFrame(rows)
-    agg = df.groupby("value")["rms"].agg(["mean", "std"])
-    fig = Figure(figsize=(5, 3.6), layout="constrained")
+    ``data(v)`` returns the feature tensors (R, T, N, A), actions (R, T) and true weights
+    (R, N) of the R data sets for the value ``v``; each estimator of
+    :data:`CURVE_ESTIMATORS` fits them as one batch.
+    """
+    frames = []
+    for v in run.bar(values, f"{name} values"):
+        F, actions, w_true = data(v)
+        for m in CURVE_ESTIMATORS:
+            est = estimate_batch(F, actions, m, quick=run.quick, progress=False)
+            frames.append(
+                pd.DataFrame(
+                    {
+                        "value": v,
+                        "rep": np.arange(len(F)),
+                        "estimator": m,
+                        "rms": rms(est.w, w_true),
+                        "converged": est.converged,
+                    }
+                )
+            )
+    df = pd.concat(frames, ignore_index=True)
+    fig = Figure(figsize=(5.4, 3.8), layout="constrained")
     ax = fig.subplots()
-    ax.errorbar(agg.index, agg["mean"], yerr=agg["std"], marker="o", capsize=3)
+    labels = {
+        "mle": "constrained MLE (default)",
+        "paper-rml": "Eq. 24, joint likelihood",
+        "paper-rml-eq14": "Eq. 24 on Eq. 14 (the paper's)",
+    }
+    for i, (m, g) in enumerate(df.groupby("estimator", sort=False)):
+        agg = g.groupby("value")["rms"].agg(["mean", "std"])
+        x = agg.index.to_numpy(float)  # the estimators side by side
+        x = x * 1.03 ** (i - 1) if log_x else x + (i - 1) * 0.01 * (max(values) - min(values))
+        ax.errorbar(
+            x,
+            agg["mean"],
+            yerr=agg["std"],
+            marker="o",
+            capsize=3,
+            label=labels.get(m, m),
+        )
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("RMS error of w (MLE, η known)")
+    if log_x:
+        ax.set_xscale("log")
+    ax.set_ylabel("RMS error of w (η known), mean ± sd")
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
-    _write(run, name, fig, df)
+    ax.legend(fontsize=8)
+    return _write(run, name, fig, df)
 
 
-def _random_weights(rng: np.random.Generator) -> np.ndarray:
-    return rng.dirichlet(np.ones(3))
+def _reps(run: Run) -> int:
+    return 4 if run.quick else 100
 
 
-def fig7a(run: Run) -> None:
-    """Error against the number of state–action pairs (300 = one 40 m walk)."""
+def fig7a(run: Run) -> list[str]:
+    """Error against the number of state–action pairs (300 = one 40 m walk).
+
+    As in the paper, each of the 100 data sets has its own random weights; data beyond 300
+    pairs come from further 300-step walks in new layouts (one layout per walk, as in the
+    paper's protocol), and a data set of ``v`` pairs is the first ``v`` of them.
+    """
     values = [50, 300] if run.quick else [25, 50, 100, 200, 300, 600, 1200, 2400]
-    reps = 2 if run.quick else 100
-    longest = max(values)
+    reps, per_walk = _reps(run), 300
+    n_walks = -(-max(values) // per_walk)
+    w_true = _random_weights(np.random.default_rng(run.seed), reps)
+    ep, _ = walk_batch(run, np.repeat(w_true, n_walks, axis=0), per_walk, seed=run.seed)
+    states = ep.states.reshape(reps, n_walks * per_walk, -1)
+    actions = ep.actions.reshape(reps, n_walks * per_walk)
 
-    def one(v: float, r: int):
-        ep, _ = walk(run, PAPER_W[None], longest, seed=run.seed + r)
+    def data(v: float):
         T = int(v)
-        return run.qtables.features(ep.states[0, :T]), ep.actions[0, :T], PAPER_W
+        return features(run.qtables, states[:, :T]), actions[:, :T], w_true
 
-    _error_curve(run, "fig7a", values, one, "state–action pairs", reps)
+    return _error_curve(run, "fig7a", values, data, "state–action pairs", log_x=True)
 
 
-def fig7b(run: Run) -> None:
+def fig7b(run: Run) -> list[str]:
     """Error against the state-estimation noise α (area-weighted perturbation)."""
     values = [0.0, 0.5] if run.quick else [0.0, 0.1, 0.25, 0.5, 0.75, 1.0]
-    reps = 2 if run.quick else 100
+    reps = _reps(run)
     cfg = run.qtables.config
+    w_true = _random_weights(np.random.default_rng(run.seed), reps)
+    ep, _ = walk_batch(run, w_true, 300, seed=run.seed)
+    flat = ep.states.reshape(-1, ep.states.shape[-1])
 
-    def one(v: float, r: int):
-        rng = np.random.default_rng(run.seed + r)
-        w = _random_weights(rng)
-        ep, _ = walk(run, w[None], 300, seed=run.seed + r)
-        noisy = perturb_states(ep.states[0], v, cfg, np.random.default_rng(10_000 + r))
-        return run.qtables.features(noisy), ep.actions[0], w
+    def data(v: float):
+        noise = np.random.default_rng([run.seed, round(1000 * v)])
+        noisy = perturb_states(flat, v, cfg, noise).reshape(ep.states.shape)
+        return features(run.qtables, noisy), ep.actions, w_true
 
-    _error_curve(run, "fig7b", values, one, "perturbation probability α", reps)
+    return _error_curve(run, "fig7b", values, data, "perturbation probability α")
 
 
-def _objects_curve(run: Run, name: str, field_: str) -> None:
+def _objects_curve(run: Run, name: str, field_: str) -> list[str]:
     values = [10, 50] if run.quick else [10, 20, 30, 40, 50, 60, 70, 80, 90, 100]
-    reps = 2 if run.quick else 100
+    reps = _reps(run)
 
-    def one(v: float, r: int):
-        rng = np.random.default_rng(run.seed + r)
-        w = _random_weights(rng)
+    def data(v: float):
+        w_true = _random_weights(np.random.default_rng([run.seed, int(v)]), reps)
         cfg = run.qtables.config.replace(**{field_: int(v)})
-        ep, _ = walk(run, w[None], 300, seed=run.seed + r, config=cfg)
-        return run.qtables.features(ep.states[0]), ep.actions[0], w
+        ep, _ = walk_batch(run, w_true, 300, seed=run.seed + int(v), config=cfg)
+        return features(run.qtables, ep.states), ep.actions, w_true
 
     label = "targets" if field_ == "n_targets" else "obstacles"
-    _error_curve(run, name, values, one, f"number of {label} along the walkway", reps)
+    return _error_curve(run, name, values, data, f"number of {label} along the walkway")
 
 
-def fig7c(run: Run) -> None:
+def fig7c(run: Run) -> list[str]:
     """Error against the number of targets."""
-    _objects_curve(run, "fig7c", "n_targets")
+    return _objects_curve(run, "fig7c", "n_targets")
 
 
-def fig7d(run: Run) -> None:
+def fig7d(run: Run) -> list[str]:
     """Error against the number of obstacles."""
-    _objects_curve(run, "fig7d", "n_obstacles")
+    return _objects_curve(run, "fig7d", "n_obstacles")
+
+
+def gridwalk_vs_nuts(run: Run) -> list[str]:
+    """Gridwalk against NUTS on the same data (:mod:`~.sampler_comparison`)."""
+    from bayes_modirl.workflow.sampler_comparison import (
+        compare_samplers,
+        comparison_sizes,
+        plot_sampler_comparison,
+    )
+
+    table = compare_samplers(
+        **comparison_sizes(run.quick), seed=run.seed, qtables=run.qtables, progress=run.progress
+    )
+    return _write(run, "gridwalk-vs-nuts", plot_sampler_comparison(table), table)
 
 
 # --------------------------------------------------------------------------------------
+# Output, resumption
 
 
-def _write(run: Run, name: str, figs: Figure | dict[str, Figure], table: pd.DataFrame) -> None:
+def _write(
+    run: Run,
+    name: str,
+    figs: Figure | dict[str, Figure],
+    tables: pd.DataFrame | dict[str, pd.DataFrame],
+) -> list[str]:
+    """Stage the PNGs and CSVs of one figure and move them into ``run.out`` together.
+
+    ``figs`` and ``tables`` map a suffix to an item (``{"a": fig}`` writes
+    ``<name>a.png``; ``{"_grid": table}`` writes ``<name>_grid.csv``). Returns the file
+    names.
+    """
+    figs = {"": figs} if isinstance(figs, Figure) else figs
+    tables = {"": tables} if isinstance(tables, pd.DataFrame) else tables
+    names = []
     with staged_folder(run.out) as stage:
-        if isinstance(figs, Figure):
-            save(figs, stage / f"{name}.png")
-        else:
-            for k, f in figs.items():
-                save(f, stage / f"{name}{k}.png")
-        atomic_write(stage / f"{name}.csv", lambda p: table.to_csv(p, index=False))
+        for suffix, f in figs.items():
+            names.append(f"{name}{suffix}.png")
+            save(f, stage / names[-1])
+        for suffix, table in tables.items():
+            names.append(f"{name}{suffix}.csv")
+            atomic_write(stage / names[-1], lambda p, t=table: t.to_csv(p, index=False))
+    return names
+
+
+def _manifest(out: Path, name: str) -> Path:
+    return out / f"{name}.json"
+
+
+def _complete(out: Path, name: str, quick: bool, seed: int) -> dict[str, Any] | None:
+    """The manifest of a complete earlier run with the same settings, else ``None``."""
+    try:
+        manifest = json.loads(_manifest(out, name).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(manifest, dict) or manifest.get("settings") != {"quick": quick, "seed": seed}:
+        return None
+    files = manifest.get("files")
+    if not isinstance(files, list) or not all((out / str(f)).is_file() for f in files):
+        return None
+    return manifest
+
+
+_MAKERS: dict[str, Callable[[Run], list[str]]] = {}
 
 
 def reproduce(
@@ -537,25 +835,70 @@ def reproduce(
     seed: int = 0,
     qtables: QTables | None = None,
     progress: bool = True,
-) -> list[str]:
-    """Reproduce figures of the paper into ``out`` (``"all"`` for every one).
+    force: bool = False,
+) -> list[FigureRun]:
+    """Reproduce figures of the paper into ``out`` (``"all"`` for every figure of §6).
+
+    Parameters
+    ----------
+    figures : str or sequence of str
+        Names from :data:`EXPERIMENTS`, or ``"all"`` (:data:`FIGURES`).
+    out : path
+        Output folder (created if needed).
+    quick : bool, default False
+        Small sizes (for tests); the default is the paper's size.
+    seed : int, default 0
+        Seed of every random draw.
+    qtables : QTables, optional
+        Unit Q-tables (default: :func:`~bayes_modirl.world.qtables.load_qtables`).
+    progress : bool, default True
+        Progress bars on stderr.
+    force : bool, default False
+        Make figures again even when their outputs in ``out`` are complete.
 
     Returns
     -------
-    list of str
-        The figures made.
+    list of FigureRun
+        One per figure, in order, saying whether it was made or skipped and its wall time.
     """
     names = (
         list(FIGURES)
         if figures == "all" or figures == ["all"]
         else list([figures] if isinstance(figures, str) else figures)
     )
-    unknown = [f for f in names if f not in FIGURES]
+    unknown = [f for f in names if f not in EXPERIMENTS]
     if unknown:
         raise InputError(
-            f"unknown figure {unknown[0]!r} (expected one of {', '.join(FIGURES)}, all)"
+            f"unknown figure {unknown[0]!r} (expected one of {', '.join(EXPERIMENTS)}, all)"
         )
-    run = Run(Path(out), quick, seed, qtables or load_qtables(), progress)
+    out = Path(out)
+    run = Run(out, quick, seed, qtables or load_qtables(), progress)
+    done = []
     for name in names:
-        globals()[name](run)
-    return names
+        previous = None if force else _complete(out, name, quick, seed)
+        if previous is not None:
+            done.append(
+                FigureRun(name, False, float(previous["seconds"]), tuple(previous["files"]))
+            )
+            continue
+        _manifest(out, name).unlink(missing_ok=True)  # incomplete until the new one is written
+        start = time.perf_counter()
+        files = _MAKERS[name](run)
+        seconds = time.perf_counter() - start
+        write_json(
+            _manifest(out, name),
+            {
+                "figure": name,
+                "settings": {"quick": quick, "seed": seed},
+                "files": files,
+                "seconds": round(seconds, 3),
+                "bayes_modirl_version": __version__,
+                "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            },
+        )
+        done.append(FigureRun(name, True, seconds, tuple(files)))
+    return done
+
+
+_MAKERS.update({name: globals()[name] for name in FIGURES})
+_MAKERS["gridwalk-vs-nuts"] = gridwalk_vs_nuts
