@@ -246,7 +246,9 @@ def throughput(
 # the long fit and the long encoding, in child processes
 
 
-def fit_worker(n_steps: int, draws: int, warmup: int, chains: int) -> dict[str, Any]:
+def fit_worker(
+    n_steps: int, draws: int, warmup: int, chains: int, dense_mass: bool = False
+) -> dict[str, Any]:
     """Simulate, build ``F`` and fit with NUTS (eta free); timings and peak memory per phase."""
     from bayes_modirl.inference import fit_arrays
 
@@ -266,7 +268,13 @@ def fit_worker(n_steps: int, draws: int, warmup: int, chains: int) -> dict[str, 
     mark("features", start)
     start = time.perf_counter()
     res = fit_arrays(
-        F, actions.astype(np.int64), method="nuts", draws=draws, warmup=warmup, chains=chains
+        F,
+        actions.astype(np.int64),
+        method="nuts",
+        draws=draws,
+        warmup=warmup,
+        chains=chains,
+        dense_mass=dense_mass,
     )
     mark("fit_arrays", start)
     dt = res.datatree
@@ -275,6 +283,8 @@ def fit_worker(n_steps: int, draws: int, warmup: int, chains: int) -> dict[str, 
         "draws": draws,
         "warmup": warmup,
         "chains": chains,
+        "dense_mass": dense_mass,
+        "leapfrog_steps_mean": float(dt["sample_stats"]["n_steps"].mean()),
         "collapsed": int(dt.attrs["collapsed"]),
         "n_rows": int(dt.attrs["n_rows"]),
         "phases": phases,
@@ -289,12 +299,15 @@ def fit_worker(n_steps: int, draws: int, warmup: int, chains: int) -> dict[str, 
     }
 
 
-def long_fit(n_steps: int, draws: int, warmup: int, chains: int) -> dict[str, Any]:
+def long_fit(
+    n_steps: int, draws: int, warmup: int, chains: int, dense_mass: bool = False
+) -> dict[str, Any]:
     """:func:`fit_worker` in a child process, with its wall time and peak memory."""
     from benchmarks.measure import run_process
 
     cmd = [sys.executable, str(Path(__file__).resolve()), "--fit-worker", str(n_steps)]
     cmd += ["--draws", str(draws), "--warmup", str(warmup), "--chains", str(chains)]
+    cmd += ["--dense-mass"] if dense_mass else []
     proc = run_process(cmd, cwd=ROOT, timeout=7200)
     out = json.loads(proc.output.strip().splitlines()[-1])
     return {**out, "wall_s": proc.wall, "cpu_s": proc.cpu, "max_rss_mib": proc.max_rss_mib}
@@ -422,6 +435,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--draws", type=int, default=500, help="NUTS draws per chain of --fit-steps")
     p.add_argument("--warmup", type=int, default=500, help="NUTS warm-up of --fit-steps")
     p.add_argument("--chains", type=int, default=2, help="NUTS chains of --fit-steps")
+    p.add_argument("--dense-mass", action="store_true", help="dense NUTS metric for --fit-steps")
     p.add_argument("--encode-rows", type=float, default=None, help="also encode this many rows")
     p.add_argument("--encode-whole", action="store_true", help="also encode it unchunked")
     p.add_argument("--encode-fit", action="store_true", help="then fit the encoded steps.csv")
@@ -430,7 +444,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = p.parse_args(argv)
 
     if args.fit_worker is not None:
-        result = fit_worker(int(args.fit_worker), args.draws, args.warmup, args.chains)
+        result = fit_worker(
+            int(args.fit_worker), args.draws, args.warmup, args.chains, args.dense_mass
+        )
         print(json.dumps(result))
         return result
 
@@ -452,10 +468,14 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     print(_table(rows))
 
     if args.fit_steps:
-        result["fit"] = fit = long_fit(int(args.fit_steps), args.draws, args.warmup, args.chains)
+        result["fit"] = fit = long_fit(
+            int(args.fit_steps), args.draws, args.warmup, args.chains, args.dense_mass
+        )
         print(
             f"fit of {fit['n_steps']} steps ({fit['chains']} x ({fit['warmup']} + "
-            f"{fit['draws']}) NUTS, eta free): {fit['n_rows']} distinct rows, "
+            f"{fit['draws']}) NUTS, eta free, {'dense' if fit['dense_mass'] else 'diagonal'} "
+            f"mass): {fit['n_rows']} distinct rows, {fit['leapfrog_steps_mean']:.1f} leapfrog "
+            "steps per draw, "
             f"wall {fit['wall_s']:.1f} s, peak memory {fit['max_rss_mib']:.0f} MiB; phases "
             + ", ".join(f"{k} {v['s']:.1f} s" for k, v in fit["phases"].items())
         )

@@ -58,10 +58,13 @@ from bayes_modirl.inference.sufficient import (
     rows_last,
 )
 
-__all__ = ["MAX_POINTWISE", "run_nuts"]
+__all__ = ["MAX_POINTWISE", "X64_MIN_STEPS", "run_nuts"]
 
 MAX_POINTWISE: int = 100_000_000
 """Most values (chains x draws x steps) of a default pointwise group (0.4 GB in float32)."""
+
+X64_MIN_STEPS: int = 65_536
+"""Fewest steps for which NUTS samples in float64 by default (see ``x64`` of run_nuts)."""
 
 ChainMethod = Literal["sequential", "vectorized"]
 
@@ -175,6 +178,7 @@ def run_nuts(
     target_accept: float = 0.8,
     max_tree_depth: int = 10,
     dense_mass: bool = False,
+    x64: bool | None = None,
     eta_prior: tuple[float, float] = ETA_PRIOR,
     factorised: bool = False,
     log_likelihood: bool | None = None,
@@ -220,6 +224,12 @@ def run_nuts(
         Adapt a dense mass matrix instead of a diagonal one. With a free eta the posterior
         is a ridge (only ``beta = eta * w`` is well identified), which a dense metric
         crosses in far fewer leapfrog steps; it costs nothing with N + 1 parameters.
+    x64 : bool, optional
+        Sample in float64 (``True``) or float32 (``False``). Default: float64 from
+        :data:`X64_MIN_STEPS` steps on. The log density of T steps is of order T nats, and
+        float32 resolves it only to about ``T * 6e-8`` nats: from some 10^5 steps on, that
+        rounding is as large as the energy changes NUTS must see, and the step size
+        collapses. On a CPU float64 costs about as much as float32.
     eta_prior : (float, float)
         ``(loc, scale)`` of the LogNormal prior of a free eta.
     factorised : bool, default False
@@ -272,30 +282,35 @@ def run_nuts(
         (F, one_hot_counts(actions, mask, F.shape[2])) if rows is None else rows[:2]
     )
     F_in, counts_in = rows_last(*pad_rows(bucket_size(len(F_rows)), F_rows, counts_rows))
+    n_real = int(mask.sum())
+    wide = n_real >= X64_MIN_STEPS if x64 is None else bool(x64)
+    dtype = jnp.float64 if wide else jnp.float32
     key_sample, key_predict = jax.random.split(jax.random.key(seed))
-    draws_out, stats = _sample(
-        key_sample,
-        jnp.asarray(F_in),
-        jnp.asarray(counts_in),
-        jnp.asarray(alpha_vec),
-        None if eta is None else jnp.asarray(eta),
-        jnp.asarray(eta_prior[0]),
-        jnp.asarray(eta_prior[1]),
-        warmup=int(warmup),
-        draws=int(draws),
-        chains=int(chains),
-        chain_method=chain_method,
-        target_accept=float(target_accept),
-        max_tree_depth=int(max_tree_depth),
-        dense_mass=bool(dense_mass),
-        factorised=bool(factorised),
-    )
+    with jax.enable_x64(wide):
+        draws_out, stats = _sample(
+            key_sample,
+            jnp.asarray(F_in, dtype),
+            jnp.asarray(counts_in, dtype),
+            jnp.asarray(alpha_vec, dtype),
+            None if eta is None else jnp.asarray(eta, dtype),
+            jnp.asarray(eta_prior[0], dtype),
+            jnp.asarray(eta_prior[1], dtype),
+            warmup=int(warmup),
+            draws=int(draws),
+            chains=int(chains),
+            chain_method=chain_method,
+            target_accept=float(target_accept),
+            max_tree_depth=int(max_tree_depth),
+            dense_mass=bool(dense_mass),
+            factorised=bool(factorised),
+        )
+        draws_out, stats = jax.tree.map(np.asarray, (draws_out, stats))
     del F_in, counts_in, F_rows, counts_rows
     stats = {k: np.asarray(v) for k, v in stats.items()}
     stats["tree_depth"] = np.floor(np.log2(np.maximum(stats["n_steps"], 1))).astype(int) + 1
     stats["reached_max_tree_depth"] = stats["tree_depth"] >= max_tree_depth
 
-    n_values = int(chains) * int(draws) * int(mask.sum())
+    n_values = int(chains) * int(draws) * n_real
     attrs = fit_attrs(
         "nuts",
         modules,
@@ -313,7 +328,8 @@ def run_nuts(
         dense_mass=dense_mass,
         factorised=factorised,
         collapsed=rows is not None,
-        n_rows=int(mask.sum()) if rows is None else rows.n_rows,
+        n_rows=n_real if rows is None else rows.n_rows,
+        float64=wide,
     )
     return build_datatree(
         posterior={k: np.asarray(v) for k, v in draws_out.items()},

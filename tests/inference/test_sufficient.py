@@ -257,3 +257,22 @@ def test_pointwise_groups_of_a_collapsed_fit_are_per_step(step_and_row_fits):
     expected = np.asarray(log_likelihood(F, actions, w, 20.0))
     np.testing.assert_allclose(ll[1, 7].sum(), expected, rtol=1e-4)
     assert dt["posterior_predictive"]["action"].shape == (4, 1000, 300)
+
+
+def test_float64_sampling_gives_the_same_posterior(step_and_row_fits):
+    F, actions, _, rows = step_and_row_fits
+    wide = run_nuts(F, actions, eta=20.0, seed=3, collapse=True, x64=True, **QUICK)
+    assert wide.attrs["float64"] == 1 and rows.attrs["float64"] == 0
+    assert wide["posterior"]["w"].dtype == np.float64
+    means = [d["posterior"]["w"].mean(("chain", "draw")).values for d in (rows, wide)]
+    mcse = [arviz_stats.mcse(d, var_names=["w"])["w"].values for d in (rows, wide)]
+    assert np.all(np.abs(means[0] - means[1]) < 4 * np.hypot(*mcse)), (means, mcse)
+
+
+def test_long_recordings_sample_in_float64_by_default():
+    from bayes_modirl.inference.nuts import X64_MIN_STEPS
+
+    F, actions = repeated_rows(12, X64_MIN_STEPS, 20)
+    dt = run_nuts(F, actions, eta=20.0, seed=0, **QUICK)
+    assert dt.attrs["float64"] == 1 and dt.attrs["collapsed"] == 1 and dt.attrs["n_rows"] == 20
+    assert summarize(dt)["n_steps"] == X64_MIN_STEPS
