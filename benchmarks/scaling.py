@@ -247,7 +247,7 @@ def throughput(
 
 
 def fit_worker(
-    n_steps: int, draws: int, warmup: int, chains: int, dense_mass: bool = False
+    n_steps: int, draws: int, warmup: int, chains: int, dense_mass: bool = True
 ) -> dict[str, Any]:
     """Simulate, build ``F`` and fit with NUTS (eta free); timings and peak memory per phase."""
     from bayes_modirl.inference import fit_arrays
@@ -300,14 +300,14 @@ def fit_worker(
 
 
 def long_fit(
-    n_steps: int, draws: int, warmup: int, chains: int, dense_mass: bool = False
+    n_steps: int, draws: int, warmup: int, chains: int, dense_mass: bool = True
 ) -> dict[str, Any]:
     """:func:`fit_worker` in a child process, with its wall time and peak memory."""
     from benchmarks.measure import run_process
 
     cmd = [sys.executable, str(Path(__file__).resolve()), "--fit-worker", str(n_steps)]
     cmd += ["--draws", str(draws), "--warmup", str(warmup), "--chains", str(chains)]
-    cmd += ["--dense-mass"] if dense_mass else []
+    cmd += [] if dense_mass else ["--diagonal-mass"]
     proc = run_process(cmd, cwd=ROOT, timeout=7200)
     out = json.loads(proc.output.strip().splitlines()[-1])
     return {**out, "wall_s": proc.wall, "cpu_s": proc.cpu, "max_rss_mib": proc.max_rss_mib}
@@ -435,7 +435,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--draws", type=int, default=500, help="NUTS draws per chain of --fit-steps")
     p.add_argument("--warmup", type=int, default=500, help="NUTS warm-up of --fit-steps")
     p.add_argument("--chains", type=int, default=2, help="NUTS chains of --fit-steps")
-    p.add_argument("--dense-mass", action="store_true", help="dense NUTS metric for --fit-steps")
+    p.add_argument(
+        "--diagonal-mass", action="store_true", help="diagonal NUTS metric for --fit-steps"
+    )
     p.add_argument("--encode-rows", type=float, default=None, help="also encode this many rows")
     p.add_argument("--encode-whole", action="store_true", help="also encode it unchunked")
     p.add_argument("--encode-fit", action="store_true", help="then fit the encoded steps.csv")
@@ -445,7 +447,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
     if args.fit_worker is not None:
         result = fit_worker(
-            int(args.fit_worker), args.draws, args.warmup, args.chains, args.dense_mass
+            int(args.fit_worker), args.draws, args.warmup, args.chains, not args.diagonal_mass
         )
         print(json.dumps(result))
         return result
@@ -469,7 +471,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
     if args.fit_steps:
         result["fit"] = fit = long_fit(
-            int(args.fit_steps), args.draws, args.warmup, args.chains, args.dense_mass
+            int(args.fit_steps), args.draws, args.warmup, args.chains, not args.diagonal_mass
         )
         print(
             f"fit of {fit['n_steps']} steps ({fit['chains']} x ({fit['warmup']} + "

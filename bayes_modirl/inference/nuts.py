@@ -14,9 +14,12 @@ costs only the sampling arithmetic. The rows are padded (with zero counts) to a 
 (:func:`~bayes_modirl.inference.sufficient.bucket_size`, four sizes per doubling), so data
 sets of similar length share one compilation as well; pad subjects to a common number of
 steps to share it exactly. (``numpyro.infer.MCMC`` with ``jit_model_args=True`` retraces its
-collection loop on every call, which is what this avoids.) Chains run one after another
-(``"sequential"``, :func:`jax.lax.map`) or in lockstep (``"vectorized"``, :func:`jax.vmap`);
-no device count is set here.
+collection loop on every call, which is what this avoids.) By default (``"parallel"``) the
+chains are shared out over the CPU cores this process may use, one thread per group, each
+group running its chains one after another (:func:`jax.lax.map`); ``"sequential"`` runs all
+chains in the calling thread and ``"vectorized"`` in lockstep (:func:`jax.vmap`). Chain c
+always starts from the c-th of ``jax.random.split(key, chains)``, so the draws are the same
+whichever way the chains are run, and no device count is set here.
 
 Long recordings
 ---------------
@@ -32,6 +35,7 @@ they are attached only while that is at most :data:`MAX_POINTWISE` values.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 from typing import Literal
 
@@ -46,6 +50,7 @@ from bayes_modirl.errors import InputError
 from bayes_modirl.inference import sufficient
 from bayes_modirl.inference._datatree import build_datatree, fit_attrs
 from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
+from bayes_modirl.inference.chains import available_cores
 from bayes_modirl.inference.model import ETA_PRIOR, modirl_model
 from bayes_modirl.inference.sufficient import (
     COLLAPSE_MIN_STEPS,
@@ -66,7 +71,7 @@ MAX_POINTWISE: int = 100_000_000
 X64_MIN_STEPS: int = 65_536
 """Fewest steps for which NUTS samples in float64 by default (see ``x64`` of run_nuts)."""
 
-ChainMethod = Literal["sequential", "vectorized"]
+ChainMethod = Literal["parallel", "sequential", "vectorized"]
 
 
 @partial(
@@ -74,8 +79,7 @@ ChainMethod = Literal["sequential", "vectorized"]
     static_argnames=(
         "warmup",
         "draws",
-        "chains",
-        "chain_method",
+        "vectorized",
         "target_accept",
         "max_tree_depth",
         "dense_mass",
@@ -83,7 +87,7 @@ ChainMethod = Literal["sequential", "vectorized"]
     ),
 )
 def _sample(
-    key: jax.Array,
+    keys: jax.Array,
     F: jax.Array,
     counts: jax.Array,
     alpha: jax.Array,
@@ -93,14 +97,13 @@ def _sample(
     *,
     warmup: int,
     draws: int,
-    chains: int,
-    chain_method: ChainMethod,
+    vectorized: bool,
     target_accept: float,
     max_tree_depth: int,
     dense_mass: bool,
     factorised: bool,
 ) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
-    """All chains of NUTS: constrained draws and per-draw statistics, shape (C, D, ...).
+    """NUTS chains, one per key in ``keys`` (C,): constrained draws and statistics (C, D, ...).
 
     The data are rows last: ``F`` (N, A, U) and action counts (A, U).
     """
@@ -138,10 +141,34 @@ def _sample(
         constrained = jax.vmap(info.postprocess_fn)(z)
         return {k: constrained[k] for k in ("w", "eta") if k in constrained}, stats
 
-    keys = jax.random.split(key, chains)
-    if chain_method == "vectorized":
+    if vectorized:
         return jax.vmap(one_chain)(keys)
     return jax.lax.map(one_chain, keys)
+
+
+def _sample_chains(
+    keys: jax.Array, args: tuple, wide: bool, chain_method: ChainMethod, **settings
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """:func:`_sample` for all chains, in threads over the cores for ``"parallel"``.
+
+    XLA releases the interpreter while it computes, so threads run chains side by side.
+    Returns NumPy arrays, chains first, in the order of ``keys``.
+    """
+    n_groups = min(len(keys), available_cores()) if chain_method == "parallel" else 1
+    vectorized = chain_method == "vectorized"
+
+    def run(group: np.ndarray) -> tuple[dict, dict]:
+        # the float64 switch belongs to the thread, so it is entered in each
+        with jax.enable_x64(wide):
+            out = _sample(keys[group], *args, vectorized=vectorized, **settings)
+            return jax.tree.map(np.asarray, out)
+
+    groups = np.array_split(np.arange(len(keys)), n_groups)
+    if n_groups == 1:
+        return run(groups[0])
+    with ThreadPoolExecutor(n_groups) as pool:
+        parts = list(pool.map(run, groups))
+    return jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
 
 
 def _collapsed_if_it_pays(
@@ -174,10 +201,10 @@ def run_nuts(
     warmup: int = 500,
     chains: int = 4,
     seed: int = 0,
-    chain_method: ChainMethod = "sequential",
+    chain_method: ChainMethod = "parallel",
     target_accept: float = 0.8,
     max_tree_depth: int = 10,
-    dense_mass: bool = False,
+    dense_mass: bool = True,
     x64: bool | None = None,
     eta_prior: tuple[float, float] = ETA_PRIOR,
     factorised: bool = False,
@@ -214,14 +241,17 @@ def run_nuts(
         Kept draws and warm-up (adaptation) iterations per chain, and number of chains.
     seed : int
         Seed of the PRNG key; the same seed and data give the same draws.
-    chain_method : {"sequential", "vectorized"}
-        Run chains one after another (fastest on CPU) or vectorised with :func:`jax.vmap`.
+    chain_method : {"parallel", "sequential", "vectorized"}, default "parallel"
+        Share the chains out over the CPU cores in threads (each thread running its chains
+        one after another), run them all one after another in the calling thread, or
+        vectorise them with :func:`jax.vmap` (for accelerators). The draws do not depend
+        on it.
     target_accept : float, default 0.8
         Target acceptance probability of the step-size adaptation.
     max_tree_depth : int, default 10
         Maximum NUTS tree depth.
-    dense_mass : bool, default False
-        Adapt a dense mass matrix instead of a diagonal one. With a free eta the posterior
+    dense_mass : bool, default True
+        Adapt a dense mass matrix (``False``: a diagonal one). With a free eta the posterior
         is a ridge (only ``beta = eta * w`` is well identified), which a dense metric
         crosses in far fewer leapfrog steps; it costs nothing with N + 1 parameters.
     x64 : bool, optional
@@ -271,8 +301,10 @@ def run_nuts(
     modules = check_modules(modules, F.shape[1])
     alpha_vec = check_alpha(alpha, F.shape[1])
     eta = check_eta(eta)
-    if chain_method not in ("sequential", "vectorized"):
-        raise ValueError(f"chain_method must be 'sequential' or 'vectorized', got {chain_method!r}")
+    if chain_method not in ("parallel", "sequential", "vectorized"):
+        raise ValueError(
+            f"chain_method must be 'parallel', 'sequential' or 'vectorized', got {chain_method!r}"
+        )
     if min(draws, chains) < 1 or warmup < 0:
         raise ValueError("draws and chains must be positive and warmup non-negative")
 
@@ -287,24 +319,22 @@ def run_nuts(
     dtype = jnp.float64 if wide else jnp.float32
     key_sample, key_predict = jax.random.split(jax.random.key(seed))
     with jax.enable_x64(wide):
-        draws_out, stats = _sample(
-            key_sample,
-            jnp.asarray(F_in, dtype),
-            jnp.asarray(counts_in, dtype),
-            jnp.asarray(alpha_vec, dtype),
-            None if eta is None else jnp.asarray(eta, dtype),
-            jnp.asarray(eta_prior[0], dtype),
-            jnp.asarray(eta_prior[1], dtype),
-            warmup=int(warmup),
-            draws=int(draws),
-            chains=int(chains),
-            chain_method=chain_method,
-            target_accept=float(target_accept),
-            max_tree_depth=int(max_tree_depth),
-            dense_mass=bool(dense_mass),
-            factorised=bool(factorised),
+        args = tuple(
+            None if x is None else jnp.asarray(x, dtype)
+            for x in (F_in, counts_in, alpha_vec, eta, *eta_prior)
         )
-        draws_out, stats = jax.tree.map(np.asarray, (draws_out, stats))
+    draws_out, stats = _sample_chains(
+        jax.random.split(key_sample, int(chains)),
+        args,
+        wide,
+        chain_method,
+        warmup=int(warmup),
+        draws=int(draws),
+        target_accept=float(target_accept),
+        max_tree_depth=int(max_tree_depth),
+        dense_mass=bool(dense_mass),
+        factorised=bool(factorised),
+    )
     del F_in, counts_in, F_rows, counts_rows
     stats = {k: np.asarray(v) for k, v in stats.items()}
     stats["tree_depth"] = np.floor(np.log2(np.maximum(stats["n_steps"], 1))).astype(int) + 1

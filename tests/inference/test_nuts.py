@@ -116,6 +116,17 @@ def test_same_seed_same_draws():
     assert not np.array_equal(a, c)
 
 
+@pytest.mark.parametrize("cores", [1, 3])
+def test_chains_in_threads_give_the_draws_of_sequential_chains(monkeypatch, cores):
+    """Chain c's draws depend on the seed and c only, not on how chains share out over cores."""
+    monkeypatch.setattr(nuts, "available_cores", lambda: cores)
+    par = _fit_known(59, 120, WEIGHTS[1], seed=4, chain_method="parallel")[2]
+    seq = _fit_known(59, 120, WEIGHTS[1], seed=4, chain_method="sequential")[2]
+    for group, name in (("posterior", "w"), ("sample_stats", "n_steps")):
+        np.testing.assert_array_equal(par[group][name].values, seq[group][name].values)
+    assert par.attrs["chain_method"] == "parallel"
+
+
 @pytest.mark.slow
 def test_vectorized_chains_sample_the_same_posterior():
     seq = _fit_known(58, 400, WEIGHTS[0], seed=6)[2]
