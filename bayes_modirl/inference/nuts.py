@@ -34,6 +34,7 @@ they are attached only while that is at most :data:`MAX_POINTWISE` values.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from functools import partial
@@ -63,13 +64,22 @@ from bayes_modirl.inference.sufficient import (
     rows_last,
 )
 
-__all__ = ["MAX_POINTWISE", "X64_MIN_STEPS", "run_nuts"]
+__all__ = ["MAX_POINTWISE", "THREADS_MAX_BYTES", "X64_MIN_STEPS", "run_nuts"]
 
 MAX_POINTWISE: int = 100_000_000
 """Most values (chains x draws x steps) of a default pointwise group (0.4 GB in float32)."""
 
 X64_MIN_STEPS: int = 65_536
 """Fewest steps for which NUTS samples in float64 by default (see ``x64`` of run_nuts)."""
+
+THREADS_MAX_BYTES: int = 128 * 1024
+"""Largest per-row array (actions x rows) for which ``"parallel"`` runs chains in threads.
+
+Beyond it the chains run in the calling thread. Each leapfrog step allocates and frees
+temporaries of that size; above glibc's mmap threshold (128 KiB) those made in other threads
+land in per-thread malloc arenas, which fragment and hold on to freed memory (several GB
+over a fit of 10^6 steps), while in one thread they are returned to the system.
+"""
 
 ChainMethod = Literal["parallel", "sequential", "vectorized"]
 
@@ -146,21 +156,33 @@ def _sample(
     return jax.lax.map(one_chain, keys)
 
 
+_TRACE_LOCK = threading.Lock()
+
+
+def _n_threads(chain_method: ChainMethod, chains: int, row_bytes: int) -> int:
+    """Threads that run the chains: one per core (at most one per chain) for small data."""
+    if chain_method != "parallel" or row_bytes > THREADS_MAX_BYTES:
+        return 1
+    return min(chains, available_cores())
+
+
 def _sample_chains(
-    keys: jax.Array, args: tuple, wide: bool, chain_method: ChainMethod, **settings
+    keys: jax.Array, args: tuple, wide: bool, n_groups: int, vectorized: bool, **settings
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """:func:`_sample` for all chains, in threads over the cores for ``"parallel"``.
+    """:func:`_sample` for all chains, shared out over ``n_groups`` threads.
 
     XLA releases the interpreter while it computes, so threads run chains side by side.
     Returns NumPy arrays, chains first, in the order of ``keys``.
     """
-    n_groups = min(len(keys), available_cores()) if chain_method == "parallel" else 1
-    vectorized = chain_method == "vectorized"
 
     def run(group: np.ndarray) -> tuple[dict, dict]:
         # the float64 switch belongs to the thread, so it is entered in each
         with jax.enable_x64(wide):
-            out = _sample(keys[group], *args, vectorized=vectorized, **settings)
+            # NumPyro's handler stack is global, so two threads must not trace the model
+            # at once: trace, compile and dispatch under a lock, then compute unlocked
+            # (JAX dispatches asynchronously)
+            with _TRACE_LOCK:
+                out = _sample(keys[group], *args, vectorized=vectorized, **settings)
             return jax.tree.map(np.asarray, out)
 
     groups = np.array_split(np.arange(len(keys)), n_groups)
@@ -243,9 +265,10 @@ def run_nuts(
         Seed of the PRNG key; the same seed and data give the same draws.
     chain_method : {"parallel", "sequential", "vectorized"}, default "parallel"
         Share the chains out over the CPU cores in threads (each thread running its chains
-        one after another), run them all one after another in the calling thread, or
+        one after another; for data of at most :data:`THREADS_MAX_BYTES` per row array,
+        else as ``"sequential"``), run them all one after another in the calling thread, or
         vectorise them with :func:`jax.vmap` (for accelerators). The draws do not depend
-        on it.
+        on it; the root attribute ``threads`` says how many threads ran.
     target_accept : float, default 0.8
         Target acceptance probability of the step-size adaptation.
     max_tree_depth : int, default 10
@@ -323,11 +346,13 @@ def run_nuts(
             None if x is None else jnp.asarray(x, dtype)
             for x in (F_in, counts_in, alpha_vec, eta, *eta_prior)
         )
+    n_threads = _n_threads(chain_method, int(chains), args[1].nbytes)
     draws_out, stats = _sample_chains(
         jax.random.split(key_sample, int(chains)),
         args,
         wide,
-        chain_method,
+        n_threads,
+        chain_method == "vectorized",
         warmup=int(warmup),
         draws=int(draws),
         target_accept=float(target_accept),
@@ -353,6 +378,7 @@ def run_nuts(
         warmup=warmup,
         chains=chains,
         chain_method=chain_method,
+        threads=n_threads,
         target_accept=target_accept,
         max_tree_depth=max_tree_depth,
         dense_mass=dense_mass,

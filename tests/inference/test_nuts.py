@@ -125,6 +125,16 @@ def test_chains_in_threads_give_the_draws_of_sequential_chains(monkeypatch, core
     for group, name in (("posterior", "w"), ("sample_stats", "n_steps")):
         np.testing.assert_array_equal(par[group][name].values, seq[group][name].values)
     assert par.attrs["chain_method"] == "parallel"
+    assert par.attrs["threads"] == min(cores, par["posterior"].sizes["chain"])
+    assert seq.attrs["threads"] == 1
+
+
+def test_chains_of_large_data_stay_in_the_calling_thread(monkeypatch):
+    """Above THREADS_MAX_BYTES per row array, "parallel" runs the chains in one thread."""
+    monkeypatch.setattr(nuts, "available_cores", lambda: 2)
+    monkeypatch.setattr(nuts, "THREADS_MAX_BYTES", 100)
+    dt = _fit_known(59, 120, WEIGHTS[1], seed=4, chain_method="parallel")[2]
+    assert dt.attrs["threads"] == 1
 
 
 @pytest.mark.slow
