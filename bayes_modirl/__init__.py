@@ -9,8 +9,7 @@ The public surface, by layer:
   :class:`Layout`, :func:`sample_layout`, :func:`simulate` (array level);
 * workflow — :func:`simulate_study`, :func:`write_study`, :func:`read_steps`,
   :func:`write_steps`, :func:`steps_arrays`, :func:`encode_files`, :func:`encode_study`,
-  :func:`fit` (pooled, per subject or hierarchical), :func:`load_fit`,
-  :func:`compare_module_sets`,
+  :func:`fit` (pooled, per subject or hierarchical), :func:`load_fit`, :func:`compare_module_sets`,
   :func:`predict_walks`, :func:`posterior_draws`, :func:`action_frequency_check`,
   :func:`reproduce` (the paper's figures), :func:`compare_samplers` (Gridwalk against NUTS),
   and the plots :func:`plot_value_functions`, :func:`plot_trajectories`, :func:`plot_forest`,

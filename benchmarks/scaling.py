@@ -1,6 +1,6 @@
 """Long recordings: likelihood throughput from 10^2 to 10^7 steps, a 10^7-step fit, encoding.
 
-Run from the repository root (under ``flock /tmp/heavy.lock`` on a shared machine)::
+Run from the repository root::
 
     .venv/bin/python benchmarks/scaling.py [--quick] [--max-steps 1e7] [--out FILE]
         [--fit-steps 1e7] [--encode-rows 1e7]

@@ -19,7 +19,13 @@ nbclient = pytest.importorskip("nbclient")
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
-EXPECTED = ["01_quickstart", "02_fit_your_csv", "05_predict_new_layouts"]
+EXPECTED = [
+    "01_quickstart",
+    "02_fit_your_csv",
+    "03_gridwalk_vs_nuts",
+    "04_reproduce_the_paper",
+    "05_predict_new_layouts",
+]
 
 
 def _code(nb) -> list[str]:
