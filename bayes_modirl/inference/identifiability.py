@@ -154,7 +154,10 @@ def identifiability_problems(
         )
 
     gram, spread = _gram_and_spread(F)
-    silent = [n for n in range(N) if spread[n] <= _tolerance(F)]
+    # a spread that is only round-off of the Q-table computation counts as none, in absolute
+    # terms and against the other modules' spreads (the rank test's relative tolerance)
+    silent_below = max(_tolerance(F), RANK_RTOL * float(spread.max(initial=0.0)))
+    silent = [n for n in range(N) if spread[n] <= silent_below]
     for n in silent:
         problems.append(
             f"module {names[n]!r}: its unit Q-values are the same for every action at every "

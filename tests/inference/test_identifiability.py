@@ -45,6 +45,16 @@ def test_a_module_without_action_differences(data, eta_free):
     assert _problems(G, actions, eta_free) == []
 
 
+@pytest.mark.parametrize("eta_free", [False, True])
+def test_a_module_whose_action_differences_are_round_off_is_silent(data, eta_free):
+    """Differences of 1e-12 (round-off of computed Q-tables) carry no information either."""
+    F, actions = data
+    F = F.copy()
+    F[:, 1, :] = F[:, 1, :1] + 1e-12 * np.random.default_rng(0).standard_normal(F[:, 1].shape)
+    (msg,) = _problems(F, actions, eta_free)
+    assert "'obstacle'" in msg and "no information about its weight" in msg
+
+
 def test_two_silent_modules_with_eta_fixed_cannot_be_told_apart(data):
     F, actions = data
     F = F.copy()
