@@ -24,7 +24,7 @@ import numpy as np
 from bayes_modirl.errors import InputError
 from bayes_modirl.inference._validate import check_data
 
-__all__ = ["BatchEstimate", "check_batch", "map_chunks"]
+__all__ = ["BatchEstimate", "batch_seeds", "check_batch", "map_chunks"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,25 @@ class BatchEstimate:
 
     def __len__(self) -> int:
         return int(self.w.shape[0])
+
+
+def batch_seeds(seed: int | Sequence[int], n_data: int) -> np.ndarray:
+    """One seed per data set: ``seed`` as given, or ``s + b`` for data set ``b`` of a first ``s``.
+
+    Returns
+    -------
+    numpy.ndarray of int64, shape (n_data,)
+
+    Raises
+    ------
+    InputError
+        When ``seed`` is neither one integer nor ``n_data`` of them.
+    """
+    seeds = np.asarray(seed, dtype=np.int64)
+    seeds = seeds + np.arange(n_data) if seeds.ndim == 0 else seeds
+    if seeds.shape != (n_data,):
+        raise InputError(f"seed must be one integer or {n_data} integers, got {seeds.shape}")
+    return seeds
 
 
 def check_batch(

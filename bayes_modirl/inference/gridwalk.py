@@ -65,7 +65,7 @@ from jax.typing import ArrayLike
 from bayes_modirl.errors import InputError
 from bayes_modirl.inference._datatree import build_datatree, fit_attrs
 from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
-from bayes_modirl.inference.batch import BatchEstimate, check_batch, map_chunks
+from bayes_modirl.inference.batch import BatchEstimate, batch_seeds, check_batch, map_chunks
 from bayes_modirl.inference.likelihood import log_likelihood
 
 __all__ = [
@@ -547,6 +547,15 @@ def _chain_keys(seed: jax.Array, chains: int) -> jax.Array:
     return jax.random.split(jax.random.split(jax.random.key(seed))[0], chains)
 
 
+def _tabulates(cache: bool | None, n_modules: int, n_units: int, proposals: int) -> bool:
+    """Whether the grid's log posterior is tabulated: ``cache``, or by default when the grid
+    has no more points than the run makes proposals and at most ``_MAX_CACHED_POINTS``."""
+    if cache is not None:
+        return bool(cache)
+    n_points = math.comb(n_units + n_modules - 1, n_modules - 1)
+    return n_points <= min(proposals, _MAX_CACHED_POINTS)
+
+
 def run_gridwalk(
     F: np.ndarray,
     actions: np.ndarray,
@@ -616,9 +625,7 @@ def run_gridwalk(
     n_units = grid_units(delta)
     if min(draws, chains) < 1 or warmup < 0:
         raise ValueError("draws and chains must be positive and warmup non-negative")
-    n_points = math.comb(n_units + n_modules - 1, n_modules - 1)
-    if cache is None:
-        cache = n_points <= min(chains * (draws + warmup), _MAX_CACHED_POINTS)
+    cache = _tabulates(cache, n_modules, n_units, chains * (draws + warmup))
     table = None
     if cache:
         counts = grid_counts(n_modules, delta)
@@ -776,13 +783,8 @@ def run_gridwalk_batch(
     n_units = grid_units(delta)
     if min(draws, chains) < 1 or warmup < 0:
         raise ValueError("draws and chains must be positive and warmup non-negative")
-    seeds = np.asarray(seed, dtype=np.int64)
-    seeds = seeds + np.arange(n_data) if seeds.ndim == 0 else seeds
-    if seeds.shape != (n_data,):
-        raise InputError(f"seed must be one integer or {n_data} integers, got {seeds.shape}")
-    n_points = math.comb(n_units + n_modules - 1, n_modules - 1)
-    if cache is None:
-        cache = n_points <= min(chains * (draws + warmup), _MAX_CACHED_POINTS)
+    seeds = batch_seeds(seed, n_data)
+    cache = _tabulates(cache, n_modules, n_units, chains * (draws + warmup))
     static = {
         "proposal": proposal,
         "n_units": n_units,

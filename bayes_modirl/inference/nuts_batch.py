@@ -22,9 +22,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bayes_modirl.errors import InputError
 from bayes_modirl.inference._validate import check_alpha, check_eta
-from bayes_modirl.inference.batch import BatchEstimate, check_batch, map_chunks
+from bayes_modirl.inference.batch import BatchEstimate, batch_seeds, check_batch, map_chunks
 from bayes_modirl.inference.compiled_nuts import compile_nuts
 from bayes_modirl.inference.model import ETA_PRIOR, modirl_model
 
@@ -130,7 +129,7 @@ def run_nuts_batch(
         Data sets sampled in lockstep (:func:`jax.vmap`); the groups of ``lanes`` data
         sets in a chunk run one after another (:func:`jax.lax.map`). Lockstep shares the
         arithmetic but costs, at every iteration, the longest trajectory of the group: on
-        a CPU one lane is fastest (measured in ``docs/paper_comparison.md``).
+        a CPU one lane is fastest.
     progress : bool, optional
         Progress bar over data sets (default: when there is more than one chunk).
 
@@ -146,10 +145,7 @@ def run_nuts_batch(
     n_data, _, n_modules, _ = F.shape
     alpha_vec = check_alpha(alpha, n_modules)
     eta = check_eta(eta)
-    seeds = np.asarray(seed, dtype=np.int64)
-    seeds = seeds + np.arange(n_data) if seeds.ndim == 0 else seeds
-    if seeds.shape != (n_data,):
-        raise InputError(f"seed must be one integer or {n_data} integers, got {seeds.shape}")
+    seeds = batch_seeds(seed, n_data)
     lanes = max(1, min(int(lanes), n_data))
     summarise = _summariser(
         warmup=int(warmup),
