@@ -55,6 +55,22 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _add_world(p: argparse.ArgumentParser, what: str = "") -> None:
+    p.add_argument(
+        "--world",
+        type=Path,
+        default=None,
+        help="world file (TOML; `bayes-modirl world` writes the default one)" + what,
+    )
+
+
+def _world(args: argparse.Namespace):  # noqa: ANN202 - WorldConfig, imported lazily
+    from bayes_modirl.world.config import WorldConfig
+    from bayes_modirl.world.worldfile import read_world
+
+    return WorldConfig() if args.world is None else read_world(args.world)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (all subcommands)."""
     p = _Parser(prog=PROG, description="Bayesian modular inverse reinforcement learning.")
@@ -70,13 +86,24 @@ def build_parser() -> argparse.ArgumentParser:
         "--quick", action="store_true", help="a small run: 2 subjects per group, short chains"
     )
 
+    w = sub.add_parser("world", help="write a world file (the default world, commented)")
+    w.add_argument("--out", type=Path, required=True, help="world.toml to write")
+    _add_world(w, "; rewrite this one instead, with comments")
+
     s = sub.add_parser("simulate", help="simulate walkers and write the study's CSV files")
     s.add_argument(
         "--weights",
         required=True,
-        help="module weights in order target,obstacle,walkway (e.g. 0.5,0.3,0.2) "
-        "or by name (target=0.5,obstacle=0.3,walkway=0.2)",
+        help="module weights in module order (default world: target,obstacle,walkway, e.g. "
+        "0.5,0.3,0.2) or by name (target=0.5,obstacle=0.3,walkway=0.2)",
     )
+    s.add_argument(
+        "--action-bias",
+        default=None,
+        help="per-action preference in nats, one per action in turns order, centred to sum "
+        "to zero (e.g. 0,0,1.5,0,0 favours going straight); default none",
+    )
+    _add_world(s)
     s.add_argument("--eta", type=_positive_float, default=30.0, help="inverse temperature (30)")
     s.add_argument("--trials", type=_positive_int, default=4, help="trials per subject (4)")
     s.add_argument("--steps", type=_positive_int, default=300, help="steps per trial (300)")
@@ -88,6 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("trajectories", type=Path, help="trajectories.csv (subject, trial, x, y, ...)")
     e.add_argument("layout", type=Path, help="layout.csv (trial, kind, x, y, ...)")
     e.add_argument("--out", type=Path, required=True, help="steps.csv to write")
+    _add_world(e, "; recorded beside the steps as steps.world.toml")
     e.add_argument(
         "--chunk-rows",
         type=_nonnegative_int,
@@ -122,6 +150,13 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--draws", type=_positive_int, default=None, help="draws per chain")
     f.add_argument("--warmup", type=_positive_int, default=None, help="warm-up per chain")
     f.add_argument("--chains", type=_positive_int, default=None, help="chains")
+    _add_world(f, "; default: the world recorded beside steps.csv, else the default world")
+    f.add_argument(
+        "--qtables",
+        type=Path,
+        default=None,
+        help="fit with these unit Q-tables (long CSV module,state,action,q; any task)",
+    )
     f.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     f.add_argument("--out", type=Path, default=None, help="folder for NetCDF + summary.csv")
 
@@ -167,23 +202,33 @@ def build_parser() -> argparse.ArgumentParser:
         default="value-iteration",
         help="value iteration on the estimated model (default) or learning from experience",
     )
+    _add_world(q)
 
     pl = sub.add_parser("plot", help="draw unit value functions or trajectories as PNG")
     what = pl.add_subparsers(dest="what", required=True, parser_class=_Parser)
     pv = what.add_parser("values", help="unit value functions per module (paper Fig. 3a)")
     pv.add_argument("--out", type=Path, required=True, help="PNG file")
+    _add_world(pv)
     pt = what.add_parser("trajectories", help="trajectories over their layouts (paper Fig. 2)")
     pt.add_argument("folder", type=Path, help="folder with trajectories.csv and layout.csv")
     pt.add_argument("--subject", help="subject to draw (default: the first)")
     pt.add_argument("--trials", help="comma-separated trials (default: up to 6)")
     pt.add_argument("--out", type=Path, required=True, help="PNG file")
+    _add_world(pt, "; its object kinds are drawn")
     return p
 
 
 def _cmd_simulate(args: argparse.Namespace) -> None:
-    from bayes_modirl.workflow.simulate import parse_weights, simulate_study, write_study
+    from bayes_modirl.workflow.simulate import (
+        parse_numbers,
+        parse_weights,
+        simulate_study,
+        write_study,
+    )
 
-    w = parse_weights(args.weights)
+    cfg = _world(args)
+    w = parse_weights(args.weights, cfg.module_names)
+    bias = None if args.action_bias is None else parse_numbers(args.action_bias, "action bias")
     study = simulate_study(
         w,
         args.eta,
@@ -191,6 +236,8 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
         n_trials=args.trials,
         n_steps=args.steps,
         seed=args.seed,
+        config=cfg,
+        action_bias=bias,
     )
     for f in write_study(study, args.out):
         print(f)
@@ -202,7 +249,12 @@ def _cmd_encode(args: argparse.Namespace) -> None:
     if args.out.is_dir():
         raise InputError(f"--out {args.out}: is a folder; expected the steps.csv to write")
     report = encode_to_csv(
-        args.trajectories, args.layout, args.out, chunk_rows=args.chunk_rows, progress=None
+        args.trajectories,
+        args.layout,
+        args.out,
+        _world(args),
+        chunk_rows=args.chunk_rows,
+        progress=None,
     )
     print(report, file=sys.stderr)
     print(args.out)
@@ -225,6 +277,8 @@ def _cmd_fit(args: argparse.Namespace) -> None:
         raise InputError("choose one of --hierarchical and --by-subject")
     if args.groups is not None and not args.hierarchical:
         raise InputError("--groups applies to --hierarchical fits")
+    if args.qtables is not None and args.world is not None:
+        raise InputError("choose one of --qtables and --world")
     if args.method in ("nuts", "gridwalk"):
         from bayes_modirl.inference import enable_compilation_cache
 
@@ -240,6 +294,8 @@ def _cmd_fit(args: argparse.Namespace) -> None:
         hierarchical=args.hierarchical,
         groups=args.groups,
         population=args.population,
+        qtables=args.qtables,
+        world=args.world,
         progress=True if args.hierarchical else None,
         **options,
     )
@@ -303,10 +359,9 @@ def _cmd_example(args: argparse.Namespace) -> None:
 
 def _cmd_qtables(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.io import write_qtables_csv
-    from bayes_modirl.world.config import WorldConfig
     from bayes_modirl.world.qtables import compute_qtables, load_qtables
 
-    cfg = WorldConfig()
+    cfg = _world(args)
     if args.solver == "value-iteration":
         tables = load_qtables(cfg)
     else:
@@ -319,13 +374,14 @@ def _cmd_plot(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow import plots
     from bayes_modirl.world.qtables import load_qtables
 
+    cfg = _world(args)
     if args.what == "values":
-        plots.plot_value_functions(load_qtables(), args.out)
+        plots.plot_value_functions(load_qtables(cfg), args.out)
     else:
         from bayes_modirl.workflow.io import read_layout, read_trajectories
 
         traj = read_trajectories(args.folder / "trajectories.csv")
-        lay = read_layout(args.folder / "layout.csv")
+        lay = read_layout(args.folder / "layout.csv", cfg.object_kinds)
         trials = args.trials.split(",") if args.trials else None
         if args.subject is not None and args.subject not in set(traj["subject"]):
             raise InputError(f"{args.folder / 'trajectories.csv'}: no subject {args.subject!r}")
@@ -342,7 +398,16 @@ def _cmd_demo(args: argparse.Namespace) -> None:
         run_demo(args.out, seed=args.seed, draws=args.draws, warmup=args.warmup, chains=args.chains)
 
 
+def _cmd_world(args: argparse.Namespace) -> None:
+    from bayes_modirl.workflow.files import atomic_write
+    from bayes_modirl.world.worldfile import world_toml
+
+    text = world_toml(_world(args))
+    print(atomic_write(args.out, lambda p: p.write_text(text)))
+
+
 COMMANDS = {
+    "world": _cmd_world,
     "demo": _cmd_demo,
     "simulate": _cmd_simulate,
     "encode": _cmd_encode,

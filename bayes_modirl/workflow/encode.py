@@ -58,44 +58,63 @@ class EncodingReport:
         return s
 
 
-def layouts_from_table(layout: pd.DataFrame, where: str = "layout") -> dict[tuple, Layout]:
+def layouts_from_table(
+    layout: pd.DataFrame, where: str = "layout", config: WorldConfig | None = None
+) -> dict[tuple, Layout]:
     """Build a :class:`Layout` per trial (or per subject and trial) of a validated table.
+
+    Parameters
+    ----------
+    layout
+        From :func:`~bayes_modirl.workflow.io.read_layout`.
+    where
+        Name used in messages.
+    config
+        World configuration: its object kinds are kept, and ``path`` rows are required
+        only when one of its modules needs the walkway (default :class:`WorldConfig()`).
 
     Returns
     -------
     dict
         Keys ``(trial,)`` or ``(subject, trial)`` (text), values :class:`Layout`.
     """
+    cfg = config or WorldConfig()
     keys = ["subject", "trial"] if "subject" in layout.columns else ["trial"]
     out: dict[tuple, Layout] = {}
     for key, g in layout.groupby(keys, sort=False):
         key = key if isinstance(key, tuple) else (key,)
         path = g[g["kind"] == "path"]
         label = ", ".join(f"{k} {v}" for k, v in zip(keys, key, strict=True))
-        if len(path) < 2:
-            raise InputError(
-                f"{where}: {label} needs at least two 'path' rows (the walkway centre line)"
-            )
-        widths = path["width"].unique()
-        if len(widths) != 1:
-            raise InputError(f"{where}: {label} has path rows of different widths")
-        pts = path[["x", "y"]].to_numpy()
-        seg = np.diff(pts, axis=0)
-        if np.any(np.hypot(*seg.T) == 0):
-            raise InputError(f"{where}: {label} repeats a walkway centre-line point")
-        with np.errstate(over="ignore", under="ignore"):
-            seg2 = np.sum(seg**2, axis=1)  # what the walkway geometry divides by
-        if not np.all(np.isfinite(seg2) & (seg2 > 0)):
-            raise InputError(
-                f"{where}: {label} has walkway centre-line points too close together or too "
-                "far apart to measure (positions are in metres)"
-            )
+        walkway = None
+        if len(path) or cfg.needs_walkway:
+            walkway = _walkway(path, f"{where}: {label}")
+        kinds = g["kind"].to_numpy()
+        xy = g[["x", "y"]].to_numpy()
         out[tuple(str(k) for k in key)] = Layout(
-            Walkway(pts, float(widths[0])),
-            g.loc[g["kind"] == "target", ["x", "y"]].to_numpy(),
-            g.loc[g["kind"] == "obstacle", ["x", "y"]].to_numpy(),
+            walkway, {kind: xy[kinds == kind] for kind in cfg.object_kinds}
         )
     return out
+
+
+def _walkway(path: pd.DataFrame, where: str) -> Walkway:
+    """The walkway of one trial's ``path`` rows, checked."""
+    if len(path) < 2:
+        raise InputError(f"{where} needs at least two 'path' rows (the walkway centre line)")
+    widths = path["width"].unique()
+    if len(widths) != 1:
+        raise InputError(f"{where} has path rows of different widths")
+    pts = path[["x", "y"]].to_numpy()
+    seg = np.diff(pts, axis=0)
+    if np.any(np.hypot(*seg.T) == 0):
+        raise InputError(f"{where} repeats a walkway centre-line point")
+    with np.errstate(over="ignore", under="ignore"):
+        seg2 = np.sum(seg**2, axis=1)  # what the walkway geometry divides by
+    if not np.all(np.isfinite(seg2) & (seg2 > 0)):
+        raise InputError(
+            f"{where} has walkway centre-line points too close together or too "
+            "far apart to measure (positions are in metres)"
+        )
+    return Walkway(pts, float(widths[0]))
 
 
 def encode_study(
@@ -141,11 +160,11 @@ class _TrialEncoder:
         self, layout: pd.DataFrame, config: WorldConfig | None, names: tuple[str, str]
     ) -> None:
         self.cfg = config or WorldConfig()
-        self.layouts = layouts_from_table(layout, names[1])
+        self.layouts = layouts_from_table(layout, names[1], self.cfg)
         self.per_subject = "subject" in layout.columns
         self.names = names
         self.report = EncodingReport()
-        self.columns = state_columns(self.cfg.modules)
+        self.columns = state_columns(self.cfg.module_names)
 
     def encode(self, subject: str, trial: str, g: pd.DataFrame) -> pd.DataFrame:
         """The steps of one trial (its samples ``g``, in file order)."""
@@ -282,7 +301,10 @@ def iter_encoded(
     from bayes_modirl.workflow.io import read_csv_chunks, read_layout, validate_trajectories
 
     trajectories = Path(trajectories)
-    encoder = _TrialEncoder(read_layout(layout), config, (str(trajectories), str(layout)))
+    kinds = (config or WorldConfig()).object_kinds
+    encoder = _TrialEncoder(
+        read_layout(layout, kinds), config, (str(trajectories), str(layout))
+    )
     rows = _chunked(trajectories, chunk_rows)
     chunks = (
         validate_trajectories(c, trajectories)
@@ -326,7 +348,8 @@ def encode_to_csv(
 
     The steps are written trial by trial into a temporary file that replaces ``out`` only
     when all are done, so memory stays bounded (see :func:`iter_encoded`) and an error
-    leaves no partial file.
+    leaves no partial file. The world is recorded beside them (``steps.world.toml``,
+    :func:`~bayes_modirl.workflow.io.write_steps_world`), so a fit uses its Q-tables.
 
     Parameters
     ----------
@@ -349,10 +372,10 @@ def encode_to_csv(
     from tqdm.auto import tqdm
 
     from bayes_modirl.workflow.files import atomic_write
-    from bayes_modirl.workflow.io import STEP_ID_COLUMNS
+    from bayes_modirl.workflow.io import STEP_ID_COLUMNS, write_steps_world
 
     steps, report = iter_encoded(trajectories, layout, config, chunk_rows=chunk_rows)
-    columns = [*STEP_ID_COLUMNS, *state_columns((config or WorldConfig()).modules)]
+    columns = [*STEP_ID_COLUMNS, *state_columns((config or WorldConfig()).module_names)]
 
     def write(path: Path) -> None:
         with (
@@ -379,4 +402,5 @@ def encode_to_csv(
                 bar.update(size)
 
     atomic_write(out, write)
+    write_steps_world(out, config or WorldConfig())
     return report

@@ -22,8 +22,17 @@ import pandas as pd
 from bayes_modirl.errors import InputError
 from bayes_modirl.provenance import package_versions
 from bayes_modirl.workflow.files import staged_folder
-from bayes_modirl.workflow.io import read_steps, state_columns, validate_steps
+from bayes_modirl.workflow.io import (
+    read_qtables_csv,
+    read_steps,
+    state_columns,
+    steps_world,
+    validate_steps,
+    world_sidecar,
+)
+from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.qtables import QTables, load_qtables
+from bayes_modirl.world.worldfile import read_world
 
 #: The ``subject`` of a fit that pools all rows.
 POOLED = None
@@ -85,14 +94,23 @@ class StudyFit:
     datatree: Any = None
     seed: int | None = None
     versions: dict[str, str] = field(default_factory=package_versions)
+    world: dict[str, Any] | None = None
+    qtables_source: str | None = None
 
     def to_json(self) -> dict[str, Any]:
-        """The ``--json`` object: ``{"method", "modules", "seed", "versions", "fits": [...]}``."""
+        """The ``--json`` object.
+
+        ``{"method", "modules", "seed", "versions", "world", "qtables", "fits": [...]}``:
+        ``world`` is the world configuration whose Q-tables were used (``None`` for Q-tables
+        from a file), ``qtables`` where they came from (their solver, or the file).
+        """
         return {
             "method": self.method,
             "modules": list(self.modules),
             "seed": self.seed,
             "versions": dict(self.versions),
+            "world": self.world,
+            "qtables": self.qtables_source,
             "fits": [f.to_json() for f in self.fits],
         }
 
@@ -145,6 +163,8 @@ class StudyFit:
         )
         with staged_folder(out) as stage:
             for name, tree in trees.items():
+                tree.attrs["world"] = json.dumps(self.world, sort_keys=True)
+                tree.attrs["qtables"] = str(self.qtables_source)
                 tree.to_netcdf(stage / name, engine="h5netcdf")
                 written.append(out / name)
             self.summary().to_csv(stage / "summary.csv", index=False)
@@ -293,6 +313,58 @@ def fit_hierarchical(
     return StudyFit("nuts-hierarchical", qtables.modules, fits, dt)
 
 
+def resolve_qtables(
+    steps: pd.DataFrame | str | Path,
+    *,
+    qtables: QTables | str | Path | None = None,
+    world: WorldConfig | str | Path | None = None,
+) -> QTables:
+    """The Q-tables a fit of ``steps`` uses, checked against the world the steps record.
+
+    Parameters
+    ----------
+    steps
+        A steps table or the path of a ``steps.csv`` (whose ``steps.world.toml`` is read).
+    qtables
+        Q-tables, or the path of a Q-table CSV; they take precedence over any world.
+    world
+        A world configuration or world file.
+
+    Returns
+    -------
+    QTables
+
+    Raises
+    ------
+    InputError
+        When the steps were recorded under another world than the one given.
+    """
+    if isinstance(world, str | Path):
+        world = read_world(world)
+    recorded = steps_world(steps) if isinstance(steps, str | Path) else None
+    if qtables is not None:
+        if isinstance(qtables, str | Path):
+            return read_qtables_csv(qtables)
+        world = world or qtables.config
+    if recorded is not None and world is not None and recorded.key() != world.key():
+        raise InputError(
+            f"{steps}: the steps were encoded under the world recorded in "
+            f"{world_sidecar(steps).name} (modules {', '.join(recorded.module_names)}; "
+            f"key {recorded.key()}), not under the world given (modules "
+            f"{', '.join(world.module_names)}; key {world.key()}); encode them again with "
+            "that world, or fit without --world to use the recorded one"
+        )
+    if qtables is not None:
+        return qtables
+    return load_qtables(world or recorded or WorldConfig())
+
+
+def _with_world(result: StudyFit, qtables: QTables) -> StudyFit:
+    """Record the fit's world (``None`` for Q-tables from a file) in the result."""
+    world = None if qtables.config is None else qtables.config.to_dict()
+    return dataclasses.replace(result, world=world, qtables_source=qtables.solver)
+
+
 def fit(
     steps: pd.DataFrame | str | Path,
     *,
@@ -305,7 +377,8 @@ def fit(
     hierarchical: bool = False,
     groups: pd.DataFrame | Mapping[str, str] | str | Path | None = None,
     population: str = "logistic-normal",
-    qtables: QTables | None = None,
+    qtables: QTables | str | Path | None = None,
+    world: WorldConfig | str | Path | None = None,
     progress: bool | None = None,
     **options: Any,
 ) -> StudyFit:
@@ -338,7 +411,12 @@ def fit(
     population
         ``"logistic-normal"`` (default) or ``"dirichlet"``.
     qtables
-        Unit Q-tables (default: the default world's).
+        Unit Q-tables, or the path of a Q-table CSV (``module, state, action, q``, any task:
+        :func:`~bayes_modirl.workflow.io.read_qtables_csv`). Default: those of ``world``.
+    world
+        The world (a :class:`WorldConfig` or a world file) whose Q-tables to fit with.
+        Default: the world recorded beside a ``steps.csv`` (``steps.world.toml``), else the
+        default world. Steps recorded under another world than ``world`` are refused.
     progress
         Show progress on stderr: a bar over subjects (default: when fitting several), or
         NumPyro's per-chain bar for a hierarchical fit (default: off).
@@ -351,13 +429,17 @@ def fit(
     """
     from bayes_modirl.inference import fit_arrays
 
-    qtables = qtables or load_qtables()
-    cfg = qtables.config
+    qtables = resolve_qtables(steps, qtables=qtables, world=world)
+    modules = qtables.modules
     if isinstance(steps, str | Path):
         steps = read_steps(steps, qtables)
     else:
         steps = validate_steps(
-            steps, "steps", modules=cfg.modules, n_states=cfg.n_states, n_actions=cfg.n_actions
+            steps,
+            "steps",
+            modules=modules,
+            n_states=qtables.n_states,
+            n_actions=qtables.n_actions,
         )
     eta_value = parse_eta(eta)
     if hierarchical:
@@ -373,12 +455,12 @@ def fit(
             progress=bool(progress),
             **options,
         )
-        return dataclasses.replace(result, seed=seed)
-    common = dict(method=method, eta=eta_value, alpha=alpha, delta=delta, modules=cfg.modules)
+        return _with_world(dataclasses.replace(result, seed=seed), qtables)
+    common = dict(method=method, eta=eta_value, alpha=alpha, delta=delta, modules=modules)
     if not by_subject:
         F, actions, _ = subject_arrays(steps.assign(subject="all"), qtables, ["all"])
         res = fit_arrays(F[0], actions[0], seed=seed, **common, **options)
-        return StudyFit(method, cfg.modules, [_entry(POOLED, res)], seed=seed)
+        return _with_world(StudyFit(method, modules, [_entry(POOLED, res)], seed=seed), qtables)
 
     subjects = list(dict.fromkeys(steps["subject"]))
     F, actions, mask = subject_arrays(steps, qtables, subjects)
@@ -392,7 +474,7 @@ def fit(
     for i, s in enumerate(bar):
         res = fit_arrays(F[i], actions[i], mask=mask[i], seed=seed + i, **common, **options)
         fits.append(_entry(s, res))
-    return StudyFit(method, cfg.modules, fits, seed=seed)
+    return _with_world(StudyFit(method, modules, fits, seed=seed), qtables)
 
 
 def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
@@ -460,6 +542,8 @@ def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
         datatree,
         seed=meta.get("seed"),
         versions=meta.get("versions") or {},
+        world=meta.get("world"),
+        qtables_source=meta.get("qtables"),
     )
 
 

@@ -5,9 +5,9 @@ Formats (DESIGN.md §4):
 * ``steps.csv``: ``subject, trial, step, action, s_<module>...`` — integer actions and module
   state indices (the model's input and the export format).
 * ``trajectories.csv``: ``subject, trial, x, y`` and optional ``t``, ``heading``.
-* ``layout.csv``: ``trial`` (optional ``subject``), ``kind`` ∈ {target, obstacle, path},
-  ``x, y``, optional ``radius``; ``path`` rows are the walkway centre line in order and carry
-  ``width``.
+* ``layout.csv``: ``trial`` (optional ``subject``), ``kind`` (``path`` or a kind the world's
+  modules look at: ``target`` and ``obstacle`` in the default world), ``x, y``, optional
+  ``radius``; ``path`` rows are the walkway centre line in order and carry ``width``.
 * Q-tables: long CSV ``module, state, action, q``.
 
 Every problem raises :class:`~bayes_modirl.errors.InputError` naming the file, the line (as
@@ -28,9 +28,10 @@ import pandas as pd
 from bayes_modirl.errors import InputError
 from bayes_modirl.workflow.files import atomic_write
 from bayes_modirl.world.config import MODULES, WorldConfig
-from bayes_modirl.world.qtables import QTables
+from bayes_modirl.world.qtables import QTables, load_qtables
 
 STEP_ID_COLUMNS = ("subject", "trial", "step", "action")
+#: Layout kinds of the default world (``path`` rows are the walkway).
 LAYOUT_KINDS = ("target", "obstacle", "path")
 #: Cell values read as a missing number where missing values are allowed.
 MISSING_TOKENS = ("", "nan", "na", "null")
@@ -287,7 +288,7 @@ def validate_steps(
     path: Path | str = "steps",
     *,
     modules: Sequence[str] = MODULES,
-    n_states: int = 121,
+    n_states: int | Sequence[int] = 121,
     n_actions: int = 5,
 ) -> pd.DataFrame:
     """Validate and normalise an encoded-steps table.
@@ -301,7 +302,8 @@ def validate_steps(
     modules
         Module names; one ``s_<module>`` column each.
     n_states, n_actions
-        Valid state indices are ``0..n_states-1``, actions ``0..n_actions-1``.
+        Valid state indices are ``0..n_states-1`` (one number for all modules, or one per
+        module), actions ``0..n_actions-1``.
 
     Returns
     -------
@@ -315,7 +317,11 @@ def validate_steps(
 
 
 def _step_rows(
-    df: pd.DataFrame, path: Path | str, modules: Sequence[str], n_states: int, n_actions: int
+    df: pd.DataFrame,
+    path: Path | str,
+    modules: Sequence[str],
+    n_states: int | Sequence[int],
+    n_actions: int,
 ) -> pd.DataFrame:
     """The checks of :func:`validate_steps` that look at one row at a time."""
     cols = [*STEP_ID_COLUMNS, *state_columns(modules)]
@@ -328,8 +334,9 @@ def _step_rows(
             "action": integer_in_range(df, path, "action", 0, n_actions - 1),
         }
     )
-    for c in state_columns(modules):
-        out[c] = integer_in_range(df, path, c, 0, n_states - 1)
+    sizes = [n_states] * len(modules) if np.ndim(n_states) == 0 else list(n_states)
+    for c, size in zip(state_columns(modules), sizes, strict=True):
+        out[c] = integer_in_range(df, path, c, 0, int(size) - 1)
     if "group" in df.columns:
         out["group"] = text_column(df, path, "group").to_numpy()
     return out
@@ -369,7 +376,7 @@ def read_steps(
         The file.
     qtables
         Q-tables whose module names and sizes define the valid columns and ranges (default:
-        the default world's).
+        the default world's; they may come from any world or from a Q-table CSV).
     chunk_rows
         Rows parsed at a time: ``0`` parses the whole file at once, ``None`` (default) files
         above :data:`CHUNK_BYTES` in chunks of :data:`CHUNK_ROWS`. Parsing in chunks keeps
@@ -380,8 +387,8 @@ def read_steps(
     pandas.DataFrame
         See :func:`validate_steps`.
     """
-    cfg = qtables.config if qtables is not None else WorldConfig()
-    sizes = (cfg.modules, cfg.n_states, cfg.n_actions)
+    qtables = qtables if qtables is not None else load_qtables(WorldConfig())
+    sizes = (qtables.modules, qtables.n_states, qtables.n_actions)
     path = Path(path)
     if chunk_rows is None:
         chunk_rows = CHUNK_ROWS if path.is_file() and path.stat().st_size > CHUNK_BYTES else 0
@@ -406,11 +413,45 @@ def read_steps(
     return out
 
 
-def write_steps(df: pd.DataFrame, path: Path | str) -> Path:
-    """Atomically write an encoded-steps table (columns in the canonical order)."""
+def write_steps(df: pd.DataFrame, path: Path | str, world: WorldConfig | None = None) -> Path:
+    """Atomically write an encoded-steps table (columns in the canonical order).
+
+    With ``world``, the world the steps were encoded in is recorded beside them
+    (:func:`write_steps_world`).
+    """
     states = [c for c in df.columns if c.startswith("s_")]
     cols = [*STEP_ID_COLUMNS, *states, *(["group"] if "group" in df.columns else [])]
-    return atomic_write(path, lambda p: df[cols].to_csv(p, index=False))
+    out = atomic_write(path, lambda p: df[cols].to_csv(p, index=False))
+    if world is not None:
+        write_steps_world(path, world)
+    return out
+
+
+def world_sidecar(steps: Path | str) -> Path:
+    """The file beside a ``steps.csv`` that records its world: ``steps.world.toml``."""
+    steps = Path(steps)
+    return steps.with_name(steps.stem + ".world.toml")
+
+
+def write_steps_world(steps: Path | str, world: WorldConfig) -> Path:
+    """Record the world a ``steps.csv`` was encoded in, as a world file beside it.
+
+    :func:`steps_world` reads it back, and :func:`~bayes_modirl.workflow.fit.fit` uses it
+    (or refuses a fit under another world), so steps are never fitted silently with another
+    world's Q-tables.
+    """
+    from bayes_modirl.world.worldfile import world_toml
+
+    text = world_toml(world)
+    return atomic_write(world_sidecar(steps), lambda p: p.write_text(text))
+
+
+def steps_world(steps: Path | str) -> WorldConfig | None:
+    """The world recorded beside a ``steps.csv``, or ``None`` if none is recorded."""
+    from bayes_modirl.world.worldfile import read_world
+
+    side = world_sidecar(steps)
+    return read_world(side) if side.is_file() else None
 
 
 def steps_arrays(steps: pd.DataFrame, qtables: QTables) -> tuple[np.ndarray, np.ndarray]:
@@ -446,9 +487,61 @@ def qtables_frame(qtables: QTables) -> pd.DataFrame:
 
 
 def write_qtables_csv(qtables: QTables, path: Path | str) -> Path:
-    """Atomically write the long-format Q-table CSV."""
+    """Atomically write the long-format Q-table CSV (each module's own states only)."""
     df = qtables_frame(qtables)
+    size = dict(zip(qtables.modules, qtables.n_states, strict=True))
+    df = df[df["state"] < df["module"].map(size)]
     return atomic_write(path, lambda p: df.to_csv(p, index=False, float_format="%.10g"))
+
+
+def read_qtables_csv(path: Path | str) -> QTables:
+    """Read unit Q-tables of any task from the long CSV ``module, state, action, q``.
+
+    Modules appear in the order of their first row; each module's states are ``0..S_n-1``
+    and every module has the same actions ``0..A-1``; every (module, state, action) must
+    appear exactly once. The tables then fit any ``steps.csv`` whose ``s_<module>``
+    columns index them (:func:`read_steps`), whatever the task.
+
+    Returns
+    -------
+    QTables
+        ``values`` of shape (N, S, A), zero-padded to the largest module; ``config`` None.
+    """
+    df = read_csv(path, "Q-table")
+    require_columns(df, path, ["module", "state", "action", "q"])
+    module = text_column(df, path, "module").to_numpy()
+    state = numeric_column(df, path, "state", integer=True)
+    action = numeric_column(df, path, "action", integer=True)
+    q = numeric_column(df, path, "q")
+    for name, v in (("state", state), ("action", action)):
+        bad = v < 0
+        if bad.any():
+            i = _first_bad(bad)
+            raise InputError(f"{path}, line {_line(df, i)}, column {name!r}: must be 0 or more")
+    names = list(dict.fromkeys(module))
+    n_actions = int(action.max()) + 1
+    sizes = []
+    index = {m: i for i, m in enumerate(names)}
+    mi = np.array([index[m] for m in module])
+    for i, m in enumerate(names):
+        sel = mi == i
+        sizes.append(int(state[sel].max()) + 1)
+        expected = sizes[-1] * n_actions
+        if sel.sum() != expected:
+            raise InputError(
+                f"{path}: module {m!r} has {int(sel.sum())} rows; states 0..{sizes[-1] - 1} × "
+                f"actions 0..{n_actions - 1} need {expected}, each once"
+            )
+    dup = pd.DataFrame({"m": mi, "s": state, "a": action}).duplicated().to_numpy()
+    if dup.any():
+        i = _first_bad(dup)
+        raise InputError(
+            f"{path}, line {_line(df, i)}: module {module[i]!r}, state {state[i]}, "
+            f"action {action[i]} appears twice"
+        )
+    values = np.zeros((len(names), max(sizes), n_actions))
+    values[mi, state, action] = q
+    return QTables(values, None, solver=f"file {Path(path).name}", names=tuple(names), sizes=tuple(sizes))
 
 
 # ----------------------------------------------------------------------------------------
@@ -474,19 +567,35 @@ def validate_trajectories(df: pd.DataFrame, path: Path | str = "trajectories") -
     return out
 
 
-def validate_layout(df: pd.DataFrame, path: Path | str = "layout") -> pd.DataFrame:
-    """Validate a layout table; ``path`` rows must carry a positive ``width``."""
+def validate_layout(
+    df: pd.DataFrame, path: Path | str = "layout", kinds: Sequence[str] | None = None
+) -> pd.DataFrame:
+    """Validate a layout table; ``path`` rows must carry a positive ``width``.
+
+    Parameters
+    ----------
+    df
+        The table (cells may be text).
+    path
+        Name used in messages.
+    kinds
+        Object kinds allowed besides ``path`` (default: the default world's, target and
+        obstacle); a world's are :attr:`WorldConfig.object_kinds`.
+    """
     require_columns(df, path, ["trial", "kind", "x", "y"])
-    kinds = df["kind"].astype(str).str.strip().str.lower()
-    bad = ~kinds.isin(LAYOUT_KINDS).to_numpy()
+    allowed = (*(LAYOUT_KINDS[:-1] if kinds is None else kinds), "path")
+    lower = df["kind"].astype(str).str.strip().str.lower()
+    known = {k.lower(): k for k in allowed}
+    kind_col = lower.map(known)
+    bad = kind_col.isna().to_numpy()
     if bad.any():
         i = _first_bad(bad)
         raise InputError(
             f"{path}, line {_line(df, i)}, column 'kind': unknown object kind "
-            f"{df['kind'].iloc[i]!r} (expected one of {', '.join(LAYOUT_KINDS)})"
+            f"{df['kind'].iloc[i]!r} (expected one of {', '.join(allowed)})"
         )
     out = pd.DataFrame(
-        {"trial": text_column(df, path, "trial").to_numpy(), "kind": kinds.to_numpy()}
+        {"trial": text_column(df, path, "trial").to_numpy(), "kind": kind_col.to_numpy()}
     )
     if "subject" in df.columns:
         out.insert(0, "subject", text_column(df, path, "subject").to_numpy())
@@ -514,6 +623,6 @@ def read_trajectories(path: Path | str) -> pd.DataFrame:
     return validate_trajectories(read_csv(path, "trajectories"), path)
 
 
-def read_layout(path: Path | str) -> pd.DataFrame:
-    """Read and validate ``layout.csv``."""
-    return validate_layout(read_csv(path, "layout"), path)
+def read_layout(path: Path | str, kinds: Sequence[str] | None = None) -> pd.DataFrame:
+    """Read and validate ``layout.csv`` (``kinds`` as in :func:`validate_layout`)."""
+    return validate_layout(read_csv(path, "layout"), path, kinds)

@@ -13,11 +13,22 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from bayes_modirl.errors import InputError
 from bayes_modirl.workflow.files import atomic_write
 from bayes_modirl.world.encoders import encode_object, encode_walkway
 from bayes_modirl.world.qtables import QTables
 
 COLORS = {"target": "#e377c2", "obstacle": "#1f77b4", "path": "#bbbbbb", "walker": "#333333"}
+#: Colours for object kinds of other worlds, in order of first use.
+_MORE_COLORS = ("#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#bcbd22", "#17becf", "#d62728")
+
+
+def kind_color(kind: str) -> str:
+    """The drawing colour of a layout kind (the default world's, else a fixed cycle)."""
+    if kind not in COLORS:
+        used = len([k for k in COLORS if k not in ("target", "obstacle", "path", "walker")])
+        COLORS[kind] = _MORE_COLORS[used % len(_MORE_COLORS)]
+    return COLORS[kind]
 
 
 def save(fig: Figure, path: Path | str | None, dpi: int = 120) -> Figure:
@@ -45,15 +56,20 @@ def plot_value_functions(
     values
         Per-module state values (N, S) to draw instead (e.g. weighted, paper Fig. 3b).
     """
+    from bayes_modirl.world.modules import ObjectModule, WalkwayModule
+
     cfg = qtables.config
+    if cfg is None:
+        raise InputError("value maps need Q-tables of a world (not tables read from a file)")
     v = qtables.state_values() if values is None else np.asarray(values)
     fig = Figure(figsize=(4.2 * len(cfg.modules), 3.8), layout="constrained")
     axes = fig.subplots(1, len(cfg.modules))
     x = np.linspace(-4, 8, 241)
     y = np.linspace(-6, 6, 241)
     X, Y = np.meshgrid(x, y)
-    for n, (ax, name) in enumerate(zip(np.atleast_1d(axes), cfg.modules, strict=True)):
-        if name == "walkway":
+    for n, (ax, module) in enumerate(zip(np.atleast_1d(axes), cfg.modules, strict=True)):
+        name = module.name
+        if isinstance(module, WalkwayModule):
             rho = np.linspace(-6, 6, 241)
             psi = np.deg2rad(np.linspace(-90, 90, 241))
             P, R = np.meshgrid(psi, rho)
@@ -63,15 +79,22 @@ def plot_value_functions(
             ax.set_ylabel("signed distance ρ to centre line (m, + = left)")
             ax.axhline(cfg.walkway_width / 2, color="w", lw=0.8, ls="--")
             ax.axhline(-cfg.walkway_width / 2, color="w", lw=0.8, ls="--")
-        else:
+        elif isinstance(module, ObjectModule):
             d = np.hypot(X, Y)
             img = v[n][encode_object(d, np.arctan2(Y, X), cfg)]
             im = ax.imshow(img, origin="lower", extent=(x[0], x[-1], y[0], y[-1]))
             ax.plot([0], [0], marker=(3, 0, -90), color="w", ms=10)
-            ax.set_xlabel("object ahead (m)")
-            ax.set_ylabel("object to the left (m)")
+            ax.set_xlabel(f"{module.objects} ahead (m)")
+            ax.set_ylabel(f"{module.objects} to the left (m)")
+        else:  # a module of the user's own: its values by state index
+            size = qtables.n_states[n]
+            ax.bar(np.arange(size), v[n][:size], color="#555555")
+            ax.set_xlabel("state index")
+            ax.set_ylabel("V₁")
+            im = None
         ax.set_title(f"{name}: unit value V₁")
-        fig.colorbar(im, ax=ax, shrink=0.85)
+        if im is not None:
+            fig.colorbar(im, ax=ax, shrink=0.85)
     return save(fig, path)
 
 
@@ -133,11 +156,13 @@ def plot_trajectories(
                 lw=0,
                 zorder=0,
             )
-        for kind in ("target", "obstacle"):
+        for kind in dict.fromkeys(objs["kind"]):
+            if kind == "path":
+                continue
             o = objs[objs["kind"] == kind]
             r = o["radius"].fillna(0.2) if "radius" in o.columns else np.full(len(o), 0.2)
             for (x, y), rad in zip(o[["x", "y"]].to_numpy(), np.asarray(r), strict=True):
-                ax.add_patch(_circle((x, y), rad, COLORS[kind]))
+                ax.add_patch(_circle((x, y), rad, kind_color(kind)))
         if overlays is not None:
             ov = overlays.astype({"subject": str, "trial": str})
             ov = ov[(ov["subject"] == subject) & (ov["trial"] == trial)]

@@ -14,11 +14,12 @@ from bayes_modirl._version import __version__
 from bayes_modirl.errors import InputError
 from bayes_modirl.provenance import package_versions
 from bayes_modirl.workflow.files import staged_folder, write_json
-from bayes_modirl.workflow.io import state_columns
+from bayes_modirl.workflow.io import state_columns, world_sidecar
 from bayes_modirl.world.config import MODULES, WorldConfig
 from bayes_modirl.world.layout import Layout, sample_layout
 from bayes_modirl.world.qtables import QTables, load_qtables
 from bayes_modirl.world.walker import Episodes, simulate
+from bayes_modirl.world.worldfile import world_toml
 
 Sequence_ = list[float] | tuple[float, ...] | np.ndarray
 
@@ -54,7 +55,7 @@ def parse_weights(text: str | Sequence_, modules: tuple[str, ...] = MODULES) -> 
                 raise InputError(f"weights: no weight given for {', '.join(missing)}")
             values = [named[m] for m in modules]
         elif any("=" in p for p in parts):
-            raise InputError("weights: give all weights by name (target=...) or none")
+            raise InputError(f"weights: give all weights by name ({modules[0]}=...) or none")
         else:
             values = [_number(p) for p in parts]
     else:
@@ -71,13 +72,21 @@ def parse_weights(text: str | Sequence_, modules: tuple[str, ...] = MODULES) -> 
     return w
 
 
-def _number(v: str) -> float:
+def parse_numbers(text: str, what: str) -> np.ndarray:
+    """Parse comma-separated finite numbers, e.g. an action bias ``"0,0,1.5,0,0"``, shape (K,)."""
+    parts = [p.strip() for p in text.split(",")]
+    if not parts or any(not p for p in parts):
+        raise InputError(f"{what}: expected comma-separated numbers, got {text!r}")
+    return np.array([_number(p, what) for p in parts])
+
+
+def _number(v: str, what: str = "weights") -> float:
     try:
         x = float(v)
     except ValueError:
-        raise InputError(f"weights: {v!r} is not a number") from None
+        raise InputError(f"{what}: {v!r} is not a number") from None
     if not np.isfinite(x):
-        raise InputError(f"weights: {v!r} is not a finite number")
+        raise InputError(f"{what}: {v!r} is not a finite number")
     return x
 
 
@@ -94,7 +103,7 @@ class Study:
     steps
         Encoded steps: ``subject, trial, step, action, s_<module>...`` (T per trial).
     truth
-        Weights, η, world configuration, seed and sizes (JSON-serialisable).
+        Weights, η, action bias, world configuration, seed and sizes (JSON-serialisable).
     episodes
         The raw simulation arrays.
     layouts
@@ -119,6 +128,7 @@ def simulate_study(
     seed: int = 0,
     config: WorldConfig | None = None,
     qtables: QTables | None = None,
+    action_bias: np.ndarray | Sequence_ | None = None,
 ) -> Study:
     """Simulate subjects walking ``n_trials`` fresh layouts each.
 
@@ -136,6 +146,9 @@ def simulate_study(
         World configuration (default :class:`WorldConfig()`); ignored if ``qtables`` is given.
     qtables
         Unit Q-tables to act on (default: cached tables of ``config``).
+    action_bias
+        Intrinsic preference of each action in nats, added to the walker's logits, shape
+        (A,) (default none); it is centred to sum to zero, the form the models infer.
 
     Returns
     -------
@@ -154,11 +167,20 @@ def simulate_study(
     eta_s = np.broadcast_to(np.asarray(eta, float), (n_subjects,))
     if np.any(~(eta_s > 0)):
         raise InputError(f"eta must be positive, got {eta}")
+    bias = None
+    if action_bias is not None:
+        bias = np.asarray(action_bias, float)
+        if bias.shape != (cfg.n_actions,) or not np.all(np.isfinite(bias)):
+            raise InputError(
+                f"action bias: expected {cfg.n_actions} finite numbers (one per action), "
+                f"got {np.ravel(bias).tolist()}"
+            )
+        bias = bias - bias.mean()
 
     rng = np.random.default_rng(seed)
     layouts = [sample_layout(cfg, rng) for _ in range(n_subjects * n_trials)]
     subj_of = np.repeat(np.arange(n_subjects), n_trials)
-    ep = simulate(layouts, w[subj_of], eta_s[subj_of], qtables, n_steps, rng)
+    ep = simulate(layouts, w[subj_of], eta_s[subj_of], qtables, n_steps, rng, action_bias=bias)
 
     subj_label = np.array([f"S{i + 1:02d}" for i in range(n_subjects)])[subj_of]
     trial_label = np.tile(np.arange(1, n_trials + 1), n_subjects)
@@ -181,12 +203,12 @@ def simulate_study(
             "action": ep.actions.ravel(),
         }
     )
-    for n, c in enumerate(state_columns(cfg.modules)):
+    for n, c in enumerate(state_columns(cfg.module_names)):
         steps[c] = ep.states[..., n].ravel()
     rows = []
     for b, lay in enumerate(layouts):
         base = {"subject": subj_label[b], "trial": trial_label[b]}
-        for kind, pts in (("target", lay.targets), ("obstacle", lay.obstacles)):
+        for kind, pts in lay.objects.items():
             rows += [
                 {**base, "kind": kind, "x": x, "y": y, "radius": cfg.contact_radius} for x, y in pts
             ]
@@ -197,12 +219,13 @@ def simulate_study(
     layout = pd.DataFrame(rows, columns=["subject", "trial", "kind", "x", "y", "radius", "width"])
     truth = {
         "synthetic": True,
-        "modules": list(cfg.modules),
+        "modules": list(cfg.module_names),
         "weights": {
-            s: dict(zip(cfg.modules, map(float, w[i]), strict=True))
+            s: dict(zip(cfg.module_names, map(float, w[i]), strict=True))
             for i, s in enumerate(f"S{i + 1:02d}" for i in range(n_subjects))
         },
         "eta": {f"S{i + 1:02d}": float(eta_s[i]) for i in range(n_subjects)},
+        "action_bias": None if bias is None else bias.tolist(),
         "n_subjects": n_subjects,
         "n_trials": n_trials,
         "n_steps": n_steps,
@@ -217,8 +240,10 @@ def simulate_study(
 def write_study(study: Study, out: Path | str) -> list[Path]:
     """Write ``trajectories.csv``, ``layout.csv``, ``steps.csv`` and ``truth.json`` to ``out``.
 
-    All four are staged and moved into place only once every file is complete.
-    ``truth.json`` also records the versions of the package and its libraries.
+    With them, ``steps.world.toml`` records the world the steps were encoded in (see
+    :func:`~bayes_modirl.workflow.io.write_steps_world`). All are staged and moved into place
+    only once every file is complete. ``truth.json`` also records the versions of the package
+    and its libraries.
 
     Returns
     -------
@@ -227,11 +252,14 @@ def write_study(study: Study, out: Path | str) -> list[Path]:
     """
     out = Path(out)
     names = ["trajectories.csv", "layout.csv", "steps.csv", "truth.json"]
+    world = world_sidecar(names[2])
     with staged_folder(out) as stage:
         study.trajectories.to_csv(stage / names[0], index=False, float_format="%.6f")
         study.layout.to_csv(stage / names[1], index=False, float_format="%.6f")
         study.steps.to_csv(stage / names[2], index=False)
         write_json(stage / names[3], {**study.truth, "versions": package_versions()})
+        (stage / world).write_text(world_toml(WorldConfig.from_dict(study.truth["world"])))
+    names.insert(3, str(world))
     return [out / n for n in names]
 
 

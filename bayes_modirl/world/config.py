@@ -1,8 +1,13 @@
-"""World configuration: every number that defines the walkway world and its module MDPs.
+"""World configuration: every number that defines the world, its modules and their MDPs.
 
 A :class:`WorldConfig` is frozen and hashable; its :meth:`~WorldConfig.key` (a hash of all
-fields plus :data:`MODEL_VERSION`) names the cached unit Q-tables, so a changed configuration
-never reads a stale cache.
+fields, the modules included, plus :data:`MODEL_VERSION`) names the cached unit Q-tables, so a
+changed configuration never reads a stale cache. A world file (TOML) is read into one by
+:func:`~bayes_modirl.world.worldfile.read_world`.
+
+The flow is one way: configuration → modules (:mod:`~bayes_modirl.world.modules`) → module
+MDPs (:mod:`~bayes_modirl.world.mdp`) → unit Q-tables (:mod:`~bayes_modirl.world.qtables`) →
+features.
 """
 
 from __future__ import annotations
@@ -10,22 +15,31 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-#: Module names, in the order used everywhere (arrays, CSV columns, weight vectors).
-MODULES: tuple[str, ...] = ("target", "obstacle", "walkway")
+from bayes_modirl.world.modules import DEFAULT_MODULES, Module, module_from_dict
+
+#: Module names of the default world, in the order used everywhere (arrays, CSV columns,
+#: weight vectors).
+MODULES: tuple[str, ...] = tuple(m.name for m in DEFAULT_MODULES)
 
 #: Bumped whenever the meaning of a configuration changes (encoders, MDP construction), so
 #: that Q-tables cached by an older version are never read.
-MODEL_VERSION = 1
+MODEL_VERSION = 2
 
+#: Objects of each kind per sampled layout, unless a configuration says otherwise.
+DEFAULT_COUNT = 20
 
 @dataclass(frozen=True)
 class WorldConfig:
-    """Parameters of the default world (DESIGN.md §3) and of the module MDPs.
+    """Parameters of a world (DESIGN.md §3), its modules and their MDPs.
+
+    The defaults are the default world: three modules (``target``: collect, ``obstacle``:
+    avoid, ``walkway``: stay on), a straight walkway, 20 targets and 20 obstacles per layout.
 
     Attributes
     ----------
@@ -47,19 +61,22 @@ class WorldConfig:
     walkway_width
         Width of the walkway, metres; the walkway module is rewarded while ``|ρ| ≤ width/2``.
     walkway_length
-        Length of the default straight walkway along +x, metres.
+        Length of the simulator's default straight walkway along +x, metres.
     object_spread
-        Objects are scattered uniformly within ``±object_spread`` metres of the centre line.
-    n_targets, n_obstacles
-        Objects per sampled layout.
-    gamma
-        Discount factor of each module, in :data:`MODULES` order.
+        Sampled objects are scattered uniformly within ``±object_spread`` metres of the
+        centre line.
+    object_counts
+        Objects per sampled layout, as ``(kind, count)`` pairs in sampling order; a mapping
+        is accepted. Default: :data:`DEFAULT_COUNT` of every kind the modules look at.
     mc_samples
         Monte Carlo samples per state used to estimate each module's transition model.
     mc_max_distance
         Outer radius (m) of the farthest distance bin when sampling continuous states.
     mc_seed
         Seed of the Monte Carlo transition estimate (part of the cache key).
+    modules
+        The modules (:class:`~bayes_modirl.world.modules.Module`), in the order used
+        everywhere; world-file dictionaries are accepted too.
     """
 
     turns_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)
@@ -72,25 +89,38 @@ class WorldConfig:
     walkway_width: float = 1.5
     walkway_length: float = 50.0
     object_spread: float = 2.5
-    n_targets: int = 20
-    n_obstacles: int = 20
-    gamma: tuple[float, ...] = (0.9, 0.9, 0.9)
+    object_counts: tuple[tuple[str, int], ...] | None = None
     mc_samples: int = 2000
     mc_max_distance: float = 10.0
     mc_seed: int = 0
-    modules: tuple[str, ...] = field(default=MODULES)
+    modules: tuple[Module, ...] = field(default=DEFAULT_MODULES)
 
     def __post_init__(self) -> None:
-        # Normalise sequences to tuples of floats so that equal configurations hash equally.
+        # Normalise sequences to tuples so that equal configurations hash equally.
         object.__setattr__(self, "turns_deg", tuple(float(t) for t in self.turns_deg))
-        object.__setattr__(self, "gamma", tuple(float(g) for g in self.gamma))
-        object.__setattr__(self, "modules", tuple(self.modules))
+        modules = tuple(
+            m if isinstance(m, Module) else module_from_dict(m, f"modules[{i}]")
+            for i, m in enumerate(self.modules)
+        )
+        object.__setattr__(self, "modules", modules)
+        counts = self.object_counts
+        if counts is None:
+            kinds = dict.fromkeys(m.objects for m in modules if m.objects is not None)
+            counts = [(k, DEFAULT_COUNT) for k in kinds]
+        elif isinstance(counts, Mapping):
+            counts = counts.items()
+        object.__setattr__(self, "object_counts", tuple((str(k), int(n)) for k, n in counts))
         problems = []
-        if self.modules != MODULES:
-            problems.append(f"modules must be {MODULES}, got {self.modules}")
-        if len(self.gamma) != len(self.modules):
-            problems.append(f"gamma needs one value per module ({len(self.modules)})")
-        if any(not 0.0 <= g < 1.0 for g in self.gamma):
+        names = [m.name for m in modules]
+        if not modules:
+            problems.append("at least one module is needed")
+        for name in names:
+            if not isinstance(name, str) or not name or any(c in name for c in ",= \t\n"):
+                problems.append(f"module name {name!r} must be non-empty text without , = or spaces")
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            problems.append(f"two modules are named {dup[0]!r}")
+        if any(not 0.0 <= float(m.gamma) < 1.0 for m in modules):
             problems.append("gamma values must lie in [0, 1)")
         if len(self.turns_deg) < 2:
             problems.append("at least two actions (turns_deg) are needed")
@@ -100,14 +130,52 @@ class WorldConfig:
         for name in ("n_distance_bins", "n_walkway_bins", "n_heading_bins", "mc_samples"):
             if int(getattr(self, name)) < 1:
                 problems.append(f"{name} must be at least 1")
-        if self.n_targets < 0 or self.n_obstacles < 0:
-            problems.append("n_targets and n_obstacles must be non-negative")
+        if any(n < 0 for _, n in self.object_counts):
+            problems.append("object counts must be non-negative")
+        seen = {m.objects for m in modules if m.objects is not None}
+        unseen = [k for k, _ in self.object_counts if k not in seen]
+        if unseen:
+            problems.append(f"layout.counts names kind {unseen[0]!r}, which no module looks at")
         if problems:
             from bayes_modirl.errors import InputError
 
             raise InputError("invalid world configuration: " + "; ".join(problems))
 
     # ----------------------------------------------------------------------------------
+    @property
+    def module_names(self) -> tuple[str, ...]:
+        """Module names, in order."""
+        return tuple(m.name for m in self.modules)
+
+    @property
+    def gamma(self) -> tuple[float, ...]:
+        """Discount factor of each module, in module order."""
+        return tuple(float(m.gamma) for m in self.modules)
+
+    @property
+    def object_kinds(self) -> tuple[str, ...]:
+        """Layout kinds the modules look at, in module order, each once."""
+        return tuple(dict.fromkeys(m.objects for m in self.modules if m.objects is not None))
+
+    @property
+    def consumed_kinds(self) -> tuple[str, ...]:
+        """Layout kinds whose objects vanish once touched (looked at by a consuming module)."""
+        return tuple(dict.fromkeys(m.objects for m in self.modules if m.consumes))
+
+    @property
+    def needs_walkway(self) -> bool:
+        """Whether some module measures the walker against the walkway."""
+        return any(m.needs_walkway for m in self.modules)
+
+    def module(self, name: str) -> Module:
+        """The module called ``name``."""
+        for m in self.modules:
+            if m.name == name:
+                return m
+        from bayes_modirl.errors import InputError
+
+        raise InputError(f"no module {name!r} (modules: {', '.join(self.module_names)})")
+
     @property
     def n_actions(self) -> int:
         """Number of actions ``A``."""
@@ -119,23 +187,31 @@ class WorldConfig:
         return np.deg2rad(np.asarray(self.turns_deg))
 
     @property
+    def module_states(self) -> tuple[int, ...]:
+        """Number of states of each module, in module order."""
+        return tuple(int(m.n_states(self)) for m in self.modules)
+
+    @property
     def n_states(self) -> int:
-        """States per module: (distance bins incl. contact) × heading bins = 121 by default."""
-        n_object = (self.n_distance_bins + 1) * self.n_heading_bins
-        n_walk = self.n_walkway_bins * self.n_heading_bins
-        if n_object != n_walk:
+        """States per module when every module has the same number (121 by default)."""
+        sizes = set(self.module_states)
+        if len(sizes) != 1:
             from bayes_modirl.errors import InputError
 
             raise InputError(
-                "all modules must have the same number of states: "
-                f"object modules have {n_object}, the walkway {n_walk}"
+                "the modules have different numbers of states "
+                f"({dict(zip(self.module_names, self.module_states, strict=True))}); "
+                "use module_states"
             )
-        return n_object
+        return sizes.pop()
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable dictionary of all fields."""
-        d = dataclasses.asdict(self)
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+        """JSON-serialisable dictionary of all fields (modules as world-file dictionaries)."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        d["turns_deg"] = list(self.turns_deg)
+        d["object_counts"] = dict(self.object_counts)
+        d["modules"] = [m.to_dict() for m in self.modules]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> WorldConfig:
@@ -156,3 +232,35 @@ class WorldConfig:
     def replace(self, **changes: Any) -> WorldConfig:
         """A copy with some fields changed."""
         return dataclasses.replace(self, **changes)
+
+    def with_gamma(self, gamma: float | tuple[float, ...] | Mapping[str, float]) -> WorldConfig:
+        """A copy whose modules have other discount factors.
+
+        Parameters
+        ----------
+        gamma
+            One value for all modules, one per module in order, or ``{name: value}`` for
+            some modules.
+        """
+        if isinstance(gamma, Mapping):
+            for name in gamma:
+                self.module(name)
+            values = [float(gamma.get(m.name, m.gamma)) for m in self.modules]
+        elif np.ndim(gamma) == 0:
+            values = [float(gamma)] * len(self.modules)  # type: ignore[arg-type]
+        else:
+            values = [float(g) for g in gamma]  # type: ignore[union-attr]
+            if len(values) != len(self.modules):
+                from bayes_modirl.errors import InputError
+
+                raise InputError(f"gamma needs one value per module ({len(self.modules)})")
+        modules = tuple(
+            dataclasses.replace(m, gamma=g)  # type: ignore[type-var]
+            for m, g in zip(self.modules, values, strict=True)
+        )
+        return self.replace(modules=modules)
+
+    def with_counts(self, **counts: int) -> WorldConfig:
+        """A copy with other numbers of objects per sampled layout, e.g. ``target=5``."""
+        merged = dict(self.object_counts) | {k: int(v) for k, v in counts.items()}
+        return self.replace(object_counts=tuple(merged.items()))

@@ -16,10 +16,14 @@ A module's state index is ``distance_bin * n_heading_bins + heading_bin`` (0 …
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.geometry import wrap_angle
+
+if TYPE_CHECKING:
+    from bayes_modirl.world.config import WorldConfig
 
 
 def object_distance_bin(d: np.ndarray, cfg: WorldConfig) -> np.ndarray:

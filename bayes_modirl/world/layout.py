@@ -1,8 +1,9 @@
-"""Layouts: the walkway and the targets and obstacles of one trial."""
+"""Layouts: the walkway and the objects of one trial, and the simulator's layout sampler."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -17,21 +18,35 @@ class Layout:
     Attributes
     ----------
     walkway
-        The walkway (centre polyline and width).
-    targets
-        Target centres, shape (K_t, 2).
-    obstacles
-        Obstacle centres, shape (K_o, 2).
+        The walkway (centre polyline and width); ``None`` for a layout without one (allowed
+        when no module needs it).
+    objects
+        Object centres per layout kind (``"target"``, ``"obstacle"``, or any kind a world's
+        modules look at), each of shape (K, 2).
     """
 
-    walkway: Walkway
-    targets: np.ndarray
-    obstacles: np.ndarray
+    walkway: Walkway | None
+    objects: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name in ("targets", "obstacles"):
-            arr = np.asarray(getattr(self, name), dtype=float).reshape(-1, 2)
-            object.__setattr__(self, name, arr)
+        objects = {
+            str(k): np.asarray(v, dtype=float).reshape(-1, 2) for k, v in self.objects.items()
+        }
+        object.__setattr__(self, "objects", objects)
+
+    def of(self, kind: str) -> np.ndarray:
+        """Centres of the objects of one kind, shape (K, 2) (K = 0 if there are none)."""
+        return self.objects.get(kind, np.zeros((0, 2)))
+
+    @property
+    def targets(self) -> np.ndarray:
+        """The default world's targets, shape (K_t, 2): :meth:`of` ``("target")``."""
+        return self.of("target")
+
+    @property
+    def obstacles(self) -> np.ndarray:
+        """The default world's obstacles, shape (K_o, 2): :meth:`of` ``("obstacle")``."""
+        return self.of("obstacle")
 
 
 def sample_layout(
@@ -39,13 +54,13 @@ def sample_layout(
     rng: np.random.Generator,
     *,
     walkway: Walkway | None = None,
-    n_targets: int | None = None,
-    n_obstacles: int | None = None,
+    counts: Mapping[str, int] | None = None,
 ) -> Layout:
     """Sample a layout: objects uniform along the walkway within ``±cfg.object_spread``.
 
     Objects are placed at arc length uniform in ``[2 m, length − 5 m]`` of the centre line
-    and at a uniform lateral offset, so the walker never starts in contact.
+    and at a uniform lateral offset, so the walker never starts in contact. Kinds are placed
+    in the order of ``cfg.object_counts``.
 
     Parameters
     ----------
@@ -55,8 +70,9 @@ def sample_layout(
         Random generator.
     walkway
         A walkway to use instead of the default straight one (a polyline works).
-    n_targets, n_obstacles
-        Override the configuration's numbers of objects.
+    counts
+        Objects per kind, overriding the configuration's (kinds it does not name keep
+        theirs).
 
     Returns
     -------
@@ -77,6 +93,5 @@ def sample_layout(
         normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)  # left of the direction
         return pts[i] + tangent * (s - cum[i])[:, None] + normal * lateral[:, None]
 
-    nt = cfg.n_targets if n_targets is None else n_targets
-    no = cfg.n_obstacles if n_obstacles is None else n_obstacles
-    return Layout(walkway, place(nt), place(no))
+    n = dict(cfg.object_counts) | dict(counts or {})
+    return Layout(walkway, {kind: place(int(k)) for kind, k in n.items()})

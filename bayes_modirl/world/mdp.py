@@ -1,17 +1,20 @@
 """Module MDPs estimated from the world's own geometry, and two solvers for unit Q-tables.
 
-Each module sees one object (or the walkway) in egocentric coordinates. Its transition model
-``T[a, s, s']`` is estimated by Monte Carlo: continuous configurations are sampled uniformly
-(by area for objects, by length × angle for the walkway) inside every state's bin, the
-walker takes each action with :func:`~bayes_modirl.world.geometry.advance` — the same
-function the simulated walker uses — and the result is encoded with the same encoders.
-The world and the module models therefore share one set of sign conventions.
+Each module (:mod:`~bayes_modirl.world.modules`) sees its part of the world in egocentric
+coordinates. Its transition model ``T[a, s, s']`` is estimated by Monte Carlo: continuous
+configurations are sampled uniformly inside every state's bin (:meth:`Module.sample`), the
+walker takes each action (:meth:`Module.step`, which moves with
+:func:`~bayes_modirl.world.geometry.advance` — the same function the simulated walker uses)
+and the result is encoded with the same encoders. The world and the module models therefore
+share one set of sign conventions. Nothing here names a module: the builder and the solvers
+loop over whatever modules a configuration holds.
 
-Unit rewards (reward 1, paper Eq. 12):
+Unit rewards (reward 1, paper Eq. 12) of the default world's module types:
 
-* ``target``: entering contact; the target then disappears, so contact states are terminal.
-* ``obstacle``: every step that does not end in contact.
-* ``walkway``: every step that ends on the walkway (``|ρ| ≤ width / 2``).
+* collect (``target``): entering contact; the object then vanishes, so contact states are
+  terminal.
+* avoid (``obstacle``): every step that does not end in contact.
+* stay-on (``walkway``): every step that ends on the walkway (``|ρ| ≤ width / 2``).
 
 Solvers: :func:`value_iteration` on the estimated model (paper Eq. 2), and
 :func:`q_learning` (paper Eqs. 3–4) from sampled experience of the continuous kinematics,
@@ -26,17 +29,7 @@ from typing import Literal
 import numpy as np
 
 from bayes_modirl.world.config import WorldConfig
-from bayes_modirl.world.encoders import (
-    encode_object,
-    encode_walkway,
-    heading_edges,
-    object_distance_edges,
-    split_state,
-    walkway_distance_edges,
-)
-from bayes_modirl.world.geometry import Walkway, advance, relative_polar
-
-_LINE = Walkway(np.array([[-1e4, 0.0], [1e4, 0.0]]), 1.0)  # an endless straight centre line
+from bayes_modirl.world.modules import Module
 
 
 @dataclass(frozen=True)
@@ -52,7 +45,7 @@ class ModuleMDP:
     rewards
         Expected unit reward ``R[s, a]`` of the transition, shape (S, A).
     terminal
-        Terminal states, shape (S,) bool (target contact; none for the other modules).
+        Terminal states, shape (S,) bool (e.g. a collected object's contact states).
     gamma
         Discount factor.
     """
@@ -64,21 +57,24 @@ class ModuleMDP:
     gamma: float
 
 
-def terminal_states(module: str, cfg: WorldConfig) -> np.ndarray:
-    """Terminal states of a module, shape (S,) bool: the target's contact states."""
-    dist, _ = split_state(np.arange(cfg.n_states), cfg)
-    return (dist == 0) if module == "target" else np.zeros(cfg.n_states, bool)
+def _module(module: Module | str, cfg: WorldConfig) -> Module:
+    return module if isinstance(module, Module) else cfg.module(module)
+
+
+def terminal_states(module: Module | str, cfg: WorldConfig) -> np.ndarray:
+    """Terminal states of a module (an object or a name in ``cfg``), shape (S,) bool."""
+    return _module(module, cfg).terminal(cfg)
 
 
 def sample_in_states(
-    module: str, states: np.ndarray, cfg: WorldConfig, rng: np.random.Generator
+    module: Module | str, states: np.ndarray, cfg: WorldConfig, rng: np.random.Generator
 ) -> np.ndarray:
     """Continuous egocentric configurations drawn uniformly inside the given states' bins.
 
     Parameters
     ----------
     module
-        Module name.
+        The module, or its name in ``cfg``.
     states
         State indices, any shape.
     cfg
@@ -89,71 +85,30 @@ def sample_in_states(
     Returns
     -------
     numpy.ndarray
-        Shape ``states.shape + (2,)``: (distance, bearing) for object modules, (ρ, ψ) for
-        the walkway.
+        Shape ``states.shape + (D,)`` (see :meth:`Module.sample`): (distance, bearing) for
+        object modules, (ρ, ψ) for the walkway.
     """
-    dist_bin, head_bin = split_state(np.asarray(states), cfg)
-    h = heading_edges(cfg)[head_bin]
-    angle = rng.uniform(h[..., 0], h[..., 1])
-    u = rng.uniform(size=np.shape(dist_bin))
-    if module == "walkway":
-        e = walkway_distance_edges(cfg)[dist_bin]
-        radial = e[..., 0] + u * (e[..., 1] - e[..., 0])
-    else:
-        e = object_distance_edges(cfg)[dist_bin]
-        radial = np.sqrt(e[..., 0] ** 2 + u * (e[..., 1] ** 2 - e[..., 0] ** 2))
-    return np.stack([radial, angle], axis=-1)
+    return _module(module, cfg).sample(np.asarray(states), cfg, rng)
 
 
 def step_module(
-    module: str, cont: np.ndarray, action: np.ndarray, cfg: WorldConfig
+    module: Module | str, cont: np.ndarray, action: np.ndarray, cfg: WorldConfig
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Move the walker by one action in a module's egocentric frame.
-
-    Parameters
-    ----------
-    module
-        Module name.
-    cont
-        Continuous configurations, shape (..., 2) as returned by :func:`sample_in_states`.
-    action
-        Action indices, shape broadcastable to (...).
-    cfg
-        World configuration.
+    """Move the walker by one action in a module's egocentric frame (:meth:`Module.step`).
 
     Returns
     -------
     next_cont : numpy.ndarray
-        Shape (..., 2).
+        Shape (..., D).
     next_state : numpy.ndarray
         Shape (...), state indices after the step.
     reward : numpy.ndarray
         Shape (...), the unit reward of the transition.
     """
-    turn = cfg.turns_rad[np.asarray(action)]
-    radial, angle = cont[..., 0], cont[..., 1]
-    if module == "walkway":
-        # Walker at (0, ρ) beside the line y = 0 running along +x, heading −ψ.
-        xy = np.stack([np.zeros_like(radial), radial], axis=-1)
-        xy1, h1 = advance(xy, -angle, turn, cfg.step_length)
-        rho1, direction = _LINE.locate(xy1)
-        psi1 = direction - h1
-        s1 = encode_walkway(rho1, psi1, cfg)
-        reward = (np.abs(rho1) <= cfg.walkway_width / 2).astype(float)
-        nxt = np.stack([rho1, (psi1 + np.pi) % (2 * np.pi) - np.pi], axis=-1)
-    else:
-        # Walker at the origin heading along +x, the object at (d cos θ, d sin θ).
-        obj = np.stack([radial * np.cos(angle), radial * np.sin(angle)], axis=-1)
-        xy1, h1 = advance(np.zeros_like(obj), np.zeros_like(radial), turn, cfg.step_length)
-        d1, b1 = relative_polar(xy1, h1, obj)
-        s1 = encode_object(d1, b1, cfg)
-        contact = d1 < cfg.contact_radius
-        reward = (contact if module == "target" else ~contact).astype(float)
-        nxt = np.stack([d1, b1], axis=-1)
-    return nxt, s1, reward
+    return _module(module, cfg).step(cont, action, cfg)
 
 
-def estimate_mdp(module: str, cfg: WorldConfig, rng: np.random.Generator) -> ModuleMDP:
+def estimate_mdp(module: Module | str, cfg: WorldConfig, rng: np.random.Generator) -> ModuleMDP:
     """Estimate a module's transition model and unit rewards by Monte Carlo.
 
     ``cfg.mc_samples`` configurations are drawn inside each state and moved by each action.
@@ -163,20 +118,20 @@ def estimate_mdp(module: str, cfg: WorldConfig, rng: np.random.Generator) -> Mod
     ModuleMDP
         With ``transitions`` (A, S, S) and ``rewards`` (S, A).
     """
-    S, A, M = cfg.n_states, cfg.n_actions, cfg.mc_samples
+    module = _module(module, cfg)
+    S, A, M = module.n_states(cfg), cfg.n_actions, cfg.mc_samples
     states = np.repeat(np.arange(S), M)  # (S*M,)
-    cont = sample_in_states(module, states, cfg, rng)
-    term = terminal_states(module, cfg)
+    cont = module.sample(states, cfg, rng)
+    term = module.terminal(cfg)
     T = np.zeros((A, S, S))
     R = np.zeros((S, A))
     for a in range(A):
-        _, s1, r = step_module(module, cont, np.full(states.shape, a), cfg)
+        _, s1, r = module.step(cont, np.full(states.shape, a), cfg)
         np.add.at(T[a], (states, s1), 1.0 / M)
         R[:, a] = r.reshape(S, M).mean(axis=1)
     T[:, term, :] = 0.0
     R[term, :] = 0.0
-    gamma = cfg.gamma[cfg.modules.index(module)]
-    return ModuleMDP(module, T, R, term, gamma)
+    return ModuleMDP(module.name, T, R, term, float(module.gamma))
 
 
 def observed_transition_probability(
@@ -232,7 +187,7 @@ def value_iteration(mdp: ModuleMDP, tol: float = 1e-10, max_iter: int = 100_000)
 
 
 def q_learning(
-    module: str,
+    module: Module | str,
     cfg: WorldConfig,
     *,
     rule: Literal["q-learning", "sarsa"] = "q-learning",
@@ -255,17 +210,18 @@ def q_learning(
         ``Q[s, a]``, shape (S, A).
     """
     rng = np.random.default_rng(seed)
-    S, A = cfg.n_states, cfg.n_actions
-    gamma = cfg.gamma[cfg.modules.index(module)]
-    term = terminal_states(module, cfg)
+    module = _module(module, cfg)
+    S, A = module.n_states(cfg), cfg.n_actions
+    gamma = float(module.gamma)
+    term = module.terminal(cfg)
     Q = np.zeros((S, A))
     visits = np.zeros(S * A)
     live = np.flatnonzero(~term)
     for k in range(1, n_iterations + 1):
         s = rng.choice(live, size=batch_size)
         a = rng.integers(A, size=batch_size)
-        cont = sample_in_states(module, s, cfg, rng)
-        _, s1, r = step_module(module, cont, a, cfg)
+        cont = module.sample(s, cfg, rng)
+        _, s1, r = module.step(cont, a, cfg)
         if rule == "q-learning":
             boot = Q[s1].max(axis=1)
         else:

@@ -2,8 +2,9 @@
 
 The recorded path is resampled by arc length at the model's step length; the walking
 direction of each resampled segment is the heading; each step's action is the nearest
-heading change of the action set; each module's state is observed against the nearest object
-of its kind, targets vanishing once the path comes within contact radius. The walker's
+heading change of the action set; each module observes its state in the scene
+(:meth:`~bayes_modirl.world.modules.Module.observe`), objects of a collected kind vanishing
+once the path comes within contact radius. The walker's
 simulator follows the same rules, so encoding its own trajectories reproduces its states and
 actions.
 """
@@ -17,6 +18,7 @@ import numpy as np
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.geometry import wrap_angle
 from bayes_modirl.world.layout import Layout
+from bayes_modirl.world.modules import Scene
 from bayes_modirl.world.walker import observe
 
 
@@ -86,7 +88,7 @@ def encode_trajectory(
     xy
         Recorded positions in time order, shape (K, 2), without missing values.
     layout
-        The trial's walkway, targets and obstacles.
+        The trial's walkway and objects.
     cfg
         World configuration (step length, encoders, action set).
     initial_heading
@@ -113,23 +115,18 @@ def encode_trajectory(
     h = heading[start:-1]
     T = len(actions)
 
-    # targets vanish after the step that first enters contact (as in the simulator)
-    targets = layout.targets
-    alive = np.ones((T, len(targets)), bool)
-    if len(targets):
-        d = np.hypot(*(targets[None] - p[start + 1 :, None]).transpose(2, 0, 1))  # (T, K)
-        hit = d < cfg.contact_radius
-        first = np.where(hit.any(axis=0), hit.argmax(axis=0), T)  # step index of touching
-        alive = np.arange(T)[:, None] <= first[None, :]
-    obstacles = layout.obstacles
-    states = observe(
-        pos,
-        h,
-        np.broadcast_to(targets, (T, *targets.shape)),
-        alive,
-        np.broadcast_to(obstacles, (T, *obstacles.shape)),
-        [layout.walkway],
-        np.zeros(T, int),
-        cfg,
-    )
-    return EncodedTrial(states, actions, pos, h)
+    # objects of a consumed kind vanish after the step that first enters contact (as in the
+    # simulator); other kinds stay
+    objects, alive = {}, {}
+    for kind in dict.fromkeys([*cfg.object_kinds, *layout.objects]):
+        pts = layout.of(kind)
+        objects[kind] = np.broadcast_to(pts, (T, *pts.shape))
+        alive[kind] = np.ones((T, len(pts)), bool)
+        if kind in cfg.consumed_kinds and len(pts):
+            d = np.hypot(*(pts[None] - p[start + 1 :, None]).transpose(2, 0, 1))  # (T, K)
+            hit = d < cfg.contact_radius
+            first = np.where(hit.any(axis=0), hit.argmax(axis=0), T)  # step index of touching
+            alive[kind] = np.arange(T)[:, None] <= first[None, :]
+    walkways = () if layout.walkway is None else (layout.walkway,)
+    scene = Scene(pos, h, objects, alive, walkways, np.zeros(T, int))
+    return EncodedTrial(observe(scene, cfg), actions, pos, h)

@@ -1,9 +1,11 @@
 """The simulated walker: observes the modules' states and acts by softmax (paper Eqs. 8–9, 13).
 
-At every step the walker sees, per module, the nearest object of its kind (targets vanish once
-touched; with no object left, the module sees distance ∞, i.e. the farthest bin at bearing 0)
-and the walkway; it draws an action from ``softmax(η Σₙ wₙ Q₁⁽ⁿ⁾(sₜ⁽ⁿ⁾, ·))``, turns, steps.
-Many episodes are simulated at once (arrays carry a leading episode axis ``B``).
+At every step each module of the configuration observes its state in the scene
+(:meth:`~bayes_modirl.world.modules.Module.observe`: in the default world the nearest target,
+the nearest obstacle and the walkway); objects of a kind that a collecting module looks at
+vanish once touched. The walker draws an action from
+``softmax(η Σₙ wₙ Q₁⁽ⁿ⁾(sₜ⁽ⁿ⁾, ·) + b)`` (``b`` an optional per-action bias, zero by default),
+turns, steps. Many episodes are simulated at once (arrays carry a leading episode axis ``B``).
 """
 
 from __future__ import annotations
@@ -13,113 +15,30 @@ from dataclasses import dataclass
 import numpy as np
 
 from bayes_modirl.world.config import WorldConfig
-from bayes_modirl.world.encoders import encode_object, encode_walkway
-from bayes_modirl.world.geometry import Walkway, advance, relative_polar
+from bayes_modirl.world.geometry import Walkway, advance
 from bayes_modirl.world.layout import Layout
+from bayes_modirl.world.modules import Scene, nearest_object
 from bayes_modirl.world.qtables import QTables
 
-
-def nearest_object(
-    xy: np.ndarray, heading: np.ndarray, objects: np.ndarray, alive: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Distance and bearing of the nearest live object.
-
-    Parameters
-    ----------
-    xy
-        Walker positions, shape (B, 2).
-    heading
-        Headings, shape (B,).
-    objects
-        Object centres, shape (B, K, 2) (padded).
-    alive
-        Which objects exist, shape (B, K) bool.
-
-    Returns
-    -------
-    distance : numpy.ndarray
-        Shape (B,); ``inf`` where no object is alive.
-    bearing : numpy.ndarray
-        Shape (B,); 0 where no object is alive.
-    """
-    if objects.shape[1] == 0:
-        return np.full(len(xy), np.inf), np.zeros(len(xy))
-    d, b = relative_polar(xy[:, None, :], heading[:, None], objects)
-    d = np.where(alive, d, np.inf)
-    k = np.argmin(d, axis=1)
-    rows = np.arange(len(xy))
-    dist, bear = d[rows, k], b[rows, k]
-    return dist, np.where(np.isfinite(dist), bear, 0.0)
+__all__ = ["Episodes", "nearest_object", "observe", "simulate"]
 
 
-def walkway_state(
-    xy: np.ndarray, heading: np.ndarray, walkways: list[Walkway], walkway_index: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Signed distance ρ and walkway direction ψ (relative to heading) of each walker.
-
-    Parameters
-    ----------
-    xy
-        Shape (B, 2).
-    heading
-        Shape (B,).
-    walkways
-        Distinct walkways.
-    walkway_index
-        Which walkway each episode walks on, shape (B,) int.
-
-    Returns
-    -------
-    rho, psi : numpy.ndarray
-        Each of shape (B,).
-    """
-    rho = np.empty(len(xy))
-    psi = np.empty(len(xy))
-    for i, w in enumerate(walkways):
-        sel = walkway_index == i
-        r, direction = w.locate(xy[sel])
-        rho[sel] = r
-        psi[sel] = direction - heading[sel]
-    return rho, psi
-
-
-def observe(
-    xy: np.ndarray,
-    heading: np.ndarray,
-    targets: np.ndarray,
-    target_alive: np.ndarray,
-    obstacles: np.ndarray,
-    walkways: list[Walkway],
-    walkway_index: np.ndarray,
-    cfg: WorldConfig,
-) -> np.ndarray:
+def observe(scene: Scene, cfg: WorldConfig) -> np.ndarray:
     """Every module's state index for a batch of walkers.
 
     Parameters
     ----------
-    xy, heading
-        Poses, shapes (B, 2) and (B,).
-    targets, target_alive
-        Padded targets (B, K_t, 2) and which remain (B, K_t).
-    obstacles
-        Padded obstacles (B, K_o, 2); padding rows must be ``nan``.
-    walkways, walkway_index
-        Distinct walkways and each episode's index into them, shape (B,).
+    scene
+        The walkers' poses (B of them), the layout objects per kind and the walkways.
     cfg
-        World configuration.
+        World configuration; its modules are observed in order.
 
     Returns
     -------
     numpy.ndarray
-        Shape (B, N) int: states of (target, obstacle, walkway).
+        Shape (B, N) int: the state of each module.
     """
-    dt, bt = nearest_object(xy, heading, targets, target_alive)
-    do, bo = nearest_object(xy, heading, obstacles, ~np.isnan(obstacles[..., 0]))
-    rho, psi = walkway_state(xy, heading, walkways, walkway_index)
-    return np.stack(
-        [encode_object(dt, bt, cfg), encode_object(do, bo, cfg), encode_walkway(rho, psi, cfg)],
-        axis=1,
-    )
+    return np.stack([m.observe(scene, cfg) for m in cfg.modules], axis=1)
 
 
 @dataclass(frozen=True)
@@ -137,25 +56,39 @@ class Episodes:
     states
         Module states observed before each action, shape (B, T, N).
     touched_at
-        Step after which each target was touched, shape (B, K_t); −1 if never (and for padding).
-    obstacle_contacts
-        Steps that ended within contact radius of an obstacle, shape (B,).
+        Per consumed layout kind (e.g. ``"target"``): the step after which each object was
+        touched, shape (B, K); −1 if never (and for padding).
+    contacts
+        Per layout kind: steps that ended within contact radius of an object of that kind,
+        shape (B,).
     on_walkway
-        Whether each position ``xy[:, 1:]`` lies on the walkway, shape (B, T).
+        Whether each position ``xy[:, 1:]`` lies on the walkway, shape (B, T) (all False
+        for layouts without a walkway).
     """
 
     xy: np.ndarray
     heading: np.ndarray
     actions: np.ndarray
     states: np.ndarray
-    touched_at: np.ndarray
-    obstacle_contacts: np.ndarray
+    touched_at: dict[str, np.ndarray]
+    contacts: dict[str, np.ndarray]
     on_walkway: np.ndarray
+
+    def touched(self, kind: str) -> np.ndarray:
+        """Objects of a consumed kind touched per episode, shape (B,) (0 for other kinds)."""
+        if kind not in self.touched_at:
+            return np.zeros(len(self.xy), np.int64)
+        return (self.touched_at[kind] >= 0).sum(axis=1)
 
     @property
     def targets_touched(self) -> np.ndarray:
-        """Targets touched per episode, shape (B,)."""
-        return (self.touched_at >= 0).sum(axis=1)
+        """The default world's targets touched per episode, shape (B,)."""
+        return self.touched("target")
+
+    @property
+    def obstacle_contacts(self) -> np.ndarray:
+        """The default world's steps ending in contact with an obstacle, shape (B,)."""
+        return self.contacts.get("obstacle", np.zeros(len(self.xy), np.int64))
 
 
 def _pad(arrays: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -178,6 +111,7 @@ def simulate(
     *,
     start_xy: np.ndarray | None = None,
     start_heading: np.ndarray | None = None,
+    action_bias: np.ndarray | None = None,
 ) -> Episodes:
     """Walk ``n_steps`` in each layout with softmax action selection.
 
@@ -199,19 +133,29 @@ def simulate(
         Starting poses (B, 2) and (B,). By default the walker starts at the first centre-line
         point, laterally within a quarter of the walkway width, heading along the walkway
         within ±10°.
+    action_bias
+        Intrinsic preference of each action, added to the logits, shape (A,) (default none):
+        the walker picks actions by ``softmax(η Σₙ wₙ Q₁⁽ⁿ⁾ + b)``.
 
     Returns
     -------
     Episodes
     """
     cfg = qtables.config
+    if cfg is None:
+        raise ValueError("simulating needs Q-tables computed for a world configuration")
     B = len(layouts)
     q = qtables.values  # (N, S, A)
     w = np.broadcast_to(np.asarray(weights, float), (B, q.shape[0]))
     eta_b = np.broadcast_to(np.asarray(eta, float), (B,))
+    bias = np.zeros(q.shape[2]) if action_bias is None else np.asarray(action_bias, float)
+    if bias.shape != (q.shape[2],):
+        raise ValueError(f"action_bias must have shape ({q.shape[2]},), got {bias.shape}")
     walkways: list[Walkway] = []
-    walkway_index = np.empty(B, int)
+    walkway_index = np.zeros(B, int)
     for i, lay in enumerate(layouts):
+        if lay.walkway is None:
+            continue
         for j, ww in enumerate(walkways):
             if ww is lay.walkway or (
                 ww.width == lay.walkway.width
@@ -223,10 +167,15 @@ def simulate(
         else:
             walkway_index[i] = len(walkways)
             walkways.append(lay.walkway)
-    targets, alive = _pad([lay.targets for lay in layouts])
-    obstacles, _ = _pad([lay.obstacles for lay in layouts])
+    kinds = list(dict.fromkeys([*cfg.object_kinds, *(k for lay in layouts for k in lay.objects)]))
+    objects, alive = {}, {}
+    for kind in kinds:
+        objects[kind], alive[kind] = _pad([lay.of(kind) for lay in layouts])
+    consumed = [k for k in cfg.consumed_kinds if k in objects]
 
     if start_xy is None or start_heading is None:
+        if any(lay.walkway is None for lay in layouts):
+            raise ValueError("layouts without a walkway need start_xy and start_heading")
         p0 = np.stack([lay.walkway.points[0] for lay in layouts])
         seg = np.stack([lay.walkway.points[1] - lay.walkway.points[0] for lay in layouts])
         direction = np.arctan2(seg[:, 1], seg[:, 0])
@@ -243,26 +192,32 @@ def simulate(
     heading = np.empty((B, T + 1))
     actions = np.empty((B, T), np.int64)
     states = np.empty((B, T, N), np.int64)
-    touched_at = np.full(alive.shape, -1)
-    contacts = np.zeros(B, np.int64)
-    on_walk = np.empty((B, T), bool)
+    touched_at = {k: np.full(alive[k].shape, -1) for k in consumed}
+    contacts = {k: np.zeros(B, np.int64) for k in kinds}
+    on_walk = np.zeros((B, T), bool)
+    has_walkway = np.array([lay.walkway is not None for lay in layouts])
+    widths = np.array([lay.walkway.width if lay.walkway is not None else 0.0 for lay in layouts])
     xy[:, 0], heading[:, 0] = xy_now, h_now
     turns = cfg.turns_rad
     for t in range(T):
-        s = observe(xy_now, h_now, targets, alive, obstacles, walkways, walkway_index, cfg)
-        logits = eta_b[:, None] * np.einsum("bn,bna->ba", w, q[np.arange(N), s])
+        scene = Scene(xy_now, h_now, objects, alive, tuple(walkways), walkway_index)
+        s = observe(scene, cfg)
+        logits = eta_b[:, None] * np.einsum("bn,bna->ba", w, q[np.arange(N), s]) + bias
         a = np.argmax(logits + rng.gumbel(size=logits.shape), axis=1)
         xy_now, h_now = advance(xy_now, h_now, turns[a], cfg.step_length)
-        if targets.shape[1]:
-            d_t = np.hypot(*(targets - xy_now[:, None, :]).transpose(2, 0, 1))
-            hit = alive & (d_t < cfg.contact_radius)
-            touched_at[hit] = t
-            alive &= ~hit
-        if obstacles.shape[1]:
-            d_o = np.hypot(*(obstacles - xy_now[:, None, :]).transpose(2, 0, 1))
-            contacts += np.any(d_o < cfg.contact_radius, axis=1)
-        rho, _ = walkway_state(xy_now, h_now, walkways, walkway_index)
-        on_walk[:, t] = np.abs(rho) <= np.array([walkways[i].width for i in walkway_index]) / 2
+        for kind in kinds:
+            if not objects[kind].shape[1]:
+                continue
+            d = np.hypot(*(objects[kind] - xy_now[:, None, :]).transpose(2, 0, 1))
+            near = d < cfg.contact_radius
+            if kind in touched_at:
+                hit = alive[kind] & near
+                touched_at[kind][hit] = t
+                alive[kind] &= ~hit
+            contacts[kind] += np.any(near, axis=1)
+        if walkways:
+            rho, _ = Scene(xy_now, h_now, {}, {}, tuple(walkways), walkway_index).walkway_frame()
+            on_walk[:, t] = has_walkway & (np.abs(rho) <= widths / 2)
         states[:, t], actions[:, t] = s, a
         xy[:, t + 1], heading[:, t + 1] = xy_now, h_now
     return Episodes(xy, heading, actions, states, touched_at, contacts, on_walk)
