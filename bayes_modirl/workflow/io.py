@@ -28,6 +28,7 @@ import pandas as pd
 from bayes_modirl.errors import InputError
 from bayes_modirl.workflow.files import atomic_write
 from bayes_modirl.world.config import MODULES, WorldConfig
+from bayes_modirl.world.modules import Module
 from bayes_modirl.world.qtables import QTables, load_qtables
 
 STEP_ID_COLUMNS = ("subject", "trial", "step", "action")
@@ -37,9 +38,9 @@ LAYOUT_KINDS = ("target", "obstacle", "path")
 MISSING_TOKENS = ("", "nan", "na", "null")
 
 
-def state_columns(modules: Sequence[str] = MODULES) -> list[str]:
-    """Names of the state columns of ``steps.csv``: ``s_<module>``."""
-    return [f"s_{m}" for m in modules]
+def state_columns(modules: Sequence[str] | Sequence[Module] = MODULES) -> list[str]:
+    """Names of the state columns of ``steps.csv``: ``s_<module>`` (names or modules)."""
+    return [f"s_{getattr(m, 'name', m)}" for m in modules]
 
 
 # ----------------------------------------------------------------------------------------
@@ -326,6 +327,13 @@ def _step_rows(
     """The checks of :func:`validate_steps` that look at one row at a time."""
     cols = [*STEP_ID_COLUMNS, *state_columns(modules)]
     require_columns(df, path, cols)
+    extra = [c for c in df.columns if str(c).startswith("s_") and c not in cols]
+    if extra:
+        raise InputError(
+            f"{path}: column {extra[0]!r} is the state of a module that the world or Q-tables "
+            f"used here do not have (modules: {', '.join(modules)}); fit with those the steps "
+            "were encoded for (--world, --qtables)"
+        )
     out = pd.DataFrame(
         {
             "subject": text_column(df, path, "subject").to_numpy(),

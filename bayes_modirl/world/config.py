@@ -209,7 +209,7 @@ class WorldConfig:
         """JSON-serialisable dictionary of all fields (modules as world-file dictionaries)."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d["turns_deg"] = list(self.turns_deg)
-        d["object_counts"] = dict(self.object_counts)
+        d["object_counts"] = [list(kc) for kc in self.object_counts]  # ordered, as sampled
         d["modules"] = [m.to_dict() for m in self.modules]
         return d
 

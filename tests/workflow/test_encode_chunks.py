@@ -70,7 +70,11 @@ def test_encode_to_csv_writes_what_the_whole_file_gives(files, whole, tmp_path):
     report = encode_to_csv(*files, tmp_path / "chunked.csv", chunk_rows=13)
     assert (tmp_path / "chunked.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
     assert str(report) == str(whole[1])
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["chunked.csv", "whole.csv"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "chunked.csv",
+        "chunked.world.toml",
+        "whole.csv",
+    ]
 
 
 def test_chunks_are_bounded_and_keep_file_lines(files):

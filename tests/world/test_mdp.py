@@ -26,7 +26,7 @@ def walks(qtables):
     s = np.concatenate([e.states for e in eps])  # (B, T, N)
     a = np.concatenate([e.actions for e in eps])
     xy = np.concatenate([e.xy for e in eps])
-    touched = np.concatenate([e.touched_at for e in eps])
+    touched = np.concatenate([e.touched_at["target"] for e in eps])
     lays = layouts * len(WEIGHTS)
     keep = np.ones(s[:, :-1].shape, bool)  # (B, T-1, N)
     for b, lay in enumerate(lays):

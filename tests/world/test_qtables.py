@@ -42,7 +42,7 @@ def test_cache_is_written_then_read(tmp_path, monkeypatch):
 def test_changed_configuration_never_reads_a_stale_cache(tmp_path):
     cfg = WorldConfig(mc_samples=50)
     a = qt.load_qtables(cfg, cache_dir=tmp_path)
-    changed = cfg.replace(gamma=(0.8, 0.9, 0.9))
+    changed = cfg.with_gamma((0.8, 0.9, 0.9))
     assert changed.key() != cfg.key()
     b = qt.load_qtables(changed, cache_dir=tmp_path)
     assert not np.allclose(a.values[0], b.values[0])
@@ -60,12 +60,12 @@ def test_cache_file_with_another_configuration_is_ignored(tmp_path):
 
 
 def test_configuration_round_trip_and_validation():
-    cfg = WorldConfig(gamma=[0.95, 0.9, 0.9])
+    cfg = WorldConfig().with_gamma([0.95, 0.9, 0.9])
     assert WorldConfig.from_dict(cfg.to_dict()) == cfg
     assert WorldConfig.from_dict(cfg.to_dict()).key() == cfg.key()
     from bayes_modirl.errors import InputError
 
     with pytest.raises(InputError, match="gamma"):
-        WorldConfig(gamma=(0.9, 1.2, 0.9))
+        WorldConfig().with_gamma((0.9, 1.2, 0.9))
     with pytest.raises(InputError, match="unknown"):
         WorldConfig.from_dict({"nonsense": 1})

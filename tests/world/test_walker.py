@@ -60,7 +60,7 @@ def test_touched_targets_vanish(qtables):
     from bayes_modirl.world.geometry import Walkway
     from bayes_modirl.world.layout import Layout
 
-    lay = Layout(Walkway.straight(50, 1.5), np.array([[1.0, 0.0]]), np.zeros((0, 2)))
+    lay = Layout(Walkway.straight(50, 1.5), {"target": [[1.0, 0.0]], "obstacle": np.zeros((0, 2))})
     ep = simulate(
         [lay],
         np.array([1.0, 0.0, 0.0]),
@@ -71,7 +71,7 @@ def test_touched_targets_vanish(qtables):
         start_xy=np.zeros((1, 2)),
         start_heading=np.zeros(1),
     )
-    t = ep.touched_at[0, 0]
+    t = ep.touched_at["target"][0, 0]
     assert 0 <= t < 15
     assert np.all(ep.states[0, t + 1 :, 0] == 10 * 11 + 5)  # distance ∞, bearing 0
 
