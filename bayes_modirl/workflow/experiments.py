@@ -194,15 +194,20 @@ def estimate_batch(
 
 
 def _concat_episodes(parts: Sequence[Episodes]) -> Episodes:
-    """Episodes of several simulations, in order (targets padded to a common number)."""
-    k = max(p.touched_at.shape[1] for p in parts)
-    touched = [
-        np.pad(p.touched_at, ((0, 0), (0, k - p.touched_at.shape[1])), constant_values=-1)
-        for p in parts
-    ]
-    fields = ("xy", "heading", "actions", "states", "obstacle_contacts", "on_walkway")
+    """Episodes of several simulations, in order (objects padded to a common number)."""
+    touched = {}
+    for kind in parts[0].touched_at:
+        k = max(p.touched_at[kind].shape[1] for p in parts)
+        touched[kind] = np.concatenate(
+            [
+                np.pad(t, ((0, 0), (0, k - t.shape[1])), constant_values=-1)
+                for t in (p.touched_at[kind] for p in parts)
+            ]
+        )
+    contacts = {kind: np.concatenate([p.contacts[kind] for p in parts]) for kind in parts[0].contacts}
+    fields = ("xy", "heading", "actions", "states", "on_walkway")
     joined = {f: np.concatenate([getattr(p, f) for p in parts]) for f in fields}
-    return Episodes(touched_at=np.concatenate(touched), **joined)
+    return Episodes(touched_at=touched, contacts=contacts, **joined)
 
 
 def walk_batch(
@@ -613,7 +618,7 @@ def perturb_states(
     h = heading_edges(cfg)
     width_h = h[:, 1] - h[:, 0]
     for n, m in enumerate(cfg.modules):
-        if m == "walkway":
+        if m.needs_walkway:
             e = walkway_distance_edges(cfg)
             area_d = e[:, 1] - e[:, 0]
         else:
@@ -745,22 +750,22 @@ def _objects_curve(run: Run, name: str, field_: str) -> list[str]:
 
     def data(v: float):
         w_true = _random_weights(np.random.default_rng([run.seed, int(v)]), reps)
-        cfg = run.qtables.config.replace(**{field_: int(v)})
+        cfg = run.qtables.config.with_counts(**{field_: int(v)})
         ep, _ = walk_batch(run, w_true, 300, seed=run.seed + int(v), config=cfg)
         return features(run.qtables, ep.states), ep.actions, w_true
 
-    label = "targets" if field_ == "n_targets" else "obstacles"
+    label = f"{field_}s"
     return _error_curve(run, name, values, data, f"number of {label} along the walkway")
 
 
 def fig7c(run: Run) -> list[str]:
     """Error against the number of targets."""
-    return _objects_curve(run, "fig7c", "n_targets")
+    return _objects_curve(run, "fig7c", "target")
 
 
 def fig7d(run: Run) -> list[str]:
     """Error against the number of obstacles."""
-    return _objects_curve(run, "fig7d", "n_obstacles")
+    return _objects_curve(run, "fig7d", "obstacle")
 
 
 def gridwalk_vs_nuts(run: Run) -> list[str]:
