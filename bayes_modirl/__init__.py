@@ -7,8 +7,9 @@ The public surface, by layer:
 
 * world — :class:`WorldConfig`, :func:`load_qtables`, :class:`QTables`, :class:`Walkway`,
   :class:`Layout`, :func:`sample_layout`, :func:`simulate` (array level);
-* workflow — :func:`simulate_study`, :func:`write_study`, :func:`read_steps`,
-  :func:`write_steps`, :func:`steps_arrays`, :func:`encode_files`, :func:`encode_study`,
+* workflow — :data:`EXAMPLE_DIR` (the bundled example study), :func:`simulate_study`,
+  :func:`write_study`, :func:`read_steps`, :func:`write_steps`, :func:`steps_arrays`,
+  :func:`encode_files`, :func:`encode_study`,
   :func:`fit` (pooled, per subject or hierarchical), :func:`load_fit`, :func:`compare_module_sets`,
   :func:`predict_walks`, :func:`posterior_draws`, :func:`action_frequency_check`,
   :func:`reproduce` (the paper's figures), :func:`compare_samplers` (Gridwalk against NUTS),
@@ -23,6 +24,7 @@ from bayes_modirl._version import __version__
 from bayes_modirl.errors import BayesModirlError, InputError
 from bayes_modirl.workflow.compare import compare_module_sets
 from bayes_modirl.workflow.encode import EncodingReport, encode_files, encode_study
+from bayes_modirl.workflow.example import EXAMPLE_DIR
 from bayes_modirl.workflow.experiments import EXPERIMENTS, FIGURES, FigureRun, reproduce
 from bayes_modirl.workflow.fit import StudyFit, SubjectFit, fit, load_fit
 from bayes_modirl.workflow.io import (
@@ -54,6 +56,7 @@ from bayes_modirl.world.qtables import QTables, compute_qtables, load_qtables
 from bayes_modirl.world.walker import Episodes, simulate
 
 __all__ = [
+    "EXAMPLE_DIR",
     "EXPERIMENTS",
     "FIGURES",
     "MODULES",

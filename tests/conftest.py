@@ -1,4 +1,4 @@
-"""Test-wide settings: CPU only, an isolated Q-table cache, shared fixtures."""
+"""Test-wide settings: CPU only, an isolated cache folder, shared fixtures."""
 
 import os
 
@@ -10,8 +10,8 @@ import pytest
 
 @pytest.fixture(scope="session", autouse=True)
 def _isolated_cache(tmp_path_factory):
-    """Cache Q-tables in a temporary folder, so tests neither read nor write the user's."""
-    folder = tmp_path_factory.mktemp("qtables")
+    """Cache Q-tables and compiled programs in a temporary folder, never in the user's."""
+    folder = tmp_path_factory.mktemp("cache")
     old = os.environ.get("BAYES_MODIRL_CACHE")
     os.environ["BAYES_MODIRL_CACHE"] = str(folder)
     yield folder

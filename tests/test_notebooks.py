@@ -1,13 +1,12 @@
 """The notebooks in ``notebooks/``: they run end to end at small sizes and use the public API.
 
 Each notebook is executed with ``BAYES_MODIRL_QUICK=1`` in a fresh kernel of this
-interpreter, in a temporary copy of the layout it expects (``notebooks/`` beside
-``data/example/``), so the stored notebooks and their outputs are never touched.
+interpreter, in an empty temporary folder (the example study comes from the package,
+``bm.EXAMPLE_DIR``), so the stored notebooks and their outputs are never touched.
 """
 
 import ast
 import re
-import shutil
 from pathlib import Path
 
 import pytest
@@ -73,7 +72,6 @@ def test_notebook_is_stored_executed_and_uses_only_the_public_api(path):
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_runs_at_small_size(path, tmp_path, monkeypatch):
-    shutil.copytree(ROOT / "data" / "example", tmp_path / "data" / "example")
     work = tmp_path / "notebooks"
     work.mkdir()
     monkeypatch.setenv("BAYES_MODIRL_QUICK", "1")  # the kernel inherits this environment

@@ -22,7 +22,9 @@ def enable_compilation_cache(directory: str | os.PathLike[str] | None = None) ->
     Parameters
     ----------
     directory : path, optional
-        Cache folder. Default: ``$XDG_CACHE_HOME/bayes_modirl/jax`` (``~/.cache/...``).
+        Cache folder. Default: ``jax/`` in the package's user cache folder
+        (:func:`bayes_modirl.cache.jax_cache_dir`, e.g. ``~/.cache/bayes_modirl/jax``, or
+        ``$BAYES_MODIRL_CACHE/jax``).
 
     Returns
     -------
@@ -30,8 +32,9 @@ def enable_compilation_cache(directory: str | os.PathLike[str] | None = None) ->
         The cache folder (created if needed).
     """
     if directory is None:
-        base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-        directory = Path(base) / "bayes_modirl" / "jax"
+        from bayes_modirl.cache import jax_cache_dir
+
+        directory = jax_cache_dir()
     path = Path(directory).expanduser()
     path.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(path))

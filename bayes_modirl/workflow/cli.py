@@ -157,7 +157,17 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0, help="random seed (0)")
 
     x = sub.add_parser("example", help="rebuild the bundled synthetic example study")
-    x.add_argument("--out", type=Path, default=None, help="folder (default: data/example)")
+    x.add_argument(
+        "--out",
+        type=Path,
+        default=Path("example"),
+        help="folder (example/); the package's own copy is bayes_modirl/data/example",
+    )
+
+    ca = sub.add_parser("cache", help="show or clear the cache (Q-tables, compiled programs)")
+    ca_what = ca.add_subparsers(dest="action", required=True, parser_class=_Parser)
+    ca_what.add_parser("info", help="the cache folder, what is in it and its size")
+    ca_what.add_parser("clear", help="delete everything cached (it is made again on use)")
 
     q = sub.add_parser("qtables", help="export the unit Q-tables as long CSV")
     q.add_argument("--out", type=Path, required=True, help="CSV file: module,state,action,q")
@@ -296,9 +306,28 @@ def _cmd_calibrate(args: argparse.Namespace) -> None:
 
 
 def _cmd_example(args: argparse.Namespace) -> None:
-    from bayes_modirl.workflow.example import EXAMPLE_DIR, write_example
+    from bayes_modirl.workflow.example import write_example
 
-    print(write_example(args.out or EXAMPLE_DIR))
+    print(write_example(args.out))
+
+
+def _cmd_cache(args: argparse.Namespace) -> None:
+    from bayes_modirl.cache import CACHE_ENV, cache_dir, cache_info, clear_cache, format_size
+
+    root = cache_dir()
+    if args.action == "clear":
+        removed = clear_cache()
+        files = sum(e.files for e in removed)
+        size = format_size(sum(e.bytes for e in removed))
+        print(f"removed {files} files ({size}) from {root}")
+        return
+    entries = cache_info()
+    print(f"cache folder: {root} (set {CACHE_ENV} to move it)")
+    for e in entries:
+        state = f"{e.files} files, {format_size(e.bytes)}" if e.path.exists() else "empty"
+        print(f"  {e.name + '/':<9} {state:<22} {e.description}")
+    total = format_size(sum(e.bytes for e in entries))
+    print(f"total: {sum(e.files for e in entries)} files, {total}")
 
 
 def _cmd_qtables(args: argparse.Namespace) -> None:
@@ -352,6 +381,7 @@ COMMANDS = {
     "qtables": _cmd_qtables,
     "plot": _cmd_plot,
     "calibrate": _cmd_calibrate,
+    "cache": _cmd_cache,
 }
 
 

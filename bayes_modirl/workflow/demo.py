@@ -1,8 +1,8 @@
 """``bayes-modirl demo``: the main job on the bundled example study.
 
-Encodes the raw trajectories of ``data/example/``, fits the hierarchical model with one
-population per group, prints every subject's weights with intervals, η and R-hat, and the
-difference between the groups, and writes a report folder:
+Encodes the raw trajectories of the bundled study (``EXAMPLE_DIR``, package data), fits the
+hierarchical model with one population per group, prints every subject's weights with
+intervals, η and R-hat, and the difference between the groups, and writes a report folder:
 
 * ``fit.nc`` (the DataTree), ``summary.csv``, ``fit.json``, ``steps.csv``;
 * ``forest.png`` (subject and population weights, with the truth of the synthetic data),

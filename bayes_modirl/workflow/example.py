@@ -1,4 +1,4 @@
-"""The bundled example study (``data/example/``): synthetic, made by the simulator.
+"""The bundled example study (package data, :data:`EXAMPLE_DIR`): synthetic, made by the simulator.
 
 Twelve subjects walk four trials each in fresh layouts. Six are in group ``A`` and six in group
 ``B``; each group has its own population weights, and each subject's weights and η scatter
@@ -8,6 +8,7 @@ around them (logistic-normal, like the default hierarchical model). Everything i
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -28,14 +29,23 @@ ETA = 30.0
 SUBJECT_SD = 0.25
 ETA_LOG_SD = 0.15
 
-EXAMPLE_DIR = Path(__file__).resolve().parents[2] / "data" / "example"
+
+def _example_dir() -> Path:
+    """The bundled study's folder inside the installed package (``bayes_modirl/data/example``)."""
+    folder = resources.files("bayes_modirl").joinpath("data", "example")
+    # pip installs the package as plain files, so the resource is a real folder
+    return folder if isinstance(folder, Path) else Path(str(folder))
+
+
+#: Folder of the bundled example study, shipped inside the package (read only: never write here).
+EXAMPLE_DIR: Path = _example_dir()
 
 _README = """# Example study (synthetic)
 
 **These data are synthetic.** They were made by the bayes_modirl simulator, not recorded from
 people, so that the true module weights are known. Rebuild them with
 
-    bayes-modirl example --out data/example
+    bayes-modirl example --out example
 
 (seed {seed}). Twelve subjects (S01-S12) walk {trials} trials of {steps} steps (about 40 m)
 each, every trial in a freshly sampled layout of 20 targets and 20 obstacles along a straight
@@ -65,8 +75,22 @@ def example_weights(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, l
     return np.concatenate(weights), np.concatenate(etas), groups
 
 
-def write_example(out: Path | str = EXAMPLE_DIR, qtables: QTables | None = None) -> Path:
-    """Simulate the example study and write its files into ``out`` (all or nothing)."""
+def write_example(out: Path | str, qtables: QTables | None = None) -> Path:
+    """Simulate the example study and write its files into ``out`` (all or nothing).
+
+    Parameters
+    ----------
+    out
+        Folder to write (created if needed; files of the same names are replaced).
+    qtables
+        Unit Q-tables of the default world (default:
+        :func:`~bayes_modirl.world.qtables.load_qtables`).
+
+    Returns
+    -------
+    pathlib.Path
+        ``out``. Its files equal those of :data:`EXAMPLE_DIR` byte for byte.
+    """
     rng = np.random.default_rng(EXAMPLE_SEED)
     w, eta, groups = example_weights(rng)
     study = simulate_study(

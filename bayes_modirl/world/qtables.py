@@ -2,8 +2,8 @@
 
 The cache is a compressed ``.npz`` file named by :meth:`WorldConfig.key`, so a changed
 configuration (or a new :data:`~bayes_modirl.world.config.MODEL_VERSION`) never reads a stale
-table. The default folder is ``data/qtables`` in the source tree; set the environment variable
-``BAYES_MODIRL_CACHE`` to use another.
+table. The default folder is ``qtables/`` in the user's cache folder (:func:`default_cache_dir`,
+:mod:`bayes_modirl.cache`; ``BAYES_MODIRL_CACHE`` moves it).
 """
 
 from __future__ import annotations
@@ -80,11 +80,14 @@ class QTables:
 
 
 def default_cache_dir() -> Path:
-    """Folder of cached Q-tables: ``$BAYES_MODIRL_CACHE`` or ``<source tree>/data/qtables``."""
-    env = os.environ.get("BAYES_MODIRL_CACHE")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parents[2] / "data" / "qtables"
+    """Folder of cached Q-tables: ``qtables/`` in the user cache (:mod:`bayes_modirl.cache`).
+
+    That is ``$BAYES_MODIRL_CACHE/qtables`` where the variable is set, else for example
+    ``~/.cache/bayes_modirl/qtables``; never a folder inside the installed package.
+    """
+    from bayes_modirl.cache import qtables_cache_dir
+
+    return qtables_cache_dir()
 
 
 def module_mdps(cfg: WorldConfig) -> list[ModuleMDP]:
