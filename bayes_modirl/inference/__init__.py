@@ -9,6 +9,7 @@ from bayes_modirl.inference.api import METHODS, FitResult, fit_arrays
 from bayes_modirl.inference.compilation import enable_compilation_cache
 from bayes_modirl.inference.compiled_nuts import compile_nuts
 from bayes_modirl.inference.diagnostics import SamplerWarning, sampler_diagnostics
+from bayes_modirl.inference.fit_quality import FitQualityWarning, fit_quality
 from bayes_modirl.inference.gridwalk import (
     GridPosterior,
     GridwalkInfo,
@@ -51,6 +52,7 @@ __all__ = [
     "PAPER_LAMBDA2",
     "Collapsed",
     "FactorisedSoftmax",
+    "FitQualityWarning",
     "FitResult",
     "GridPosterior",
     "GridwalkInfo",
@@ -68,6 +70,7 @@ __all__ = [
     "fit_arrays",
     "fit_mle",
     "fit_paper_ml",
+    "fit_quality",
     "grid_counts",
     "grid_index",
     "grid_log_prior",

@@ -257,7 +257,10 @@ def run_hierarchical(
         ``log_likelihood``: ``action_by_trial`` (the log-likelihood of each trial's actions,
         for leave-one-trial-out LOO);
         ``observed_data``: ``action`` (subject, step); ``constant_data``: ``mask``,
-        ``group``; the configuration in the root attributes.
+        ``group``; ``predictive_mean``: ``action_prob`` (subject, step, action), the
+        posterior-mean probability of every action at every step (zero on padding; for
+        :mod:`~bayes_modirl.inference.fit_quality`); the configuration in the root
+        attributes.
     """
     from bayes_modirl.inference._datatree import fit_attrs
     from bayes_modirl.inference.chains import sample_chains
@@ -294,7 +297,9 @@ def run_hierarchical(
         progress=progress,
         desc=f"NUTS, {S} subjects",
     )
-    per_trial = _log_likelihood_by_trial(samples, F, actions, mask, eta, trial, len(trials))
+    per_trial, action_prob = _log_likelihood_by_trial(
+        samples, F, actions, mask, eta, trial, len(trials)
+    )
     keep_sites = ("w", "eta", "pop_w", "pop_eta", "w_diff", "mu", "sigma", "m", "kappa", "eta_tau")
     post = {k: np.asarray(v) for k, v in samples.items() if k in keep_sites}
     contrasts = [f"{g} - {groups[0]}" for g in groups[1:]]
@@ -347,7 +352,12 @@ def run_hierarchical(
         "observed_data": {"action": np.where(mask, actions, -1)},
         "constant_data": {"mask": np.asarray(mask), "group": group},
     }
-    return from_dict(data, coords=coords, dims=dims, attrs={"/": attrs})
+    tree = from_dict(data, coords=coords, dims=dims, attrs={"/": attrs})
+    tree["predictive_mean"] = xr.Dataset(
+        {"action_prob": (("subject", "step", "action"), action_prob)},
+        coords={k: coords[k] for k in ("subject", "step")},
+    )
+    return tree
 
 
 def _log_likelihood_by_trial(
@@ -359,8 +369,12 @@ def _log_likelihood_by_trial(
     trial: np.ndarray,
     n_trials: int,
     chunk: int = 50,
-) -> np.ndarray:
-    """Log-likelihood of each trial under each draw, shape (C, D, n_trials).
+) -> tuple[np.ndarray, np.ndarray]:
+    """Log-likelihood of each trial under each draw, and the mean action probabilities.
+
+    Returns the log-likelihood of shape (C, D, n_trials) and the posterior mean over all
+    draws of every action's probability at every step, shape (S, T, A) (for
+    :mod:`~bayes_modirl.inference.fit_quality`; zero on padding).
 
     Computed in NumPy from the draws' deterministic subject weights ``w`` (and ``eta``), in
     chunks of draws so that the pointwise (S, T) values of all draws never sit in memory at
@@ -379,21 +393,23 @@ def _log_likelihood_by_trial(
     rows = np.flatnonzero(mask.ravel())
     onehot[rows, np.asarray(trial).ravel()[rows]] = 1.0
     out = np.zeros((C, D, n_trials))
+    prob_sum = np.zeros(F.shape[:2] + F.shape[3:])
     for c in range(C):
         for start in range(0, D, chunk):
             sl = slice(start, start + chunk)
             logits = eta_all[c, sl][..., None, None] * np.einsum("stna,dsn->dsta", F, w_all[c, sl])
             logp = log_softmax(logits, axis=-1)
+            prob_sum += np.exp(logp).sum(axis=0)
             ll = np.take_along_axis(logp, chosen[None], axis=-1)[..., 0]  # (d, S, T)
             out[c, sl] = ll.reshape(ll.shape[0], -1) @ onehot
-    return out
+    return out, np.where(mask[..., None], prob_sum / (C * D), 0.0)
 
 
 def subject_view(dt: xr.DataTree, subject: str) -> xr.DataTree:
     """One subject of a hierarchical fit, shaped like a single-subject fit.
 
     The result has ``posterior`` (``w``, ``eta`` when free, ``beta``), the fit's
-    ``sample_stats`` and the subject's ``observed_data``, so that
+    ``sample_stats``, the subject's ``observed_data`` and ``predictive_mean``, so that
     :func:`~bayes_modirl.inference.summary.summarize` applies.
     """
     post = dt["posterior"].dataset.sel(subject=subject)
@@ -407,13 +423,15 @@ def subject_view(dt: xr.DataTree, subject: str) -> xr.DataTree:
     obs = dt["observed_data"].dataset.sel(subject=subject)
     mask = dt["constant_data"].dataset["mask"].sel(subject=subject).values
     observed = xr.Dataset({"action": ("step", obs["action"].values[mask])})
-    return xr.DataTree.from_dict(
-        {
-            "posterior": xr.Dataset(out).drop_vars("subject", errors="ignore"),
-            "sample_stats": dt["sample_stats"].dataset,
-            "observed_data": observed,
-        }
-    )
+    groups = {
+        "posterior": xr.Dataset(out).drop_vars("subject", errors="ignore"),
+        "sample_stats": dt["sample_stats"].dataset,
+        "observed_data": observed,
+    }
+    if "predictive_mean" in dt.children:  # absent from fits saved before it was added
+        prob = dt["predictive_mean"].dataset["action_prob"].sel(subject=subject).values[mask]
+        groups["predictive_mean"] = xr.Dataset({"action_prob": (("step", "action"), prob)})
+    return xr.DataTree.from_dict(groups)
 
 
 def population_view(dt: xr.DataTree, group: str) -> xr.DataTree:

@@ -8,6 +8,9 @@
         "weights": {"mean": [...], "sd": [...], "hdi_low": [...], "hdi_high": [...]},
         "eta": {"mean": float, "sd": float | None} or None,   # None when eta was fixed
         "beta": [...],                                         # point estimates of eta * w
+        "fit_quality": {"log_score_per_step": ..., "uniform_log_score": ...,
+                        "marginal_log_score": ..., "pseudo_r2": ..., "accuracy": ...,
+                        "baseline_accuracy": ...} or None,
         "diagnostics": {"r_hat_max": ..., "ess_bulk_min": ..., "ess_tail_min": ...,
                         "divergences": ..., "warnings": [...]},
     }
@@ -28,6 +31,14 @@ are ``None`` and ``warnings`` says whether the optimiser failed to converge. In 
 (:mod:`~bayes_modirl.inference.identifiability`), when the fit stores its data. Undefined
 numbers (e.g. R-hat of constant draws) are ``None``, never NaN.
 
+``fit_quality`` says how well the fit predicts the observed actions, against uniformly random
+actions and against the action frequencies (see :mod:`bayes_modirl.inference.fit_quality`):
+from the posterior-mean predictive probabilities of every real step (the plug-in
+probabilities of a point estimate), or ``None`` when the DataTree does not hold the data (a
+hierarchical population, a bare :class:`PointEstimate`). When the model does no better than
+the frequencies, ``warnings`` ends with that problem and its remedies, issued as a
+:class:`~bayes_modirl.inference.fit_quality.FitQualityWarning`.
+
 A saved fit summarises to the same numbers: :func:`summarize` accepts the DataTree of a
 point estimate (group ``point_estimate``) as well as a posterior.
 """
@@ -46,6 +57,12 @@ from bayes_modirl.inference.diagnostics import (
     sampler_diagnostics,
     sampler_problems,
     warn_sampler_problems,
+)
+from bayes_modirl.inference.fit_quality import (
+    fit_quality,
+    fit_quality_problems,
+    mean_action_probs,
+    warn_fit_quality,
 )
 from bayes_modirl.inference.identifiability import identifiability_problems
 from bayes_modirl.inference.point import PointEstimate
@@ -88,6 +105,7 @@ def _summarize_posterior(dt: xr.DataTree, ci_prob: float) -> dict[str, Any]:
         },
         "eta": eta,
         "beta": _numbers(post["beta"].mean(sample_dims).values),
+        "fit_quality": None,
         "diagnostics": {
             "r_hat_max": diagnostics["r_hat_max"],
             "ess_bulk_min": diagnostics["ess_bulk_min"],
@@ -121,6 +139,7 @@ def _summarize_point(est: PointEstimate, ci_prob: float) -> dict[str, Any]:
         "weights": {"mean": _numbers(est.w), "sd": sd, "hdi_low": low, "hdi_high": high},
         "eta": eta,
         "beta": _numbers(est.beta),
+        "fit_quality": None,
         "diagnostics": {
             "r_hat_max": None,
             "ess_bulk_min": None,
@@ -151,6 +170,35 @@ def _point_from_datatree(dt: xr.DataTree) -> PointEstimate:
         w_sd=optional.get("w_sd"),
         eta_sd=None if "eta_sd" not in optional else float(optional["eta_sd"]),
     )
+
+
+def _predictive_probs(dt: xr.DataTree) -> tuple[np.ndarray, np.ndarray] | None:
+    """Predictive probabilities (T, A) and observed actions (T,) of a fit's real steps.
+
+    Taken from a stored ``predictive_mean`` group (``action_prob``, as in a hierarchical
+    subject's view), else computed from the draws (posterior mean) or the point estimate
+    (plug-in) and the stored features; ``None`` when the DataTree holds no data.
+    """
+    if "observed_data" not in dt.children:
+        return None
+    actions = np.asarray(dt["observed_data"].dataset["action"].values)
+    if "predictive_mean" in dt.children:
+        return np.asarray(dt["predictive_mean"].dataset["action_prob"].values), actions
+    if "constant_data" not in dt.children or "F" not in dt["constant_data"].dataset:
+        return None
+    const = dt["constant_data"].dataset
+    F = np.asarray(const["F"].values)
+    if "point_estimate" in dt.children:
+        params = dt["point_estimate"].dataset
+    else:
+        params = dt["posterior"].dataset.stack(sample=("chain", "draw")).transpose("sample", ...)
+    draws = {k: np.asarray(params[k].values) for k in ("w", "eta", "action_bias") if k in params}
+    if "point_estimate" not in dt.children:
+        draws.setdefault("eta", np.asarray(const["eta"].values) if "eta" in const else 1.0)
+    probs = mean_action_probs(F, draws["w"], draws["eta"], draws.get("action_bias"))
+    if "step_row" in const:
+        probs = probs[np.asarray(const["step_row"].values)]
+    return probs, actions
 
 
 def _data_problems(dt: xr.DataTree) -> list[str]:
@@ -201,16 +249,24 @@ def summarize(
     """
     if not 0 < ci_prob < 1:
         raise ValueError(f"ci_prob must lie in (0, 1), got {ci_prob}")
-    if data_problems is None:
-        data_problems = _data_problems(fit) if isinstance(fit, xr.DataTree) else []
+    quality = None
+    if isinstance(fit, xr.DataTree):
+        if data_problems is None:
+            data_problems = _data_problems(fit)
+        predictive = _predictive_probs(fit)
+        quality = None if predictive is None else fit_quality(*predictive)
+    data_problems = data_problems or []
     if isinstance(fit, xr.DataTree) and "point_estimate" in fit.children:
         fit = _point_from_datatree(fit)
     if isinstance(fit, PointEstimate):
         summary = _summarize_point(fit, ci_prob)
     else:
         summary = _summarize_posterior(fit, ci_prob)
+    summary["fit_quality"] = quality
     problems = summary["diagnostics"]["warnings"]
+    poor_fit = fit_quality_problems(quality, action_bias=summary.get("action_bias") is not None)
     if warn:
         warn_sampler_problems(problems, stacklevel=2)
-    summary["diagnostics"]["warnings"] = list(data_problems) + problems
+        warn_fit_quality(poor_fit, stacklevel=2)
+    summary["diagnostics"]["warnings"] = list(data_problems) + problems + poor_fit
     return summary

@@ -47,8 +47,13 @@ def _interval(row: pd.Series) -> str:
 def subject_table(
     summary: pd.DataFrame, groups: dict[str, str], truth: dict[str, dict] | None
 ) -> str:
-    """The printed per-subject table: weights with intervals, η, R-hat (and the truth).
+    """The printed per-subject table: weights with intervals, η, R-hat, fit quality (and truth).
 
+    Fit quality (see :mod:`bayes_modirl.inference.fit_quality`): ``log score`` is the
+    posterior-mean log predictive density per step with, in brackets, that of predicting
+    every step by the action frequencies; ``pseudo-R2`` is McFadden's against uniformly
+    random actions; ``accuracy`` the share of steps where the most probable action was taken,
+    with the share of the most frequent action in brackets. Empty for a population.
     ``truth`` maps subject (or ``population:<group>``) to its true weights by module.
     """
     rows = []
@@ -61,6 +66,13 @@ def subject_table(
         row["eta"] = "" if pd.isna(eta) else f"{eta:.1f}"
         rhat = g["r_hat_max"].iloc[0]
         row["r_hat"] = "" if pd.isna(rhat) else f"{rhat:.3f}"
+        q = g.iloc[0]
+        known = pd.notna(q.get("log_score_per_step"))
+        row["log score"] = (
+            f"{q['log_score_per_step']:.2f} ({q['marginal_log_score']:.2f})" if known else ""
+        )
+        row["pseudo-R2"] = f"{q['pseudo_r2']:.2f}" if known else ""
+        row["accuracy"] = f"{q['accuracy']:.2f} ({q['baseline_accuracy']:.2f})" if known else ""
         if truth and subject in truth:
             row["true w"] = "(" + ", ".join(f"{v:.2f}" for v in truth[subject].values()) + ")"
         rows.append(row)

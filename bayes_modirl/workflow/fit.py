@@ -40,7 +40,7 @@ class SubjectFit:
         ``"population:<group>"``) for a hierarchical model's population.
     summary
         The per-fit numbers of the ``--json`` schema (``n_steps``, ``weights``, ``eta``,
-        ``beta``, ``diagnostics``).
+        ``beta``, ``fit_quality``, ``diagnostics``).
     seconds
         Wall time of the fit (for a hierarchical fit, of the whole model).
     datatree
@@ -99,12 +99,17 @@ class StudyFit:
     def summary(self) -> pd.DataFrame:
         """One row per fit and module: mean, sd, interval of the weights; η; diagnostics.
 
-        ``warnings`` holds the fit's diagnostic warnings joined by ``" | "`` (empty when
-        there are none).
+        The fit's ``fit_quality`` numbers (``log_score_per_step``, ``uniform_log_score``,
+        ``marginal_log_score``, ``pseudo_r2``, ``accuracy``, ``baseline_accuracy``; empty
+        for a population) repeat on each of its rows. ``warnings`` holds the fit's
+        diagnostic warnings joined by ``" | "`` (empty when there are none).
         """
+        from bayes_modirl.inference.fit_quality import QUALITY_KEYS
+
         rows = []
         for f in self.fits:
             s = f.summary
+            quality = s.get("fit_quality") or {}
             for n, m in enumerate(self.modules):
                 rows.append(
                     {
@@ -122,6 +127,7 @@ class StudyFit:
                         "ess_tail_min": s["diagnostics"].get("ess_tail_min"),
                         "divergences": s["diagnostics"]["divergences"],
                         "n_steps": s["n_steps"],
+                        **{k: quality.get(k) for k in QUALITY_KEYS},
                         "warnings": " | ".join(s["diagnostics"].get("warnings", [])),
                     }
                 )
@@ -233,6 +239,7 @@ def fit_hierarchical(
     """Fit the hierarchical model to validated steps (see :func:`fit`)."""
     from bayes_modirl.inference import DEFAULT_CI_PROB, summarize
     from bayes_modirl.inference.diagnostics import warn_sampler_problems
+    from bayes_modirl.inference.fit_quality import fit_quality_problems, warn_fit_quality
     from bayes_modirl.inference.hierarchical import (
         population_view,
         run_hierarchical,
@@ -281,15 +288,22 @@ def fit_hierarchical(
         SubjectFit(k, summarize(v, ci_prob=prob, warn=False), seconds) for k, v in views.items()
     ]
     # one warning for the whole fit: the views share the chains, so most problems (e.g.
-    # divergences) would otherwise repeat once per subject
+    # divergences) would otherwise repeat once per subject; a poor fit is the subject's own
     where: dict[str, list[str]] = {}
+    poor_fit = []
     for f in fits:
+        own = fit_quality_problems(
+            f.summary["fit_quality"], action_bias=f.summary.get("action_bias") is not None
+        )
+        poor_fit += [f"{f.subject}: {p}" for p in own]
         for problem in f.summary["diagnostics"]["warnings"]:
-            where.setdefault(problem, []).append(f.subject)
+            if problem not in own:
+                where.setdefault(problem, []).append(f.subject)
     warn_sampler_problems(
         [p if len(w) == len(fits) else f"{p} [{', '.join(w)}]" for p, w in where.items()],
         stacklevel=3,
     )
+    warn_fit_quality(poor_fit, stacklevel=3)
     return StudyFit("nuts-hierarchical", qtables.modules, fits, dt)
 
 

@@ -11,7 +11,16 @@ from bayes_modirl.workflow.cli import main
 from bayes_modirl.workflow.fit import fit
 from bayes_modirl.workflow.simulate import simulate_study, write_study
 
-SCHEMA_FIT_KEYS = {"subject", "n_steps", "weights", "eta", "beta", "diagnostics", "seconds"}
+SCHEMA_FIT_KEYS = {
+    "subject",
+    "n_steps",
+    "weights",
+    "eta",
+    "beta",
+    "fit_quality",
+    "diagnostics",
+    "seconds",
+}
 
 
 @pytest.fixture(scope="module")
@@ -47,6 +56,15 @@ def test_json_schema_pooled_mle(study_dir, capsys):
     assert f["subject"] is None and f["n_steps"] == 1200 and f["eta"] is None
     assert set(f["weights"]) == {"mean", "sd", "hdi_low", "hdi_high"}
     assert all(len(v) == 3 for v in f["weights"].values())
+    assert set(f["fit_quality"]) == {
+        "log_score_per_step",
+        "uniform_log_score",
+        "marginal_log_score",
+        "pseudo_r2",
+        "accuracy",
+        "baseline_accuracy",
+    }
+    assert f["fit_quality"]["pseudo_r2"] > 0.1  # the simulated walker is well explained
     assert set(f["diagnostics"]) == {
         "r_hat_max",
         "ess_bulk_min",

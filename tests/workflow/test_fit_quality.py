@@ -1,0 +1,78 @@
+"""Fit quality reaches the user of `fit`: the JSON, ``summary.csv``, per subject of a
+hierarchical fit (on that subject's steps), and a reloaded fit."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bayes_modirl.inference import fit_quality
+from bayes_modirl.inference.fit_quality import QUALITY_KEYS
+from bayes_modirl.workflow.cli import main
+from bayes_modirl.workflow.fit import fit, load_fit
+from bayes_modirl.workflow.simulate import simulate_study, write_study
+
+
+@pytest.fixture(scope="module")
+def study(qtables):
+    return simulate_study(
+        [[0.5, 0.3, 0.2], [0.2, 0.2, 0.6]],
+        30.0,
+        n_subjects=2,
+        n_trials=2,
+        n_steps=150,
+        seed=61,
+        qtables=qtables,
+    )
+
+
+def test_by_subject_json_and_summary_csv(study, tmp_path, capsys):
+    write_study(study, tmp_path)
+    argv = ["fit", str(tmp_path / "steps.csv"), "--method", "mle", "--by-subject", "--json"]
+    assert main([*argv, "--out", str(tmp_path / "fit")]) == 0
+    fits = json.loads(capsys.readouterr().out)["fits"]
+    summary = pd.read_csv(tmp_path / "fit" / "summary.csv")
+    assert set(QUALITY_KEYS) <= set(summary.columns)
+    for entry in fits:
+        quality = entry["fit_quality"]
+        assert quality["pseudo_r2"] > 0.1
+        actions = study.steps.loc[study.steps["subject"] == entry["subject"], "action"]
+        freq = np.bincount(actions, minlength=5) / len(actions)
+        seen = freq > 0
+        assert quality["marginal_log_score"] == pytest.approx(
+            np.sum(freq[seen] * np.log(freq[seen]))
+        )
+        assert quality["baseline_accuracy"] == pytest.approx(freq.max())
+        rows = summary[summary["subject"] == entry["subject"]]
+        assert np.allclose(rows["pseudo_r2"], quality["pseudo_r2"])
+    reloaded = load_fit(tmp_path / "fit", ci_prob=0.94).to_json()["fits"]
+    assert [f["fit_quality"] for f in reloaded] == [f["fit_quality"] for f in fits]
+
+
+@pytest.mark.filterwarnings("ignore::bayes_modirl.inference.SamplerWarning")
+def test_hierarchical_fit_quality_per_subject(study, qtables, tmp_path):
+    # the subjects have different lengths, so padding is in play
+    steps = study.steps[~((study.steps["subject"] == "S02") & (study.steps["step"] >= 100))]
+    res = fit(
+        steps,
+        hierarchical=True,
+        eta=30.0,
+        draws=100,
+        warmup=100,
+        chains=1,
+        seed=0,
+        qtables=qtables,
+    )
+    out = res.to_json()["fits"]
+    assert [f["subject"] for f in out] == ["S01", "S02", "population"]
+    assert out[-1]["fit_quality"] is None
+    prob = res.datatree["predictive_mean"].dataset["action_prob"]
+    for entry in out[:2]:
+        mine = steps[steps["subject"] == entry["subject"]]
+        p = prob.sel(subject=entry["subject"]).values[: len(mine)]
+        assert entry["fit_quality"] == pytest.approx(fit_quality(p, mine["action"].to_numpy()))
+        assert entry["fit_quality"]["pseudo_r2"] > 0.05
+    res.save(tmp_path / "fit")
+    reloaded = load_fit(tmp_path / "fit").to_json()["fits"]
+    assert [f["fit_quality"] for f in reloaded] == [f["fit_quality"] for f in out]
