@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench bench-quick bench-lock lock clean-venv notebooks
+.PHONY: demo test test-slow lint check-install bench bench-quick bench-lock lock clean-venv notebooks
 
 $(STAMP): requirements.lock pyproject.toml
 	@test -x $(PY) || "$$(sh scripts/find-python.sh)" -m venv $(VENV)
@@ -26,6 +26,11 @@ test-slow: $(STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
+
+# The user's path: build the wheel, install it into a throwaway venv outside the checkout, run
+# demo --quick and a fit from an empty folder, check the installed package's files unchanged.
+check-install: $(STAMP)
+	bash scripts/check_install.sh
 
 # Benchmarks (docs/performance.md). PyMC, the NUTS comparison's peer, lives in its own
 # environment .venv-bench, pinned by benchmarks/requirements.lock, so that it never enters

@@ -1,0 +1,30 @@
+"""What the wheel holds and who checks it: package data, the install check in CI."""
+
+import fnmatch
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "bayes_modirl"
+
+
+def test_every_data_file_of_the_package_is_declared_package_data():
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    patterns = config["tool"]["setuptools"]["package-data"]["bayes_modirl"]
+    data = [
+        p.relative_to(PACKAGE).as_posix()
+        for p in PACKAGE.rglob("*")
+        if p.is_file() and p.suffix not in (".py", ".pyc") and "__pycache__" not in p.parts
+    ]
+    assert data, "no package data found"
+    missing = [f for f in data if not any(fnmatch.fnmatch(f, pat) for pat in patterns)]
+    assert not missing, f"not in [tool.setuptools.package-data]: {missing}"
+
+
+def test_ci_runs_the_install_check_after_the_tests():
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert ci.index("\nmake test\n") < ci.index("\nbash scripts/check_install.sh\n")
+    assert "bash scripts/check_install.sh" in (ROOT / "Makefile").read_text()
+    script = (ROOT / "scripts" / "check_install.sh").read_text()
+    assert "set -euo pipefail" in script
+    assert "sha256" in script and "demo --quick" in script and "fit " in script
