@@ -5,10 +5,13 @@ infer how much each component goal mattered to the walker, with honest uncertain
 
 The public surface, by layer:
 
-* world — :class:`WorldConfig`, :func:`load_qtables`, :class:`QTables`, :class:`Walkway`,
+* world — :class:`WorldConfig`, world files (:func:`read_world`, :func:`world_toml`), the
+  modules (:class:`Module`, :class:`ObjectModule`, :class:`WalkwayModule`, :class:`Scene`,
+  :func:`register_module`), :func:`load_qtables`, :class:`QTables`, :class:`Walkway`,
   :class:`Layout`, :func:`sample_layout`, :func:`simulate` (array level);
 * workflow — :data:`EXAMPLE_DIR` (the bundled example study), :func:`simulate_study`,
-  :func:`write_study`, :func:`read_steps`, :func:`write_steps`, :func:`steps_arrays`,
+  :func:`write_study`, :func:`read_steps`, :func:`write_steps`, :func:`steps_world`,
+  :func:`steps_arrays`, :func:`read_qtables_csv`, :func:`write_qtables_csv`,
   :func:`encode_files`, :func:`encode_study`,
   :func:`fit` (pooled, per subject or hierarchical), :func:`load_fit`, :func:`compare_module_sets`,
   :func:`predict_walks`, :func:`posterior_draws`, :func:`action_frequency_check`,
@@ -29,9 +32,11 @@ from bayes_modirl.workflow.experiments import EXPERIMENTS, FIGURES, FigureRun, r
 from bayes_modirl.workflow.fit import StudyFit, SubjectFit, fit, load_fit
 from bayes_modirl.workflow.io import (
     read_layout,
+    read_qtables_csv,
     read_steps,
     read_trajectories,
     steps_arrays,
+    steps_world,
     write_qtables_csv,
     write_steps,
 )
@@ -52,8 +57,16 @@ from bayes_modirl.workflow.simulate import Study, parse_weights, simulate_study,
 from bayes_modirl.world.config import MODULES, WorldConfig
 from bayes_modirl.world.geometry import Walkway
 from bayes_modirl.world.layout import Layout, sample_layout
+from bayes_modirl.world.modules import (
+    Module,
+    ObjectModule,
+    Scene,
+    WalkwayModule,
+    register_module,
+)
 from bayes_modirl.world.qtables import QTables, compute_qtables, load_qtables
 from bayes_modirl.world.walker import Episodes, simulate
+from bayes_modirl.world.worldfile import read_world, world_toml
 
 __all__ = [
     "EXAMPLE_DIR",
@@ -66,11 +79,15 @@ __all__ = [
     "FigureRun",
     "InputError",
     "Layout",
+    "Module",
+    "ObjectModule",
     "QTables",
+    "Scene",
     "Study",
     "StudyFit",
     "SubjectFit",
     "Walkway",
+    "WalkwayModule",
     "WorldConfig",
     "__version__",
     "action_frequency_check",
@@ -94,13 +111,18 @@ __all__ = [
     "posterior_draws",
     "predict_walks",
     "read_layout",
+    "read_qtables_csv",
     "read_steps",
     "read_trajectories",
+    "read_world",
+    "register_module",
     "reproduce",
     "sample_layout",
     "simulate",
     "simulate_study",
     "steps_arrays",
+    "steps_world",
+    "world_toml",
     "write_qtables_csv",
     "write_steps",
     "write_study",

@@ -64,7 +64,7 @@ def _add_world(p: argparse.ArgumentParser, what: str = "") -> None:
     )
 
 
-def _world(args: argparse.Namespace):  # noqa: ANN202 - WorldConfig, imported lazily
+def _world(args: argparse.Namespace):
     from bayes_modirl.world.config import WorldConfig
     from bayes_modirl.world.worldfile import read_world
 

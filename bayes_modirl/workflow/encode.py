@@ -302,9 +302,7 @@ def iter_encoded(
 
     trajectories = Path(trajectories)
     kinds = (config or WorldConfig()).object_kinds
-    encoder = _TrialEncoder(
-        read_layout(layout, kinds), config, (str(trajectories), str(layout))
-    )
+    encoder = _TrialEncoder(read_layout(layout, kinds), config, (str(trajectories), str(layout)))
     rows = _chunked(trajectories, chunk_rows)
     chunks = (
         validate_trajectories(c, trajectories)

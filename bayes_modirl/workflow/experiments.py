@@ -204,7 +204,9 @@ def _concat_episodes(parts: Sequence[Episodes]) -> Episodes:
                 for t in (p.touched_at[kind] for p in parts)
             ]
         )
-    contacts = {kind: np.concatenate([p.contacts[kind] for p in parts]) for kind in parts[0].contacts}
+    contacts = {
+        kind: np.concatenate([p.contacts[kind] for p in parts]) for kind in parts[0].contacts
+    }
     fields = ("xy", "heading", "actions", "states", "on_walkway")
     joined = {f: np.concatenate([getattr(p, f) for p in parts]) for f in fields}
     return Episodes(touched_at=touched, contacts=contacts, **joined)

@@ -549,7 +549,9 @@ def read_qtables_csv(path: Path | str) -> QTables:
         )
     values = np.zeros((len(names), max(sizes), n_actions))
     values[mi, state, action] = q
-    return QTables(values, None, solver=f"file {Path(path).name}", names=tuple(names), sizes=tuple(sizes))
+    return QTables(
+        values, None, solver=f"file {Path(path).name}", names=tuple(names), sizes=tuple(sizes)
+    )
 
 
 # ----------------------------------------------------------------------------------------

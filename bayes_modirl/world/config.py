@@ -34,6 +34,7 @@ MODEL_VERSION = 2
 #: Objects of each kind per sampled layout, unless a configuration says otherwise.
 DEFAULT_COUNT = 20
 
+
 @dataclass(frozen=True)
 class WorldConfig:
     """Parameters of a world (DESIGN.md §3), its modules and their MDPs.
@@ -116,7 +117,9 @@ class WorldConfig:
             problems.append("at least one module is needed")
         for name in names:
             if not isinstance(name, str) or not name or any(c in name for c in ",= \t\n"):
-                problems.append(f"module name {name!r} must be non-empty text without , = or spaces")
+                problems.append(
+                    f"module name {name!r} must be non-empty text without , = or spaces"
+                )
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             problems.append(f"two modules are named {dup[0]!r}")

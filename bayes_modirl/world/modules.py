@@ -254,7 +254,12 @@ class ObjectModule(Module):
 
     def to_dict(self) -> dict[str, Any]:
         """World-file keys: ``name``, ``objects``, ``reward`` (collect or avoid), ``gamma``."""
-        return {"name": self.name, "objects": self.objects, "reward": self.kind, "gamma": self.gamma}
+        return {
+            "name": self.name,
+            "objects": self.objects,
+            "reward": self.kind,
+            "gamma": self.gamma,
+        }
 
     @property
     def consumes(self) -> bool:

@@ -112,7 +112,7 @@ def test_unreadable_world_file(tmp_path):
     with pytest.raises(InputError, match="cannot read the world file"):
         read_world(tmp_path / "missing.toml")
     (tmp_path / "bad.toml").write_text("a = = 1")
-    with pytest.raises(InputError, match="bad.toml: not a valid TOML file"):
+    with pytest.raises(InputError, match=r"bad\.toml: not a valid TOML file"):
         read_world(tmp_path / "bad.toml")
 
 
@@ -230,4 +230,3 @@ def test_collected_objects_of_any_kind_vanish():
     assert 0 <= t < 15
     far = cfg.n_distance_bins * cfg.n_heading_bins + cfg.n_heading_bins // 2
     assert np.all(ep.states[0, t + 1 :, 0] == far)
-
