@@ -24,6 +24,7 @@ EXPECTED = [
     "03_gridwalk_vs_nuts",
     "04_reproduce_the_paper",
     "05_predict_new_layouts",
+    "06_your_own_world",
 ]
 
 

@@ -34,3 +34,13 @@ def test_every_cli_command_in_the_readme_exists():
 
     used = set(re.findall(r"^bayes-modirl (\w+)", README, re.M))
     assert used <= set(COMMANDS), used - set(COMMANDS)
+
+
+def test_readme_world_file_is_a_valid_world():
+    import tomllib
+
+    from bayes_modirl.world.worldfile import parse_world
+
+    block = re.search(r"## Your own experiment\n.*?```toml\n(.*?)```", README, re.S).group(1)
+    cfg = parse_world(tomllib.loads(block), "README.md")
+    assert cfg.module_names == ("target", "coin", "obstacle", "walkway")

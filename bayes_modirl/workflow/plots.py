@@ -173,7 +173,12 @@ def plot_trajectories(
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_ylabel(f"trial {trial}\ny (m)")
     axes[-1].set_xlabel("x (m)")
-    axes[0].set_title(title or f"subject {subject}: targets (pink), obstacles (blue), walkway")
+    axes[0].set_title(title or f"subject {subject}")
+    kinds = [k for k in dict.fromkeys(layout["kind"]) if k != "path"]
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], marker="o", ls="", color=kind_color(k)) for k in kinds]
+    fig.legend(handles, kinds, loc="outside upper right", ncols=len(kinds) or 1, frameon=False)
     return save(fig, path)
 
 

@@ -65,8 +65,9 @@ def test_four_module_world_recovers_its_weights(four, capsys):
     assert sim.equals(enc)  # the encoder reproduces the simulator's states and actions
     assert set(pd.read_csv(folder / "sim/layout.csv")["kind"]) == {
         "target", "coin", "obstacle", "path"}  # fmt: skip
-    code, out, _ = run("fit", steps, "--world", world, "--eta", "30", "--draws", "400",
-                       "--warmup", "300", "--chains", "2", "--json", capsys=capsys)  # fmt: skip
+    # NUTS with eta free, the fit's default
+    code, out, _ = run("fit", steps, "--world", world, "--draws", "500", "--warmup", "500",
+                       "--chains", "2", "--json", capsys=capsys)  # fmt: skip
     assert code == 0
     res = json.loads(out)
     assert res["modules"] == list(TRUE)
@@ -227,3 +228,16 @@ def test_own_qtables_mismatches_are_one_clear_error(grid, capsys, tmp_path):
     code, _, err = run("fit", grid / "steps.csv", "--qtables", tmp_path / "q.csv", "--method",
                        "mle", "--eta", "8", capsys=capsys)  # fmt: skip
     assert code == 2 and "module 'left'" in err and "each once" in err
+
+
+def test_simulate_with_an_action_bias(tmp_path, capsys):
+    out = tmp_path / "sim"
+    code, _, _ = run("simulate", "--weights", "0.5,0.3,0.2", "--action-bias", "0,0,1.5,0,0",
+                     "--trials", "1", "--steps", "20", "--out", out, capsys=capsys)  # fmt: skip
+    assert code == 0
+    truth = json.loads((out / "truth.json").read_text())
+    assert np.allclose(truth["action_bias"], [-0.3, -0.3, 1.2, -0.3, -0.3])
+    code, _, err = run("simulate", "--weights", "0.5,0.3,0.2", "--action-bias", "0,1.5",
+                       "--out", tmp_path / "bad", capsys=capsys)  # fmt: skip
+    assert code == 2 and "action bias: expected 5 finite numbers" in err
+    assert not (tmp_path / "bad").exists()

@@ -87,3 +87,27 @@ def test_walkway_follower_follows_a_polyline(qtables):
     ep = simulate(lays, np.array([0.0, 0.0, 1.0]), 30.0, qtables, 250, rng)
     assert ep.on_walkway.mean() > 0.95
     assert np.all(ep.xy[:, -1, 1] > 5.0)  # went round the corner, northwards
+
+
+def test_action_bias_shifts_the_choices_by_its_log_odds(qtables):
+    """With all weight on a module whose values barely differ between actions far from any
+    object, a +1.5 nats bias on going straight multiplies its odds by about e^1.5."""
+    cfg = qtables.config
+    rng = np.random.default_rng(3)
+    lay = [sample_layout(cfg, rng, counts={"target": 0}) for _ in range(40)]
+    w = np.array([1.0, 0.0, 0.0])  # no target left: the target module sees nothing
+    straight = cfg.turns_deg.index(0.0)
+    bias = np.zeros(cfg.n_actions)
+    bias[straight] = 1.5
+    plain = simulate(lay, w, 10.0, qtables, 100, np.random.default_rng(1))
+    biased = simulate(lay, w, 10.0, qtables, 100, np.random.default_rng(1), action_bias=bias)
+    p0 = np.mean(plain.actions == straight)
+    p1 = np.mean(biased.actions == straight)
+    n = plain.actions.size
+    odds = (p1 / (1 - p1)) / (p0 / (1 - p0))
+    assert abs(p0 - 1 / cfg.n_actions) < 4 * np.sqrt(0.2 * 0.8 / n)  # uniform without it
+    # log odds ratio within 4 standard errors of 1.5 (4 actions share the rest equally)
+    se = np.sqrt(1 / (n * p1 * (1 - p1)) + 1 / (n * p0 * (1 - p0)))
+    assert abs(np.log(odds) - 1.5) < 4 * se
+    zero = simulate(lay, w, 10.0, qtables, 100, np.random.default_rng(1), action_bias=0 * bias)
+    assert np.array_equal(zero.actions, plain.actions)
