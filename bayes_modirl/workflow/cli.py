@@ -103,6 +103,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="per-action preference in nats, one per action in turns order, centred to sum "
         "to zero (e.g. 0,0,1.5,0,0 favours going straight); default none",
     )
+    s.add_argument(
+        "--tracker",
+        type=_positive_float,
+        default=None,
+        metavar="HZ",
+        help="write trajectories.csv as a head tracker records the walks at HZ: gait sway "
+        "2.5 cm at 0.9 Hz, 3 mm noise, ±20 %% timing jitter, 1 %% lost samples, no heading "
+        "(steps.csv stays the exact steps)",
+    )
     _add_world(s)
     s.add_argument("--eta", type=_positive_float, default=30.0, help="inverse temperature (30)")
     s.add_argument("--trials", type=_positive_int, default=4, help="trials per subject (4)")
@@ -123,6 +132,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="rows read at a time, for bounded memory (default: 200000 for files over "
         "64 MiB, else the whole file; 0: the whole file)",
     )
+
+    k = sub.add_parser(
+        "check", help="report on a recording before fitting (sampling, turns, actions, plots)"
+    )
+    k.add_argument("trajectories", type=Path, help="trajectories.csv")
+    k.add_argument("layout", type=Path, help="layout.csv")
+    k.add_argument("--out", type=Path, required=True, help="folder for the report")
+    _add_world(k)
 
     f = sub.add_parser("fit", help="fit module weights to steps.csv")
     f.add_argument("steps", type=Path, help="steps.csv (subject, trial, step, action, s_...)")
@@ -249,6 +266,14 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
         config=cfg,
         action_bias=bias,
     )
+    if args.tracker is not None:
+        import dataclasses
+
+        from bayes_modirl.workflow.simulate import tracker_recording
+        from bayes_modirl.world.tracker import Tracker
+
+        recorded = tracker_recording(study, Tracker(rate_hz=args.tracker), seed=args.seed)
+        study = dataclasses.replace(study, trajectories=recorded)
     for f in write_study(study, args.out):
         print(f)
 
@@ -427,6 +452,14 @@ def _cmd_demo(args: argparse.Namespace) -> None:
         run_demo(args.out, seed=args.seed, draws=args.draws, warmup=args.warmup, chains=args.chains)
 
 
+def _cmd_check(args: argparse.Namespace) -> None:
+    from bayes_modirl.workflow.check import check_recording
+
+    report = check_recording(args.trajectories, args.layout, args.out, _world(args))
+    print(report)
+    print(f"wrote {args.out}/")
+
+
 def _cmd_world(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.files import atomic_write
     from bayes_modirl.world.worldfile import world_toml
@@ -437,6 +470,7 @@ def _cmd_world(args: argparse.Namespace) -> None:
 
 COMMANDS = {
     "world": _cmd_world,
+    "check": _cmd_check,
     "demo": _cmd_demo,
     "simulate": _cmd_simulate,
     "encode": _cmd_encode,

@@ -18,6 +18,7 @@ from bayes_modirl.workflow.io import state_columns, world_sidecar
 from bayes_modirl.world.config import MODULES, WorldConfig
 from bayes_modirl.world.layout import Layout, sample_layout
 from bayes_modirl.world.qtables import QTables, load_qtables
+from bayes_modirl.world.tracker import Tracker, record
 from bayes_modirl.world.walker import Episodes, simulate
 from bayes_modirl.world.worldfile import world_toml
 
@@ -235,6 +236,36 @@ def simulate_study(
         "bayes_modirl_version": __version__,
     }
     return Study(traj, layout, steps, truth, ep, layouts)
+
+
+def tracker_recording(study: Study, tracker: Tracker, seed: int = 0) -> pd.DataFrame:
+    """The study's walks as a head tracker records them (:func:`~bayes_modirl.world.tracker.record`).
+
+    Parameters
+    ----------
+    study
+        A simulated study.
+    tracker
+        Sampling rate, gait sway, noise, timing jitter and lost samples.
+    seed
+        Seed of the recording's randomness (independent of the walks').
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``subject, trial, t, x, y`` (no heading: trackers give none), one row per sample.
+    """
+    rng = np.random.default_rng([seed, 7])
+    keys = study.trajectories.groupby(["subject", "trial"], sort=False).size().index
+    frames = []
+    for b, (subject, trial) in enumerate(keys):
+        t, xy = record(study.episodes.xy[b], STEP_SECONDS, tracker, rng)
+        frames.append(
+            pd.DataFrame(
+                {"subject": subject, "trial": trial, "t": t.round(6), "x": xy[:, 0], "y": xy[:, 1]}
+            )
+        )
+    return pd.concat(frames, ignore_index=True)
 
 
 def write_study(study: Study, out: Path | str) -> list[Path]:

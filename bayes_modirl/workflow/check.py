@@ -1,0 +1,399 @@
+"""A data report before fitting: does the recording fit the world's model of walking?
+
+:func:`check_recording` (``bayes-modirl check trajectories.csv layout.csv --out DIR``) reads
+the raw files as ``encode`` does and reports, per trial and overall:
+
+* sampling: samples, duration, median interval (rate), gaps (intervals over 3 × the median),
+  missing positions;
+* walking speed (path length over duration);
+* heading changes per model step (the path resampled at the world's step length, as the
+  encoder does) against the action set, and the share that fall between two actions;
+* the action frequencies the encoder gives;
+* the signed distance to the walkway centre line, against its width;
+* how close objects of each kind come.
+
+It writes PNG plots, ``check.json`` and ``summary.txt``, and suggests a ``step_length`` and
+``turns_deg`` when the data disagree with the world's (see :func:`suggest_world`).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from bayes_modirl.workflow.encode import encode_study, layouts_from_table
+from bayes_modirl.workflow.files import staged_folder
+from bayes_modirl.workflow.io import read_layout, read_trajectories
+from bayes_modirl.workflow.plots import kind_color
+from bayes_modirl.world.config import WorldConfig
+from bayes_modirl.world.geometry import wrap_angle
+from bayes_modirl.world.trajectory import resample_by_arc_length
+
+__all__ = ["CheckReport", "check_recording", "suggest_world"]
+
+#: An interval longer than this many times the trial's median is a gap.
+GAP_FACTOR = 3.0
+#: Objects within this distance (m) of the walker count as coming near.
+NEAR_M = 1.0
+
+
+@dataclass
+class CheckReport:
+    """What :func:`check_recording` measured.
+
+    Attributes
+    ----------
+    trials
+        One row per trial: ``subject, trial, samples, missing, duration_s, rate_hz, gaps,
+        max_gap_s, length_m, speed_m_s, sample_spacing_m``.
+    turns_deg
+        Heading change of every model step (degrees), shape (T,).
+    between
+        Share of the heading changes nearer the midpoint between two neighbouring actions
+        than either action (more than a quarter of the spacing away from both).
+    action_share
+        Share of each action in the encoded steps, shape (A,).
+    walkway
+        Signed distance of every resampled point to its walkway's centre line in half-widths
+        of that walkway (``|·| ≤ 1`` is on it), shape (T,) (empty without a walkway).
+    nearest_m
+        Per layout kind: distance of every resampled point to the nearest object, shape (T,).
+    suggestion
+        Suggested world settings (``step_length``, ``turns_deg``) and why, or empty when the
+        data agree with the world.
+    """
+
+    trials: pd.DataFrame
+    turns_deg: np.ndarray
+    between: float
+    action_share: np.ndarray
+    walkway: np.ndarray
+    nearest_m: dict[str, np.ndarray]
+    config: WorldConfig
+    suggestion: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-serialisable summary (what ``check.json`` holds)."""
+        t = self.trials
+        cfg = self.config
+        return {
+            "trials": len(t),
+            "samples": int(t["samples"].sum()),
+            "missing_positions": int(t["missing"].sum()),
+            "median_rate_hz": float(t["rate_hz"].median()),
+            "gaps": int(t["gaps"].sum()),
+            "max_gap_s": float(t["max_gap_s"].max()),
+            "median_speed_m_s": float(t["speed_m_s"].median()),
+            "median_sample_spacing_m": float(t["sample_spacing_m"].median()),
+            "step_length": cfg.step_length,
+            "turns_deg": list(cfg.turns_deg),
+            "turn_sd_deg": float(np.std(self.turns_deg)) if self.turns_deg.size else None,
+            "share_between_actions": self.between,
+            "action_share": [float(x) for x in self.action_share],
+            "walkway_median_abs_half_widths": (
+                float(np.median(np.abs(self.walkway))) if self.walkway.size else None
+            ),
+            "share_on_walkway": (
+                float(np.mean(np.abs(self.walkway) <= 1.0)) if self.walkway.size else None
+            ),
+            "share_near": {
+                k: float(np.mean(v < NEAR_M)) if v.size else None for k, v in self.nearest_m.items()
+            },
+            "suggestion": self.suggestion,
+        }
+
+    def __str__(self) -> str:
+        j = self.to_json()
+        lines = [
+            f"{j['trials']} trials, {j['samples']} samples "
+            f"({j['missing_positions']} without a position), median rate "
+            f"{j['median_rate_hz']:.3g} Hz, {j['gaps']} gaps (longest {j['max_gap_s']:.3g} s)",
+            f"walking speed {j['median_speed_m_s']:.3g} m/s (median over trials); samples "
+            f"{j['median_sample_spacing_m']:.3g} m apart; model step {j['step_length']:g} m",
+            f"heading change per model step: sd {j['turn_sd_deg']:.3g}°; "
+            f"{100 * j['share_between_actions']:.0f} % between two of the actions "
+            f"{', '.join(f'{t:g}' for t in j['turns_deg'])}°",
+            "actions: "
+            + ", ".join(
+                f"{t:+g}° {100 * p:.0f} %"
+                for t, p in zip(j["turns_deg"], j["action_share"], strict=True)
+            ),
+        ]
+        if j["walkway_median_abs_half_widths"] is not None:
+            lines.append(
+                "walkway: median distance to the centre line "
+                f"{j['walkway_median_abs_half_widths']:.2f} half-widths; "
+                f"{100 * j['share_on_walkway']:.0f} % of steps on it"
+            )
+        for k, v in j["share_near"].items():
+            if v is not None:
+                lines.append(f"{k}: within {NEAR_M:g} m on {100 * v:.0f} % of steps")
+        if self.suggestion:
+            lines.append(
+                "suggested world: "
+                + ", ".join(f"{k} = {v}" for k, v in self.suggestion.items() if k != "why")
+                + f" ({self.suggestion['why']})"
+            )
+        else:
+            lines.append("the data agree with the world's step length and action set")
+        return "\n".join(lines)
+
+
+def _between(turns: np.ndarray, actions_deg: np.ndarray) -> float:
+    """Share of turns more than a quarter of the local spacing away from every action."""
+    if not turns.size:
+        return 0.0
+    acts = np.sort(actions_deg)
+    spacing = np.median(np.diff(acts)) if len(acts) > 1 else 1.0
+    inside = (turns > acts[0]) & (turns < acts[-1])
+    d = np.min(np.abs(turns[:, None] - acts[None]), axis=1)
+    return float(np.mean(inside & (d > spacing / 4)))
+
+
+def suggest_world(
+    sample_spacing_m: float, turns_deg: np.ndarray, cfg: WorldConfig
+) -> dict[str, Any]:
+    """World settings that suit a recording better, or ``{}`` when the world's fit.
+
+    * **step length**: a model step shorter than the distance between samples sees turns that
+      were never recorded (the path between two samples is a straight line), so when samples
+      lie more than 1.5 model steps apart the suggestion is one model step per sample (the
+      median spacing);
+    * **turns**: when 95 % of the heading changes at the (suggested) step length lie within
+      half the largest turn, or 5 % lie beyond 1.5 times it, the suggestion is the same
+      number of actions spread evenly up to the 95th percentile of ``|heading change|``
+      (rounded to 5°).
+
+    Parameters
+    ----------
+    sample_spacing_m
+        Median distance between consecutive samples (m).
+    turns_deg
+        Heading changes per model step at the suggested step length (degrees), shape (T,).
+    cfg
+        The world.
+
+    Returns
+    -------
+    dict
+        ``step_length``, ``turns_deg`` (those that change) and ``why``.
+    """
+    out: dict[str, Any] = {}
+    why = []
+    if sample_spacing_m > 1.5 * cfg.step_length:
+        out["step_length"] = round(float(sample_spacing_m), 3)
+        why.append(
+            f"samples are {sample_spacing_m:.3g} m apart, more than the model's "
+            f"{cfg.step_length:g} m steps: turns within a sample interval are not observed"
+        )
+    if turns_deg.size:
+        q95 = float(np.quantile(np.abs(turns_deg), 0.95))
+        largest = float(np.max(np.abs(cfg.turns_deg)))
+        if q95 < 0.5 * largest or q95 > 1.5 * largest:
+            top = max(5.0, 5.0 * round(q95 / 5.0))
+            k = cfg.n_actions
+            out["turns_deg"] = [float(x) for x in np.round(np.linspace(-top, top, k), 1)]
+            why.append(
+                f"95 % of the heading changes are within ±{q95:.3g}°, the largest turn is "
+                f"{largest:g}°"
+            )
+    if out:
+        out["why"] = "; ".join(why)
+    return out
+
+
+def _trial_table(traj: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for (subject, trial), g in traj.groupby(["subject", "trial"], sort=False):
+        ok = g[["x", "y"]].notna().all(axis=1).to_numpy()
+        xy = g.loc[ok, ["x", "y"]].to_numpy()
+        t = g["t"].to_numpy()[ok] if "t" in g.columns else np.full(len(xy), np.nan)
+        order = np.argsort(t, kind="stable") if np.isfinite(t).all() else np.arange(len(t))
+        xy, t = xy[order], t[order]
+        spacing = np.hypot(*np.diff(xy, axis=0).T) if len(xy) > 1 else np.zeros(0)
+        dt = np.diff(t)
+        med = float(np.median(dt)) if dt.size and np.isfinite(dt).all() else np.nan
+        duration = float(t[-1] - t[0]) if len(t) and np.isfinite(t).all() else np.nan
+        length = float(spacing.sum())
+        rows.append(
+            {
+                "subject": subject,
+                "trial": trial,
+                "samples": len(g),
+                "missing": int((~ok).sum()),
+                "duration_s": duration,
+                "rate_hz": 1.0 / med if med > 0 else np.nan,
+                "gaps": int(np.sum(dt > GAP_FACTOR * med)) if med > 0 else 0,
+                "max_gap_s": float(dt.max()) if dt.size else np.nan,
+                "length_m": length,
+                "speed_m_s": length / duration if duration > 0 else np.nan,
+                "sample_spacing_m": float(np.median(spacing)) if spacing.size else np.nan,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _geometry(
+    traj: pd.DataFrame, layout: pd.DataFrame, cfg: WorldConfig, step: float
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """Heading changes (deg), walkway distances (in half-widths of each trial's walkway)
+    and nearest-object distances (m) per resampled point."""
+    layouts = layouts_from_table(layout, "layout", cfg)
+    per_subject = "subject" in layout.columns
+    turns, rho = [], []
+    near: dict[str, list[np.ndarray]] = {k: [] for k in cfg.object_kinds}
+    for (subject, trial), g in traj.groupby(["subject", "trial"], sort=False):
+        g = g.dropna(subset=["x", "y"])
+        if "t" in g.columns and g["t"].notna().all():
+            g = g.sort_values("t", kind="stable")
+        p = resample_by_arc_length(g[["x", "y"]].to_numpy(), step)
+        if len(p) < 3:
+            continue
+        heading = np.arctan2(*np.diff(p, axis=0).T[::-1])
+        turns.append(np.rad2deg(wrap_angle(np.diff(heading))))
+        lay = layouts.get((subject, trial) if per_subject else (trial,))
+        if lay is None:
+            continue
+        if lay.walkway is not None:
+            r = lay.walkway.locate(p)[0]
+            rho.append(r / (lay.walkway.width / 2))  # in half-widths: |·| ≤ 1 is on it
+        for k in near:
+            objs = lay.of(k)
+            if len(objs):
+                near[k].append(np.hypot(*(p[:, None] - objs[None]).transpose(2, 0, 1)).min(1))
+    cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0)  # noqa: E731
+    return cat(turns), cat(rho), {k: cat(v) for k, v in near.items()}
+
+
+def check_recording(
+    trajectories: Path | str,
+    layout: Path | str,
+    out: Path | str | None = None,
+    config: WorldConfig | None = None,
+) -> CheckReport:
+    """Report on a recording before fitting it; optionally write the report to a folder.
+
+    Parameters
+    ----------
+    trajectories, layout
+        ``trajectories.csv`` and ``layout.csv`` (validated as ``encode`` does).
+    out
+        Folder for ``summary.txt``, ``check.json``, ``trials.csv`` and the plots
+        ``sampling.png``, ``turns.png``, ``walkway.png``, ``objects.png`` (written together,
+        only when all are complete).
+    config
+        The world (default :class:`WorldConfig()`).
+
+    Returns
+    -------
+    CheckReport
+    """
+    cfg = config or WorldConfig()
+    traj = read_trajectories(trajectories)
+    lay = read_layout(layout, cfg.object_kinds)
+    trials = _trial_table(traj)
+    steps, _ = encode_study(traj, lay, cfg, names=(str(trajectories), str(layout)))
+    spacing = float(trials["sample_spacing_m"].median())
+    first = suggest_world(spacing, np.zeros(0), cfg)
+    step = first.get("step_length", cfg.step_length)
+    turns, rho, near = _geometry(traj, lay, cfg, step)
+    share = np.bincount(steps["action"], minlength=cfg.n_actions) / max(len(steps), 1)
+    report = CheckReport(
+        trials,
+        turns,
+        _between(turns, np.asarray(cfg.turns_deg)),
+        share,
+        rho,
+        near,
+        cfg,
+        suggest_world(spacing, turns, cfg),
+    )
+    if out is not None:
+        write_check(report, out)
+    return report
+
+
+def write_check(report: CheckReport, out: Path | str) -> list[Path]:
+    """Write a :class:`CheckReport`'s text, JSON, table and plots into a folder."""
+    out = Path(out)
+    figures = {
+        "sampling.png": _plot_sampling(report),
+        "turns.png": _plot_turns(report),
+        "walkway.png": _plot_walkway(report),
+        "objects.png": _plot_objects(report),
+    }
+    with staged_folder(out) as stage:
+        (stage / "summary.txt").write_text(str(report) + "\n")
+        (stage / "check.json").write_text(json.dumps(report.to_json(), indent=2) + "\n")
+        report.trials.to_csv(stage / "trials.csv", index=False)
+        for name, fig in figures.items():
+            fig.savefig(stage / name, dpi=110)
+    return [out / n for n in ("summary.txt", "check.json", "trials.csv", *figures)]
+
+
+def _plot_sampling(r: CheckReport) -> Figure:
+    fig = Figure(figsize=(10, 3.2), layout="constrained")
+    ax = fig.subplots(1, 3)
+    t = r.trials
+    ax[0].hist(t["rate_hz"].dropna(), bins=20, color="#555555")
+    ax[0].set_xlabel("sampling rate per trial (Hz)")
+    ax[0].set_ylabel("trials")
+    ax[1].hist(t["speed_m_s"].dropna(), bins=20, color="#555555")
+    ax[1].set_xlabel("walking speed per trial (m/s)")
+    ax[2].hist(t["sample_spacing_m"].dropna(), bins=20, color="#555555")
+    ax[2].axvline(r.config.step_length, color="C3", label="model step")
+    ax[2].set_xlabel("distance between samples (m, median per trial)")
+    ax[2].legend(frameon=False)
+    fig.suptitle(f"{len(t)} trials; {int(t['gaps'].sum())} gaps, {int(t['missing'].sum())} missing")
+    return fig
+
+
+def _plot_turns(r: CheckReport) -> Figure:
+    fig = Figure(figsize=(10, 3.4), layout="constrained")
+    ax = fig.subplots(1, 2, width_ratios=(2, 1))
+    lim = max(90.0, 1.5 * float(np.max(np.abs(r.config.turns_deg))))
+    ax[0].hist(np.clip(r.turns_deg, -lim, lim), bins=np.linspace(-lim, lim, 73), color="#555555")
+    for a in r.config.turns_deg:
+        ax[0].axvline(a, color="C3", lw=1)
+    ax[0].set_xlabel("heading change per model step (deg, + = left); red: the actions")
+    ax[0].set_ylabel("steps")
+    ax[0].set_title(f"{100 * r.between:.0f} % between two actions")
+    labels = [f"{a:+g}°" for a in r.config.turns_deg]
+    ax[1].bar(labels, r.action_share, color="#555555")
+    ax[1].set_ylabel("share of encoded steps")
+    ax[1].set_title("actions")
+    return fig
+
+
+def _plot_walkway(r: CheckReport) -> Figure:
+    fig = Figure(figsize=(5, 3.2), layout="constrained")
+    ax = fig.subplots()
+    if r.walkway.size:
+        ax.hist(np.clip(r.walkway, -6, 6), bins=np.linspace(-6, 6, 61), color="#555555")
+        for s in (-1, 1):
+            ax.axvline(s, color="C3", lw=1)
+        ax.set_xlabel("signed distance to the centre line (half-widths, + = left); red: edges")
+        ax.set_ylabel("steps")
+    else:
+        ax.text(0.5, 0.5, "no walkway in the layout", ha="center", transform=ax.transAxes)
+    return fig
+
+
+def _plot_objects(r: CheckReport) -> Figure:
+    fig = Figure(figsize=(5, 3.2), layout="constrained")
+    ax = fig.subplots()
+    bins = np.linspace(0, 5, 51)
+    for k, d in r.nearest_m.items():
+        if d.size:
+            ax.hist(np.clip(d, 0, 5), bins=bins, histtype="step", color=kind_color(k), label=k)
+    ax.axvline(r.config.contact_radius, color="k", lw=0.8, ls="--", label="contact")
+    ax.set_xlabel("distance to the nearest object of each kind (m)")
+    ax.set_ylabel("steps")
+    ax.legend(frameon=False)
+    return fig
