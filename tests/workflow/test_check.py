@@ -40,7 +40,7 @@ def study(qtables):
 def test_tracker_recording_has_the_rate_sway_and_losses_asked_for(study):
     xy = study.episodes.xy[0]
     rng = np.random.default_rng(0)
-    t, p = record(xy, 0.1, Tracker(rate_hz=90, noise_m=0.0, lost=0.05), rng)
+    t, _ = record(xy, 0.1, Tracker(rate_hz=90, noise_m=0.0, lost=0.05), rng)
     assert np.all(np.diff(t) > 0)
     assert abs(len(t) / (30 * 90 + 1) - 0.95) < 0.02  # 5 % lost
     assert np.median(np.diff(t)) == pytest.approx(1 / 90, rel=0.05)
