@@ -239,7 +239,9 @@ def simulate_study(
 
 
 def tracker_recording(study: Study, tracker: Tracker, seed: int = 0) -> pd.DataFrame:
-    """The study's walks as a head tracker records them (:func:`~.world.tracker.record`).
+    """The study's walks as a head tracker records them.
+
+    Each walk is sampled by :func:`~bayes_modirl.world.tracker.record`.
 
     Parameters
     ----------
