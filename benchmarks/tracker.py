@@ -1,0 +1,100 @@
+"""Recovery from tracker-like recordings: how the encoder copes with real sampling.
+
+Simulated walkers (w = 0.5, 0.3, 0.2; η = 30; 4 trials × 300 steps) are recorded as a head
+tracker would (:class:`bayes_modirl.world.tracker.Tracker`: gait sway 2.5 cm at 0.9 Hz,
+3 mm noise, ±20 % timing jitter, 1 % lost samples, no heading) at each rate, encoded with
+``encode``'s settings and fitted with NUTS (η free). Per rate it reports the share of fits
+whose 94 % intervals hold every true weight, the weight RMS error, the mean η relative to
+the truth, and the share of encoded steps that go straight.
+
+Usage (from the repository root)::
+
+    python benchmarks/tracker.py [--seeds 10] [--rates exact,90,3.3] [--out out/tracker.json]
+
+docs/real_recordings.md holds the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+import bayes_modirl as bm
+from bayes_modirl.workflow.simulate import tracker_recording
+from bayes_modirl.world.tracker import Tracker
+
+TRUE_W = np.array([0.5, 0.3, 0.2])
+TRUE_ETA = 30.0
+
+
+def run(rate: str, seed: int, q: bm.QTables, nuts: dict) -> dict:
+    """One simulated study, recorded at ``rate`` (or exactly), encoded and fitted."""
+    study = bm.simulate_study(TRUE_W, TRUE_ETA, n_trials=4, n_steps=300, seed=seed, qtables=q)
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        bm.write_study(study, folder)
+        if rate != "exact":
+            rec = tracker_recording(study, Tracker(rate_hz=float(rate)), seed=seed)
+            rec.to_csv(folder / "trajectories.csv", index=False)
+        steps, _ = bm.encode_files(folder / "trajectories.csv", folder / "layout.csv")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = bm.fit(steps, qtables=q, seed=seed, **nuts).fits[0].summary
+    w = res["weights"]
+    lo, hi, mean = (np.array(w[k]) for k in ("hdi_low", "hdi_high", "mean"))
+    return {
+        "rate": rate,
+        "seed": seed,
+        "steps": len(steps),
+        "covered": bool(np.all((lo <= TRUE_W) & (TRUE_W <= hi))),
+        "rms": float(np.sqrt(np.mean((mean - TRUE_W) ** 2))),
+        "eta": res["eta"]["mean"],
+        "weights": mean.tolist(),
+        "straight": float(np.mean(steps["action"] == q.config.turns_deg.index(0.0))),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the recovery study and print a Markdown table."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--rates", default="exact,90,3.3")
+    p.add_argument("--draws", type=int, default=500)
+    p.add_argument("--out", type=Path, default=None)
+    args = p.parse_args(argv)
+    q = bm.load_qtables()
+    nuts = {"draws": args.draws, "warmup": args.draws, "chains": 2}
+    rows = []
+    start = time.perf_counter()
+    for rate in args.rates.split(","):
+        for seed in range(args.seeds):
+            rows.append(run(rate, seed, q, nuts))
+            print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    print("| recording | fits | all weights inside 94 % | weight RMS | mean η / 30 | "
+          "straight steps |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for rate in args.rates.split(","):
+        r = [x for x in rows if x["rate"] == rate]
+        label = "exact (one sample per step, heading given)" if rate == "exact" else f"{rate} Hz"
+        print(
+            f"| {label} | {len(r)} | {np.mean([x['covered'] for x in r]):.0%} | "
+            f"{np.sqrt(np.mean([x['rms'] ** 2 for x in r])):.3f} | "
+            f"{np.mean([x['eta'] for x in r]) / TRUE_ETA:.2f} | "
+            f"{np.mean([x['straight'] for x in r]):.0%} |"
+        )
+    print(f"\n{time.perf_counter() - start:.0f} s", file=sys.stderr)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"rows": rows}, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
