@@ -3,8 +3,9 @@
 NUTS and Gridwalk both end here, so their fits have the same groups, variables, dims and
 attributes, and every diagnostic or plot works the same on either:
 
-- ``posterior``: ``w`` (chain, draw, module), ``beta`` (chain, draw, module), and ``eta``
-  (chain, draw) when it was inferred;
+- ``posterior``: ``w`` (chain, draw, module), ``beta`` (chain, draw, module), ``eta``
+  (chain, draw) when it was inferred, and ``action_bias`` (chain, draw, action) when the fit
+  had intrinsic action preferences;
 - ``sample_stats``: whatever the sampler records (``diverging``, ``acceptance_rate``, ``lp``...);
 - ``log_likelihood``: ``action`` (chain, draw, step), from :func:`numpyro.infer.log_likelihood`
   on :func:`~bayes_modirl.inference.model.modirl_model`;
@@ -103,12 +104,13 @@ def _pointwise_and_predictive(
     mask: jax.Array,
     alpha: jax.Array,
     eta: jax.Array | None,
+    bias_scale: jax.Array | None,
     *,
     factorised: bool,
     log_lik: bool,
     predictive: bool,
 ) -> tuple[jax.Array | None, jax.Array | None]:
-    model = partial(modirl_model, factorised=factorised)
+    model = partial(modirl_model, factorised=factorised, bias_scale=bias_scale)
     ll = pred = None
     if log_lik:
         ll = numpyro_log_likelihood(model, samples, F, actions, mask, alpha, eta, batch_ndims=2)[
@@ -137,13 +139,15 @@ def build_datatree(
     log_likelihood: bool = True,
     posterior_predictive: bool = True,
     step_row: np.ndarray | None = None,
+    bias_scale: float | None = None,
 ) -> xr.DataTree:
     """Build the fit's DataTree from posterior draws.
 
     Parameters
     ----------
     posterior : mapping
-        ``w`` of shape (C, D, N) and, when eta was inferred, ``eta`` of shape (C, D).
+        ``w`` of shape (C, D, N), when eta was inferred ``eta`` of shape (C, D), and with
+        ``bias_scale`` the intrinsic action preferences ``action_bias`` (C, D, A).
     sample_stats : mapping
         Sampler statistics of shape (C, D).
     F : numpy.ndarray, shape (T, N, A), or (U, N, A) with ``step_row``
@@ -164,6 +168,8 @@ def build_datatree(
     step_row : numpy.ndarray of int, shape (T,), optional
         For collapsed data: ``F`` holds distinct rows and step ``t`` has row
         ``F[step_row[t]]`` (``-1`` on masked steps).
+    bias_scale : float, optional
+        Prior scale of the action bias when the model had one (``None``: no bias).
 
     Returns
     -------
@@ -175,6 +181,8 @@ def build_datatree(
     samples = {"w": jnp.asarray(w)}
     if eta is None:
         samples["eta"] = jnp.asarray(eta_draws)
+    if bias_scale is not None:
+        samples["action_bias"] = jnp.asarray(posterior["action_bias"])
     ll = pred = None
     if log_likelihood or posterior_predictive:
         F_steps = F if step_row is None else F[np.maximum(step_row, 0)]
@@ -186,6 +194,7 @@ def build_datatree(
             jnp.asarray(mask),
             jnp.asarray(alpha),
             None if eta is None else jnp.asarray(eta),
+            None if bias_scale is None else jnp.asarray(bias_scale),
             factorised=factorised,
             log_lik=log_likelihood,
             predictive=posterior_predictive,
@@ -194,6 +203,8 @@ def build_datatree(
     post = {"w": w, "beta": beta}
     if eta is None:
         post["eta"] = eta_draws
+    if bias_scale is not None:
+        post["action_bias"] = np.asarray(posterior["action_bias"])
     data = {
         "posterior": post,
         "sample_stats": {k: np.asarray(v) for k, v in sample_stats.items()},
@@ -216,6 +227,8 @@ _DIMS = {
     "w": ["module"],
     "beta": ["module"],
     "w_sd": ["module"],
+    "action_bias": ["action"],
+    "action_bias_sd": ["action"],
     "action": ["step"],
     "F": ["step", "module", "action"],
     "step_row": ["step"],
@@ -262,8 +275,9 @@ def point_datatree(
 ) -> xr.DataTree:
     """DataTree of a point estimate, so that every fit can be saved the same way.
 
-    Groups: ``point_estimate`` (``w``, ``beta``, ``eta``, ``log_likelihood`` and, where
-    defined, ``w_sd`` and ``eta_sd``), ``observed_data``, ``constant_data``; the
+    Groups: ``point_estimate`` (``w``, ``beta``, ``eta``, ``log_likelihood``, where defined
+    ``w_sd`` and ``eta_sd``, and for a fit with intrinsic action preferences ``action_bias``
+    and ``action_bias_sd`` (action)), ``observed_data``, ``constant_data``; the
     configuration and the optimiser's report in the root attributes.
 
     Parameters
@@ -290,6 +304,10 @@ def point_datatree(
         point["w_sd"] = estimate.w_sd
     if estimate.eta_sd is not None:
         point["eta_sd"] = np.asarray(estimate.eta_sd)
+    if estimate.action_bias is not None:
+        point["action_bias"] = estimate.action_bias
+    if estimate.action_bias_sd is not None:
+        point["action_bias_sd"] = estimate.action_bias_sd
     data = {
         "point_estimate": point,
         **_data_groups(F, actions, mask, None if estimate.eta_free else estimate.eta),

@@ -152,3 +152,28 @@ def check_eta(eta: float | None) -> float | None:
     if not np.isfinite(eta) or eta <= 0:
         raise InputError(f"eta must be a positive number or None (free), got {eta}")
     return eta
+
+
+def check_action_bias(action_bias: bool, scale: float, factorised: bool = False) -> float | None:
+    """The prior scale of intrinsic action preferences, or ``None`` when they are off.
+
+    Parameters
+    ----------
+    action_bias : bool
+        Whether the logits get a per-action bias.
+    scale : float
+        Prior scale (nats) of the bias; a positive finite number.
+    factorised : bool, default False
+        Whether the paper's factorised likelihood is used, which takes no bias.
+    """
+    if not action_bias:
+        return None
+    if factorised:
+        raise InputError(
+            "the action bias belongs to the joint softmax; the paper's factorised "
+            "likelihood (factorised=True) takes none"
+        )
+    scale = float(scale)
+    if not np.isfinite(scale) or scale <= 0:
+        raise InputError(f"action_bias_scale must be a positive number, got {scale}")
+    return scale

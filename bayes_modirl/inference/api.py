@@ -32,6 +32,9 @@ Method = Literal["nuts", "gridwalk", "mle", "paper-ml", "paper-rml"]
 METHODS: tuple[str, ...] = ("nuts", "gridwalk", "mle", "paper-ml", "paper-rml")
 """Estimators known to :func:`fit_arrays`."""
 
+BIAS_METHODS: tuple[str, ...] = ("nuts", "mle")
+"""Estimators that can fit intrinsic action preferences (``action_bias=True``)."""
+
 
 @dataclass(frozen=True)
 class FitResult:
@@ -76,6 +79,7 @@ def fit_arrays(
     mask: np.ndarray | None = None,
     modules: Sequence[str] | None = None,
     ci_prob: float = DEFAULT_CI_PROB,
+    action_bias: bool = False,
     **options: Any,
 ) -> FitResult:
     """Fit the module weights of one data set with the chosen estimator.
@@ -106,6 +110,10 @@ def fit_arrays(
         Module names (default: target, obstacle, walkway for three modules).
     ci_prob : float, default 0.94
         Probability of the summary's interval.
+    action_bias : bool, default False
+        Add intrinsic action preferences, one zero-sum bias per action, to the logits
+        (``eta * sum_n w_n F[t, n, a] + b_a``; see :mod:`bayes_modirl.inference.model`).
+        NUTS (prior scale ``action_bias_scale``, default 1 nat) and MLE only.
     **options
         Passed to the estimator (e.g. ``draws``, ``chains``, ``warmup``, ``proposal``,
         ``factorised``, ``eta_prior``, ``lambda2``). NUTS collapses long recordings to
@@ -120,8 +128,9 @@ def fit_arrays(
     Raises
     ------
     InputError
-        For bad arrays or arguments, an estimator that needs a fixed eta given none, or
-        ``alpha`` other than 1 for the paper's maximum-likelihood estimators.
+        For bad arrays or arguments, an estimator that needs a fixed eta given none,
+        ``alpha`` other than 1 for the paper's maximum-likelihood estimators, or an action
+        bias with an estimator that has none (Gridwalk, the paper's estimators).
 
     Warns
     -----
@@ -136,6 +145,13 @@ def fit_arrays(
     start = time.perf_counter()
     if method not in METHODS:
         raise InputError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
+    if action_bias and method not in BIAS_METHODS:
+        raise InputError(
+            f"the action bias (--action-bias) is available with {' and '.join(BIAS_METHODS)}, "
+            f"not with {method}"
+        )
+    if action_bias:
+        options["action_bias"] = True
     F, actions, mask = check_data(F, actions, mask)
     modules = check_modules(modules, F.shape[1])
     alpha_vec = check_alpha(alpha, F.shape[1])

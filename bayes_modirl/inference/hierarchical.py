@@ -23,6 +23,12 @@ Inverse temperatures: fixed (one number for everyone) or ``log η_s = ν_{g(s)} 
 ``ν_g ~ Normal(log 10, 1.5)`` (the prior of the single-subject model on the log scale),
 ``τ ~ HalfNormal(0.5)``, ``ξ_s ~ Normal(0, 1)``; the population value is ``exp(ν_g)``.
 
+Intrinsic action preferences (``action_bias=True``): a zero-sum bias per action added to the
+logits, per subject around its group's, non-centred: ``β_g ~ ZeroSumNormal(1)`` (A,) (the
+single-subject prior, :data:`~bayes_modirl.inference.model.ACTION_BIAS_SCALE`),
+``ς_g ~ HalfNormal(0.5)``, ``ζ_s ~ ZeroSumNormal(1)`` (A,), ``b_s = β_{g(s)} + ς_{g(s)} ζ_s``
+(zero-sum, like both terms); the population value is ``β_g`` (``pop_action_bias``).
+
 Deterministic sites: ``pop_w`` (G, N), ``pop_eta`` (G,) when η is free, and ``w_diff``
 (G − 1, N) = ``pop_w[g] − pop_w[0]`` (each group against the first) when G > 1.
 """
@@ -42,7 +48,7 @@ import xarray as xr
 from arviz_base import from_dict
 from jax.typing import ArrayLike
 
-from bayes_modirl.inference.model import ETA_PRIOR
+from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
 
 __all__ = [
     "POPULATIONS",
@@ -68,6 +74,7 @@ def hierarchical_model(
     *,
     n_groups: int = 1,
     population: Population = "logistic-normal",
+    action_bias: bool = False,
 ) -> None:
     """NumPyro model of a cohort: subject weights drawn from group populations.
 
@@ -87,16 +94,20 @@ def hierarchical_model(
         Number of groups G (static: it shapes the model).
     population : {"logistic-normal", "dirichlet"}
         Population model of the weights (see the module docstring).
+    action_bias : bool, default False
+        Add subject action biases around a population bias per group (static).
 
     Notes
     -----
     Sample sites: population parameters (``mu``, ``sigma``, ``z`` or ``m``, ``kappa``),
-    ``w`` (S, N), ``eta_nu``, ``eta_tau``, ``eta_xi`` when η is free; deterministic ``eta``
-    (S,), ``pop_w``, ``pop_eta``, ``w_diff``. With ``actions`` given, their log-likelihood
+    ``w`` (S, N), ``eta_nu``, ``eta_tau``, ``eta_xi`` when η is free, ``pop_action_bias``
+    (G, A), ``action_bias_sigma`` (G,), ``action_bias_z`` (S, A) with ``action_bias``;
+    deterministic ``eta`` (S,), ``pop_w``, ``pop_eta``, ``w_diff``, ``action_bias`` (S, A).
+    With ``actions`` given, their log-likelihood
     enters as the factor ``action``; with ``actions=None``, ``action`` (S, T) is sampled.
     """
     F = jnp.asarray(F)
-    S, T, N, _ = F.shape
+    S, T, N, A = F.shape
     group = jnp.asarray(group)
     with numpyro.plate("group", n_groups, dim=-1):
         if population == "logistic-normal":
@@ -111,6 +122,11 @@ def hierarchical_model(
             raise ValueError(f"population must be one of {POPULATIONS}, got {population!r}")
         if eta is None:
             nu = numpyro.sample("eta_nu", dist.Normal(ETA_PRIOR[0], ETA_PRIOR[1]))
+        if action_bias:
+            pop_b = numpyro.sample(
+                "pop_action_bias", dist.ZeroSumNormal(ACTION_BIAS_SCALE, event_shape=(A,))
+            )
+            b_sigma = numpyro.sample("action_bias_sigma", dist.HalfNormal(0.5))
     numpyro.deterministic("pop_w", pop_w)
     if n_groups > 1:
         numpyro.deterministic("w_diff", pop_w[1:] - pop_w[:1])
@@ -128,7 +144,12 @@ def hierarchical_model(
             eta_s = numpyro.deterministic("eta", jnp.exp(nu[group] + tau * xi))
         else:
             eta_s = jnp.broadcast_to(jnp.asarray(eta, F.dtype), (S,))
+        if action_bias:
+            zb = numpyro.sample("action_bias_z", dist.ZeroSumNormal(1.0, event_shape=(A,)))
+            b_s = numpyro.deterministic("action_bias", pop_b[group] + b_sigma[group, None] * zb)
     logits = action_logits(F, eta_s[:, None] * w)
+    if action_bias:
+        logits = logits + b_s[:, None, :]
     mask = jnp.asarray(mask)
     if actions is None:
         with (
@@ -201,6 +222,7 @@ def run_hierarchical(
     trial: np.ndarray | None = None,
     eta: float | None = None,
     population: Population = "logistic-normal",
+    action_bias: bool = False,
     subjects: Sequence[str] | None = None,
     groups: Sequence[str] | None = None,
     trials: Sequence[str] | None = None,
@@ -235,6 +257,8 @@ def run_hierarchical(
         Fixed inverse temperature (default: subject values are inferred).
     population : {"logistic-normal", "dirichlet"}
         Population model of the weights.
+    action_bias : bool, default False
+        Subject action biases around a population bias per group (see the module docstring).
     subjects, groups, trials, modules : sequences of str, optional
         Labels of the coordinates.
     draws, warmup, chains, seed, target_accept
@@ -252,7 +276,9 @@ def run_hierarchical(
     -------
     xarray.DataTree
         ``posterior``: ``w`` (subject, module), ``eta`` (subject), ``pop_w`` (group, module),
-        ``pop_eta`` (group), ``w_diff`` (contrast, module) and the population parameters;
+        ``pop_eta`` (group), ``w_diff`` (contrast, module), with ``action_bias`` also
+        ``action_bias`` (subject, action), ``pop_action_bias`` (group, action) and
+        ``action_bias_sigma`` (group), and the population parameters;
         ``sample_stats``: ``diverging``, ``n_steps``, ``acceptance_rate``, ``energy``;
         ``log_likelihood``: ``action_by_trial`` (the log-likelihood of each trial's actions,
         for leave-one-trial-out LOO);
@@ -281,7 +307,7 @@ def run_hierarchical(
         raise ValueError(f"population must be one of {POPULATIONS}, got {population!r}")
 
     args = (F, actions, np.asarray(mask), group, eta)
-    kwargs = {"n_groups": G, "population": population}
+    kwargs = {"n_groups": G, "population": population, "action_bias": bool(action_bias)}
     if workers is None and int(np.sum(mask)) * chains * (warmup + draws) < PARALLEL_MIN_WORK:
         workers = 0  # starting worker processes (seconds each) would cost more than it saves
     samples, extra, n_workers = sample_chains(
@@ -300,7 +326,10 @@ def run_hierarchical(
     per_trial, action_prob = _log_likelihood_by_trial(
         samples, F, actions, mask, eta, trial, len(trials)
     )
-    keep_sites = ("w", "eta", "pop_w", "pop_eta", "w_diff", "mu", "sigma", "m", "kappa", "eta_tau")
+    keep_sites = (
+        *("w", "eta", "pop_w", "pop_eta", "w_diff", "mu", "sigma", "m", "kappa", "eta_tau"),
+        *("action_bias", "pop_action_bias", "action_bias_sigma"),
+    )
     post = {k: np.asarray(v) for k, v in samples.items() if k in keep_sites}
     contrasts = [f"{g} - {groups[0]}" for g in groups[1:]]
     dims = {
@@ -313,6 +342,9 @@ def run_hierarchical(
         "sigma": ["group", "module"],
         "m": ["group", "module"],
         "kappa": ["group"],
+        "action_bias": ["subject", "action"],
+        "pop_action_bias": ["group", "action"],
+        "action_bias_sigma": ["group"],
         "action_by_trial": ["trial"],
         "action": ["subject", "step"],
         "mask": ["subject", "step"],
@@ -325,6 +357,8 @@ def run_hierarchical(
         "trial": trials,
         "step": np.arange(T),
     }
+    if action_bias:
+        coords["action"] = np.arange(F.shape[3])
     if contrasts:
         coords["contrast"] = contrasts
     stats = {
@@ -338,6 +372,7 @@ def run_hierarchical(
         tuple(modules),
         population=population,
         eta=eta,
+        action_bias=bool(action_bias),
         seed=seed,
         draws=draws,
         warmup=warmup,
@@ -389,6 +424,7 @@ def _log_likelihood_by_trial(
     w_all = np.asarray(samples["w"], np.float64)
     C, D = w_all.shape[:2]
     eta_all = np.asarray(samples["eta"]) if eta is None else np.full(w_all.shape[:3], eta)
+    bias_all = samples.get("action_bias")  # (C, D, S, A) or None
     onehot = np.zeros((mask.size, n_trials))
     rows = np.flatnonzero(mask.ravel())
     onehot[rows, np.asarray(trial).ravel()[rows]] = 1.0
@@ -398,6 +434,8 @@ def _log_likelihood_by_trial(
         for start in range(0, D, chunk):
             sl = slice(start, start + chunk)
             logits = eta_all[c, sl][..., None, None] * np.einsum("stna,dsn->dsta", F, w_all[c, sl])
+            if bias_all is not None:
+                logits = logits + np.asarray(bias_all[c, sl], np.float64)[:, :, None, :]
             logp = log_softmax(logits, axis=-1)
             prob_sum += np.exp(logp).sum(axis=0)
             ll = np.take_along_axis(logp, chosen[None], axis=-1)[..., 0]  # (d, S, T)
@@ -414,6 +452,8 @@ def subject_view(dt: xr.DataTree, subject: str) -> xr.DataTree:
     """
     post = dt["posterior"].dataset.sel(subject=subject)
     out = {"w": post["w"]}
+    if "action_bias" in post:
+        out["action_bias"] = post["action_bias"]
     if "eta" in post:
         out["eta"] = post["eta"]
         out["beta"] = post["w"] * post["eta"]
@@ -438,6 +478,8 @@ def population_view(dt: xr.DataTree, group: str) -> xr.DataTree:
     """A group's population weights (and η), shaped like a single-subject posterior."""
     post = dt["posterior"].dataset.sel(group=group)
     out = {"w": post["pop_w"]}
+    if "pop_action_bias" in post:
+        out["action_bias"] = post["pop_action_bias"]
     if "pop_eta" in post:
         out["eta"] = post["pop_eta"]
         out["beta"] = post["pop_w"] * post["pop_eta"]

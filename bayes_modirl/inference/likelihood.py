@@ -32,6 +32,14 @@ weight-dependent factor that is not normalised over actions:
 
 The two agree when N = 1 and differ otherwise.
 
+Intrinsic action preferences
+----------------------------
+Every function of the joint form takes an optional ``bias`` (A,): one number per action
+added to the logits, ``eta * sum_n w_n F[t, n, a] + bias_a``, so that a walker who goes
+straight on more often than the module values say can be described. Softmax ignores a
+constant added to every logit, so only the differences between actions matter; the samplers
+keep ``bias`` zero-sum. The factorised form takes no bias.
+
 Steps with the same feature row contribute the same term, so data collapsed to distinct rows
 ``u`` with action counts ``C[a, u]`` (see :mod:`bayes_modirl.inference.sufficient`) give the
 same log-likelihood, ``sum_u sum_a C[a, u] log p(a | F_u)``, at the cost of U rows instead of
@@ -58,7 +66,9 @@ __all__ = [
 ]
 
 
-def action_logits(F: ArrayLike, w: ArrayLike, eta: ArrayLike = 1.0) -> jax.Array:
+def action_logits(
+    F: ArrayLike, w: ArrayLike, eta: ArrayLike = 1.0, bias: ArrayLike | None = None
+) -> jax.Array:
     """Joint action values scaled by eta, ``eta * sum_n w_n F[t, n, a]`` (paper Eq. 13).
 
     Parameters
@@ -69,6 +79,8 @@ def action_logits(F: ArrayLike, w: ArrayLike, eta: ArrayLike = 1.0) -> jax.Array
         Module weights.
     eta : float or array_like, shape ()
         Inverse temperature.
+    bias : array_like, shape (A,), optional
+        Intrinsic action preferences added to every step's logits.
 
     Returns
     -------
@@ -76,11 +88,17 @@ def action_logits(F: ArrayLike, w: ArrayLike, eta: ArrayLike = 1.0) -> jax.Array
         Unnormalised log-probabilities (logits) of the joint softmax policy.
     """
     F = jnp.asarray(F)
-    return jnp.asarray(eta, dtype=F.dtype) * jnp.einsum("tna,n->ta", F, jnp.asarray(w, F.dtype))
+    z = jnp.asarray(eta, dtype=F.dtype) * jnp.einsum("tna,n->ta", F, jnp.asarray(w, F.dtype))
+    return z if bias is None else z + jnp.asarray(bias, F.dtype)
 
 
 def action_log_probs(
-    F: ArrayLike, w: ArrayLike, eta: ArrayLike = 1.0, *, factorised: bool = False
+    F: ArrayLike,
+    w: ArrayLike,
+    eta: ArrayLike = 1.0,
+    *,
+    factorised: bool = False,
+    bias: ArrayLike | None = None,
 ) -> jax.Array:
     """Per-step log-probability of every action.
 
@@ -97,6 +115,8 @@ def action_log_probs(
         ``False``: joint softmax of ``eta * sum_n w_n F[t, n, :]`` (the package's model).
         ``True``: the paper's Eq. 14, ``sum_n log_softmax(eta * w_n * F[t, n, :])``; its rows
         do not sum to one in probability (see the module docstring).
+    bias : array_like, shape (A,), optional
+        Intrinsic action preferences (joint form only).
 
     Returns
     -------
@@ -107,9 +127,15 @@ def action_log_probs(
     w = jnp.asarray(w, dtype=F.dtype)
     eta = jnp.asarray(eta, dtype=F.dtype)
     if factorised:
+        _no_factorised_bias(bias)
         per_module = jax.nn.log_softmax(eta * w[:, None] * F, axis=-1)  # (T, N, A)
         return jnp.sum(per_module, axis=-2)
-    return jax.nn.log_softmax(action_logits(F, w, eta), axis=-1)
+    return jax.nn.log_softmax(action_logits(F, w, eta, bias), axis=-1)
+
+
+def _no_factorised_bias(bias: ArrayLike | None) -> None:
+    if bias is not None:
+        raise ValueError("the paper's factorised likelihood takes no action bias")
 
 
 def pointwise_log_likelihood(
@@ -120,6 +146,7 @@ def pointwise_log_likelihood(
     *,
     mask: ArrayLike | None = None,
     factorised: bool = False,
+    bias: ArrayLike | None = None,
 ) -> jax.Array:
     """Log-likelihood of each observed action.
 
@@ -137,12 +164,14 @@ def pointwise_log_likelihood(
         Steps with ``False`` contribute 0 (padding).
     factorised : bool, default False
         Use the paper's factorised Eq. 14 instead of the joint softmax.
+    bias : array_like, shape (A,), optional
+        Intrinsic action preferences added to the logits (joint form only).
 
     Returns
     -------
     jax.Array, shape (T,)
     """
-    logp = action_log_probs(F, w, eta, factorised=factorised)
+    logp = action_log_probs(F, w, eta, factorised=factorised, bias=bias)
     actions = jnp.asarray(actions)
     out = jnp.take_along_axis(logp, actions[:, None], axis=-1)[:, 0]
     if mask is not None:
@@ -158,6 +187,7 @@ def log_likelihood(
     *,
     mask: ArrayLike | None = None,
     factorised: bool = False,
+    bias: ArrayLike | None = None,
 ) -> jax.Array:
     """Total log-likelihood of the observed actions (paper Eq. 10 with Eq. 13, or Eq. 14).
 
@@ -167,7 +197,9 @@ def log_likelihood(
     -------
     jax.Array, shape ()
     """
-    return jnp.sum(pointwise_log_likelihood(F, actions, w, eta, mask=mask, factorised=factorised))
+    return jnp.sum(
+        pointwise_log_likelihood(F, actions, w, eta, mask=mask, factorised=factorised, bias=bias)
+    )
 
 
 def counts_log_likelihood(
@@ -177,6 +209,7 @@ def counts_log_likelihood(
     eta: ArrayLike = 1.0,
     *,
     factorised: bool = False,
+    bias: ArrayLike | None = None,
 ) -> jax.Array:
     """Total log-likelihood of collapsed data, rows last: ``sum C[a, u] log p(a | F[:, :, u])``.
 
@@ -200,6 +233,9 @@ def counts_log_likelihood(
         Inverse temperature.
     factorised : bool, default False
         Use the paper's factorised Eq. 14 instead of the joint softmax.
+    bias : array_like, shape (A,), optional
+        Intrinsic action preferences added to the logits (joint form only). A bias is the
+        same in every row, so collapsing the steps to rows stays exact.
 
     Returns
     -------
@@ -209,10 +245,13 @@ def counts_log_likelihood(
     beta = jnp.asarray(eta, F.dtype) * jnp.asarray(w, F.dtype)
     counts = jnp.asarray(counts, F.dtype)
     if factorised:
+        _no_factorised_bias(bias)
         z = beta[:, None, None] * F  # (N, A, U)
         logp = jnp.sum(z - jax.nn.logsumexp(z, axis=1, keepdims=True), axis=0)
     else:
         z = jnp.sum(beta[:, None, None] * F, axis=0)  # (A, U)
+        if bias is not None:
+            z = z + jnp.asarray(bias, F.dtype)[:, None]
         logp = z - jax.nn.logsumexp(z, axis=0)
     return jnp.sum(counts * logp)
 

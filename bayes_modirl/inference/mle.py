@@ -25,6 +25,22 @@ density is unbounded on the simplex faces, so there is no mode; use a sampler.
 Standard errors come from the inverse observed information in the natural coordinates (on
 the tangent space of the simplex when eta is fixed), mapped to ``w`` and ``eta`` by the
 delta method. They are Laplace approximations, poor for weights near zero.
+
+Intrinsic action preferences
+----------------------------
+With ``action_bias=True`` the logits get a zero-sum bias per action,
+``eta * sum_n w_n F[t, n, a] + b_a`` (see :mod:`bayes_modirl.inference.model`), written as
+``b = B c`` with ``B`` (A, A - 1) an orthonormal basis of the zero-sum vectors and ``c`` free
+in ``R^(A-1)``. The weights keep their constraint: ``w`` on the simplex (eta fixed) or
+``beta = eta * w`` on the positive orthant (eta free), so that the estimator fits the same
+model as NUTS and reports weights on the simplex. The log-likelihood stays concave in
+``(beta, c)`` (or ``(w, c)``), so the optimum is still global; when every coefficient of the
+unconstrained conditional logit with alternative-specific constants is positive, the two
+coincide. ``c`` takes no prior (maximum likelihood), so an action never observed has no
+finite optimum (the fit then reports no convergence; NUTS's prior keeps it finite). The
+KKT residual adds ``max |dL/dc|``; the bias's standard errors are ``sqrt(diag(B cov_c B^T))``
+from the joint inverse observed information, so the weights' standard errors account for
+the bias being estimated too.
 """
 
 from __future__ import annotations
@@ -39,7 +55,12 @@ import numpy as np
 import scipy.optimize
 
 from bayes_modirl.errors import InputError
-from bayes_modirl.inference._validate import check_alpha, check_data, check_eta
+from bayes_modirl.inference._validate import (
+    check_action_bias,
+    check_alpha,
+    check_data,
+    check_eta,
+)
 from bayes_modirl.inference.batch import BatchEstimate, check_batch, map_chunks
 from bayes_modirl.inference.likelihood import log_likelihood
 from bayes_modirl.inference.newton import minimise
@@ -55,33 +76,47 @@ def _log_posterior_natural(
     mask: jax.Array,
     eta: jax.Array,
     alpha: jax.Array,
+    basis: jax.Array | None = None,
     *,
     eta_free: bool,
     factorised: bool,
 ) -> jax.Array:
     """Log likelihood plus Dirichlet log density (up to a constant) of ``theta``.
 
-    ``theta`` is ``beta`` (N,) when eta is free, else ``w`` (N,).
+    ``theta`` is ``beta`` (N,) when eta is free, else ``w`` (N,); with an action bias
+    (``basis`` (A, A - 1) given), followed by the bias coordinates ``c`` (A - 1,).
     """
+    n = F.shape[1]
+    theta, bias = _split(theta, n, basis)
     flat = alpha == 1.0  # no prior term, so zero weights stay finite and differentiable
     safe = jnp.where(flat, 1.0, theta)
     if eta_free:
-        ll = log_likelihood(F, actions, theta, 1.0, mask=mask, factorised=factorised)
+        ll = log_likelihood(F, actions, theta, 1.0, mask=mask, factorised=factorised, bias=bias)
         log_w = jnp.log(safe) - jnp.log(jnp.sum(theta))
     else:
-        ll = log_likelihood(F, actions, theta, eta, mask=mask, factorised=factorised)
+        ll = log_likelihood(F, actions, theta, eta, mask=mask, factorised=factorised, bias=bias)
         log_w = jnp.log(safe)
     return ll + jnp.sum(jnp.where(flat, 0.0, (alpha - 1.0) * log_w))
 
 
-def _from_unconstrained(u: jax.Array, eta_free: bool) -> jax.Array:
+def _split(theta: jax.Array, n: int, basis: jax.Array | None) -> tuple[jax.Array, jax.Array | None]:
+    """The weight part (N,) of natural coordinates and the action bias ``B c`` (A,) or None."""
+    if basis is None:
+        return theta, None
+    return theta[:n], basis @ theta[n:]
+
+
+def _from_unconstrained(u: jax.Array, eta_free: bool, n: int) -> jax.Array:
+    """Natural coordinates from the optimiser's: weights (N,) then any bias coordinates."""
+    k = n if eta_free else n - 1
+    u_w, c = u[:k], u[k:]
     if eta_free:
-        return jnp.exp(u)
-    return jax.nn.softmax(jnp.concatenate([u, jnp.zeros(1, u.dtype)]))
+        return jnp.concatenate([jnp.exp(u_w), c])
+    return jnp.concatenate([jax.nn.softmax(jnp.concatenate([u_w, jnp.zeros(1, u.dtype)])), c])
 
 
 def _negative_log_posterior(u: jax.Array, *args: jax.Array, eta_free: bool, factorised: bool):
-    theta = _from_unconstrained(u, eta_free)
+    theta = _from_unconstrained(u, eta_free, args[0].shape[1])
     return -_log_posterior_natural(theta, *args, eta_free=eta_free, factorised=factorised)
 
 
@@ -97,26 +132,31 @@ def _optimality(
     mask: jax.Array,
     eta: jax.Array,
     alpha: jax.Array,
+    basis: jax.Array | None = None,
     *,
     eta_free: bool,
     factorised: bool,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """The optimality report of an estimate ``theta`` (``beta`` when eta is free, else ``w``).
+    """The optimality report of an estimate ``theta`` (``beta`` when eta is free, else ``w``,
+    then the bias coordinates when ``basis`` is given).
 
-    Returns the Hessian (N, N) of the log posterior in ``theta``, the log-likelihood and the
+    Returns the Hessian (K, K) of the log posterior in ``theta``, the log-likelihood and the
     KKT residual (see the module docstring), for one data set.
     """
-    args = (F, actions, mask, eta, alpha)
+    args = (F, actions, mask, eta, alpha, basis)
     static = {"eta_free": eta_free, "factorised": factorised}
     grad = jax.grad(_log_posterior_natural)(theta, *args, **static)
     hess = jax.hessian(_log_posterior_natural)(theta, *args, **static)
-    if eta_free:
-        ll = log_likelihood(F, actions, theta, 1.0, mask=mask, factorised=factorised)
-        kkt = jnp.maximum(jnp.maximum(jnp.max(jnp.abs(theta * grad)), jnp.max(grad)), 0.0)
-    else:
-        ll = log_likelihood(F, actions, theta, eta, mask=mask, factorised=factorised)
-        excess = grad - theta @ grad
-        kkt = jnp.maximum(jnp.maximum(jnp.max(jnp.abs(theta * excess)), jnp.max(excess)), 0.0)
+    n = F.shape[1]
+    w_part, bias = _split(theta, n, basis)
+    g_w = grad[:n]
+    ll = log_likelihood(
+        F, actions, w_part, 1.0 if eta_free else eta, mask=mask, factorised=factorised, bias=bias
+    )
+    excess = g_w if eta_free else g_w - w_part @ g_w
+    kkt = jnp.maximum(jnp.maximum(jnp.max(jnp.abs(w_part * excess)), jnp.max(excess)), 0.0)
+    if basis is not None:
+        kkt = jnp.maximum(kkt, jnp.max(jnp.abs(grad[n:])))
     return hess, ll, kkt
 
 
@@ -139,7 +179,7 @@ def _check_prior(
 def _natural_estimates(
     theta: np.ndarray, eta: float | None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``w``, ``eta`` and ``beta`` from ``theta`` of shape (..., N)."""
+    """``w``, ``eta`` and ``beta`` from the weight part ``theta`` of shape (..., N)."""
     if eta is None:
         eta_hat = theta.sum(axis=-1)
         return theta / eta_hat[..., None], eta_hat, theta
@@ -147,27 +187,45 @@ def _natural_estimates(
 
 
 def _laplace_sd(
-    hess: np.ndarray, theta: np.ndarray, eta_free: bool
-) -> tuple[np.ndarray | None, float | None]:
-    """Delta-method standard errors of ``w`` (and eta) from the log-posterior Hessian."""
-    n = theta.size
+    hess: np.ndarray, theta: np.ndarray, eta_free: bool, bias_basis: np.ndarray | None = None
+) -> tuple[np.ndarray | None, float | None, np.ndarray | None]:
+    """Delta-method standard errors of ``w``, eta and the action bias from the Hessian.
+
+    ``theta`` (K,) and ``hess`` (K, K) are in natural coordinates: the N weight coordinates,
+    then, with ``bias_basis`` (A, A - 1), the bias coordinates ``c`` (``b = B c``). Returns
+    ``(w_sd (N,), eta_sd or None, bias_sd (A,) or None)``, all ``None`` where undefined.
+    """
+    k = theta.size
+    n = k if bias_basis is None else k - bias_basis.shape[1]
+    w_part = theta[:n]
     try:
         if eta_free:
-            cov_beta = np.linalg.inv(-hess)
-            eta = theta.sum()
-            jac = (np.eye(n) - np.outer(theta / eta, np.ones(n))) / eta
-            cov_w = jac @ cov_beta @ jac.T
-            var_eta = float(np.ones(n) @ cov_beta @ np.ones(n))
-        else:
-            basis = simplex_tangent_basis(n)
-            cov_w = basis @ np.linalg.inv(-(basis.T @ hess @ basis)) @ basis.T
-            var_eta = None
+            cov = np.linalg.inv(-hess)
+        else:  # on the simplex's tangent space in the weights; the bias is free
+            tangent = np.zeros((k, k - 1))
+            tangent[:n, : n - 1] = simplex_tangent_basis(n)
+            tangent[n:, n - 1 :] = np.eye(k - n)
+            cov = tangent @ np.linalg.inv(-(tangent.T @ hess @ tangent)) @ tangent.T
     except np.linalg.LinAlgError:
-        return None, None
+        return None, None, None
+    var_eta = None
+    if eta_free:
+        eta = w_part.sum()
+        jac = (np.eye(n) - np.outer(w_part / eta, np.ones(n))) / eta
+        cov_w = jac @ cov[:n, :n] @ jac.T
+        var_eta = float(np.ones(n) @ cov[:n, :n] @ np.ones(n))
+    else:
+        cov_w = cov[:n, :n]
     var_w = np.diag(cov_w)
-    if not np.all(np.isfinite(var_w)) or np.any(var_w < 0) or (var_eta is not None and var_eta < 0):
-        return None, None
-    return np.sqrt(var_w), None if var_eta is None else float(np.sqrt(var_eta))
+    var_b = None if bias_basis is None else np.diag(bias_basis @ cov[n:, n:] @ bias_basis.T)
+    checked = [var_w] + [v for v in (var_eta, var_b) if v is not None]
+    if not all(np.all(np.isfinite(v)) and np.all(np.asarray(v) >= 0) for v in checked):
+        return None, None, None
+    return (
+        np.sqrt(var_w),
+        None if var_eta is None else float(np.sqrt(var_eta)),
+        None if var_b is None else np.sqrt(var_b),
+    )
 
 
 def fit_mle(
@@ -178,6 +236,7 @@ def fit_mle(
     alpha: float | Sequence[float] = 1.0,
     mask: np.ndarray | None = None,
     factorised: bool = False,
+    action_bias: bool = False,
     gtol: float = 1e-9,
     max_iter: int = 1000,
 ) -> PointEstimate:
@@ -198,6 +257,8 @@ def fit_mle(
         ``False`` for padding steps.
     factorised : bool, default False
         Maximise the paper's factorised likelihood (Eq. 14) instead of the joint one.
+    action_bias : bool, default False
+        Estimate intrinsic action preferences too (zero-sum, see the module docstring).
     gtol : float, default 1e-9
         Gradient tolerance of the optimiser, relative to the number of real steps.
     max_iter : int, default 1000
@@ -206,16 +267,20 @@ def fit_mle(
     Returns
     -------
     PointEstimate
-        ``method`` is ``"mle"`` or ``"map"``; ``details`` holds ``kkt_residual``.
+        ``method`` is ``"mle"`` or ``"map"``; ``details`` holds ``kkt_residual``;
+        ``action_bias`` and ``action_bias_sd`` (A,) are set with ``action_bias``.
 
     Raises
     ------
     InputError
-        If some ``alpha < 1`` (no posterior mode exists).
+        If some ``alpha < 1`` (no posterior mode exists), or for an action bias with the
+        factorised likelihood.
     """
     F, actions, mask = check_data(F, actions, mask)
     n = F.shape[1]
     alpha_vec, eta = _check_prior(alpha, eta, n)
+    with_bias = check_action_bias(action_bias, 1.0, factorised) is not None
+    bias_basis = simplex_tangent_basis(F.shape[2]) if with_bias else None
     eta_free = eta is None
     static = {"eta_free": eta_free, "factorised": bool(factorised)}
     n_real = int(mask.sum())
@@ -227,6 +292,7 @@ def fit_mle(
             jnp.asarray(mask),
             jnp.asarray(1.0 if eta_free else eta, jnp.float64),
             jnp.asarray(alpha_vec, jnp.float64),
+            None if bias_basis is None else jnp.asarray(bias_basis, jnp.float64),
         )
 
         def fun(u: np.ndarray) -> tuple[float, np.ndarray]:
@@ -237,6 +303,8 @@ def fit_mle(
             return np.asarray(_hessian(jnp.asarray(u), *args, **static))
 
         u0 = np.full(n, -np.log(n)) if eta_free else np.zeros(n - 1)
+        if bias_basis is not None:
+            u0 = np.concatenate([u0, np.zeros(bias_basis.shape[1])])
         if u0.size == 0:  # one module, eta fixed: nothing to estimate
             res = scipy.optimize.OptimizeResult(x=u0, success=True, message="nothing to fit", nit=0)
             res.fun = fun(u0)[0]
@@ -249,10 +317,10 @@ def fit_mle(
                 method="trust-exact",
                 options={"gtol": gtol * max(n_real, 1), "maxiter": max_iter},
             )
-        theta_j = _from_unconstrained(jnp.asarray(res.x), eta_free)
+        theta_j = _from_unconstrained(jnp.asarray(res.x), eta_free, n)
         theta = np.asarray(theta_j)
         hess_nat, ll, kkt = (np.asarray(x) for x in _optimality_jit(theta_j, *args, **static))
-    w, eta_hat, beta = _natural_estimates(theta, eta)
+    w, eta_hat, beta = _natural_estimates(theta[:n], eta)
     ll, kkt = float(ll), float(kkt)
 
     # The KKT conditions decide: near the optimum trust-exact may stop with a "cannot
@@ -260,7 +328,7 @@ def fit_mle(
     kkt_tol = 1e-6 * max(n_real, 1)
     converged = bool(kkt <= kkt_tol)
     message = f"{res.message}; KKT residual {kkt:.3g} (tolerance {kkt_tol:.3g})"
-    w_sd, eta_sd = _laplace_sd(hess_nat, theta, eta_free)
+    w_sd, eta_sd, bias_sd = _laplace_sd(hess_nat, theta, eta_free, bias_basis)
     return PointEstimate(
         method="mle" if np.all(alpha_vec == 1) else "map",
         w=w,
@@ -275,6 +343,8 @@ def fit_mle(
         objective=float(res.fun),
         w_sd=w_sd,
         eta_sd=eta_sd,
+        action_bias=None if bias_basis is None else bias_basis @ theta[n:],
+        action_bias_sd=bias_sd,
         details={"kkt_residual": kkt},
     )
 
@@ -385,7 +455,7 @@ def fit_mle_batch(
     )
     n_real = mask.sum(axis=1)
     w, eta_hat, beta = _natural_estimates(theta, eta)
-    sds = [_laplace_sd(hess[b], theta[b], eta_free) for b in range(len(theta))]
+    sds = [_laplace_sd(hess[b], theta[b], eta_free)[:2] for b in range(len(theta))]
     w_sd = np.array([np.full(n, np.nan) if s is None else s for s, _ in sds])
     details = {
         "beta": beta,

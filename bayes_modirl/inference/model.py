@@ -7,6 +7,8 @@ targets:
   ``alpha = 0.5`` is the paper's "noninformative" choice, ``alpha < 1`` favours sparse weights;
 - ``eta`` either fixed (the paper's experiments) or free with :data:`ETA_PRIOR` (see below);
 - ``beta = eta * w`` recorded as a deterministic site (the conditional-logit coefficients);
+- optionally, intrinsic action preferences ``action_bias`` (A,) added to the logits,
+  ``eta * sum_n w_n F[t, n, a] + b_a`` (see below);
 - one observed categorical action per step inside the plate ``"step"``, so that
   :func:`numpyro.infer.log_likelihood` gives the pointwise log-likelihood (for PSIS-LOO) and
   :class:`numpyro.infer.Predictive` gives posterior-predictive actions. Padding steps are
@@ -22,6 +24,20 @@ agent prefers higher values), scale-free on the log scale, and its central 95% i
 Q-values whose spread across actions is of order 0.1 to 1 (the default world's modules), so
 the likelihood, not the prior, decides where eta lies. Change ``eta_prior_loc`` and
 ``eta_prior_scale`` when the Q-values are on another scale.
+
+Intrinsic action preferences
+----------------------------
+People go straight on more often than a softmax over module values says (on real walking
+data 54-74 % of model steps, see the design notes): with ``bias_scale`` given, every action
+gets its own preference ``b_a``, the same at every step. Softmax ignores a constant added to
+all logits, so only differences between actions are identified; ``b`` is therefore
+constrained to sum to zero, ``b ~ ZeroSumNormal(bias_scale)`` (NumPyro's, A - 1 free
+parameters): a normal of covariance ``bias_scale**2 (I - J / A)``, so each ``b_a`` has prior
+sd ``bias_scale * sqrt(1 - 1/A)`` and the difference between two actions sd
+``bias_scale * sqrt(2)``. The default scale, :data:`ACTION_BIAS_SCALE` = 1 nat, lets an
+action be several times as likely as another for reasons outside the modules (a preference
+of 1.5 nats makes it 4.5 times as likely), while keeping the preferences of rarely taken
+actions finite.
 """
 
 from __future__ import annotations
@@ -40,10 +56,13 @@ from bayes_modirl.inference.likelihood import (
     counts_log_likelihood,
 )
 
-__all__ = ["ETA_PRIOR", "FactorisedSoftmax", "modirl_model"]
+__all__ = ["ACTION_BIAS_SCALE", "ETA_PRIOR", "FactorisedSoftmax", "modirl_model"]
 
 ETA_PRIOR: tuple[float, float] = (math.log(10.0), 1.5)
 """Default ``(loc, scale)`` of the LogNormal prior on a free eta."""
+
+ACTION_BIAS_SCALE: float = 1.0
+"""Default scale (nats) of the zero-sum normal prior on the intrinsic action preferences."""
 
 
 class FactorisedSoftmax(dist.CategoricalLogits):
@@ -76,6 +95,7 @@ def modirl_model(
     eta_prior_loc: ArrayLike = ETA_PRIOR[0],
     eta_prior_scale: ArrayLike = ETA_PRIOR[1],
     counts: ArrayLike | None = None,
+    bias_scale: ArrayLike | None = None,
     *,
     factorised: bool = False,
 ) -> None:
@@ -107,30 +127,39 @@ def modirl_model(
         likelihood enters as the factor ``action_counts``
         (:func:`~bayes_modirl.inference.likelihood.counts_log_likelihood`), which equals the
         summed log-likelihood of those steps.
+    bias_scale : float, optional
+        Scale of the zero-sum normal prior of intrinsic action preferences added to the
+        logits (see the module docstring); ``None`` (default) leaves them out, which, like
+        ``eta=None``, changes the model's structure.
     factorised : bool, default False
         Observe actions through the paper's factorised Eq. 14 (:class:`FactorisedSoftmax`)
         instead of the joint softmax. For replication of the paper only.
 
     Notes
     -----
-    Sample sites: ``w`` (N,), ``eta`` () when free, deterministic ``beta`` (N,), and the
-    observed ``action`` (T,) (or the factor ``action_counts`` () for collapsed data).
+    Sample sites: ``w`` (N,), ``eta`` () when free, ``action_bias`` (A,) with
+    ``bias_scale``, deterministic ``beta`` (N,), and the observed ``action`` (T,) (or the
+    factor ``action_counts`` () for collapsed data).
     """
     F = jnp.asarray(F)
-    N = F.shape[1] if counts is None else F.shape[0]
+    N, A = F.shape[1:] if counts is None else F.shape[:2]
     concentration = jnp.broadcast_to(jnp.asarray(alpha, dtype=F.dtype), (N,))
     w = numpyro.sample("w", dist.Dirichlet(concentration))
     if eta is None:
         eta = numpyro.sample("eta", dist.LogNormal(eta_prior_loc, eta_prior_scale))
     numpyro.deterministic("beta", eta * w)
+    bias = None
+    if bias_scale is not None:
+        scale = jnp.asarray(bias_scale, F.dtype)
+        bias = numpyro.sample("action_bias", dist.ZeroSumNormal(scale, event_shape=(A,)))
     if counts is not None:
-        ll = counts_log_likelihood(F, counts, w, eta, factorised=factorised)
+        ll = counts_log_likelihood(F, counts, w, eta, factorised=factorised, bias=bias)
         numpyro.factor("action_counts", ll)
         return
     if factorised:
-        obs_dist = FactorisedSoftmax(logits=action_log_probs(F, w, eta, factorised=True))
+        obs_dist = FactorisedSoftmax(logits=action_log_probs(F, w, eta, factorised=True, bias=bias))
     else:
-        obs_dist = dist.Categorical(logits=action_logits(F, w, eta))
+        obs_dist = dist.Categorical(logits=action_logits(F, w, eta, bias))
     with (
         numpyro.plate("step", F.shape[0]),
         numpyro.handlers.mask(mask=True if mask is None else mask),

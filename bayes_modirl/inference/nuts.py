@@ -50,9 +50,15 @@ from numpyro.infer.util import initialize_model
 from bayes_modirl.errors import InputError
 from bayes_modirl.inference import sufficient
 from bayes_modirl.inference._datatree import build_datatree, fit_attrs
-from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
+from bayes_modirl.inference._validate import (
+    check_action_bias,
+    check_alpha,
+    check_data,
+    check_eta,
+    check_modules,
+)
 from bayes_modirl.inference.chains import available_cores
-from bayes_modirl.inference.model import ETA_PRIOR, modirl_model
+from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR, modirl_model
 from bayes_modirl.inference.sufficient import (
     COLLAPSE_MIN_STEPS,
     Collapsed,
@@ -104,6 +110,7 @@ def _sample(
     eta: jax.Array | None,
     eta_prior_loc: jax.Array,
     eta_prior_scale: jax.Array,
+    bias_scale: jax.Array | None,
     *,
     warmup: int,
     draws: int,
@@ -118,7 +125,7 @@ def _sample(
     The data are rows last: ``F`` (N, A, U) and action counts (A, U).
     """
     model = partial(modirl_model, factorised=factorised)
-    model_args = (F, None, None, alpha, eta, eta_prior_loc, eta_prior_scale, counts)
+    model_args = (F, None, None, alpha, eta, eta_prior_loc, eta_prior_scale, counts, bias_scale)
 
     def one_chain(chain_key: jax.Array) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
         init_key, run_key = jax.random.split(chain_key)
@@ -149,7 +156,8 @@ def _sample(
         _, (z, stats) = jax.lax.scan(step, state, None, length=warmup + draws)
         z, stats = jax.tree.map(lambda x: x[warmup:], (z, stats))
         constrained = jax.vmap(info.postprocess_fn)(z)
-        return {k: constrained[k] for k in ("w", "eta") if k in constrained}, stats
+        sites = ("w", "eta", "action_bias")
+        return {k: constrained[k] for k in sites if k in constrained}, stats
 
     if vectorized:
         return jax.vmap(one_chain)(keys)
@@ -229,6 +237,8 @@ def run_nuts(
     dense_mass: bool = True,
     x64: bool | None = None,
     eta_prior: tuple[float, float] = ETA_PRIOR,
+    action_bias: bool = False,
+    action_bias_scale: float = ACTION_BIAS_SCALE,
     factorised: bool = False,
     log_likelihood: bool | None = None,
     posterior_predictive: bool | None = None,
@@ -285,6 +295,12 @@ def run_nuts(
         collapses. On a CPU float64 costs about as much as float32.
     eta_prior : (float, float)
         ``(loc, scale)`` of the LogNormal prior of a free eta.
+    action_bias : bool, default False
+        Add intrinsic action preferences ``action_bias`` (A,), zero-sum, to the logits
+        (see :mod:`bayes_modirl.inference.model`). A bias is the same at every step, so
+        collapsed data stay exact.
+    action_bias_scale : float, default 1.0
+        Scale (nats) of their zero-sum normal prior.
     factorised : bool, default False
         Use the paper's factorised likelihood (Eq. 14) instead of the joint softmax. The
         ``log_likelihood`` group then holds Eq. 14's per-step factors, which are not
@@ -296,7 +312,8 @@ def run_nuts(
     Returns
     -------
     xarray.DataTree
-        Groups ``posterior`` (``w``, ``beta``, ``eta`` when free), ``sample_stats``
+        Groups ``posterior`` (``w``, ``beta``, ``eta`` when free, ``action_bias``
+        (chain, draw, action) with ``action_bias``), ``sample_stats``
         (``diverging``, ``n_steps``, ``tree_depth``, ``reached_max_tree_depth``,
         ``acceptance_rate``, ``energy``, ``lp``, ``step_size``), ``log_likelihood``,
         ``posterior_predictive``, ``observed_data``, ``constant_data``; the configuration in
@@ -307,8 +324,9 @@ def run_nuts(
     Raises
     ------
     InputError
-        For bad arrays or arguments.
+        For bad arrays or arguments, or an action bias with the factorised likelihood.
     """
+    bias_scale = check_action_bias(action_bias, action_bias_scale, factorised)
     if counts is not None:
         if actions is not None or mask is not None:
             raise InputError("give either actions (and a mask) or counts, not both")
@@ -344,7 +362,7 @@ def run_nuts(
     with jax.enable_x64(wide):
         args = tuple(
             None if x is None else jnp.asarray(x, dtype)
-            for x in (F_in, counts_in, alpha_vec, eta, *eta_prior)
+            for x in (F_in, counts_in, alpha_vec, eta, *eta_prior, bias_scale)
         )
     n_threads = _n_threads(chain_method, int(chains), args[1].nbytes)
     draws_out, stats = _sample_chains(
@@ -373,6 +391,8 @@ def run_nuts(
         eta=eta,
         eta_prior_loc=None if eta is not None else eta_prior[0],
         eta_prior_scale=None if eta is not None else eta_prior[1],
+        action_bias=bias_scale is not None,
+        action_bias_scale=bias_scale,
         seed=seed,
         draws=draws,
         warmup=warmup,
@@ -397,6 +417,7 @@ def run_nuts(
         eta=eta,
         modules=modules,
         factorised=factorised,
+        bias_scale=bias_scale,
         key=key_predict,
         attrs=attrs,
         log_likelihood=_pointwise(log_likelihood, n_values),

@@ -46,6 +46,9 @@ class PointEstimate:
         Final value of the minimised objective.
     w_sd, eta_sd : numpy.ndarray of shape (N,), float, or None
         Laplace (inverse observed information) standard errors, where defined.
+    action_bias, action_bias_sd : numpy.ndarray of shape (A,) or None
+        Estimated intrinsic action preferences (zero-sum) and their Laplace standard errors,
+        for a fit with an action bias.
     multiplier : float or None
         Lagrange multiplier of ``sum(w) = 1`` (paper estimators).
     details : dict
@@ -65,5 +68,7 @@ class PointEstimate:
     objective: float
     w_sd: np.ndarray | None = None
     eta_sd: float | None = None
+    action_bias: np.ndarray | None = None
+    action_bias_sd: np.ndarray | None = None
     multiplier: float | None = None
     details: dict[str, float] = field(default_factory=dict)

@@ -8,6 +8,8 @@
         "weights": {"mean": [...], "sd": [...], "hdi_low": [...], "hdi_high": [...]},
         "eta": {"mean": float, "sd": float | None} or None,   # None when eta was fixed
         "beta": [...],                                         # point estimates of eta * w
+        "action_bias": {"mean": [...], "sd": [...], "hdi_low": [...], "hdi_high": [...]}
+                       or None,                                # per action; None when off
         "fit_quality": {"log_score_per_step": ..., "uniform_log_score": ...,
                         "marginal_log_score": ..., "pseudo_r2": ..., "accuracy": ...,
                         "baseline_accuracy": ...} or None,
@@ -30,6 +32,10 @@ are ``None`` and ``warnings`` says whether the optimiser failed to converge. In 
 ``warnings`` starts with the data's identifiability problems
 (:mod:`~bayes_modirl.inference.identifiability`), when the fit stores its data. Undefined
 numbers (e.g. R-hat of constant draws) are ``None``, never NaN.
+
+``action_bias`` summarises the intrinsic action preferences (one zero-sum value per action,
+in nats, added to the logits; see :mod:`bayes_modirl.inference.model`) like the weights, but
+a point estimate's Wald interval is not clipped; it is ``None`` for a fit without them.
 
 ``fit_quality`` says how well the fit predicts the observed actions, against uniformly random
 actions and against the action frequencies (see :mod:`bayes_modirl.inference.fit_quality`):
@@ -82,12 +88,23 @@ def _numbers(xs: Any) -> list[float | None]:
     return [_number(x) for x in np.ravel(xs)]
 
 
+def _posterior_moments(dt: xr.DataTree, name: str, ci_prob: float) -> dict[str, Any]:
+    """Mean, sd and highest-density interval of a posterior vector variable."""
+    x = dt["posterior"].dataset[name]
+    interval = arviz_stats.hdi(dt, prob=ci_prob, var_names=[name])[name]
+    return {
+        "mean": _numbers(x.mean(("chain", "draw")).values),
+        "sd": _numbers(x.std(("chain", "draw")).values),
+        "hdi_low": _numbers(interval.sel(ci_bound="lower").values),
+        "hdi_high": _numbers(interval.sel(ci_bound="upper").values),
+    }
+
+
 def _summarize_posterior(dt: xr.DataTree, ci_prob: float) -> dict[str, Any]:
     post = dt["posterior"].dataset
-    w = post["w"]
     sample_dims = ("chain", "draw")
-    parameters = ["w"] + (["eta"] if "eta" in post else [])
-    interval = arviz_stats.hdi(dt, prob=ci_prob, var_names=["w"])["w"]
+    bias = "action_bias" in post
+    parameters = ["w"] + (["eta"] if "eta" in post else []) + (["action_bias"] if bias else [])
     diagnostics = sampler_diagnostics(dt, parameters)
     eta = None
     if "eta" in post:
@@ -97,14 +114,10 @@ def _summarize_posterior(dt: xr.DataTree, ci_prob: float) -> dict[str, Any]:
         }
     return {
         "n_steps": int(dt["observed_data"].dataset["action"].size),
-        "weights": {
-            "mean": _numbers(w.mean(sample_dims).values),
-            "sd": _numbers(w.std(sample_dims).values),
-            "hdi_low": _numbers(interval.sel(ci_bound="lower").values),
-            "hdi_high": _numbers(interval.sel(ci_bound="upper").values),
-        },
+        "weights": _posterior_moments(dt, "w", ci_prob),
         "eta": eta,
         "beta": _numbers(post["beta"].mean(sample_dims).values),
+        "action_bias": _posterior_moments(dt, "action_bias", ci_prob) if bias else None,
         "fit_quality": None,
         "diagnostics": {
             "r_hat_max": diagnostics["r_hat_max"],
@@ -116,15 +129,30 @@ def _summarize_posterior(dt: xr.DataTree, ci_prob: float) -> dict[str, Any]:
     }
 
 
+def _wald(
+    x: np.ndarray, sd: np.ndarray | None, ci_prob: float, bounds: tuple[float, float] | None
+) -> dict[str, Any]:
+    """Estimate, standard error and Wald interval (clipped to ``bounds``) of a vector."""
+    if sd is None:
+        return {
+            "mean": _numbers(x),
+            "sd": [None] * x.size,
+            "hdi_low": [None] * x.size,
+            "hdi_high": [None] * x.size,
+        }
+    z = scipy.stats.norm.ppf(0.5 + ci_prob / 2.0)
+    low, high = x - z * sd, x + z * sd
+    if bounds is not None:
+        low, high = np.clip(low, *bounds), np.clip(high, *bounds)
+    return {
+        "mean": _numbers(x),
+        "sd": _numbers(sd),
+        "hdi_low": _numbers(low),
+        "hdi_high": _numbers(high),
+    }
+
+
 def _summarize_point(est: PointEstimate, ci_prob: float) -> dict[str, Any]:
-    n = est.w.size
-    if est.w_sd is None:
-        sd = low = high = [None] * n
-    else:
-        z = scipy.stats.norm.ppf(0.5 + ci_prob / 2.0)
-        sd = _numbers(est.w_sd)
-        low = _numbers(np.clip(est.w - z * est.w_sd, 0.0, 1.0))
-        high = _numbers(np.clip(est.w + z * est.w_sd, 0.0, 1.0))
     eta = None
     if est.eta_free:
         eta = {"mean": _number(est.eta), "sd": None if est.eta_sd is None else _number(est.eta_sd)}
@@ -136,9 +164,12 @@ def _summarize_point(est: PointEstimate, ci_prob: float) -> dict[str, Any]:
         )
     return {
         "n_steps": int(est.n_steps),
-        "weights": {"mean": _numbers(est.w), "sd": sd, "hdi_low": low, "hdi_high": high},
+        "weights": _wald(est.w, est.w_sd, ci_prob, (0.0, 1.0)),
         "eta": eta,
         "beta": _numbers(est.beta),
+        "action_bias": None
+        if est.action_bias is None
+        else _wald(est.action_bias, est.action_bias_sd, ci_prob, None),
         "fit_quality": None,
         "diagnostics": {
             "r_hat_max": None,
@@ -154,7 +185,8 @@ def _point_from_datatree(dt: xr.DataTree) -> PointEstimate:
     """The :class:`PointEstimate` stored in a point estimate's DataTree (see ``fit_arrays``)."""
     point = dt["point_estimate"].dataset
     attrs = dt.attrs
-    optional = {k: np.asarray(point[k].values) for k in ("w_sd", "eta_sd") if k in point}
+    names = ("w_sd", "eta_sd", "action_bias", "action_bias_sd")
+    optional = {k: np.asarray(point[k].values) for k in names if k in point}
     return PointEstimate(
         method=str(attrs.get("method", "point")),
         w=np.asarray(point["w"].values),
@@ -169,6 +201,8 @@ def _point_from_datatree(dt: xr.DataTree) -> PointEstimate:
         objective=float(attrs.get("objective", np.nan)),
         w_sd=optional.get("w_sd"),
         eta_sd=None if "eta_sd" not in optional else float(optional["eta_sd"]),
+        action_bias=optional.get("action_bias"),
+        action_bias_sd=optional.get("action_bias_sd"),
     )
 
 

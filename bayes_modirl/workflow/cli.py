@@ -119,6 +119,11 @@ def build_parser() -> argparse.ArgumentParser:
         default="logistic-normal",
         help="population model of --hierarchical (logistic-normal)",
     )
+    f.add_argument(
+        "--action-bias",
+        action="store_true",
+        help="add one zero-sum preference per action to the logits (nuts, mle)",
+    )
     f.add_argument("--draws", type=_positive_int, default=None, help="draws per chain")
     f.add_argument("--warmup", type=_positive_int, default=None, help="warm-up per chain")
     f.add_argument("--chains", type=_positive_int, default=None, help="chains")
@@ -250,6 +255,7 @@ def _cmd_fit(args: argparse.Namespace) -> None:
         hierarchical=args.hierarchical,
         groups=args.groups,
         population=args.population,
+        action_bias=args.action_bias,
         progress=True if args.hierarchical else None,
         **options,
     )

@@ -40,7 +40,7 @@ class SubjectFit:
         ``"population:<group>"``) for a hierarchical model's population.
     summary
         The per-fit numbers of the ``--json`` schema (``n_steps``, ``weights``, ``eta``,
-        ``beta``, ``fit_quality``, ``diagnostics``).
+        ``beta``, ``action_bias``, ``fit_quality``, ``diagnostics``).
     seconds
         Wall time of the fit (for a hierarchical fit, of the whole model).
     datatree
@@ -101,15 +101,19 @@ class StudyFit:
 
         The fit's ``fit_quality`` numbers (``log_score_per_step``, ``uniform_log_score``,
         ``marginal_log_score``, ``pseudo_r2``, ``accuracy``, ``baseline_accuracy``; empty
-        for a population) repeat on each of its rows. ``warnings`` holds the fit's
-        diagnostic warnings joined by ``" | "`` (empty when there are none).
+        for a population) repeat on each of its rows, and so, when any fit has intrinsic
+        action preferences, do their posterior means (or estimates), one column
+        ``action_bias_<a>`` per action ``a``. ``warnings`` holds the fit's diagnostic
+        warnings joined by ``" | "`` (empty when there are none).
         """
         from bayes_modirl.inference.fit_quality import QUALITY_KEYS
 
+        n_actions = max((len(f.summary["action_bias"]["mean"]) for f in self._biased()), default=0)
         rows = []
         for f in self.fits:
             s = f.summary
             quality = s.get("fit_quality") or {}
+            bias = (s.get("action_bias") or {}).get("mean") or [None] * n_actions
             for n, m in enumerate(self.modules):
                 rows.append(
                     {
@@ -128,10 +132,15 @@ class StudyFit:
                         "divergences": s["diagnostics"]["divergences"],
                         "n_steps": s["n_steps"],
                         **{k: quality.get(k) for k in QUALITY_KEYS},
+                        **{f"action_bias_{a}": b for a, b in enumerate(bias)},
                         "warnings": " | ".join(s["diagnostics"].get("warnings", [])),
                     }
                 )
         return pd.DataFrame(rows)
+
+    def _biased(self) -> list[SubjectFit]:
+        """The fits that have intrinsic action preferences."""
+        return [f for f in self.fits if f.summary.get("action_bias") is not None]
 
     def save(self, out: Path | str) -> list[Path]:
         """Write the DataTree(s) as NetCDF and ``summary.csv`` (+ ``fit.json``) to ``out``.
@@ -232,6 +241,7 @@ def fit_hierarchical(
     groups: Mapping[str, str] | None = None,
     eta: float | None = None,
     population: str = "logistic-normal",
+    action_bias: bool = False,
     seed: int = 0,
     ci_prob: float | None = None,
     **options: Any,
@@ -272,6 +282,7 @@ def fit_hierarchical(
         trial=trial,
         eta=eta,
         population=population,
+        action_bias=action_bias,
         subjects=subjects,
         groups=labels,
         trials=trial_labels,
@@ -321,6 +332,7 @@ def fit(
     population: str = "logistic-normal",
     qtables: QTables | None = None,
     progress: bool | None = None,
+    action_bias: bool = False,
     **options: Any,
 ) -> StudyFit:
     """Fit module weights (and η) to encoded steps.
@@ -356,6 +368,11 @@ def fit(
     progress
         Show progress on stderr: a bar over subjects (default: when fitting several), or
         NumPyro's per-chain bar for a hierarchical fit (default: off).
+    action_bias
+        Add intrinsic action preferences: one zero-sum bias per action in the logits,
+        ``η Σ_n w_n Q1^(n) + b_a`` (``nuts`` and ``mle``, and hierarchical fits with subject
+        biases around a population bias per group; see
+        :mod:`bayes_modirl.inference.model`). Reported as ``action_bias`` in the summaries.
     **options
         Passed to the estimator (``draws``, ``warmup``, ``chains``, ``proposal``, ...).
 
@@ -383,12 +400,20 @@ def fit(
             groups=None if groups is None else read_groups(groups),
             eta=eta_value,
             population=population,
+            action_bias=action_bias,
             seed=seed,
             progress=bool(progress),
             **options,
         )
         return dataclasses.replace(result, seed=seed)
-    common = dict(method=method, eta=eta_value, alpha=alpha, delta=delta, modules=cfg.modules)
+    common = dict(
+        method=method,
+        eta=eta_value,
+        alpha=alpha,
+        delta=delta,
+        modules=cfg.modules,
+        action_bias=action_bias,
+    )
     if not by_subject:
         F, actions, _ = subject_arrays(steps.assign(subject="all"), qtables, ["all"])
         res = fit_arrays(F[0], actions[0], seed=seed, **common, **options)

@@ -19,12 +19,23 @@ NUTS_OPTIONS = {"draws": 1000, "warmup": 300, "chains": 4}
 
 
 def unit_q_features(
-    rng: np.random.Generator, n_steps: int, spreads=SPREADS, n_actions: int = 5
+    rng: np.random.Generator,
+    n_steps: int,
+    spreads=SPREADS,
+    n_actions: int = 5,
+    ahead_sd: dict[int, float] | None = None,
 ) -> np.ndarray:
-    """Unit-Q-like features, shape (T, N, A), N = len(spreads)."""
+    """Unit-Q-like features, shape (T, N, A), N = len(spreads).
+
+    Each module's preferred heading change is uniform over ±60°, except for the modules in
+    ``ahead_sd`` (module index → sd in degrees), whose preference is normal around straight
+    ahead: a walkway module of a walker who mostly follows the path.
+    """
     spreads = np.asarray(spreads, dtype=float)
     headings = np.deg2rad(np.linspace(-30.0, 30.0, n_actions))
     preferred = rng.uniform(-np.pi / 3, np.pi / 3, size=(n_steps, spreads.size))
+    for n, sd in (ahead_sd or {}).items():
+        preferred[:, n] = np.deg2rad(sd) * rng.standard_normal(n_steps)
     state_value = rng.uniform(0.5, 5.0, size=(n_steps, spreads.size))
     bump = np.exp(-0.5 * ((headings - preferred[..., None]) / np.deg2rad(30.0)) ** 2)
     noise = 0.02 * rng.standard_normal(bump.shape)
@@ -32,10 +43,12 @@ def unit_q_features(
 
 
 def softmax_actions(
-    rng: np.random.Generator, F: np.ndarray, w: np.ndarray, eta: float
+    rng: np.random.Generator, F: np.ndarray, w: np.ndarray, eta: float, bias=None
 ) -> np.ndarray:
-    """Actions drawn from the joint softmax of ``eta * sum_n w_n F[t, n, :]``, shape (T,)."""
+    """Actions drawn from the joint softmax of ``eta * sum_n w_n F[t, n, :] + bias``, shape (T,)."""
     logits = eta * np.einsum("tna,n->ta", F, np.asarray(w, dtype=float))
+    if bias is not None:
+        logits = logits + np.asarray(bias, dtype=float)
     p = np.exp(logits - logits.max(axis=1, keepdims=True))
     p /= p.sum(axis=1, keepdims=True)
     u = rng.random(len(F))
