@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint check-install bench bench-quick bench-lock lock clean-venv notebooks
+.PHONY: demo test test-slow lint docs check-install bench bench-quick bench-lock lock clean-venv notebooks
 
 $(STAMP): requirements.lock pyproject.toml
 	@test -x $(PY) || "$$(sh scripts/find-python.sh)" -m venv $(VENV)
@@ -26,6 +26,13 @@ test-slow: $(STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
+
+# The API reference and the pages of docs/ as HTML (docs/_build/html/index.html). Every
+# warning fails, a cross reference to a name that does not exist among them.
+docs: $(STAMP)
+	rm -rf docs/_build docs/api
+	$(PY) -m sphinx -b html -W --keep-going -n -q docs docs/_build/html
+	@echo "docs/_build/html/index.html"
 
 # The user's path: build the wheel, install it into a throwaway venv outside the checkout, run
 # demo --quick and a fit from an empty folder, check the installed package's files unchanged.
@@ -62,8 +69,8 @@ bench-lock:
 # Re-resolve the newest versions allowed by pyproject.toml and write them to requirements.lock.
 lock:
 	rm -rf .lockvenv && "$$(sh scripts/find-python.sh)" -m venv .lockvenv
-	.lockvenv/bin/pip install --quiet setuptools && .lockvenv/bin/pip install --quiet -e '.[test]'
-	( echo '# Exact versions of every package in the development environment (runtime, tests, notebooks).'; \
+	.lockvenv/bin/pip install --quiet setuptools && .lockvenv/bin/pip install --quiet -e '.[test,docs]'
+	( echo '# Exact versions of every package in the development environment (runtime, tests, notebooks, docs).'; \
 	  echo '# Made with Python 3.12 by `make lock`; `make` installs from it so a fresh machine reproduces results.'; \
 	  .lockvenv/bin/pip freeze --all --exclude-editable | grep -v "^pip==" ) > requirements.lock
 	rm -rf .lockvenv

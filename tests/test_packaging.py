@@ -1,4 +1,4 @@
-"""What the wheel holds and who checks it: package data, the install check in CI."""
+"""What the wheel holds and who checks it: package data, the docs and install check in CI."""
 
 import fnmatch
 import tomllib
@@ -21,10 +21,14 @@ def test_every_data_file_of_the_package_is_declared_package_data():
     assert not missing, f"not in [tool.setuptools.package-data]: {missing}"
 
 
-def test_ci_runs_the_install_check_after_the_tests():
+def test_ci_builds_the_docs_and_runs_the_install_check_after_the_tests():
     ci = (ROOT / ".ci" / "run").read_text()
+    assert ci.index("\nmake test\n") < ci.index("\nmake docs\n")
     assert ci.index("\nmake test\n") < ci.index("\nbash scripts/check_install.sh\n")
-    assert "bash scripts/check_install.sh" in (ROOT / "Makefile").read_text()
+    makefile = (ROOT / "Makefile").read_text()
+    assert "bash scripts/check_install.sh" in makefile
+    docs = makefile[makefile.index("\ndocs:") :].split("\n\n")[0]
+    assert "sphinx" in docs and " -W " in docs and " -n " in docs and "--keep-going" in docs
     script = (ROOT / "scripts" / "check_install.sh").read_text()
     assert "set -euo pipefail" in script
     assert "sha256" in script and "demo --quick" in script and "fit " in script

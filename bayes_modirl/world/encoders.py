@@ -3,12 +3,13 @@
 Object modules (target, obstacle) see the nearest object of their kind:
 
 * distance bin 0 is *contact* (``d < contact_radius``, 0.2 m);
-* other distances fall in bin ``⌈|S_d| (1 − e^{−0.5·d·log 2})⌉`` ∈ {1, …, |S_d|} (|S_d| = 10);
+* other distances fall in bin ``⌈|S_d| (1 − e^{−0.5·d·log 2})⌉`` ∈ {1, …, ``|S_d|``}
+  (``|S_d|`` = 10);
 * the relative bearing falls in one of 11 linear bins over −50°…50°; bearings beyond are
   clipped into the edge bins.
 
 The walkway module sees the signed distance ρ to the centre line, binned by
-``⌈|S_d| (0.5 + 0.5 (1 − 2^{−0.5|ρ|}) sign ρ)⌉`` ∈ {1, …, 11} (|S_d| = 11; stored 0-based), and
+``⌈|S_d| (0.5 + 0.5 (1 − 2^{−0.5|ρ|}) sign ρ)⌉`` ∈ {1, …, 11} (``|S_d|`` = 11; stored 0-based), and
 the walkway direction relative to the walker's heading, binned like a bearing.
 
 A module's state index is ``distance_bin * n_heading_bins + heading_bin`` (0 … 120).
