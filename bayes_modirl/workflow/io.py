@@ -634,5 +634,5 @@ def read_trajectories(path: Path | str) -> pd.DataFrame:
 
 
 def read_layout(path: Path | str, kinds: Sequence[str] | None = None) -> pd.DataFrame:
-    """Read and validate ``layout.csv`` (``kinds`` as in :func:`validate_layout`)."""
+    """Read and validate ``layout.csv`` (``kinds`` as in ``validate_layout``)."""
     return validate_layout(read_csv(path, "layout"), path, kinds)
