@@ -26,7 +26,15 @@ def data():
 
 
 def _check_schema(summary, n_modules, eta_free):
-    assert set(summary) == {"n_steps", "weights", "eta", "beta", "fit_quality", "diagnostics"}
+    assert set(summary) == {
+        "n_steps",
+        "weights",
+        "eta",
+        "beta",
+        "action_bias",
+        "fit_quality",
+        "diagnostics",
+    }
     assert set(summary["weights"]) == {"mean", "sd", "hdi_low", "hdi_high"}
     assert all(len(v) == n_modules for v in summary["weights"].values())
     assert len(summary["beta"]) == n_modules
