@@ -133,6 +133,18 @@ def nearest_object(
     return dist, np.where(np.isfinite(dist), bear, 0.0)
 
 
+def _uniform_in_bins(
+    states: np.ndarray, cfg: WorldConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For states ``distance_bin × n_heading_bins + heading_bin`` (any shape): the distance
+    bins, an angle uniform in each heading bin, and a uniform number in [0, 1) to place the
+    distance inside its bin (drawn in that order)."""
+    dist_bin, head_bin = split_state(np.asarray(states), cfg)
+    h = heading_edges(cfg)[head_bin]
+    angle = rng.uniform(h[..., 0], h[..., 1])
+    return dist_bin, angle, rng.uniform(size=np.shape(dist_bin))
+
+
 class Module(abc.ABC):
     """Interface of a module (see the module docstring). Subclasses are frozen dataclasses.
 
@@ -283,10 +295,7 @@ class ObjectModule(Module):
 
     def sample(self, states: np.ndarray, cfg: WorldConfig, rng: np.random.Generator) -> np.ndarray:
         """(distance, bearing), shape (..., 2), uniform by area inside each state's bin."""
-        dist_bin, head_bin = split_state(np.asarray(states), cfg)
-        h = heading_edges(cfg)[head_bin]
-        angle = rng.uniform(h[..., 0], h[..., 1])
-        u = rng.uniform(size=np.shape(dist_bin))
+        dist_bin, angle, u = _uniform_in_bins(states, cfg, rng)
         e = object_distance_edges(cfg)[dist_bin]
         radial = np.sqrt(e[..., 0] ** 2 + u * (e[..., 1] ** 2 - e[..., 0] ** 2))
         return np.stack([radial, angle], axis=-1)
@@ -345,10 +354,7 @@ class WalkwayModule(Module):
 
     def sample(self, states: np.ndarray, cfg: WorldConfig, rng: np.random.Generator) -> np.ndarray:
         """(ρ, ψ), shape (..., 2), uniform by length × angle inside each state's bin."""
-        dist_bin, head_bin = split_state(np.asarray(states), cfg)
-        h = heading_edges(cfg)[head_bin]
-        angle = rng.uniform(h[..., 0], h[..., 1])
-        u = rng.uniform(size=np.shape(dist_bin))
+        dist_bin, angle, u = _uniform_in_bins(states, cfg, rng)
         e = walkway_distance_edges(cfg)[dist_bin]
         radial = e[..., 0] + u * (e[..., 1] - e[..., 0])
         return np.stack([radial, angle], axis=-1)
