@@ -27,9 +27,11 @@ When the model's log score is no better than the frequency baseline,
 preferences, a check of the data and their encoding), and :func:`warn_fit_quality` issues
 that as a :class:`FitQualityWarning`; summaries list it with the sampler's problems.
 
-The predictive probabilities of a posterior are :func:`mean_action_probs` of its draws. They
-cost draws x rows x actions; beyond :data:`MAX_PREDICTIVE_VALUES` draws x rows, an evenly
-thinned subset of the draws is used.
+The predictive probabilities of a posterior are :func:`mean_action_probs` of its draws,
+computed in float32 by one compiled JAX function per shape bucket of rows. They cost draws x
+rows x actions; beyond :data:`MAX_PREDICTIVE_VALUES` draws x rows (long recordings that are
+not collapsed to distinct rows), an evenly thinned subset of the draws is used, at least
+:data:`MIN_PREDICTIVE_DRAWS` of them.
 """
 
 from __future__ import annotations
@@ -39,7 +41,11 @@ import warnings
 from collections.abc import Sequence
 from typing import Any
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+
+from bayes_modirl.inference.sufficient import bucket_size, pad_rows
 
 __all__ = [
     "MAX_PREDICTIVE_VALUES",
@@ -50,10 +56,13 @@ __all__ = [
     "warn_fit_quality",
 ]
 
-MAX_PREDICTIVE_VALUES: int = 200_000_000
+MAX_PREDICTIVE_VALUES: int = 20_000_000
 """Most draws x rows used for a posterior's mean predictive probabilities (then thinned)."""
 
-_CHUNK_VALUES = 4_000_000  # draws x rows x actions per NumPy chunk
+MIN_PREDICTIVE_DRAWS: int = 100
+"""Fewest draws a thinned posterior keeps for its mean predictive probabilities."""
+
+_CHUNK_VALUES = 1 << 22  # draws x rows x actions per compiled call
 
 QUALITY_KEYS: tuple[str, ...] = (
     "log_score_per_step",
@@ -77,6 +86,7 @@ def mean_action_probs(
     bias: np.ndarray | None = None,
     *,
     max_values: int = MAX_PREDICTIVE_VALUES,
+    min_draws: int = MIN_PREDICTIVE_DRAWS,
 ) -> np.ndarray:
     """Mean over draws of the softmax policy's action probabilities at every row.
 
@@ -93,40 +103,51 @@ def mean_action_probs(
         Inverse temperature (fixed, or one per draw).
     bias : array_like, shape (D, A) or (A,), optional
         Intrinsic action preferences added to the logits.
-    max_values : int
-        Most draws x rows to use; beyond it, ``max(1, max_values // U)`` draws evenly spaced
-        over all draws are used.
+    max_values, min_draws : int
+        Most draws x rows to use; beyond it, ``max(min_draws, max_values // U)`` draws
+        evenly spaced over all draws are used.
 
     Returns
     -------
     numpy.ndarray, shape (U, A)
-        Probabilities in float64; each row sums to one.
+        Probabilities (computed in float32, returned as float64); each row sums to one.
     """
-    F = np.asarray(F, np.float64)
+    F = np.asarray(F, np.float32)
     w = np.atleast_2d(np.asarray(w, np.float64))
     n_draws = len(w)
+    U, _, A = F.shape
     eta = np.broadcast_to(np.asarray(eta, np.float64), (n_draws,))
     beta = eta[:, None] * w  # (D, N)
-    if bias is not None:
-        bias = np.broadcast_to(np.asarray(bias, np.float64), (n_draws, F.shape[2]))
-    U, _, A = F.shape
-    keep = max(1, min(n_draws, max_values // max(U, 1)))
+    bias = np.zeros((n_draws, A)) if bias is None else np.broadcast_to(bias, (n_draws, A))
+    keep = min(n_draws, max(min_draws, max_values // max(U, 1)))
     if keep < n_draws:
         idx = np.unique(np.linspace(0, n_draws - 1, keep).round().astype(int))
-        beta = beta[idx]
-        bias = None if bias is None else bias[idx]
-    total = np.zeros((U, A))
-    chunk = max(1, _CHUNK_VALUES // max(U * A, 1))
+        beta, bias = beta[idx], bias[idx]
+    rows = bucket_size(U)  # padded, so that similar data share one compilation
+    (F_in,) = pad_rows(rows, F)
+    chunk = max(1, _CHUNK_VALUES // (rows * A))
+    n_used = len(beta)
+    beta, bias, valid = pad_rows(-(-n_used // chunk) * chunk, beta, bias, np.ones(n_used, bool))
+    total = np.zeros((rows, A))
     for start in range(0, len(beta), chunk):
         part = slice(start, start + chunk)
-        logits = np.tensordot(beta[part], F, axes=([1], [1]))  # (d, U, A)
-        if bias is not None:
-            logits += bias[part][:, None, :]
-        logits -= logits.max(axis=-1, keepdims=True)
-        p = np.exp(logits)
-        p /= p.sum(axis=-1, keepdims=True)
-        total += p.sum(axis=0)
-    return total / len(beta)
+        total += np.asarray(
+            _probability_sum(
+                jnp.asarray(beta[part], jnp.float32),
+                jnp.asarray(bias[part], jnp.float32),
+                jnp.asarray(F_in),
+                jnp.asarray(valid[part]),
+            ),
+            np.float64,
+        )
+    return total[:U] / n_used
+
+
+@jax.jit
+def _probability_sum(beta: jax.Array, bias: jax.Array, F: jax.Array, valid: jax.Array) -> jax.Array:
+    """Sum over the valid draws (d,) of softmax(beta F + bias), shape (U, A)."""
+    p = jax.nn.softmax(jnp.einsum("dn,una->dua", beta, F) + bias[:, None, :], axis=-1)
+    return jnp.sum(jnp.where(valid[:, None, None], p, 0.0), axis=0)
 
 
 def _number(x: Any) -> float | None:

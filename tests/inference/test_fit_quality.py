@@ -66,9 +66,9 @@ def test_mean_action_probs_is_the_mean_of_softmaxes_over_draws():
         for u in range(7):
             z = np.array([eta[d] * w[d] @ F[u, :, a] + bias[d, a] for a in range(5)])
             want[u] += np.exp(z - z.max()) / np.exp(z - z.max()).sum() / 11
-    np.testing.assert_allclose(mean_action_probs(F, w, eta, bias), want, rtol=1e-12)
-    # thinned to every fifth draw (indices 0, 5, 10) when the budget allows 3 draws
-    thinned = mean_action_probs(F, w, eta, bias, max_values=3 * 7)
+    np.testing.assert_allclose(mean_action_probs(F, w, eta, bias), want, rtol=1e-4, atol=1e-7)
+    # thinned to every fifth draw (indices 0, 5, 10) when at most 3 draws may be used
+    thinned = mean_action_probs(F, w, eta, bias, max_values=3 * 7, min_draws=1)
     np.testing.assert_allclose(thinned, mean_action_probs(F, w[::5], eta[::5], bias[::5]))
 
 
@@ -99,7 +99,7 @@ def test_softmax_walker_is_explained_and_the_summary_agrees_with_its_probabiliti
     post = res.datatree["posterior"].dataset
     w = post["w"].values.reshape(-1, 3)
     probs = mean_action_probs(F[mask], w, 30.0)
-    assert quality == pytest.approx(fit_quality(probs, actions[mask]), rel=1e-9)
+    assert quality == pytest.approx(fit_quality(probs, actions[mask]), rel=1e-12)
     assert not any("frequencies" in p for p in res.summary["diagnostics"]["warnings"])
 
 
