@@ -230,3 +230,24 @@ def test_collected_objects_of_any_kind_vanish():
     assert 0 <= t < 15
     far = cfg.n_distance_bins * cfg.n_heading_bins + cfg.n_heading_bins // 2
     assert np.all(ep.states[0, t + 1 :, 0] == far)
+
+
+@pytest.mark.parametrize("n_kinds", [0, 9])
+def test_one_to_ten_modules(n_kinds):
+    """A walkway alone, and nine object kinds plus the walkway: simulated and re-encoded."""
+    import tomllib
+
+    text = "[transitions]\nsamples = 30\n"
+    for k in range(n_kinds):
+        reward = "collect" if k % 2 == 0 else "avoid"
+        text += f'[[modules]]\nname = "m{k}"\nobjects = "kind{k}"\nreward = "{reward}"\n'
+    text += '[[modules]]\nname = "walk"\nreward = "stay-on"\n'
+    cfg = parse_world(tomllib.loads(text), "w.toml")
+    assert len(cfg.modules) == n_kinds + 1
+    q = compute_qtables(cfg)
+    rng = np.random.default_rng(4)
+    lay = sample_layout(cfg, rng)
+    w = np.full(len(cfg.modules), 1 / len(cfg.modules))
+    ep = simulate([lay], w, 20.0, q, 60, rng)
+    enc = encode_trajectory(ep.xy[0], lay, cfg, initial_heading=ep.heading[0, 0])
+    assert np.array_equal(enc.states, ep.states[0])
