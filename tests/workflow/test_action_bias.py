@@ -79,3 +79,35 @@ def test_hierarchical_action_bias(study, qtables):
     for entry in out:
         assert set(entry["action_bias"]) == BIAS_KEYS and len(entry["action_bias"]["mean"]) == 5
     assert res.datatree.attrs["action_bias"] == 1
+
+
+@pytest.fixture(scope="module")
+def biased_walker(qtables):
+    """The simulated walker with straight ahead favoured by +1.5 nats (zero-sum: +1.2 on
+    straight, −0.3 on each turn)."""
+    bias = np.zeros(5)
+    bias[2] = 1.5
+    st = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=4, n_steps=300, seed=3,
+                        qtables=qtables, action_bias=bias)  # fmt: skip
+    return st, bias - bias.mean()
+
+
+@pytest.mark.filterwarnings("ignore::bayes_modirl.inference.diagnostics.SamplerWarning")
+def test_simulated_walker_with_a_bias_is_recovered_with_it(biased_walker, qtables):
+    st, truth = biased_walker
+    with_bias = fit(st.steps, qtables=qtables, action_bias=True, seed=1, draws=400, warmup=400,
+                    chains=2).fits[0].summary  # fmt: skip
+    w, b = with_bias["weights"], with_bias["action_bias"]
+    for n, true_w in enumerate((0.5, 0.3, 0.2)):
+        assert w["hdi_low"][n] <= true_w <= w["hdi_high"][n], w
+    for a in range(5):
+        assert b["hdi_low"][a] <= truth[a] <= b["hdi_high"][a], b
+    without = fit(st.steps, qtables=qtables, seed=1, draws=400, warmup=400,
+                  chains=2).fits[0].summary  # fmt: skip
+    # in this world the bias hardly moves the weights (no module's values single out going
+    # straight), but a model without it explains the walker much worse, step by step
+    gain = (
+        with_bias["fit_quality"]["log_score_per_step"]
+        - without["fit_quality"]["log_score_per_step"]
+    )
+    assert gain > 0.1, (with_bias["fit_quality"], without["fit_quality"])
