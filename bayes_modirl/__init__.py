@@ -12,8 +12,10 @@ The public surface, by layer:
 * workflow — :data:`EXAMPLE_DIR` (the bundled example study), :func:`simulate_study`,
   :func:`write_study`, :func:`read_steps`, :func:`write_steps`, :func:`steps_world`,
   :func:`steps_arrays`, :func:`read_qtables_csv`, :func:`write_qtables_csv`,
-  :func:`encode_files`, :func:`encode_study`,
+  :func:`encode_files`, :func:`encode_study`, :func:`check_recording` (a data report),
+  :func:`tracker_recording` (simulated walks as a head tracker records them, :class:`Tracker`),
   :func:`fit` (pooled, per subject or hierarchical), :func:`load_fit`, :func:`compare_module_sets`,
+  :func:`log_likelihood_by_trial` (for PSIS-LOO by trial),
   :func:`predict_walks`, :func:`posterior_draws`, :func:`action_frequency_check`,
   :func:`reproduce` (the paper's figures), :func:`compare_samplers` (Gridwalk against NUTS),
   and the plots :func:`plot_value_functions`, :func:`plot_trajectories`, :func:`plot_forest`,
@@ -25,7 +27,8 @@ JAX starts only when something is fitted).
 
 from bayes_modirl._version import __version__
 from bayes_modirl.errors import BayesModirlError, InputError
-from bayes_modirl.workflow.compare import compare_module_sets
+from bayes_modirl.workflow.check import CheckReport, check_recording
+from bayes_modirl.workflow.compare import compare_module_sets, log_likelihood_by_trial
 from bayes_modirl.workflow.encode import EncodingReport, encode_files, encode_study
 from bayes_modirl.workflow.example import EXAMPLE_DIR
 from bayes_modirl.workflow.experiments import EXPERIMENTS, FIGURES, FigureRun, reproduce
@@ -53,7 +56,13 @@ from bayes_modirl.workflow.sampler_comparison import (
     extra_module_data,
     plot_sampler_comparison,
 )
-from bayes_modirl.workflow.simulate import Study, parse_weights, simulate_study, write_study
+from bayes_modirl.workflow.simulate import (
+    Study,
+    parse_weights,
+    simulate_study,
+    tracker_recording,
+    write_study,
+)
 from bayes_modirl.world.config import MODULES, WorldConfig
 from bayes_modirl.world.geometry import Walkway
 from bayes_modirl.world.layout import Layout, sample_layout
@@ -65,6 +74,7 @@ from bayes_modirl.world.modules import (
     register_module,
 )
 from bayes_modirl.world.qtables import QTables, compute_qtables, load_qtables
+from bayes_modirl.world.tracker import Tracker
 from bayes_modirl.world.walker import Episodes, simulate
 from bayes_modirl.world.worldfile import read_world, world_toml
 
@@ -74,6 +84,7 @@ __all__ = [
     "FIGURES",
     "MODULES",
     "BayesModirlError",
+    "CheckReport",
     "EncodingReport",
     "Episodes",
     "FigureRun",
@@ -86,11 +97,13 @@ __all__ = [
     "Study",
     "StudyFit",
     "SubjectFit",
+    "Tracker",
     "Walkway",
     "WalkwayModule",
     "WorldConfig",
     "__version__",
     "action_frequency_check",
+    "check_recording",
     "compare_module_sets",
     "compare_samplers",
     "compute_qtables",
@@ -100,6 +113,7 @@ __all__ = [
     "fit",
     "load_fit",
     "load_qtables",
+    "log_likelihood_by_trial",
     "parse_weights",
     "plot_action_frequencies",
     "plot_forest",
@@ -122,6 +136,7 @@ __all__ = [
     "simulate_study",
     "steps_arrays",
     "steps_world",
+    "tracker_recording",
     "world_toml",
     "write_qtables_csv",
     "write_steps",

@@ -339,17 +339,21 @@ def write_check(report: CheckReport, out: Path | str) -> list[Path]:
 
 def _plot_sampling(r: CheckReport) -> Figure:
     fig = Figure(figsize=(10, 3.2), layout="constrained")
-    ax = fig.subplots(1, 3)
+    ax = fig.subplots(1, 3, sharex=True)
     t = r.trials
-    ax[0].hist(t["rate_hz"].dropna(), bins=20, color="#555555")
-    ax[0].set_xlabel("sampling rate per trial (Hz)")
-    ax[0].set_ylabel("trials")
-    ax[1].hist(t["speed_m_s"].dropna(), bins=20, color="#555555")
-    ax[1].set_xlabel("walking speed per trial (m/s)")
-    ax[2].hist(t["sample_spacing_m"].dropna(), bins=20, color="#555555")
-    ax[2].axvline(r.config.step_length, color="C3", label="model step")
-    ax[2].set_xlabel("distance between samples (m, median per trial)")
-    ax[2].legend(frameon=False)
+    x = np.arange(1, len(t) + 1)
+    panels = (
+        ("rate_hz", "sampling rate (Hz)", None),
+        ("speed_m_s", "walking speed (m/s)", None),
+        ("sample_spacing_m", "median distance between samples (m)", r.config.step_length),
+    )
+    for a, (col, label, line) in zip(ax, panels, strict=True):
+        a.plot(x, t[col], "o", color="#555555", ms=3)
+        a.set_ylabel(label)
+        a.set_xlabel("trial (in file order)")
+        if line is not None:
+            a.axhline(line, color="C3", lw=1, label="model step")
+            a.legend(frameon=False)
     fig.suptitle(f"{len(t)} trials; {int(t['gaps'].sum())} gaps, {int(t['missing'].sum())} missing")
     return fig
 
