@@ -56,9 +56,9 @@ Outputs in ``--out DIR``
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -278,7 +278,7 @@ def _single_subject(
     n_modules = F.shape[1]
     alpha = np.full(n_modules, settings.alpha)
     eta_free = name == "nuts-eta-free"
-    parameters = tuple(f"w_{m}" for m in modules) + (("eta",) if eta_free else ())
+    parameters = _sampler_parameters(name, modules)
     quiet = {"log_likelihood": False, "posterior_predictive": False, "modules": modules}
 
     if name == "gridwalk":
@@ -363,11 +363,7 @@ def _hierarchical(
         target_accept=settings.hierarchical_target_accept,
         sites=sites,
     )
-    parameters = (
-        tuple(f"pop_w_{m}" for m in modules)
-        + tuple(f"sigma_{m}" for m in modules)
-        + tuple(f"subject_w_{m}" for m in modules)
-    )
+    parameters = _sampler_parameters("hierarchical", modules)
 
     def run(rng: np.random.Generator, fit_seed: int) -> Outcome:
         key_prior, key_fit = jax.random.split(jax.random.key(fit_seed))
@@ -568,6 +564,7 @@ def calibrate(
     qtables: QTables | None = None,
     progress: bool = True,
     command: str | None = None,
+    client: Any = None,
 ) -> dict[str, Any]:
     """Run (or continue) simulation-based calibration and write its results to ``out``.
 
@@ -588,15 +585,18 @@ def calibrate(
         Progress bars on stderr.
     command : str, optional
         The command line, recorded in ``calibration.json``.
+    client : distributed.Client, optional
+        Run the simulations on the workers of this Dask client
+        (:mod:`bayes_modirl.workflow.cluster`), each worker compiling each sampler once;
+        the ranks are those of a run in this process (every simulation has its own seed),
+        written as the simulations finish. Default: in this process.
 
     Returns
     -------
     dict
         The contents of ``calibration.json``.
     """
-    from tqdm.auto import tqdm
-
-    from bayes_modirl.inference.sbc import rank_statistic, thin
+    from bayes_modirl.workflow.cluster import map_units
 
     samplers = list(dict.fromkeys(samplers))
     unknown = [s for s in samplers if s not in SAMPLERS]
@@ -622,64 +622,45 @@ def calibrate(
         if name == "hierarchical":
             if F_cohort is None:
                 F_cohort = _features(qtables, settings.n_subjects, settings.subject_steps, seed + 1)
-            sampler = _hierarchical(settings, F_cohort, modules)
+            F = F_cohort
         else:
             if F_single is None:
                 F_single = _features(qtables, 1, settings.n_steps, seed)[0]
-            sampler = _single_subject(name, settings, F_single, modules)
+            F = F_single
+        parameters = _sampler_parameters(name, modules)
 
         total = settings.simulations_of(name)
         table = read_ranks(out, name)
-        rows = table[table["simulation"] < total].to_dict("records") if len(table) else []
-        done = {int(r["simulation"]) for r in rows}
-        bar = tqdm(
-            total=total,
-            initial=len(done),
+        recorded = table[table["simulation"] < total].to_dict("records") if len(table) else []
+        rows = {int(r["simulation"]): r for r in recorded}
+
+        def record(i: int, row: dict[str, Any], name: str = name, rows: dict = rows) -> None:
+            rows[i] = row
+            _write_ranks(out, name, [rows[k] for k in sorted(rows)])
+
+        map_units(
+            _simulation,
+            {i: (seed, index, i) for i in range(total) if i not in rows},
+            shared=(name, settings, F, modules),
+            client=client,
+            on_result=record,
             desc=f"calibrating {name}",
             unit="sim",
-            disable=not progress,
-            file=sys.stderr,
+            progress=progress,
+            initial=len(rows),
+            total=total,
         )
-        for i in range(total):
-            if i in done:
-                continue
-            rng = np.random.default_rng(np.random.SeedSequence([seed, index, i]))
-            fit_seed = int(rng.integers(2**31 - 1))
-            tick = time.perf_counter()
-            outcome = sampler.run(rng, fit_seed)
-            ess = _ess_bulk_min(outcome.draws)
-            kept, stride = thin(outcome.draws, settings.n_kept, ess)
-            ranks = rank_statistic(kept, outcome.truth, rng, atol=sampler.atol)
-            row = {
-                "simulation": i,
-                "fit_seed": fit_seed,
-                "stride": stride,
-                "ess_bulk_min": round(ess, 2) if math.isfinite(ess) else None,
-                "divergences": outcome.divergences,
-                "seconds": round(time.perf_counter() - tick, 4),
-            }
-            row.update(
-                {f"rank_{p}": int(r) for p, r in zip(sampler.parameters, ranks, strict=True)}
-            )
-            row.update(
-                {
-                    f"truth_{p}": float(v)
-                    for p, v in zip(sampler.parameters, outcome.truth, strict=True)
-                }
-            )
-            rows.append(row)
-            _write_ranks(out, name, rows)
-            bar.update()
-        bar.close()
+        rows = [rows[k] for k in sorted(rows)]
 
         table = pd.DataFrame(rows).sort_values("simulation", ignore_index=True)
         rng = np.random.default_rng(np.random.SeedSequence([seed, index, 2**31]))
-        res = _sampler_results(table, sampler.parameters, settings, sampler.max_thin, rng)
+        max_thin = _max_thin(name, settings)
+        res = _sampler_results(table, parameters, settings, max_thin, rng)
         res["description"] = SAMPLERS[name]
         res["wall_seconds_this_run"] = round(time.perf_counter() - wall, 2)
         results[name] = res
         fig = plot_ranks(
-            {p: table[f"rank_{p}"].to_numpy() for p in sampler.parameters},
+            {p: table[f"rank_{p}"].to_numpy() for p in parameters},
             settings.n_kept,
             settings.bins,
             title=f"{name}: {SAMPLERS[name]}",
@@ -700,6 +681,72 @@ def calibrate(
     }
     write_json(out / "calibration.json", report)
     return report
+
+
+def _sampler_parameters(name: str, modules: tuple[str, ...]) -> tuple[str, ...]:
+    """The ranked parameters of sampler ``name``."""
+    if name == "hierarchical":
+        return tuple(f"{kind}_{m}" for kind in ("pop_w", "sigma", "subject_w") for m in modules)
+    return tuple(f"w_{m}" for m in modules) + (("eta",) if name == "nuts-eta-free" else ())
+
+
+def _max_thin(name: str, settings: CalibrationSettings) -> int:
+    """The largest thinning stride of sampler ``name``."""
+    if name == "hierarchical":
+        return settings.hierarchical_max_thin
+    return settings.gridwalk_max_thin if name == "gridwalk" else settings.max_thin
+
+
+def _make_sampler(
+    name: str, settings: CalibrationSettings, F: np.ndarray, modules: tuple[str, ...]
+) -> _Sampler:
+    """Sampler ``name`` on features ``F``: (T, N, A), or (S, T, N, A) for ``hierarchical``."""
+    if name == "hierarchical":
+        return _hierarchical(settings, F, modules)
+    return _single_subject(name, settings, F, modules)
+
+
+def _simulation(
+    name: str,
+    settings: CalibrationSettings,
+    F: np.ndarray,
+    modules: tuple[str, ...],
+    seed: int,
+    index: int,
+    i: int,
+) -> dict[str, Any]:
+    """Simulation ``i`` of sampler ``name`` (``index`` in :data:`SAMPLERS`): its ranks row.
+
+    The simulation's random numbers come from ``SeedSequence([seed, index, i])`` alone, so
+    its row is the same wherever and in whatever order it runs. The sampler is made (and
+    compiled) once per process and reused (:func:`~bayes_modirl.workflow.cluster.worker_cached`).
+    """
+    from bayes_modirl.inference.sbc import rank_statistic, thin
+    from bayes_modirl.workflow.cluster import worker_cached
+
+    F = np.asarray(F)
+    key = ("calibration", name, settings, modules, F.shape, hashlib.sha1(F.tobytes()).hexdigest())
+    sampler = worker_cached(key, lambda: _make_sampler(name, settings, F, modules))
+    rng = np.random.default_rng(np.random.SeedSequence([seed, index, i]))
+    fit_seed = int(rng.integers(2**31 - 1))
+    tick = time.perf_counter()
+    outcome = sampler.run(rng, fit_seed)
+    ess = _ess_bulk_min(outcome.draws)
+    kept, stride = thin(outcome.draws, settings.n_kept, ess)
+    ranks = rank_statistic(kept, outcome.truth, rng, atol=sampler.atol)
+    row = {
+        "simulation": i,
+        "fit_seed": fit_seed,
+        "stride": stride,
+        "ess_bulk_min": round(ess, 2) if math.isfinite(ess) else None,
+        "divergences": outcome.divergences,
+        "seconds": round(time.perf_counter() - tick, 4),
+    }
+    row.update({f"rank_{p}": int(r) for p, r in zip(sampler.parameters, ranks, strict=True)})
+    row.update(
+        {f"truth_{p}": float(v) for p, v in zip(sampler.parameters, outcome.truth, strict=True)}
+    )
+    return row
 
 
 def _ess_bulk_min(draws: np.ndarray) -> float:

@@ -71,6 +71,31 @@ def _world(args: argparse.Namespace):
     return WorldConfig() if args.world is None else read_world(args.world)
 
 
+def _add_cluster(p: argparse.ArgumentParser, unit: str) -> None:
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help=f"run the {unit} on a local Dask cluster of N worker processes "
+        "(needs bayes_modirl[cluster]; default: in this process)",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help=f"run the {unit} on the Dask cluster of the scheduler at ADDRESS "
+        "(tcp://host:8786, or a scheduler file .json)",
+    )
+
+
+def _client(args: argparse.Namespace):
+    """A context manager: the Dask client of ``--workers``/``--scheduler``, else ``None``."""
+    from bayes_modirl.workflow.cluster import open_client
+
+    return open_client(args.workers, args.scheduler)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (all subcommands)."""
     p = _Parser(prog=PROG, description="Bayesian modular inverse reinforcement learning.")
@@ -181,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     f.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     f.add_argument("--out", type=Path, default=None, help="folder for NetCDF + summary.csv")
+    _add_cluster(f, "subjects of --by-subject")
 
     r = sub.add_parser("reproduce", help="reproduce the paper's figures (PNG + CSV)")
     r.add_argument(
@@ -197,6 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--force", action="store_true", help="remake figures whose outputs in --out are complete"
     )
+    _add_cluster(r, "chunks of the sweeps")
 
     c = sub.add_parser(
         "calibrate", help="simulation-based calibration of the samplers (ranks, tests, plots)"
@@ -212,6 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.add_argument("--sims", type=_positive_int, default=None, help="simulations per sampler")
     c.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    _add_cluster(c, "simulations")
 
     x = sub.add_parser("example", help="rebuild the bundled synthetic example study")
     x.add_argument(
@@ -319,27 +347,31 @@ def _cmd_fit(args: argparse.Namespace) -> None:
         raise InputError("--groups applies to --hierarchical fits")
     if args.qtables is not None and args.world is not None:
         raise InputError("choose one of --qtables and --world")
+    if (args.workers or args.scheduler) and not args.by_subject:
+        raise InputError("--workers and --scheduler apply to --by-subject fits")
     if args.method in ("nuts", "gridwalk"):
         from bayes_modirl.inference import enable_compilation_cache
 
         enable_compilation_cache()
-    result = fit(
-        args.steps,
-        method=args.method,
-        eta=eta,
-        alpha=args.alpha,
-        delta=args.delta,
-        seed=args.seed,
-        by_subject=args.by_subject,
-        hierarchical=args.hierarchical,
-        groups=args.groups,
-        population=args.population,
-        qtables=args.qtables,
-        world=args.world,
-        action_bias=args.action_bias,
-        progress=True if args.hierarchical else None,
-        **options,
-    )
+    with _client(args) as client:
+        result = fit(
+            args.steps,
+            method=args.method,
+            eta=eta,
+            alpha=args.alpha,
+            delta=args.delta,
+            seed=args.seed,
+            by_subject=args.by_subject,
+            hierarchical=args.hierarchical,
+            groups=args.groups,
+            population=args.population,
+            qtables=args.qtables,
+            world=args.world,
+            action_bias=args.action_bias,
+            progress=True if args.hierarchical else None,
+            client=client,
+            **options,
+        )
     if args.out is not None:
         result.save(args.out)
     if args.json:
@@ -355,7 +387,15 @@ def _cmd_reproduce(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.experiments import reproduce
 
     enable_compilation_cache()
-    runs = reproduce(args.figure, args.out, quick=args.quick, seed=args.seed, force=args.force)
+    with _client(args) as client:
+        runs = reproduce(
+            args.figure,
+            args.out,
+            quick=args.quick,
+            seed=args.seed,
+            force=args.force,
+            client=client,
+        )
     for r in runs:
         state = "made" if r.made else "complete, skipped (--force remakes it)"
         print(f"{r.name}: {state}; {r.seconds:.1f} s; {', '.join(r.files)}")
@@ -381,13 +421,15 @@ def _cmd_calibrate(args: argparse.Namespace) -> None:
         + ([f"--sims {args.sims}"] if args.sims is not None else [])
         + [f"--seed {args.seed}", f"--out {args.out}"]
     )
-    report = calibrate(
-        args.out,
-        settings=settings,
-        samplers=[n.strip() for n in names],
-        seed=args.seed,
-        command=command,
-    )
+    with _client(args) as client:
+        report = calibrate(
+            args.out,
+            settings=settings,
+            samplers=[n.strip() for n in names],
+            seed=args.seed,
+            command=command,
+            client=client,
+        )
     print(format_report(report))
     print(f"wrote {args.out}/")
 

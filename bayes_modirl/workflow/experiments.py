@@ -90,6 +90,7 @@ class Run:
     seed: int
     qtables: QTables
     progress: bool
+    client: Any = None
 
     def bar(self, iterable, desc: str, total: int | None = None):
         """A progress bar on stderr (off when not wanted)."""
@@ -191,6 +192,134 @@ def estimate_batch(
     if method == "nuts":
         return run_nuts_batch(F, actions, seed=seed, **settings["nuts"], **common)
     raise InputError(f"unknown estimator {method!r} (expected one of {', '.join(SWEEP)})")
+
+
+def _estimator(method: str) -> Callable[..., Any]:
+    """The batched function behind ``estimate_batch(..., method)``."""
+    from bayes_modirl.inference.gridwalk import run_gridwalk_batch
+    from bayes_modirl.inference.mle import fit_mle_batch
+    from bayes_modirl.inference.nuts_batch import run_nuts_batch
+    from bayes_modirl.inference.paper_ml import fit_paper_ml_batch
+
+    if method.startswith("paper-"):
+        return fit_paper_ml_batch
+    return {"mle": fit_mle_batch, "gridwalk": run_gridwalk_batch, "nuts": run_nuts_batch}[method]
+
+
+def batch_units(method: str, n_data: int) -> list[np.ndarray]:
+    """The data sets of each unit of work when ``method`` fits ``n_data`` data sets on a cluster.
+
+    One unit is one compiled call of the batched estimator: a chunk of its default size
+    (e.g. 1,024 data sets for the MLE, 32 for NUTS), the last chunk padded by repeating the
+    last data set, exactly as the estimator chunks the whole batch in one process -- so
+    every data set is fitted by the same compiled program on the same inputs, and the
+    estimates are identical. A batch no larger than one chunk is one unpadded unit.
+
+    Returns
+    -------
+    list of numpy.ndarray of int
+        Per unit, the indices of its data sets, shape (chunk,) (or (n_data,)); padding
+        repeats index ``n_data - 1``.
+    """
+    import inspect
+
+    size = int(inspect.signature(_estimator(method)).parameters["chunk"].default)
+    if n_data <= size:
+        return [np.arange(n_data)]
+    return [np.minimum(np.arange(a, a + size), n_data - 1) for a in range(0, n_data, size)]
+
+
+def _batch_unit(
+    qtables: QTables,
+    states: np.ndarray,
+    actions: np.ndarray,
+    quick: bool,
+    seed: int,
+    method: str,
+    index: np.ndarray,
+) -> dict[str, Any]:
+    """One unit of :func:`estimate_many` on a worker: the estimates of data sets ``index``."""
+    est = estimate_batch(
+        features(qtables, states[index]),
+        actions[index],
+        method,
+        quick=quick,
+        seed=seed + index,
+        progress=False,
+    )
+    return {
+        "w": est.w,
+        "eta": est.eta,
+        "converged": est.converged,
+        "w_sd": est.w_sd,
+        "details": est.details,
+        "seconds": est.seconds,
+        "method": est.method,
+    }
+
+
+def estimate_many(
+    run: Run, states: np.ndarray, actions: np.ndarray, methods: Sequence[str], *, seed: int
+) -> dict[str, Any]:
+    """:func:`estimate_batch` for several estimators, here or on ``run.client``'s workers.
+
+    Parameters
+    ----------
+    run : Run
+        The experiment; with ``run.client``, the estimators' chunks of data sets
+        (:func:`batch_units`) run on its workers, all estimators at once.
+    states : numpy.ndarray of int, shape (B, T, N)
+        Module states of the data sets (the workers make the features from them).
+    actions : numpy.ndarray of int, shape (B, T)
+        Observed actions.
+    methods : sequence of str
+        Estimators of :data:`SWEEP`.
+    seed : int
+        First seed of the samplers (data set ``b`` gets ``seed + b``, wherever it runs).
+
+    Returns
+    -------
+    dict of str to BatchEstimate
+        By estimator; on a cluster ``seconds`` is the sum of its units' wall times.
+    """
+    from bayes_modirl.inference.batch import BatchEstimate
+    from bayes_modirl.workflow.cluster import map_units
+
+    if run.client is None:
+        F = features(run.qtables, states)
+        return {
+            m: estimate_batch(F, actions, m, quick=run.quick, seed=seed, progress=run.progress)
+            for m in methods
+        }
+    n_data = len(states)
+    units = {(m, k): (m, idx) for m in methods for k, idx in enumerate(batch_units(m, n_data))}
+    parts = map_units(
+        _batch_unit,
+        units,
+        shared=(run.qtables, np.asarray(states), np.asarray(actions), run.quick, seed),
+        client=run.client,
+        desc="sweep chunks",
+        unit="chunk",
+        progress=run.progress,
+    )
+    out = {}
+    for m in methods:
+        pieces = [(parts[key], np.unique(units[key][1]).size) for key in units if key[0] == m]
+
+        def joined(get: Callable[[dict], Any], pieces=pieces) -> np.ndarray:
+            return np.concatenate([np.asarray(get(p))[:k] for p, k in pieces])
+
+        first = pieces[0][0]
+        out[m] = BatchEstimate(
+            method=first["method"],
+            w=joined(lambda p: p["w"]),
+            eta=joined(lambda p: p["eta"]),
+            converged=joined(lambda p: p["converged"]),
+            seconds=float(sum(p["seconds"] for p, _ in pieces)),
+            w_sd=None if first["w_sd"] is None else joined(lambda p: p["w_sd"]),
+            details={d: joined(lambda p, d=d: p["details"][d]) for d in first["details"]},
+        )
+    return out
 
 
 def _concat_episodes(parts: Sequence[Episodes]) -> Episodes:
@@ -399,14 +528,12 @@ def fig4(run: Run) -> list[str]:
     weights = np.repeat(grid, n_rep, axis=0)
     start = time.perf_counter()
     ep, _ = walk_batch(run, weights, 300, seed=run.seed, desc="fig4 walks")
-    F = features(run.qtables, ep.states)
-    timings = [{"stage": "simulate", "datasets": len(F), "seconds": time.perf_counter() - start}]
+    n_data = len(ep.states)
+    timings = [{"stage": "simulate", "datasets": n_data, "seconds": time.perf_counter() - start}]
     frames = []
     modules = run.qtables.modules
-    for m in SWEEP:
-        est = estimate_batch(
-            F, ep.actions, m, quick=run.quick, seed=run.seed, progress=run.progress
-        )
+    estimates = estimate_many(run, ep.states, ep.actions, SWEEP, seed=run.seed)
+    for m, est in estimates.items():
         timings.append({"stage": m, "datasets": len(est), "seconds": est.seconds})
         frame = pd.DataFrame(
             {
@@ -424,7 +551,7 @@ def fig4(run: Run) -> list[str]:
     timings.append(
         {
             "stage": "simulate + mle",
-            "datasets": len(F),
+            "datasets": n_data,
             "seconds": timings[0]["seconds"] + timings[1 + SWEEP.index("mle")]["seconds"],
         }
     )
@@ -843,6 +970,7 @@ def reproduce(
     qtables: QTables | None = None,
     progress: bool = True,
     force: bool = False,
+    client: Any = None,
 ) -> list[FigureRun]:
     """Reproduce figures of the paper into ``out`` (``"all"`` for every figure of §6).
 
@@ -862,6 +990,10 @@ def reproduce(
         Progress bars on stderr.
     force : bool, default False
         Make figures again even when their outputs in ``out`` are complete.
+    client : distributed.Client, optional
+        Fit the batches of the Fig. 4 sweep on the workers of this Dask client, chunk by
+        chunk (:func:`estimate_many`; :mod:`bayes_modirl.workflow.cluster`), with the
+        numbers of a run in this process. Default: everything in this process.
 
     Returns
     -------
@@ -879,7 +1011,7 @@ def reproduce(
             f"unknown figure {unknown[0]!r} (expected one of {', '.join(EXPERIMENTS)}, all)"
         )
     out = Path(out)
-    run = Run(out, quick, seed, qtables or load_qtables(), progress)
+    run = Run(out, quick, seed, qtables or load_qtables(), progress, client)
     done = []
     for name in names:
         previous = None if force else _complete(out, name, quick, seed)

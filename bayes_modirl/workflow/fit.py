@@ -406,6 +406,7 @@ def fit(
     world: WorldConfig | str | Path | None = None,
     progress: bool | None = None,
     action_bias: bool = False,
+    client: Any = None,
     **options: Any,
 ) -> StudyFit:
     """Fit module weights (and η) to encoded steps.
@@ -451,6 +452,11 @@ def fit(
         ``η Σ_n w_n Q1^(n) + b_a`` (``nuts`` and ``mle``, and hierarchical fits with subject
         biases around a population bias per group; see
         :mod:`bayes_modirl.inference.model`). Reported as ``action_bias`` in the summaries.
+    client
+        With ``by_subject``, fit the subjects on the workers of this Dask client
+        (:class:`distributed.Client`; see :mod:`bayes_modirl.workflow.cluster`). The
+        results are those of a fit in this process: subject ``i`` has seed ``seed + i``
+        wherever it runs. Default: in this process.
     **options
         Passed to the estimator (``draws``, ``warmup``, ``chains``, ``proposal``, ...).
 
@@ -473,6 +479,8 @@ def fit(
             n_actions=qtables.n_actions,
         )
     eta_value = parse_eta(eta)
+    if client is not None and not by_subject:
+        raise InputError("a Dask client (--workers, --scheduler) applies to by_subject fits")
     if hierarchical:
         if method != "nuts":
             raise InputError(f"hierarchical fits use NUTS, not {method}")
@@ -501,19 +509,31 @@ def fit(
         res = fit_arrays(F[0], actions[0], seed=seed, **common, **options)
         return _with_world(StudyFit(method, modules, [_entry(POOLED, res)], seed=seed), qtables)
 
+    from bayes_modirl.workflow.cluster import map_units
+
     subjects = list(dict.fromkeys(steps["subject"]))
     F, actions, mask = subject_arrays(steps, qtables, subjects)
     show = progress if progress is not None else len(subjects) > 1
-    fits = []
-    from tqdm.auto import tqdm
-
-    bar = tqdm(
-        subjects, desc=f"fitting ({method})", unit="subject", disable=not show, file=sys.stderr
+    results = map_units(
+        _fit_subject,
+        {i: (F[i], actions[i], mask[i], seed + i) for i in range(len(subjects))},
+        shared=({**common, **options},),
+        client=client,
+        desc=f"fitting ({method})",
+        unit="subject",
+        progress=show,
     )
-    for i, s in enumerate(bar):
-        res = fit_arrays(F[i], actions[i], mask=mask[i], seed=seed + i, **common, **options)
-        fits.append(_entry(s, res))
+    fits = [_entry(s, results[i]) for i, s in enumerate(subjects)]
     return _with_world(StudyFit(method, modules, fits, seed=seed), qtables)
+
+
+def _fit_subject(
+    settings: dict[str, Any], F: np.ndarray, actions: np.ndarray, mask: np.ndarray, seed: int
+) -> Any:
+    """One subject of a ``by_subject`` fit: F (T, N, A), actions (T,), mask (T,) bool."""
+    from bayes_modirl.inference import fit_arrays
+
+    return fit_arrays(F, actions, mask=mask, seed=seed, **settings)
 
 
 def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
