@@ -52,9 +52,9 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"seed {seed}, {label}, {name}: log score "
                           f"{fq['log_score_per_step']:.3f}, frequencies "
                           f"{fq['marginal_log_score']:.3f}")  # fmt: skip
-                cmp = az.compare(by_trial)
-                print(f"seed {seed}, {label}: elpd of the bias model ahead by "
-                      f"{-cmp.loc['none', 'elpd_diff']:.0f} ± {cmp.loc['none', 'dse']:.0f}")  # fmt: skip
+                cmp = az.compare(by_trial).loc["none"]
+                ahead, se = -cmp["elpd_diff"], cmp["dse"]
+                print(f"seed {seed}, {label}: the bias model ahead by {ahead:.0f} ± {se:.0f} nats")
     return 0
 
 
