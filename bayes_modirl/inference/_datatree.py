@@ -105,12 +105,21 @@ def _pointwise_and_predictive(
     alpha: jax.Array,
     eta: jax.Array | None,
     bias_scale: jax.Array | None,
+    gamma_tables: tuple[jax.Array, jax.Array] | None,
+    gamma_range: tuple[jax.Array, jax.Array],
     *,
     factorised: bool,
     log_lik: bool,
     predictive: bool,
 ) -> tuple[jax.Array | None, jax.Array | None]:
-    model = partial(modirl_model, factorised=factorised, bias_scale=bias_scale)
+    model = partial(
+        modirl_model,
+        factorised=factorised,
+        bias_scale=bias_scale,
+        gamma_tables=gamma_tables,
+        gamma_low=gamma_range[0],
+        gamma_high=gamma_range[1],
+    )
     ll = pred = None
     if log_lik:
         ll = numpyro_log_likelihood(model, samples, F, actions, mask, alpha, eta, batch_ndims=2)[
@@ -140,6 +149,8 @@ def build_datatree(
     posterior_predictive: bool = True,
     step_row: np.ndarray | None = None,
     bias_scale: float | None = None,
+    gamma_tables: tuple[np.ndarray, np.ndarray] | None = None,
+    gamma_range: tuple[float, float] = (0.5, 0.99),
 ) -> xr.DataTree:
     """Build the fit's DataTree from posterior draws.
 
@@ -170,6 +181,12 @@ def build_datatree(
         ``F[step_row[t]]`` (``-1`` on masked steps).
     bias_scale : float, optional
         Prior scale of the action bias when the model had one (``None``: no bias).
+    gamma_tables : (numpy.ndarray, numpy.ndarray), optional
+        Knots (G,) and spline coefficients (N, G - 1, 4, S, A) of a free-γ fit, whose
+        ``posterior`` then holds ``gamma`` (C, D, N) and whose ``F`` holds state indices
+        (see :func:`~bayes_modirl.inference.model.modirl_model`).
+    gamma_range : (float, float)
+        Range of the uniform prior of a free γ.
 
     Returns
     -------
@@ -183,6 +200,8 @@ def build_datatree(
         samples["eta"] = jnp.asarray(eta_draws)
     if bias_scale is not None:
         samples["action_bias"] = jnp.asarray(posterior["action_bias"])
+    if gamma_tables is not None:
+        samples["gamma"] = jnp.asarray(posterior["gamma"])
     ll = pred = None
     if log_likelihood or posterior_predictive:
         F_steps = F if step_row is None else F[np.maximum(step_row, 0)]
@@ -195,6 +214,8 @@ def build_datatree(
             jnp.asarray(alpha),
             None if eta is None else jnp.asarray(eta),
             None if bias_scale is None else jnp.asarray(bias_scale),
+            None if gamma_tables is None else tuple(jnp.asarray(x) for x in gamma_tables),
+            tuple(jnp.asarray(b) for b in gamma_range),
             factorised=factorised,
             log_lik=log_likelihood,
             predictive=posterior_predictive,
@@ -205,10 +226,15 @@ def build_datatree(
         post["eta"] = eta_draws
     if bias_scale is not None:
         post["action_bias"] = np.asarray(posterior["action_bias"])
+    states = None
+    if gamma_tables is not None:
+        post["gamma"] = np.asarray(posterior["gamma"])
+        states = np.asarray(F)[:, :, 0].astype(np.int64)
+        F = _features_at(F, gamma_tables, post["gamma"].mean(axis=(0, 1)))
     data = {
         "posterior": post,
         "sample_stats": {k: np.asarray(v) for k, v in sample_stats.items()},
-        **_data_groups(F, actions, mask, eta, step_row),
+        **_data_groups(F, actions, mask, eta, step_row, states),
     }
     if ll is not None:
         data["log_likelihood"] = {"action": np.asarray(ll)[..., mask]}
@@ -216,7 +242,11 @@ def build_datatree(
         data["posterior_predictive"] = {
             "action": np.asarray(pred)[..., mask].astype(np.min_scalar_type(F.shape[2] - 1))
         }
-    dims = _DIMS if step_row is None else {**_DIMS, "F": ["row", "module", "action"]}
+    dims = (
+        _DIMS
+        if step_row is None
+        else {**_DIMS, "F": ["row", "module", "action"], "states": ["row", "module"]}
+    )
     coords = _coords(F, mask, modules)
     if step_row is not None:
         coords["row"] = np.arange(F.shape[0])
@@ -232,7 +262,22 @@ _DIMS = {
     "action": ["step"],
     "F": ["step", "module", "action"],
     "step_row": ["step"],
+    "gamma": ["module"],
+    "gamma_sd": ["module"],
+    "states": ["step", "module"],
 }
+
+
+def _features_at(
+    codes: np.ndarray, gamma_tables: tuple[np.ndarray, np.ndarray], gamma: np.ndarray
+) -> np.ndarray:
+    """Features (T, N, A) of state codes (T, N, A) at one γ (N,), by the NumPy spline."""
+    from bayes_modirl.world.qgamma import q_at_gamma
+
+    knots, coefficients = (np.asarray(x, float) for x in gamma_tables)
+    tables = q_at_gamma(coefficients, knots, np.asarray(gamma, float), xp=np)  # (N, S, A)
+    states = np.asarray(codes)[:, :, 0].astype(np.int64)
+    return tables[np.arange(tables.shape[0])[None, :], states]
 
 
 def _coords(F: np.ndarray, mask: np.ndarray, modules: tuple[str, ...]) -> dict[str, Any]:
@@ -249,13 +294,21 @@ def _data_groups(
     mask: np.ndarray,
     eta: float | None,
     step_row: np.ndarray | None = None,
+    states: np.ndarray | None = None,
 ) -> dict[str, dict[str, np.ndarray]]:
-    """``observed_data`` and ``constant_data`` groups of the real (unmasked) steps."""
+    """``observed_data`` and ``constant_data`` groups of the real (unmasked) steps.
+
+    ``states`` (T, N) or per row (U, N) are the module states of a free-γ fit.
+    """
     real = slice(None) if mask.all() else mask  # a view, not a copy, of long recordings
     if step_row is None:
         constant = {"F": np.asarray(F)[real]}
+        if states is not None:
+            constant["states"] = np.asarray(states)[real]
     else:
         constant = {"F": np.asarray(F), "step_row": np.asarray(step_row)[real]}
+        if states is not None:
+            constant["states"] = np.asarray(states)
     if eta is not None:
         constant["eta"] = np.asarray(eta)
     return {

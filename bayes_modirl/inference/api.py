@@ -25,8 +25,9 @@ from bayes_modirl.inference.nuts import run_nuts
 from bayes_modirl.inference.paper_ml import fit_paper_ml
 from bayes_modirl.inference.point import PointEstimate
 from bayes_modirl.inference.summary import DEFAULT_CI_PROB, summarize
+from bayes_modirl.world.qgamma import GammaQTables
 
-__all__ = ["METHODS", "FitResult", "fit_arrays"]
+__all__ = ["GAMMA_METHODS", "METHODS", "FitResult", "check_gamma_method", "fit_arrays"]
 
 Method = Literal["nuts", "gridwalk", "mle", "paper-ml", "paper-rml"]
 METHODS: tuple[str, ...] = ("nuts", "gridwalk", "mle", "paper-ml", "paper-rml")
@@ -34,6 +35,9 @@ METHODS: tuple[str, ...] = ("nuts", "gridwalk", "mle", "paper-ml", "paper-rml")
 
 BIAS_METHODS: tuple[str, ...] = ("nuts", "mle")
 """Estimators that can fit intrinsic action preferences (``action_bias=True``)."""
+
+GAMMA_METHODS: tuple[str, ...] = ("nuts",)
+"""Estimators that can infer the modules' discount factors (``gamma_tables=...``)."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +71,22 @@ class FitResult:
     point: PointEstimate | None = None
 
 
+def check_gamma_method(method: str) -> None:
+    """Refuse a free γ with an estimator that cannot infer it.
+
+    Raises
+    ------
+    InputError
+        Unless ``method`` is in :data:`GAMMA_METHODS`.
+    """
+    if method not in GAMMA_METHODS:
+        fixed = " (Gridwalk is a fixed-gamma method)" if method == "gridwalk" else ""
+        raise InputError(
+            f"a free gamma (--gamma free) is inferred with {' and '.join(GAMMA_METHODS)}, "
+            f"not with {method}{fixed}; fix gamma (--gamma 0.9,0.8,0.95) to use {method}"
+        )
+
+
 def fit_arrays(
     F: np.ndarray,
     actions: np.ndarray,
@@ -80,6 +100,8 @@ def fit_arrays(
     modules: Sequence[str] | None = None,
     ci_prob: float = DEFAULT_CI_PROB,
     action_bias: bool = False,
+    gamma_tables: GammaQTables | None = None,
+    states: np.ndarray | None = None,
     **options: Any,
 ) -> FitResult:
     """Fit the module weights of one data set with the chosen estimator.
@@ -114,6 +136,13 @@ def fit_arrays(
         Add intrinsic action preferences, one zero-sum bias per action, to the logits
         (``eta * sum_n w_n F[t, n, a] + b_a``; see :mod:`bayes_modirl.inference.model`).
         NUTS (prior scale ``action_bias_scale``, default 1 nat) and MLE only.
+    gamma_tables : GammaQTables, optional
+        Infer every module's discount factor too, with these Q-tables as splines in γ
+        (:func:`~bayes_modirl.world.qgamma.gamma_qtables`; uniform prior on their range, or
+        on ``gamma_range=(low, high)`` among the options). NUTS only; needs ``states``.
+        ``F`` is then used only for the identifiability checks (e.g. at the world's γ).
+    states : array_like of int, shape (T, N), optional
+        Module state indices of every step, for ``gamma_tables``.
     **options
         Passed to the estimator (e.g. ``draws``, ``chains``, ``warmup``, ``proposal``,
         ``factorised``, ``eta_prior``, ``lambda2``). NUTS collapses long recordings to
@@ -152,6 +181,8 @@ def fit_arrays(
         )
     if action_bias:
         options["action_bias"] = True
+    if gamma_tables is not None:
+        check_gamma_method(method)
     F, actions, mask = check_data(F, actions, mask)
     modules = check_modules(modules, F.shape[1])
     alpha_vec = check_alpha(alpha, F.shape[1])
@@ -162,8 +193,17 @@ def fit_arrays(
     point = None
     common = {"mask": mask, "factorised": options.pop("factorised", False)}
     if method == "nuts":
+        if gamma_tables is not None:
+            options = {**options, "gamma_tables": gamma_tables, "states": states}
         dt = run_nuts(
-            F, actions, eta=eta, alpha=alpha_vec, seed=seed, modules=modules, **common, **options
+            None if gamma_tables is not None else F,
+            actions,
+            eta=eta,
+            alpha=alpha_vec,
+            seed=seed,
+            modules=modules,
+            **common,
+            **options,
         )
     elif method == "gridwalk":
         dt = run_gridwalk(

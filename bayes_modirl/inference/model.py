@@ -25,6 +25,18 @@ Q-values whose spread across actions is of order 0.1 to 1 (the default world's m
 the likelihood, not the prior, decides where eta lies. Change ``eta_prior_loc`` and
 ``eta_prior_scale`` when the Q-values are on another scale.
 
+Free discount factors
+---------------------
+With ``gamma_tables`` given (the knots and spline coefficients of
+:class:`~bayes_modirl.world.qgamma.GammaQTables`), every module's discount factor is a
+latent variable, ``gamma_n ~ Uniform(low, high)`` independently (default
+:data:`~bayes_modirl.world.qgamma.GAMMA_RANGE`, [0.5, 0.99]: from a horizon of 2 steps to
+one of 100, the range the spline covers), and the unit Q-values are the spline's at those
+γ (:func:`~bayes_modirl.world.qgamma.q_at_gamma`, differentiable in γ). ``F`` then holds
+the module *state indices* of every step (or distinct row), as numbers, in the place of the
+features (see :func:`gamma_features`); collapsing steps to distinct rows therefore
+collapses on the state indices, which stays exact whatever γ is.
+
 Intrinsic action preferences
 ----------------------------
 People go straight on more often than a softmax over module values says (on real walking
@@ -56,7 +68,13 @@ from bayes_modirl.inference.likelihood import (
     counts_log_likelihood,
 )
 
-__all__ = ["ACTION_BIAS_SCALE", "ETA_PRIOR", "FactorisedSoftmax", "modirl_model"]
+__all__ = [
+    "ACTION_BIAS_SCALE",
+    "ETA_PRIOR",
+    "FactorisedSoftmax",
+    "gamma_features",
+    "modirl_model",
+]
 
 ETA_PRIOR: tuple[float, float] = (math.log(10.0), 1.5)
 """Default ``(loc, scale)`` of the LogNormal prior on a free eta."""
@@ -86,6 +104,41 @@ class FactorisedSoftmax(dist.CategoricalLogits):
         return jnp.take_along_axis(self.logits, value[..., None], axis=-1)[..., 0]
 
 
+def gamma_features(
+    F: ArrayLike, gamma_tables: tuple[ArrayLike, ArrayLike], gamma: ArrayLike, rows_last: bool
+) -> jax.Array:
+    """Unit Q-values of the module states coded in ``F``, at one γ per module.
+
+    Parameters
+    ----------
+    F : array_like, shape (T, N, A), or (N, A, U) when ``rows_last``
+        Module state indices (as numbers; constant over the action axis).
+    gamma_tables : (array_like, array_like)
+        Knots (G,) and spline coefficients (N, G - 1, 4, S, A)
+        (:meth:`~bayes_modirl.world.qgamma.GammaQTables.spline_arrays`).
+    gamma : array_like, shape (N,)
+        Discount factors.
+    rows_last : bool
+        Whether ``F`` has its rows on the last axis.
+
+    Returns
+    -------
+    jax.Array
+        The features, the shape of ``F``.
+    """
+    from bayes_modirl.world.qgamma import q_at_gamma
+
+    knots, coefficients = gamma_tables
+    tables = q_at_gamma(jnp.asarray(coefficients), jnp.asarray(knots), gamma)  # (N, S, A)
+    tables = tables.astype(jnp.asarray(F).dtype)
+    N = tables.shape[0]
+    if rows_last:
+        states = jnp.asarray(F)[:, 0, :].astype(jnp.int32)  # (N, U)
+        return jnp.swapaxes(tables[jnp.arange(N)[:, None], states], 1, 2)  # (N, A, U)
+    states = jnp.asarray(F)[:, :, 0].astype(jnp.int32)  # (T, N)
+    return tables[jnp.arange(N)[None, :], states]  # (T, N, A)
+
+
 def modirl_model(
     F: ArrayLike,
     actions: ArrayLike | None = None,
@@ -96,6 +149,9 @@ def modirl_model(
     eta_prior_scale: ArrayLike = ETA_PRIOR[1],
     counts: ArrayLike | None = None,
     bias_scale: ArrayLike | None = None,
+    gamma_tables: tuple[ArrayLike, ArrayLike] | None = None,
+    gamma_low: ArrayLike = 0.5,
+    gamma_high: ArrayLike = 0.99,
     *,
     factorised: bool = False,
 ) -> None:
@@ -131,6 +187,13 @@ def modirl_model(
         Scale of the zero-sum normal prior of intrinsic action preferences added to the
         logits (see the module docstring); ``None`` (default) leaves them out, which, like
         ``eta=None``, changes the model's structure.
+    gamma_tables : (array_like, array_like), optional
+        Knots (G,) and spline coefficients (N, G - 1, 4, S, A) of the Q-tables as functions
+        of γ: each module's γ is then free with a ``Uniform(gamma_low, gamma_high)`` prior,
+        and ``F`` holds module state indices instead of features (see the module
+        docstring and :func:`gamma_features`).
+    gamma_low, gamma_high : float
+        Range of the uniform prior of a free γ (inside the spline's grid).
     factorised : bool, default False
         Observe actions through the paper's factorised Eq. 14 (:class:`FactorisedSoftmax`)
         instead of the joint softmax. For replication of the paper only.
@@ -138,13 +201,18 @@ def modirl_model(
     Notes
     -----
     Sample sites: ``w`` (N,), ``eta`` () when free, ``action_bias`` (A,) with
-    ``bias_scale``, deterministic ``beta`` (N,), and the observed ``action`` (T,) (or the
-    factor ``action_counts`` () for collapsed data).
+    ``bias_scale``, ``gamma`` (N,) with ``gamma_tables``, deterministic ``beta`` (N,),
+    and the observed ``action`` (T,) (or the factor ``action_counts`` () for collapsed data).
     """
     F = jnp.asarray(F)
     N, A = F.shape[1:] if counts is None else F.shape[:2]
     concentration = jnp.broadcast_to(jnp.asarray(alpha, dtype=F.dtype), (N,))
     w = numpyro.sample("w", dist.Dirichlet(concentration))
+    if gamma_tables is not None:
+        low = jnp.broadcast_to(jnp.asarray(gamma_low, F.dtype), (N,))
+        high = jnp.broadcast_to(jnp.asarray(gamma_high, F.dtype), (N,))
+        gamma = numpyro.sample("gamma", dist.Uniform(low, high).to_event(1))
+        F = gamma_features(F, gamma_tables, gamma, rows_last=counts is not None)
     if eta is None:
         eta = numpyro.sample("eta", dist.LogNormal(eta_prior_loc, eta_prior_scale))
     numpyro.deterministic("beta", eta * w)

@@ -69,8 +69,16 @@ from bayes_modirl.inference.sufficient import (
     pad_rows,
     rows_last,
 )
+from bayes_modirl.world.qgamma import GammaQTables
 
-__all__ = ["MAX_POINTWISE", "THREADS_MAX_BYTES", "X64_MIN_STEPS", "run_nuts"]
+__all__ = [
+    "MAX_POINTWISE",
+    "THREADS_MAX_BYTES",
+    "X64_MIN_STEPS",
+    "check_gamma_range",
+    "run_nuts",
+    "state_codes",
+]
 
 MAX_POINTWISE: int = 100_000_000
 """Most values (chains x draws x steps) of a default pointwise group (0.4 GB in float32)."""
@@ -111,6 +119,9 @@ def _sample(
     eta_prior_loc: jax.Array,
     eta_prior_scale: jax.Array,
     bias_scale: jax.Array | None,
+    gamma_tables: tuple[jax.Array, jax.Array] | None,
+    gamma_low: jax.Array,
+    gamma_high: jax.Array,
     *,
     warmup: int,
     draws: int,
@@ -122,10 +133,24 @@ def _sample(
 ) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
     """NUTS chains, one per key in ``keys`` (C,): constrained draws and statistics (C, D, ...).
 
-    The data are rows last: ``F`` (N, A, U) and action counts (A, U).
+    The data are rows last: ``F`` (N, A, U) and action counts (A, U); with
+    ``gamma_tables``, ``F`` holds state indices (see :func:`modirl_model`).
     """
     model = partial(modirl_model, factorised=factorised)
-    model_args = (F, None, None, alpha, eta, eta_prior_loc, eta_prior_scale, counts, bias_scale)
+    model_args = (
+        F,
+        None,
+        None,
+        alpha,
+        eta,
+        eta_prior_loc,
+        eta_prior_scale,
+        counts,
+        bias_scale,
+        gamma_tables,
+        gamma_low,
+        gamma_high,
+    )
 
     def one_chain(chain_key: jax.Array) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
         init_key, run_key = jax.random.split(chain_key)
@@ -156,7 +181,7 @@ def _sample(
         _, (z, stats) = jax.lax.scan(step, state, None, length=warmup + draws)
         z, stats = jax.tree.map(lambda x: x[warmup:], (z, stats))
         constrained = jax.vmap(info.postprocess_fn)(z)
-        sites = ("w", "eta", "action_bias")
+        sites = ("w", "eta", "action_bias", "gamma")
         return {k: constrained[k] for k in sites if k in constrained}, stats
 
     if vectorized:
@@ -213,6 +238,48 @@ def _collapsed_if_it_pays(
     return rows
 
 
+def state_codes(tables: GammaQTables, states: np.ndarray | None) -> np.ndarray:
+    """Module state indices coded as a feature-shaped array for a free-γ model.
+
+    Parameters
+    ----------
+    tables : GammaQTables
+        The splines the model uses (for the number of actions and states).
+    states : array_like of int, shape (T, N)
+        Module state indices of every step.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (T, N, A), float: ``states`` repeated over the action axis (the ``F`` of
+        :func:`~bayes_modirl.inference.model.modirl_model` with ``gamma_tables``).
+    """
+    if states is None:
+        raise InputError("a free-gamma fit needs the module states (states=)")
+    states = np.asarray(states)
+    n = len(tables.names)
+    if states.ndim != 2 or states.shape[1] != n or not np.issubdtype(states.dtype, np.integer):
+        raise InputError(f"states must be integers of shape (T, {n}), got {states.shape}")
+    if states.size and (states.min() < 0 or np.any(states.max(axis=0) >= tables.sizes)):
+        raise InputError(f"state indices must lie below each module's size {tables.sizes}")
+    return np.repeat(states[:, :, None].astype(float), tables.n_actions, axis=2)
+
+
+def check_gamma_range(
+    tables: GammaQTables, gamma_range: tuple[float, float] | None
+) -> tuple[float, float]:
+    """The prior range of a free γ: inside the spline grid (default: the grid's range)."""
+    if gamma_range is None:
+        return tables.low, tables.high
+    low, high = (float(x) for x in gamma_range)
+    if not (tables.low - 1e-9 <= low < high <= tables.high + 1e-9):
+        raise InputError(
+            f"the gamma prior range must lie inside the Q-table grid "
+            f"[{tables.low}, {tables.high}], got [{low}, {high}]"
+        )
+    return low, high
+
+
 def _pointwise(flag: bool | None, n_values: int) -> bool:
     return n_values <= MAX_POINTWISE if flag is None else bool(flag)
 
@@ -242,13 +309,17 @@ def run_nuts(
     factorised: bool = False,
     log_likelihood: bool | None = None,
     posterior_predictive: bool | None = None,
+    gamma_tables: GammaQTables | None = None,
+    states: np.ndarray | None = None,
+    gamma_range: tuple[float, float] | None = None,
 ) -> xr.DataTree:
-    """Sample the posterior of the module weights (and eta) with NUTS.
+    """Sample the posterior of the module weights (and eta, and the γ) with NUTS.
 
     Parameters
     ----------
-    F : array_like, shape (T, N, A)
-        Unit Q-values ``F[t, n, a]``; with ``counts``, the distinct rows (U, N, A).
+    F : array_like, shape (T, N, A), or None
+        Unit Q-values ``F[t, n, a]``; with ``counts``, the distinct rows (U, N, A);
+        ``None`` with ``gamma_tables`` (then ``states`` give the data).
     actions : array_like of int, shape (T,), or None
         Observed actions; ``None`` when ``counts`` are given.
     eta : float, optional
@@ -307,7 +378,18 @@ def run_nuts(
         normalised over actions (so PSIS-LOO on them is not meaningful).
     log_likelihood, posterior_predictive : bool, optional
         Attach the pointwise log-likelihood and posterior-predictive actions (one value per
-        chain, draw and step). Default: when that is at most :data:`MAX_POINTWISE` values.
+        chain, draw and step). Default: when that is at most :data:`MAX_POINTWISE` values
+        (with free γ, values times modules, which the features of every draw take).
+    gamma_tables : GammaQTables, optional
+        Q-tables as splines in γ (:func:`~bayes_modirl.world.qgamma.gamma_qtables`): every
+        module's discount factor is then inferred, with a uniform prior on ``gamma_range``
+        (see :mod:`bayes_modirl.inference.model`). The data are then ``states``, not ``F``;
+        long recordings are collapsed on the state indices (distinct tuples of module
+        states, exact for every γ).
+    states : array_like of int, shape (T, N), optional
+        Module state indices of every step, with ``gamma_tables``.
+    gamma_range : (float, float), optional
+        Range of the uniform prior of a free γ; default the spline grid's range.
 
     Returns
     -------
@@ -316,10 +398,14 @@ def run_nuts(
         (chain, draw, action) with ``action_bias``), ``sample_stats``
         (``diverging``, ``n_steps``, ``tree_depth``, ``reached_max_tree_depth``,
         ``acceptance_rate``, ``energy``, ``lp``, ``step_size``), ``log_likelihood``,
-        ``posterior_predictive``, ``observed_data``, ``constant_data``; the configuration in
+        ``posterior_predictive``, ``observed_data``, ``constant_data``, and ``gamma``
+        (chain, draw, module) with ``gamma_tables``; the configuration in
         the root attributes (``n_rows``: the rows sampled on, ``collapsed``: whether they
         were distinct rows). ``constant_data`` holds ``F`` per step, or for collapsed data
-        ``F`` per distinct row (dim ``row``) and ``step_row`` (the row of each step).
+        ``F`` per distinct row (dim ``row``) and ``step_row`` (the row of each step). With
+        free γ, ``constant_data`` ``F`` holds the features at the posterior mean of γ and
+        ``states`` (step, module) the state indices; the pointwise log-likelihood and the
+        predictive draws use each draw's own γ.
 
     Raises
     ------
@@ -327,6 +413,17 @@ def run_nuts(
         For bad arrays or arguments, or an action bias with the factorised likelihood.
     """
     bias_scale = check_action_bias(action_bias, action_bias_scale, factorised)
+    gamma_args, gamma_bounds = (None, (0.5, 0.99))
+    if gamma_tables is not None:
+        if counts is not None or F is not None:
+            raise InputError("with free gamma give the module states (states=), not F or counts")
+        F, gamma_bounds = (
+            state_codes(gamma_tables, states),
+            check_gamma_range(gamma_tables, gamma_range),
+        )
+        gamma_args = gamma_tables.spline_arrays()
+    elif states is not None:
+        raise InputError("states are the data of a free-gamma fit; give gamma_tables as well")
     if counts is not None:
         if actions is not None or mask is not None:
             raise InputError("give either actions (and a mask) or counts, not both")
@@ -364,6 +461,11 @@ def run_nuts(
             None if x is None else jnp.asarray(x, dtype)
             for x in (F_in, counts_in, alpha_vec, eta, *eta_prior, bias_scale)
         )
+        args = (
+            *args,
+            None if gamma_args is None else tuple(jnp.asarray(x, dtype) for x in gamma_args),
+            *(jnp.asarray(b, dtype) for b in gamma_bounds),
+        )
     n_threads = _n_threads(chain_method, int(chains), args[1].nbytes)
     draws_out, stats = _sample_chains(
         jax.random.split(key_sample, int(chains)),
@@ -383,7 +485,7 @@ def run_nuts(
     stats["tree_depth"] = np.floor(np.log2(np.maximum(stats["n_steps"], 1))).astype(int) + 1
     stats["reached_max_tree_depth"] = stats["tree_depth"] >= max_tree_depth
 
-    n_values = int(chains) * int(draws) * n_real
+    n_values = int(chains) * int(draws) * n_real * (1 if gamma_args is None else F.shape[1])
     attrs = fit_attrs(
         "nuts",
         modules,
@@ -406,6 +508,16 @@ def run_nuts(
         collapsed=rows is not None,
         n_rows=n_real if rows is None else rows.n_rows,
         float64=wide,
+        **(
+            {}
+            if gamma_args is None
+            else {
+                "gamma": "free",
+                "gamma_low": gamma_bounds[0],
+                "gamma_high": gamma_bounds[1],
+                "gamma_grid": gamma_tables.gammas,
+            }
+        ),
     )
     return build_datatree(
         posterior={k: np.asarray(v) for k, v in draws_out.items()},
@@ -423,4 +535,6 @@ def run_nuts(
         log_likelihood=_pointwise(log_likelihood, n_values),
         posterior_predictive=_pointwise(posterior_predictive, n_values),
         step_row=None if rows is None else rows.step_row,
+        gamma_tables=gamma_args,
+        gamma_range=gamma_bounds,
     )

@@ -10,6 +10,8 @@
         "beta": [...],                                         # point estimates of eta * w
         "action_bias": {"mean": [...], "sd": [...], "hdi_low": [...], "hdi_high": [...]}
                        or None,                                # per action; None when off
+        "gamma": {"mean": [...], "sd": [...], "hdi_low": [...], "hdi_high": [...]}
+                 or None,                                      # per module; None when fixed
         "fit_quality": {"log_score_per_step": ..., "uniform_log_score": ...,
                         "marginal_log_score": ..., "pseudo_r2": ..., "accuracy": ...,
                         "baseline_accuracy": ...} or None,
@@ -36,6 +38,9 @@ numbers (e.g. R-hat of constant draws) are ``None``, never NaN.
 ``action_bias`` summarises the intrinsic action preferences (one zero-sum value per action,
 in nats, added to the logits; see :mod:`bayes_modirl.inference.model`) like the weights, but
 a point estimate's Wald interval is not clipped; it is ``None`` for a fit without them.
+``gamma`` summarises free discount factors (one per module, see
+:mod:`bayes_modirl.world.qgamma`) like the weights (a point estimate's Wald interval
+clipped to the prior's range); it is ``None`` when the γ were fixed.
 
 ``fit_quality`` says how well the fit predicts the observed actions, against uniformly random
 actions and against the action frequencies (see :mod:`bayes_modirl.inference.fit_quality`):
@@ -104,7 +109,13 @@ def _summarize_posterior(dt: xr.DataTree, ci_prob: float) -> dict[str, Any]:
     post = dt["posterior"].dataset
     sample_dims = ("chain", "draw")
     bias = "action_bias" in post
-    parameters = ["w"] + (["eta"] if "eta" in post else []) + (["action_bias"] if bias else [])
+    gamma = "gamma" in post
+    parameters = (
+        ["w"]
+        + (["eta"] if "eta" in post else [])
+        + (["action_bias"] if bias else [])
+        + (["gamma"] if gamma else [])
+    )
     diagnostics = sampler_diagnostics(dt, parameters)
     eta = None
     if "eta" in post:
@@ -118,6 +129,7 @@ def _summarize_posterior(dt: xr.DataTree, ci_prob: float) -> dict[str, Any]:
         "eta": eta,
         "beta": _numbers(post["beta"].mean(sample_dims).values),
         "action_bias": _posterior_moments(dt, "action_bias", ci_prob) if bias else None,
+        "gamma": _posterior_moments(dt, "gamma", ci_prob) if gamma else None,
         "fit_quality": None,
         "diagnostics": {
             "r_hat_max": diagnostics["r_hat_max"],
@@ -170,6 +182,7 @@ def _summarize_point(est: PointEstimate, ci_prob: float) -> dict[str, Any]:
         "action_bias": None
         if est.action_bias is None
         else _wald(est.action_bias, est.action_bias_sd, ci_prob, None),
+        "gamma": None,
         "fit_quality": None,
         "diagnostics": {
             "r_hat_max": None,

@@ -139,6 +139,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_world(s)
     s.add_argument("--eta", type=_positive_float, default=30.0, help="inverse temperature (30)")
+    s.add_argument(
+        "--gamma",
+        default=None,
+        help="the walkers' discount factors in module order (0.6,0.95,0.8) or by name "
+        "(walkway=0.8); recorded in the world beside steps.csv; default the world's",
+    )
     s.add_argument("--trials", type=_positive_int, default=4, help="trials per subject (4)")
     s.add_argument("--steps", type=_positive_int, default=300, help="steps per trial (300)")
     s.add_argument("--subjects", type=_positive_int, default=1, help="subjects (1)")
@@ -175,6 +181,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="estimator (nuts)",
     )
     f.add_argument("--eta", default="free", help="fixed inverse temperature, or 'free' (free)")
+    f.add_argument(
+        "--gamma",
+        default=None,
+        help="discount factors: 'free' (inferred, uniform prior on [0.5, 0.99]; nuts), fixed "
+        "in module order (0.9,0.8,0.95) or by name (walkway=0.8); default the world's",
+    )
     f.add_argument("--alpha", type=_positive_float, default=1.0, help="Dirichlet prior (1)")
     f.add_argument("--delta", type=_positive_float, default=0.05, help="Gridwalk grid step")
     f.add_argument("--seed", type=int, default=0, help="random seed (0)")
@@ -287,6 +299,13 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     )
 
     cfg = _world(args)
+    if args.gamma is not None:
+        from bayes_modirl.workflow.fit import parse_gamma, world_with_gamma
+
+        gamma = parse_gamma(args.gamma, cfg.module_names)
+        if gamma == "free":
+            raise InputError("simulate --gamma needs numbers (walkers have fixed discount factors)")
+        cfg = world_with_gamma(cfg, gamma)
     w = parse_weights(args.weights, cfg.module_names)
     bias = None if args.action_bias is None else parse_numbers(args.action_bias, "action bias")
     study = simulate_study(
@@ -368,6 +387,7 @@ def _cmd_fit(args: argparse.Namespace) -> None:
             qtables=args.qtables,
             world=args.world,
             action_bias=args.action_bias,
+            gamma=args.gamma,
             progress=True if args.hierarchical else None,
             client=client,
             **options,

@@ -151,10 +151,15 @@ class StudyFit:
                         "n_steps": s["n_steps"],
                         **{k: quality.get(k) for k in QUALITY_KEYS},
                         **{f"action_bias_{a}": b for a, b in enumerate(bias)},
+                        **_gamma_columns(s.get("gamma"), n),
                         "warnings": " | ".join(s["diagnostics"].get("warnings", [])),
                     }
                 )
         return pd.DataFrame(rows)
+
+    def _has_gamma(self) -> bool:
+        """Whether any fit inferred the discount factors."""
+        return any(f.summary.get("gamma") is not None for f in self.fits)
 
     def _biased(self) -> list[SubjectFit]:
         """The fits that have intrinsic action preferences."""
@@ -164,7 +169,9 @@ class StudyFit:
         """Write the DataTree(s) as NetCDF and ``summary.csv`` (+ ``fit.json``) to ``out``.
 
         Files: ``fit.nc`` for a pooled or hierarchical fit, ``fit_<subject>.nc`` per subject
-        otherwise. All are staged and moved into place only when complete.
+        otherwise, and ``horizon.png`` (:func:`~bayes_modirl.workflow.report.plot_horizons`)
+        for fits that inferred the discount factors. All are staged and moved into place only
+        when complete.
         """
         out = Path(out)
         written = []
@@ -183,8 +190,22 @@ class StudyFit:
                 tree.to_netcdf(stage / name, engine="h5netcdf")
                 written.append(out / name)
             self.summary().to_csv(stage / "summary.csv", index=False)
+            if self._has_gamma() and self.datatree is None:
+                from bayes_modirl.workflow.report import plot_horizons
+
+                plot_horizons(
+                    {"pooled" if f.subject is None else f.subject: f.datatree for f in self.fits},
+                    stage / "horizon.png",
+                )
+                written.append(out / "horizon.png")
             (stage / "fit.json").write_text(json.dumps(self.to_json(), indent=2) + "\n")
         return [*written, out / "summary.csv", out / "fit.json"]
+
+
+def _gamma_columns(gamma: Mapping[str, Any] | None, n: int) -> dict[str, Any]:
+    """``gamma_mean``, ``gamma_sd``, ``gamma_hdi_low``, ``gamma_hdi_high`` of module ``n``."""
+    keys = ("mean", "sd", "hdi_low", "hdi_high")
+    return {f"gamma_{k}": None if gamma is None else gamma[k][n] for k in keys}
 
 
 def _entry(subject: str | None, res: Any) -> SubjectFit:
@@ -206,6 +227,116 @@ def parse_eta(value: str | float | None) -> float | None:
     if not (np.isfinite(eta) and eta > 0):
         raise InputError(f"eta must be a positive number or 'free', got {value!r}")
     return eta
+
+
+def parse_gamma(
+    value: str | float | Sequence[float] | Mapping[str, float] | None, modules: Sequence[str]
+) -> str | tuple[float, ...] | None:
+    """The discount factors of a fit: the world's, free, or fixed to given values.
+
+    Parameters
+    ----------
+    value
+        ``None`` (the world's γ); ``"free"`` (inferred); one number for all modules; one
+        per module in order (a sequence, or text ``"0.9,0.8,0.95"``); or by name (a mapping,
+        or text ``"walkway=0.8"``; modules not named keep the world's γ).
+    modules
+        Module names, in order.
+
+    Returns
+    -------
+    None, "free", tuple of float or dict
+        ``None``, ``"free"``, one value per module (N,), or ``{name: value}`` for some.
+
+    Raises
+    ------
+    InputError
+        For values outside [0, 1), unknown module names or a wrong count.
+    """
+    if value is None:
+        return None
+    if isinstance(value, str):
+        text = value.strip().lower()
+        if text == "free":
+            return "free"
+        parts = [p.strip() for p in value.split(",") if p.strip()]
+        if parts and all("=" in p for p in parts):
+            value = {k.strip(): v for k, v in (p.split("=", 1) for p in parts)}
+        else:
+            value = parts
+    if isinstance(value, Mapping):
+        unknown = [k for k in value if k not in modules]
+        if unknown:
+            raise InputError(f"--gamma names unknown module {unknown[0]!r} ({', '.join(modules)})")
+        named = {k: _discount(v) for k, v in value.items()}
+        return tuple(named.get(m) for m in modules)  # type: ignore[return-value]
+    values = [value] if np.ndim(value) == 0 else list(value)  # type: ignore[arg-type]
+    if len(values) == 1:
+        values = values * len(modules)
+    if len(values) != len(modules):
+        raise InputError(
+            f"--gamma needs 'free', one value, or one per module ({', '.join(modules)}); "
+            f"got {len(values)}"
+        )
+    return tuple(_discount(v) for v in values)
+
+
+def _discount(value: Any) -> float:
+    try:
+        g = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"a discount factor must be a number in [0, 1), got {value!r}") from None
+    if not 0.0 <= g < 1.0:
+        raise InputError(f"a discount factor must be a number in [0, 1), got {value!r}")
+    return g
+
+
+def with_gamma(
+    qtables: QTables, gamma: str | tuple[float | None, ...] | None
+) -> tuple[QTables, Any]:
+    """The Q-tables of a fit with :func:`parse_gamma`'s γ, and the splines of a free γ.
+
+    Returns
+    -------
+    qtables : QTables
+        Those given (γ ``None`` or free: the world's γ) or those of the world with the
+        fixed γ (modules given ``None`` keep the world's).
+    gamma_tables : GammaQTables or None
+        The splines in γ (:func:`~bayes_modirl.world.qgamma.gamma_qtables`) when free.
+    """
+    if gamma is None:
+        return qtables, None
+    if qtables.config is None:
+        raise InputError(
+            "--gamma needs the Q-tables of a world (value iteration at other discount factors); "
+            "Q-tables read from a file have fixed discount factors"
+        )
+    if gamma == "free":
+        from bayes_modirl.world.qgamma import gamma_qtables
+
+        return qtables, gamma_qtables(qtables.config)
+    return load_qtables(world_with_gamma(qtables.config, gamma)), None
+
+
+def world_with_gamma(world: WorldConfig, gamma: tuple[float | None, ...]) -> WorldConfig:
+    """The world with :func:`parse_gamma`'s fixed γ (N,); ``None`` keeps a module's own."""
+    values = tuple(old if g is None else g for g, old in zip(gamma, world.gamma, strict=True))
+    return world.with_gamma(values)
+
+
+def subject_states(
+    steps: pd.DataFrame, modules: Sequence[str], subjects: Sequence[str], pad_to: int | None = None
+) -> np.ndarray:
+    """Module state indices of several subjects, shape (S, T, N) int, zero-padded like
+    :func:`subject_arrays` (the data of a free-γ fit)."""
+    cols = state_columns(modules)
+    groups = {s: g for s, g in steps.groupby("subject", sort=False)}
+    T = pad_to or max(len(groups[s]) for s in subjects)
+    out = np.zeros((len(subjects), T, len(cols)), np.int64)
+    for i, s in enumerate(subjects):
+        g = groups[s]
+        out[i, : len(g)] = g[cols].to_numpy()
+    return out
 
 
 def subject_arrays(
@@ -407,6 +538,7 @@ def fit(
     progress: bool | None = None,
     action_bias: bool = False,
     client: Any = None,
+    gamma: str | float | Sequence[float] | Mapping[str, float] | None = None,
     **options: Any,
 ) -> StudyFit:
     """Fit module weights (and η) to encoded steps.
@@ -454,9 +586,16 @@ def fit(
         :mod:`bayes_modirl.inference.model`). Reported as ``action_bias`` in the summaries.
     client
         With ``by_subject``, fit the subjects on the workers of this Dask client
-        (:class:`distributed.Client`; see :mod:`bayes_modirl.workflow.cluster`). The
+        (``distributed.Client``; see :mod:`bayes_modirl.workflow.cluster`). The
         results are those of a fit in this process: subject ``i`` has seed ``seed + i``
         wherever it runs. Default: in this process.
+    gamma
+        The modules' discount factors (:func:`parse_gamma`): ``None`` (default) the world's;
+        ``"free"`` infers one per module with a uniform prior on [0.5, 0.99] (Q-tables as
+        splines in γ, :mod:`bayes_modirl.world.qgamma`; ``nuts`` only); numbers
+        (``"0.9,0.8,0.95"``, ``{"walkway": 0.8}``) fit with the Q-tables of those γ.
+        Summaries then hold ``gamma`` (posterior mean, sd, interval per module; ``None``
+        when fixed).
     **options
         Passed to the estimator (``draws``, ``warmup``, ``chains``, ``proposal``, ...).
 
@@ -479,6 +618,14 @@ def fit(
             n_actions=qtables.n_actions,
         )
     eta_value = parse_eta(eta)
+    gamma_spec = parse_gamma(gamma, modules)
+    if gamma_spec == "free":
+        from bayes_modirl.inference.api import check_gamma_method
+
+        check_gamma_method(method)
+    qtables, gamma_tables = with_gamma(qtables, gamma_spec)
+    if gamma_tables is not None and hierarchical:
+        raise InputError("a free gamma is not available for hierarchical fits yet; fix --gamma")
     if client is not None and not by_subject:
         raise InputError("a Dask client (--workers, --scheduler) applies to by_subject fits")
     if hierarchical:
@@ -506,6 +653,9 @@ def fit(
     )
     if not by_subject:
         F, actions, _ = subject_arrays(steps.assign(subject="all"), qtables, ["all"])
+        if gamma_tables is not None:
+            states = subject_states(steps.assign(subject="all"), modules, ["all"])[0]
+            options = {**options, "gamma_tables": gamma_tables, "states": states}
         res = fit_arrays(F[0], actions[0], seed=seed, **common, **options)
         return _with_world(StudyFit(method, modules, [_entry(POOLED, res)], seed=seed), qtables)
 
@@ -513,10 +663,14 @@ def fit(
 
     subjects = list(dict.fromkeys(steps["subject"]))
     F, actions, mask = subject_arrays(steps, qtables, subjects)
+    states = [None] * len(subjects)
+    if gamma_tables is not None:
+        states = list(subject_states(steps, modules, subjects))
+        options = {**options, "gamma_tables": gamma_tables}
     show = progress if progress is not None else len(subjects) > 1
     results = map_units(
         _fit_subject,
-        {i: (F[i], actions[i], mask[i], seed + i) for i in range(len(subjects))},
+        {i: (F[i], actions[i], mask[i], seed + i, states[i]) for i in range(len(subjects))},
         shared=({**common, **options},),
         client=client,
         desc=f"fitting ({method})",
@@ -528,12 +682,19 @@ def fit(
 
 
 def _fit_subject(
-    settings: dict[str, Any], F: np.ndarray, actions: np.ndarray, mask: np.ndarray, seed: int
+    settings: dict[str, Any],
+    F: np.ndarray,
+    actions: np.ndarray,
+    mask: np.ndarray,
+    seed: int,
+    states: np.ndarray | None = None,
 ) -> Any:
-    """One subject of a ``by_subject`` fit: F (T, N, A), actions (T,), mask (T,) bool."""
+    """One subject of a ``by_subject`` fit: F (T, N, A), actions (T,), mask (T,) bool, and
+    for a free γ the module states (T, N)."""
     from bayes_modirl.inference import fit_arrays
 
-    return fit_arrays(F, actions, mask=mask, seed=seed, **settings)
+    extra = {} if states is None else {"states": states}
+    return fit_arrays(F, actions, mask=mask, seed=seed, **settings, **extra)
 
 
 def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:

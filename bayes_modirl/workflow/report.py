@@ -37,10 +37,14 @@ def plot_forest(
 ) -> Figure:
     """Forest plot of every subject's (and population's) weights, one panel per module.
 
+    When the fits inferred the discount factors (``gamma_mean`` in the table), a second row
+    of panels shows each module's γ the same way.
+
     Parameters
     ----------
     summary
-        :meth:`StudyFit.summary` table (``subject, module, mean, hdi_low, hdi_high``).
+        :meth:`StudyFit.summary` table (``subject, module, mean, hdi_low, hdi_high``, and
+        optionally ``gamma_mean, gamma_hdi_low, gamma_hdi_high``).
     path
         Optional PNG destination.
     truth
@@ -50,26 +54,101 @@ def plot_forest(
     """
     modules = list(dict.fromkeys(summary["module"]))
     subjects = list(dict.fromkeys(summary["subject"]))
-    fig = Figure(figsize=(3.4 * len(modules), 0.32 * len(subjects) + 1.4), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(1, len(modules), sharey=True))
+    gamma = "gamma_mean" in summary.columns and summary["gamma_mean"].notna().any()
+    panels = [("", "weight", (0, 1))]
+    if gamma:
+        panels.append(("gamma_", "discount factor γ", (0.5, 1)))
+    fig = Figure(
+        figsize=(3.4 * len(modules), len(panels) * (0.32 * len(subjects) + 1.0) + 0.4),
+        layout="constrained",
+    )
+    grid = np.atleast_2d(fig.subplots(len(panels), len(modules), sharey=True, squeeze=False))
     y = np.arange(len(subjects))[::-1]
-    for ax, m in zip(axes, modules, strict=True):
-        rows = summary[summary["module"] == m].set_index("subject").loc[subjects]
-        pop = np.array([s.startswith("population") for s in subjects])
-        color = MODULE_COLORS.get(m, "C0")
-        ax.hlines(y, rows["hdi_low"], rows["hdi_high"], color=color, lw=2)
-        ax.plot(rows["mean"], y, "o", color=color, ms=4)
-        ax.plot(rows["mean"][pop], y[pop], "D", color="k", ms=6)
-        if truth:
-            t = [truth.get(s, {}).get(m, np.nan) for s in subjects]
-            ax.plot(t, y, "x", color="k", ms=6, label="truth")
-        ax.set_xlim(0, 1)
-        ax.set_title(m)
-        ax.grid(axis="x", alpha=0.3)
-        ax.set_xlabel("weight")
-    axes[0].set_yticks(y, subjects)
+    pop = np.array([s.startswith("population") for s in subjects])
+    for axes, (prefix, label, xlim) in zip(grid, panels, strict=True):
+        for ax, m in zip(axes, modules, strict=True):
+            rows = summary[summary["module"] == m].set_index("subject").loc[subjects]
+            mean = rows[f"{prefix}mean"].astype(float)
+            color = MODULE_COLORS.get(m, "C0")
+            ax.hlines(y, rows[f"{prefix}hdi_low"], rows[f"{prefix}hdi_high"], color=color, lw=2)
+            ax.plot(mean, y, "o", color=color, ms=4)
+            ax.plot(mean[pop], y[pop], "D", color="k", ms=6)
+            if truth and not prefix:
+                t = [truth.get(s, {}).get(m, np.nan) for s in subjects]
+                ax.plot(t, y, "x", color="k", ms=6, label="truth")
+            if xlim is not None:
+                ax.set_xlim(*xlim)
+            ax.set_title(m if not prefix else f"{m}: γ")
+            ax.grid(axis="x", alpha=0.3)
+            ax.set_xlabel(label)
+        axes[0].set_yticks(y, subjects)
     if truth:
-        axes[-1].legend(loc="lower right", fontsize=8)
+        grid[0, -1].legend(loc="lower right", fontsize=8)
+    fig.suptitle(title)
+    return save(fig, path)
+
+
+def plot_horizons(
+    fits: xr.DataTree | Mapping[str, xr.DataTree],
+    path: Path | str | None = None,
+    *,
+    truth: Mapping[str, float] | None = None,
+    title: str = "posterior of each module's effective horizon 1 / (1 - γ)",
+) -> Figure:
+    """Posterior of every module's effective horizon ``1 / (1 - γ)``, one panel per module.
+
+    The horizon is the expected number of steps a module looks ahead; the panels draw it on
+    a log axis, one histogram per fit, between the horizons of the prior's range.
+
+    Parameters
+    ----------
+    fits
+        A fit's DataTree with a free γ (posterior ``gamma`` (chain, draw, module)), or
+        ``{label: DataTree}`` for several (e.g. subjects).
+    path
+        Optional PNG destination.
+    truth
+        Optional true ``{module: γ}``, drawn as a vertical line.
+    title
+        Figure title.
+
+    Raises
+    ------
+    ValueError
+        When no fit has a free γ.
+    """
+    trees = {"": fits} if isinstance(fits, xr.DataTree) else dict(fits)
+    trees = {k: t for k, t in trees.items() if "gamma" in t["posterior"].dataset}
+    if not trees:
+        raise ValueError("no fit with a free gamma (fit with --gamma free)")
+    first = next(iter(trees.values()))
+    modules = [str(m) for m in first["posterior"].dataset["module"].values]
+    low = float(first.attrs.get("gamma_low", 0.5))
+    high = float(first.attrs.get("gamma_high", 0.99))
+    bins = np.geomspace(1 / (1 - low), 1 / (1 - high), 41)
+    fig = Figure(figsize=(3.6 * len(modules), 3.0), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(modules), sharey=False))
+    for n, (ax, m) in enumerate(zip(axes, modules, strict=True)):
+        for j, (label, tree) in enumerate(trees.items()):
+            g = np.ravel(tree["posterior"].dataset["gamma"].isel(module=n).values)
+            color = MODULE_COLORS.get(m, "C0") if len(trees) == 1 else f"C{j}"
+            ax.hist(
+                1 / (1 - g),
+                bins=bins,
+                density=True,
+                histtype="step",
+                color=color,
+                lw=1.5,
+                label=label or None,
+            )
+        if truth and m in truth:
+            ax.axvline(1 / (1 - truth[m]), color="k", ls="--", lw=1, label="truth")
+        ax.set_xscale("log")
+        ax.set_title(m)
+        ax.set_xlabel("horizon 1 / (1 - γ) (steps)")
+        ax.set_yticks([])
+    if len(trees) > 1 or truth:
+        axes[-1].legend(fontsize=7)
     fig.suptitle(title)
     return save(fig, path)
 

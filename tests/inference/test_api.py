@@ -32,6 +32,7 @@ def _check_schema(summary, n_modules, eta_free):
         "eta",
         "beta",
         "action_bias",
+        "gamma",
         "fit_quality",
         "diagnostics",
     }

@@ -18,6 +18,7 @@ SCHEMA_FIT_KEYS = {
     "eta",
     "beta",
     "action_bias",
+    "gamma",
     "fit_quality",
     "diagnostics",
     "seconds",
