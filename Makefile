@@ -69,8 +69,8 @@ bench-lock:
 # Re-resolve the newest versions allowed by pyproject.toml and write them to requirements.lock.
 lock:
 	rm -rf .lockvenv && "$$(sh scripts/find-python.sh)" -m venv .lockvenv
-	.lockvenv/bin/pip install --quiet setuptools && .lockvenv/bin/pip install --quiet -e '.[test,docs]'
-	( echo '# Exact versions of every package in the development environment (runtime, tests, notebooks, docs).'; \
+	.lockvenv/bin/pip install --quiet setuptools && .lockvenv/bin/pip install --quiet -e '.[test,docs,cluster]'
+	( echo '# Exact versions of every package in the development environment (runtime, tests, notebooks, docs, cluster).'; \
 	  echo '# Made with Python 3.12 by `make lock`; `make` installs from it so a fresh machine reproduces results.'; \
 	  .lockvenv/bin/pip freeze --all --exclude-editable | grep -v "^pip==" ) > requirements.lock
 	rm -rf .lockvenv

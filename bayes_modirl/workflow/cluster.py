@@ -2,9 +2,9 @@
 
 The heavy commands of the package -- simulation-based calibration, the paper's sweeps,
 ``fit --by-subject`` -- are made of independent *units*: one simulation, one subject, one
-chunk of a batch of data sets. :func:`map_units` runs a function over such units either here,
+chunk of a batch of data sets. ``map_units`` runs a function over such units either here,
 one after another (no client: the package's ordinary behaviour), or on the workers of a
-:class:`distributed.Client` (``pip install 'bayes_modirl[cluster]'``). Either way each unit's
+``distributed.Client`` (``pip install 'bayes_modirl[cluster]'``). Either way each unit's
 result is handed to a callback as soon as it is finished, so callers can write results as
 they arrive (and resume an interrupted run from them), and a progress bar counts the
 finished units.
@@ -16,13 +16,13 @@ unit run again on another worker (Dask reschedules the tasks of a lost worker; a
 raises is retried ``retries`` times), and each unit's result is delivered exactly once.
 
 Each worker process keeps its compiled programs: JAX caches them per process, and
-:func:`worker_cached` keeps other per-process objects (a compiled sampler, Q-tables) across
+``worker_cached`` keeps other per-process objects (a compiled sampler, Q-tables) across
 the units a worker runs. When the submitting process has JAX's persistent compilation cache
 on (:func:`~bayes_modirl.inference.enable_compilation_cache`; the command line always does),
 workers use the same folder, so a worker started later loads the programs instead of
 compiling them.
 
-:func:`open_client` turns the command line's ``--workers N`` (a :class:`distributed.LocalCluster`
+``open_client`` turns the command line's ``--workers N`` (a ``distributed.LocalCluster``
 of N single-threaded worker processes) or ``--scheduler ADDRESS`` (a running scheduler) into
 a client. See ``docs/cluster.md``.
 """
@@ -61,7 +61,7 @@ _COMPILATION_CACHE: list[str] = []
 
 
 def require_distributed(option: str = "--workers/--scheduler") -> Any:
-    """Import :mod:`distributed`, or fail with one line naming the extra that provides it.
+    """Import ``distributed``, or fail with one line naming the extra that provides it.
 
     Parameters
     ----------
@@ -71,7 +71,7 @@ def require_distributed(option: str = "--workers/--scheduler") -> Any:
     Returns
     -------
     module
-        :mod:`distributed`.
+        ``distributed``.
 
     Raises
     ------
@@ -95,8 +95,8 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
     Parameters
     ----------
     workers : int, optional
-        Start a :class:`distributed.LocalCluster` of this many worker processes, one thread
-        each (:data:`WORKER_ENV`), without a dashboard; it is shut down on exit.
+        Start a ``distributed.LocalCluster`` of this many worker processes, one thread
+        each (:data:`WORKER_ENV`), its dashboard on a free port; it is shut down on exit.
     scheduler : str, optional
         Connect to the scheduler at this address (``tcp://host:8786``, or a scheduler
         file ending in ``.json``); the cluster is left running on exit.
@@ -126,7 +126,7 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
             n_workers=int(workers),
             threads_per_worker=1,
             processes=True,
-            dashboard_address=None,
+            dashboard_address=":0",  # a free port: never clashes with another cluster
             env=dict(WORKER_ENV),
         )
         try:
@@ -151,7 +151,7 @@ def worker_cached(key: Hashable, make: Callable[[], Any]) -> Any:
 
     Units that need an expensive object -- a compiled sampler, say -- call this so that a
     worker makes it for its first unit and reuses it for the others. Units that
-    :func:`map_units` runs in this process share the objects for that call only.
+    ``map_units`` runs in this process share the objects for that call only.
 
     Parameters
     ----------
@@ -176,7 +176,7 @@ def worker_cached(key: Hashable, make: Callable[[], Any]) -> Any:
 
 @contextmanager
 def _scoped_cache() -> Iterator[None]:
-    """Objects of :func:`worker_cached` kept only until the block ends (runs in this process)."""
+    """Objects of ``worker_cached`` kept only until the block ends (runs in this process)."""
     global _CACHE
     saved, _CACHE = _CACHE, OrderedDict()
     try:
@@ -245,7 +245,7 @@ def map_units(
         Each unit's own arguments, by key (e.g. a simulation's index and seed).
     shared : sequence
         Arguments common to all units, first in every call; on a cluster they are sent to
-        the workers once (:meth:`distributed.Client.scatter`), not with every unit.
+        the workers once (``distributed.Client.scatter``), not with every unit.
     client : distributed.Client, optional
         Run the units on this client's workers; ``None`` (default) runs them here, in the
         order of ``units``.
