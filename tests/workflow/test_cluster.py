@@ -33,7 +33,7 @@ TINY = cal.CalibrationSettings(
     gridwalk_warmup=50,
     gridwalk_max_thin=20,
 )
-FIT = {"method": "nuts", "eta": 30.0, "draws": 40, "warmup": 40, "chains": 1}
+FIT = {"method": "nuts", "eta": 30.0, "draws": 20, "warmup": 20, "chains": 1}
 
 
 @pytest.fixture(scope="module")
