@@ -390,10 +390,14 @@ def _cmd_fit(args: argparse.Namespace) -> None:
             gamma=args.gamma,
             progress=True if args.hierarchical else None,
             client=client,
+            checkpoint=args.out if args.by_subject else None,
             **options,
         )
     if args.out is not None:
+        from bayes_modirl.workflow.fit import clear_checkpoint
+
         result.save(args.out)
+        clear_checkpoint(args.out)
     if args.json:
         write_json_stdout(result.to_json())
     else:

@@ -539,6 +539,7 @@ def fit(
     action_bias: bool = False,
     client: Any = None,
     gamma: str | float | Sequence[float] | Mapping[str, float] | None = None,
+    checkpoint: Path | str | None = None,
     **options: Any,
 ) -> StudyFit:
     """Fit module weights (and η) to encoded steps.
@@ -589,6 +590,13 @@ def fit(
         (``distributed.Client``; see :mod:`bayes_modirl.workflow.cluster`). The
         results are those of a fit in this process: subject ``i`` has seed ``seed + i``
         wherever it runs. Default: in this process.
+    checkpoint
+        With ``by_subject``, a folder in which each subject's fit is written as soon as it
+        finishes (``.partial/`` in it, one NetCDF file per subject, named by a hash of the
+        subject's data and every setting). Subjects found there are not fitted again, so an
+        interrupted run resumes where it stopped and gives what an uninterrupted run gives;
+        :func:`clear_checkpoint` removes them once the fit is saved. ``bayes-modirl fit
+        --by-subject --out DIR`` uses ``DIR``.
     gamma
         The modules' discount factors (:func:`parse_gamma`): ``None`` (default) the world's;
         ``"free"`` infers one per module with a uniform prior on [0.5, 0.99] (Q-tables as
@@ -668,17 +676,82 @@ def fit(
         states = list(subject_states(steps, modules, subjects))
         options = {**options, "gamma_tables": gamma_tables}
     show = progress if progress is not None else len(subjects) > 1
+    settings = {**common, **options}
+    units = {i: (F[i], actions[i], mask[i], seed + i, states[i]) for i in range(len(subjects))}
+    saved: dict[int, SubjectFit] = {}
+    on_result = None
+    if checkpoint is not None:
+        names = {i: _checkpoint_name(subjects[i], settings, units[i]) for i in units}
+        folder = Path(checkpoint) / PARTIAL
+        for i, name in names.items():
+            entry = _read_checkpoint(folder / name, subjects[i])
+            if entry is not None:
+                saved[i] = entry
+        units = {i: u for i, u in units.items() if i not in saved}
+
+        def on_result(i: int, res: Any) -> None:
+            _write_checkpoint(folder / names[i], res)
+
     results = map_units(
         _fit_subject,
-        {i: (F[i], actions[i], mask[i], seed + i, states[i]) for i in range(len(subjects))},
-        shared=({**common, **options},),
+        units,
+        shared=(settings,),
         client=client,
+        on_result=on_result,
         desc=f"fitting ({method})",
         unit="subject",
         progress=show,
+        initial=len(saved),
+        total=len(subjects),
     )
-    fits = [_entry(s, results[i]) for i, s in enumerate(subjects)]
+    fits = [saved[i] if i in saved else _entry(s, results[i]) for i, s in enumerate(subjects)]
     return _with_world(StudyFit(method, modules, fits, seed=seed), qtables)
+
+
+#: The folder, inside a by-subject fit's checkpoint folder, of the subjects fitted so far.
+PARTIAL = ".partial"
+
+
+def _checkpoint_name(subject: str, settings: dict[str, Any], unit: tuple) -> str:
+    """File name of a subject's checkpoint: its name and a hash of its data and settings."""
+    import hashlib
+
+    h = hashlib.sha256(repr(sorted((k, repr(v)) for k, v in settings.items())).encode())
+    for part in unit:
+        h.update(b"|" + (np.asarray(part).tobytes() if part is not None else b"none"))
+    return f"fit_{_safe(subject)}-{h.hexdigest()[:16]}.nc"
+
+
+def _write_checkpoint(path: Path, res: Any) -> None:
+    """Write one subject's fit (its DataTree, summary and wall time) atomically; the summary
+    is kept as it was made (with any warnings about the data), not recomputed on reading."""
+    from bayes_modirl.workflow.files import atomic_write, write_json
+
+    atomic_write(path, lambda p: res.datatree.to_netcdf(p, engine="h5netcdf"))
+    write_json(path.with_suffix(".json"), {"seconds": res.seconds, "summary": res.summary})
+
+
+def _read_checkpoint(path: Path, subject: str) -> SubjectFit | None:
+    """A subject's fit from its checkpoint, or ``None`` when there is none (or it is torn)."""
+    import xarray as xr
+
+    meta = path.with_suffix(".json")
+    if not (path.is_file() and meta.is_file()):
+        return None
+    try:
+        saved = json.loads(meta.read_text())
+        with xr.open_datatree(path, engine="h5netcdf") as tree:
+            tree = tree.load()
+        return SubjectFit(subject, saved["summary"], saved["seconds"], tree)
+    except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError):
+        return None
+
+
+def clear_checkpoint(checkpoint: Path | str) -> None:
+    """Remove the subjects' checkpoints of a by-subject fit (see :func:`fit`)."""
+    import shutil
+
+    shutil.rmtree(Path(checkpoint) / PARTIAL, ignore_errors=True)
 
 
 def _fit_subject(

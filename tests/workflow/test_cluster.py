@@ -3,6 +3,7 @@ of a run in this process (calibration ranks, per-subject fits of the example stu
 batches), also when a worker is killed in the middle of a run; without Dask, --workers fails
 with one line naming the extra."""
 
+import json
 import signal
 import sys
 import warnings
@@ -201,3 +202,18 @@ def test_sweep_chunks_on_two_workers_match_one_batch(client, qtables):
         assert a.details.keys() == b.details.keys()
         for d in a.details:
             np.testing.assert_array_equal(a.details[d], b.details[d])
+
+
+def test_by_subject_checkpoints_arrive_from_the_workers(client, example_steps, tmp_path):
+    """With a cluster, each subject's fit is checkpointed as it arrives; a rerun fits none."""
+    from bayes_modirl.workflow.fit import PARTIAL
+
+    settings = dict(by_subject=True, progress=False, method="mle", eta=30.0)
+    first = bm.fit(example_steps, client=client, checkpoint=tmp_path, **settings)
+    n = example_steps["subject"].nunique()
+    assert len(list((tmp_path / PARTIAL).glob("*.nc"))) == n
+    again = bm.fit(example_steps, client=None, checkpoint=tmp_path, **settings)
+    assert [f.seconds for f in again.fits] == [f.seconds for f in first.fits]  # not refitted
+    assert [f.summary for f in again.fits] == json.loads(
+        json.dumps([f.summary for f in first.fits])
+    )
