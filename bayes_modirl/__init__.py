@@ -8,16 +8,19 @@ The public surface, by layer:
 * world — :class:`WorldConfig`, world files (:func:`read_world`, :func:`world_toml`), the
   modules (:class:`Module`, :class:`ObjectModule`, :class:`WalkwayModule`, :class:`Scene`,
   :func:`register_module`), :func:`load_qtables`, :class:`QTables`, :class:`Walkway`,
-  :class:`Layout`, :func:`sample_layout`, :func:`simulate` (array level);
+  :class:`Layout`, :func:`sample_layout`, :func:`simulate` (array level), Q-tables as
+  functions of the discount factors (:func:`gamma_qtables`, :class:`GammaQTables`);
 * workflow — :data:`EXAMPLE_DIR` (the bundled example study), :func:`simulate_study`,
   :func:`write_study`, :func:`read_steps`, :func:`write_steps`, :func:`steps_world`,
   :func:`steps_arrays`, :func:`read_qtables_csv`, :func:`write_qtables_csv`,
   :func:`encode_files`, :func:`encode_study`,
   :func:`fit` (pooled, per subject or hierarchical), :func:`load_fit`, :func:`compare_module_sets`,
+  :func:`compare_gamma` (fixed against free discount factors),
   :func:`predict_walks`, :func:`posterior_draws`, :func:`action_frequency_check`,
   :func:`reproduce` (the paper's figures), :func:`compare_samplers` (Gridwalk against NUTS),
   and the plots :func:`plot_value_functions`, :func:`plot_trajectories`, :func:`plot_forest`,
-  :func:`plot_simplex`, :func:`plot_group_difference`, :func:`plot_action_frequencies`.
+  :func:`plot_simplex`, :func:`plot_group_difference`, :func:`plot_action_frequencies`,
+  :func:`plot_horizons`.
 
 The array-level inference layer is :mod:`bayes_modirl.inference` (imported on first use:
 JAX starts only when something is fitted).
@@ -25,7 +28,7 @@ JAX starts only when something is fitted).
 
 from bayes_modirl._version import __version__
 from bayes_modirl.errors import BayesModirlError, InputError
-from bayes_modirl.workflow.compare import compare_module_sets
+from bayes_modirl.workflow.compare import compare_gamma, compare_module_sets
 from bayes_modirl.workflow.encode import EncodingReport, encode_files, encode_study
 from bayes_modirl.workflow.example import EXAMPLE_DIR
 from bayes_modirl.workflow.experiments import EXPERIMENTS, FIGURES, FigureRun, reproduce
@@ -47,7 +50,12 @@ from bayes_modirl.workflow.predict import (
     posterior_draws,
     predict_walks,
 )
-from bayes_modirl.workflow.report import plot_forest, plot_group_difference, plot_simplex
+from bayes_modirl.workflow.report import (
+    plot_forest,
+    plot_group_difference,
+    plot_horizons,
+    plot_simplex,
+)
 from bayes_modirl.workflow.sampler_comparison import (
     compare_samplers,
     extra_module_data,
@@ -64,6 +72,7 @@ from bayes_modirl.world.modules import (
     WalkwayModule,
     register_module,
 )
+from bayes_modirl.world.qgamma import GammaQTables, gamma_qtables
 from bayes_modirl.world.qtables import QTables, compute_qtables, load_qtables
 from bayes_modirl.world.walker import Episodes, simulate
 from bayes_modirl.world.worldfile import read_world, world_toml
@@ -77,6 +86,7 @@ __all__ = [
     "EncodingReport",
     "Episodes",
     "FigureRun",
+    "GammaQTables",
     "InputError",
     "Layout",
     "Module",
@@ -91,6 +101,7 @@ __all__ = [
     "WorldConfig",
     "__version__",
     "action_frequency_check",
+    "compare_gamma",
     "compare_module_sets",
     "compare_samplers",
     "compute_qtables",
@@ -98,12 +109,14 @@ __all__ = [
     "encode_study",
     "extra_module_data",
     "fit",
+    "gamma_qtables",
     "load_fit",
     "load_qtables",
     "parse_weights",
     "plot_action_frequencies",
     "plot_forest",
     "plot_group_difference",
+    "plot_horizons",
     "plot_sampler_comparison",
     "plot_simplex",
     "plot_trajectories",

@@ -25,6 +25,14 @@ Two more situations make the data nearly uninformative:
   grows without bound as eta grows, so eta's posterior follows its prior's upper tail and no
   maximum-likelihood estimate exists. Found by a small linear programme.
 
+With free discount factors (:mod:`bayes_modirl.world.qgamma`) there is one more question:
+how much the data say about each module's γ. A module's γ changes only how its Q-values
+differ along the way to (or away from) its object, so a module whose states barely change,
+or whose weight is small, leaves its γ where the prior put it. :func:`gamma_problems` flags
+every module whose posterior sd of γ is above :data:`GAMMA_WEAK_RATIO` of the prior's sd
+(the uniform prior on ``[low, high]`` has sd ``(high - low) / sqrt(12)``): its γ is weakly
+identified and its interval mostly restates the prior.
+
 :func:`identifiability_problems` returns these as sentences; :func:`warn_identifiability`
 issues them as an :class:`IdentifiabilityWarning`. The estimators still return finite
 numbers in all these cases; the warning says how far to trust them.
@@ -38,7 +46,21 @@ from collections.abc import Sequence
 import numpy as np
 import scipy.optimize
 
-__all__ = ["IdentifiabilityWarning", "identifiability_problems", "warn_identifiability"]
+__all__ = [
+    "GAMMA_WEAK_RATIO",
+    "IdentifiabilityWarning",
+    "gamma_problems",
+    "identifiability_problems",
+    "warn_identifiability",
+]
+
+GAMMA_WEAK_RATIO: float = 0.5
+"""Posterior sd of a free γ, as a fraction of its prior sd, above which it is weakly identified.
+
+Half the prior's sd means the data have at most quartered the prior's variance; an
+informative fit of 1,200 steps of the default world gives ratios of 0.1-0.2 for the target
+and the walkway, and 0.9-1 for an obstacle that is seldom near.
+"""
 
 MAX_SEPARATION_ROWS: int = 500_000
 """Largest linear programme (steps x other actions) solved for the separation check."""
@@ -203,11 +225,55 @@ def identifiability_problems(
     return problems
 
 
-def warn_identifiability(problems: Sequence[str], *, stacklevel: int = 2) -> None:
-    """Issue one :class:`IdentifiabilityWarning` listing ``problems`` (nothing when empty)."""
+def gamma_problems(
+    gamma_sd: Sequence[float | None],
+    modules: Sequence[str],
+    low: float,
+    high: float,
+    *,
+    ratio: float = GAMMA_WEAK_RATIO,
+) -> list[str]:
+    """Modules whose free γ the data barely inform (see the module docstring).
+
+    Parameters
+    ----------
+    gamma_sd : sequence of float, length N
+        Posterior sd of every module's γ.
+    modules : sequence of str, length N
+        Module names.
+    low, high : float
+        Range of γ's uniform prior.
+    ratio : float
+        Threshold of posterior sd over prior sd (default :data:`GAMMA_WEAK_RATIO`).
+
+    Returns
+    -------
+    list of str
+        One sentence per weakly identified module (empty when every γ is informed).
+    """
+    prior_sd = (high - low) / np.sqrt(12.0)
+    problems = []
+    for name, sd in zip(modules, gamma_sd, strict=True):
+        if sd is not None and sd > ratio * prior_sd:
+            problems.append(
+                f"the discount factor of module {name!r} is weakly identified: its posterior "
+                f"sd ({sd:.3f}) is {sd / prior_sd:.0%} of the prior's ({prior_sd:.3f}, uniform "
+                f"on [{low}, {high}]), so its interval mostly restates the prior; fix it "
+                f"(--gamma {name}=VALUE) or record more steps near that module's objects"
+            )
+    return problems
+
+
+def warn_identifiability(
+    problems: Sequence[str], *, stacklevel: int = 2, what: str = "weights"
+) -> None:
+    """Issue one :class:`IdentifiabilityWarning` listing ``problems`` (nothing when empty).
+
+    ``what`` names the parameters in the message (``"weights"``, ``"discount factors"``).
+    """
     if problems:
         warnings.warn(
-            "weights not identified: " + "; ".join(problems),
+            f"{what} not identified: " + "; ".join(problems),
             IdentifiabilityWarning,
             stacklevel=stacklevel + 1,
         )

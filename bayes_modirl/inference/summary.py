@@ -39,8 +39,10 @@ numbers (e.g. R-hat of constant draws) are ``None``, never NaN.
 in nats, added to the logits; see :mod:`bayes_modirl.inference.model`) like the weights, but
 a point estimate's Wald interval is not clipped; it is ``None`` for a fit without them.
 ``gamma`` summarises free discount factors (one per module, see
-:mod:`bayes_modirl.world.qgamma`) like the weights (a point estimate's Wald interval
-clipped to the prior's range); it is ``None`` when the γ were fixed.
+:mod:`bayes_modirl.world.qgamma`) like the weights; it is ``None`` when the γ were fixed.
+A γ whose posterior sd is above half its prior sd is reported in ``warnings`` (and issued as
+an :class:`~bayes_modirl.inference.identifiability.IdentifiabilityWarning`) as weakly
+identified (:func:`~bayes_modirl.inference.identifiability.gamma_problems`).
 
 ``fit_quality`` says how well the fit predicts the observed actions, against uniformly random
 actions and against the action frequencies (see :mod:`bayes_modirl.inference.fit_quality`):
@@ -75,7 +77,11 @@ from bayes_modirl.inference.fit_quality import (
     mean_action_probs,
     warn_fit_quality,
 )
-from bayes_modirl.inference.identifiability import identifiability_problems
+from bayes_modirl.inference.identifiability import (
+    gamma_problems,
+    identifiability_problems,
+    warn_identifiability,
+)
 from bayes_modirl.inference.point import PointEstimate
 
 __all__ = ["DEFAULT_CI_PROB", "summarize"]
@@ -310,6 +316,16 @@ def summarize(
     else:
         summary = _summarize_posterior(fit, ci_prob)
     summary["fit_quality"] = quality
+    if summary.get("gamma") is not None and isinstance(fit, xr.DataTree):
+        weak = gamma_problems(
+            summary["gamma"]["sd"],
+            [str(m) for m in fit["posterior"].dataset["module"].values],
+            float(fit.attrs.get("gamma_low", 0.5)),
+            float(fit.attrs.get("gamma_high", 0.99)),
+        )
+        if warn:
+            warn_identifiability(weak, stacklevel=2, what="discount factors")
+        data_problems = list(data_problems) + weak
     problems = summary["diagnostics"]["warnings"]
     poor_fit = fit_quality_problems(quality, action_bias=summary.get("action_bias") is not None)
     if warn:

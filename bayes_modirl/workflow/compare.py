@@ -102,3 +102,71 @@ def compare_module_sets(
         )
         fits[name] = log_likelihood_by_trial(res.datatree, trial)
     return compare(fits), fits
+
+
+def compare_gamma(
+    steps: pd.DataFrame,
+    qtables: QTables,
+    gammas: Mapping[str, Any] | None = None,
+    *,
+    eta: float | None = None,
+    seed: int = 0,
+    **options: Any,
+) -> tuple[pd.DataFrame, dict[str, xr.DataTree]]:
+    """Fit the same steps with fixed and free discount factors and compare them by LOO.
+
+    Leaves out whole trials, like :func:`compare_module_sets`.
+
+    Parameters
+    ----------
+    steps
+        Validated steps (all rows are pooled into one fit per model).
+    qtables
+        Unit Q-tables of a world (their γ are the world's).
+    gammas
+        Name → discount factors in :func:`~bayes_modirl.workflow.fit.parse_gamma`'s forms
+        (``None``: the world's; ``"free"``; numbers, e.g. ``(0.9, 0.9, 0.9)`` or
+        ``{"walkway": 0.8}``). Default ``{"world gamma": None, "free gamma": "free"}``.
+    eta
+        Fixed η, or ``None`` to infer it.
+    seed
+        Seed of NUTS.
+    **options
+        NUTS settings (``draws``, ``warmup``, ``chains``, ``action_bias``).
+
+    Returns
+    -------
+    table : pandas.DataFrame
+        :func:`arviz_stats.compare`'s table (``elpd``, ``elpd_diff``, ``dse``, ``weight``,
+        ...), best model first, indexed by name.
+    fits : dict
+        The per-trial DataTrees that were compared (with ``posterior`` ``gamma`` for a
+        free γ).
+    """
+    from arviz_stats import compare
+
+    from bayes_modirl.inference import fit_arrays
+    from bayes_modirl.workflow.fit import parse_gamma, with_gamma
+
+    gammas = {"world gamma": None, "free gamma": "free"} if gammas is None else gammas
+    states = steps[state_columns(qtables.modules)].to_numpy()
+    actions = steps["action"].to_numpy()
+    trial = (steps["subject"].astype(str) + ":" + steps["trial"].astype(str)).to_numpy()
+    if len(set(trial)) < 2:
+        raise InputError("leave-one-trial-out comparison needs at least two trials")
+    fits = {}
+    for name, spec in gammas.items():
+        tables, splines = with_gamma(qtables, parse_gamma(spec, qtables.modules))
+        extra = {} if splines is None else {"gamma_tables": splines, "states": states}
+        res = fit_arrays(
+            tables.features(states),
+            actions,
+            method="nuts",
+            eta=eta,
+            modules=qtables.modules,
+            seed=seed,
+            **extra,
+            **options,
+        )
+        fits[name] = log_likelihood_by_trial(res.datatree, trial)
+    return compare(fits), fits
