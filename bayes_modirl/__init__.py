@@ -16,11 +16,8 @@ The public surface, by layer:
   :func:`encode_files`, :func:`encode_study`, :func:`check_recording` (a data report),
   :func:`tracker_recording` (simulated walks as a head tracker records them, :class:`Tracker`),
   :func:`fit` (pooled, per subject or hierarchical), :func:`load_fit`, :func:`compare_module_sets`,
-<<<<<<< HEAD
   :func:`log_likelihood_by_trial` (for PSIS-LOO by trial),
-=======
   :func:`compare_gamma` (fixed against free discount factors),
->>>>>>> main
   :func:`predict_walks`, :func:`posterior_draws`, :func:`action_frequency_check`,
   :func:`reproduce` (the paper's figures), :func:`compare_samplers` (Gridwalk against NUTS),
   and the plots :func:`plot_value_functions`, :func:`plot_trajectories`, :func:`plot_forest`,
