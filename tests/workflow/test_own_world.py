@@ -241,3 +241,19 @@ def test_simulate_with_an_action_bias(tmp_path, capsys):
                        "--out", tmp_path / "bad", capsys=capsys)  # fmt: skip
     assert code == 2 and "action bias: expected 5 finite numbers" in err
     assert not (tmp_path / "bad").exists()
+
+
+def test_saved_fits_record_their_world(four, capsys, tmp_path):
+    import xarray as xr
+
+    _, _, steps = four
+    out = tmp_path / "fit"
+    code, _, _ = run("fit", steps, "--method", "mle", "--eta", "30", "--out", out, capsys=capsys)
+    assert code == 0
+    saved = json.loads((out / "fit.json").read_text())
+    assert [m["name"] for m in saved["world"]["modules"]] == list(TRUE)
+    with xr.open_datatree(out / "fit.nc", engine="h5netcdf") as tree:
+        assert json.loads(tree.attrs["world"]) == saved["world"]
+    from bayes_modirl.workflow.fit import load_fit
+
+    assert load_fit(out).world == saved["world"]
