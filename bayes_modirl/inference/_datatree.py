@@ -325,12 +325,14 @@ def point_datatree(
     mask: np.ndarray,
     modules: tuple[str, ...],
     attrs: Mapping[str, Any],
+    states: np.ndarray | None = None,
 ) -> xr.DataTree:
     """DataTree of a point estimate, so that every fit can be saved the same way.
 
     Groups: ``point_estimate`` (``w``, ``beta``, ``eta``, ``log_likelihood``, where defined
-    ``w_sd`` and ``eta_sd``, and for a fit with intrinsic action preferences ``action_bias``
-    and ``action_bias_sd`` (action)), ``observed_data``, ``constant_data``; the
+    ``w_sd`` and ``eta_sd``, for a fit with intrinsic action preferences ``action_bias``
+    and ``action_bias_sd`` (action), and for a fit with free γ ``gamma`` and ``gamma_sd``
+    (module)), ``observed_data``, ``constant_data`` (with ``states`` when given); the
     configuration and the optimiser's report in the root attributes.
 
     Parameters
@@ -342,6 +344,8 @@ def point_datatree(
     modules : tuple of str, length N
     attrs : mapping
         Root attributes (from :func:`fit_attrs`).
+    states : numpy.ndarray of int, shape (T, N), optional
+        Module states of a free-γ fit (``F`` then holds the features at the estimated γ).
 
     Returns
     -------
@@ -361,9 +365,13 @@ def point_datatree(
         point["action_bias"] = estimate.action_bias
     if estimate.action_bias_sd is not None:
         point["action_bias_sd"] = estimate.action_bias_sd
+    if estimate.gamma is not None:
+        point["gamma"] = estimate.gamma
+    if estimate.gamma_sd is not None:
+        point["gamma_sd"] = estimate.gamma_sd
     data = {
         "point_estimate": point,
-        **_data_groups(F, actions, mask, None if estimate.eta_free else estimate.eta),
+        **_data_groups(F, actions, mask, None if estimate.eta_free else estimate.eta, None, states),
     }
     report = {
         "converged": int(estimate.converged),

@@ -36,7 +36,7 @@ METHODS: tuple[str, ...] = ("nuts", "gridwalk", "mle", "paper-ml", "paper-rml")
 BIAS_METHODS: tuple[str, ...] = ("nuts", "mle")
 """Estimators that can fit intrinsic action preferences (``action_bias=True``)."""
 
-GAMMA_METHODS: tuple[str, ...] = ("nuts",)
+GAMMA_METHODS: tuple[str, ...] = ("nuts", "mle")
 """Estimators that can infer the modules' discount factors (``gamma_tables=...``)."""
 
 
@@ -139,8 +139,9 @@ def fit_arrays(
     gamma_tables : GammaQTables, optional
         Infer every module's discount factor too, with these Q-tables as splines in γ
         (:func:`~bayes_modirl.world.qgamma.gamma_qtables`; uniform prior on their range, or
-        on ``gamma_range=(low, high)`` among the options). NUTS only; needs ``states``.
-        ``F`` is then used only for the identifiability checks (e.g. at the world's γ).
+        on ``gamma_range=(low, high)`` among the options). NUTS and MLE (Laplace standard
+        errors, see :mod:`~bayes_modirl.inference.mle`); needs ``states``. ``F`` is then
+        used only for the identifiability checks (e.g. at the world's γ).
     states : array_like of int, shape (T, N), optional
         Module state indices of every step, for ``gamma_tables``.
     **options
@@ -192,9 +193,8 @@ def fit_arrays(
 
     point = None
     common = {"mask": mask, "factorised": options.pop("factorised", False)}
+    gamma_options = {} if gamma_tables is None else {"gamma_tables": gamma_tables, "states": states}
     if method == "nuts":
-        if gamma_tables is not None:
-            options = {**options, "gamma_tables": gamma_tables, "states": states}
         dt = run_nuts(
             None if gamma_tables is not None else F,
             actions,
@@ -203,6 +203,7 @@ def fit_arrays(
             seed=seed,
             modules=modules,
             **common,
+            **gamma_options,
             **options,
         )
     elif method == "gridwalk":
@@ -219,7 +220,15 @@ def fit_arrays(
         )
     else:
         if method == "mle":
-            point = fit_mle(F, actions, eta=eta, alpha=alpha_vec, **common, **options)
+            point = fit_mle(
+                None if gamma_tables is not None else F,
+                actions,
+                eta=eta,
+                alpha=alpha_vec,
+                **common,
+                **gamma_options,
+                **options,
+            )
         else:
             if np.any(alpha_vec != 1.0):
                 raise InputError(
@@ -236,9 +245,20 @@ def fit_arrays(
             eta=eta,
             seed=seed,
             factorised=common["factorised"],
+            **_gamma_attrs(point, gamma_tables),
             **options,
         )
-        dt = point_datatree(point, F=F, actions=actions, mask=mask, modules=modules, attrs=attrs)
+        if point.gamma is not None:  # the features at the estimated γ, and the states
+            F = gamma_tables.interpolate(point.gamma)[np.arange(F.shape[1])[None], states]
+        dt = point_datatree(
+            point,
+            F=F,
+            actions=actions,
+            mask=mask,
+            modules=modules,
+            attrs=attrs,
+            states=None if point.gamma is None else np.asarray(states),
+        )
     summary = summarize(dt, ci_prob=ci_prob, data_problems=unidentified)
     return FitResult(
         method=method,
@@ -248,3 +268,15 @@ def fit_arrays(
         datatree=dt,
         point=point,
     )
+
+
+def _gamma_attrs(point: PointEstimate, tables: GammaQTables | None) -> dict[str, Any]:
+    """Root attributes of a point estimate's free γ: its range and the spline grid."""
+    if point.gamma is None or tables is None:
+        return {}
+    return {
+        "gamma": "free",
+        "gamma_low": point.details["gamma_low"],
+        "gamma_high": point.details["gamma_high"],
+        "gamma_grid": tables.gammas,
+    }

@@ -31,7 +31,8 @@ differ along the way to (or away from) its object, so a module whose states bare
 or whose weight is small, leaves its γ where the prior put it. :func:`gamma_problems` flags
 every module whose posterior sd of γ is above :data:`GAMMA_WEAK_RATIO` of the prior's sd
 (the uniform prior on ``[low, high]`` has sd ``(high - low) / sqrt(12)``): its γ is weakly
-identified and its interval mostly restates the prior.
+identified and its interval mostly restates the prior. A maximum-likelihood fit is judged
+the same way by the Laplace standard error of its γ.
 
 :func:`identifiability_problems` returns these as sentences; :func:`warn_identifiability`
 issues them as an :class:`IdentifiabilityWarning`. The estimators still return finite
@@ -238,7 +239,8 @@ def gamma_problems(
     Parameters
     ----------
     gamma_sd : sequence of float, length N
-        Posterior sd of every module's γ.
+        Posterior sd (or a point estimate's standard error) of every module's γ; ``None``
+        where undefined.
     modules : sequence of str, length N
         Module names.
     low, high : float
@@ -256,8 +258,8 @@ def gamma_problems(
     for name, sd in zip(modules, gamma_sd, strict=True):
         if sd is not None and sd > ratio * prior_sd:
             problems.append(
-                f"the discount factor of module {name!r} is weakly identified: its posterior "
-                f"sd ({sd:.3f}) is {sd / prior_sd:.0%} of the prior's ({prior_sd:.3f}, uniform "
+                f"the discount factor of module {name!r} is weakly identified: its sd "
+                f"({sd:.3f}) is {sd / prior_sd:.0%} of the prior's ({prior_sd:.3f}, uniform "
                 f"on [{low}, {high}]), so its interval mostly restates the prior; fix it "
                 f"(--gamma {name}=VALUE) or record more steps near that module's objects"
             )

@@ -41,6 +41,24 @@ finite optimum (the fit then reports no convergence; NUTS's prior keeps it finit
 KKT residual adds ``max |dL/dc|``; the bias's standard errors are ``sqrt(diag(B cov_c B^T))``
 from the joint inverse observed information, so the weights' standard errors account for
 the bias being estimated too.
+
+Free discount factors
+---------------------
+With ``gamma_tables`` (:class:`~bayes_modirl.world.qgamma.GammaQTables`) and the module
+``states`` (T, N), every module's γ is estimated too, on the range of NUTS's uniform prior
+(default the spline grid's, [0.5, 0.99]): the unit Q-values are the spline's at γ
+(:func:`~bayes_modirl.inference.model.gamma_features`), and γ enters the optimiser through
+the bijection ``γ = low + (high - low) * sigmoid(v)``, ``v`` in ``R^N``, appended to the
+other coordinates. ``v`` is also γ's natural coordinate: the KKT residual adds
+``max |dL/dv|`` (which vanishes also when γ's optimum is at an end of the range, as
+``v -> +-inf``), and the Laplace covariance of ``v`` from the joint Hessian is mapped to
+γ by the delta method, ``sd(γ) = sd(v) * (γ - low) * (high - γ) / (high - low)``.
+The likelihood is not concave in γ, so the optimiser starts from every γ of
+``gamma_starts`` (the same for all modules; default 1/6, 1/2 and 5/6 of the way through
+the range) and keeps the best optimum. A γ that the data barely inform has a flat profile:
+its standard error is large, or undefined when the Hessian is singular; an optimum at an
+end of the range (within :data:`~bayes_modirl.inference.point.GAMMA_END` of it) gets none
+(NaN), since the Laplace approximation does not hold there (prefer NUTS).
 """
 
 from __future__ import annotations
@@ -53,6 +71,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.optimize
+import scipy.special
 
 from bayes_modirl.errors import InputError
 from bayes_modirl.inference._validate import (
@@ -63,10 +82,40 @@ from bayes_modirl.inference._validate import (
 )
 from bayes_modirl.inference.batch import BatchEstimate, check_batch, map_chunks
 from bayes_modirl.inference.likelihood import log_likelihood
+from bayes_modirl.inference.model import gamma_features
 from bayes_modirl.inference.newton import minimise
-from bayes_modirl.inference.point import PointEstimate, simplex_tangent_basis
+from bayes_modirl.inference.nuts import check_gamma_range, state_codes
+from bayes_modirl.inference.point import PointEstimate, gamma_at_end, simplex_tangent_basis
+from bayes_modirl.world.qgamma import GammaQTables
+
+GammaArgs = tuple[jax.Array, jax.Array, jax.Array, jax.Array]
+"""Knots (G,), spline coefficients (N, G - 1, 4, S, A), and γ's range ``low``, ``high``."""
+
+START_FRACTIONS: tuple[float, ...] = (1 / 6, 1 / 2, 5 / 6)
+"""Default starts of a free γ, as fractions of its range (the best optimum is kept)."""
 
 __all__ = ["fit_mle", "fit_mle_batch"]
+
+
+def _unpack(
+    theta: jax.Array, F: jax.Array, basis: jax.Array | None, gamma: GammaArgs | None
+) -> tuple[jax.Array, jax.Array | None, jax.Array]:
+    """Split natural coordinates into the weight part (N,), the action bias ``B c`` (A,) or
+    None, and the features (T, N, A): ``F`` itself, or with ``gamma`` the spline's Q-values
+    of the state codes in ``F`` at ``γ(v)``, ``v`` being the last N coordinates."""
+    n = F.shape[1]
+    w_part = theta[:n]
+    k = theta.size - (0 if gamma is None else n)
+    bias = None if basis is None else basis @ theta[n:k]
+    if gamma is not None:
+        F = gamma_features(F, gamma[:2], _gamma_of(theta[k:], gamma), rows_last=False)
+    return w_part, bias, F
+
+
+def _gamma_of(v: jax.Array, gamma: GammaArgs) -> jax.Array:
+    """γ (N,) in ``(low, high)`` from its unconstrained coordinates ``v`` (N,)."""
+    low, high = gamma[2], gamma[3]
+    return low + (high - low) * jax.nn.sigmoid(v)
 
 
 def _log_posterior_natural(
@@ -77,6 +126,7 @@ def _log_posterior_natural(
     eta: jax.Array,
     alpha: jax.Array,
     basis: jax.Array | None = None,
+    gamma: GammaArgs | None = None,
     *,
     eta_free: bool,
     factorised: bool,
@@ -84,35 +134,30 @@ def _log_posterior_natural(
     """Log likelihood plus Dirichlet log density (up to a constant) of ``theta``.
 
     ``theta`` is ``beta`` (N,) when eta is free, else ``w`` (N,); with an action bias
-    (``basis`` (A, A - 1) given), followed by the bias coordinates ``c`` (A - 1,).
+    (``basis`` (A, A - 1) given), followed by the bias coordinates ``c`` (A - 1,); with a
+    free γ (``gamma`` given, ``F`` then holding state codes), followed by γ's unconstrained
+    coordinates ``v`` (N,).
     """
-    n = F.shape[1]
-    theta, bias = _split(theta, n, basis)
+    w_part, bias, F = _unpack(theta, F, basis, gamma)
     flat = alpha == 1.0  # no prior term, so zero weights stay finite and differentiable
-    safe = jnp.where(flat, 1.0, theta)
+    safe = jnp.where(flat, 1.0, w_part)
     if eta_free:
-        ll = log_likelihood(F, actions, theta, 1.0, mask=mask, factorised=factorised, bias=bias)
-        log_w = jnp.log(safe) - jnp.log(jnp.sum(theta))
+        ll = log_likelihood(F, actions, w_part, 1.0, mask=mask, factorised=factorised, bias=bias)
+        log_w = jnp.log(safe) - jnp.log(jnp.sum(w_part))
     else:
-        ll = log_likelihood(F, actions, theta, eta, mask=mask, factorised=factorised, bias=bias)
+        ll = log_likelihood(F, actions, w_part, eta, mask=mask, factorised=factorised, bias=bias)
         log_w = jnp.log(safe)
     return ll + jnp.sum(jnp.where(flat, 0.0, (alpha - 1.0) * log_w))
 
 
-def _split(theta: jax.Array, n: int, basis: jax.Array | None) -> tuple[jax.Array, jax.Array | None]:
-    """The weight part (N,) of natural coordinates and the action bias ``B c`` (A,) or None."""
-    if basis is None:
-        return theta, None
-    return theta[:n], basis @ theta[n:]
-
-
 def _from_unconstrained(u: jax.Array, eta_free: bool, n: int) -> jax.Array:
-    """Natural coordinates from the optimiser's: weights (N,) then any bias coordinates."""
+    """Natural coordinates from the optimiser's: weights (N,) then any bias coordinates and
+    γ coordinates (which are the same in both)."""
     k = n if eta_free else n - 1
-    u_w, c = u[:k], u[k:]
+    u_w, rest = u[:k], u[k:]
     if eta_free:
-        return jnp.concatenate([jnp.exp(u_w), c])
-    return jnp.concatenate([jax.nn.softmax(jnp.concatenate([u_w, jnp.zeros(1, u.dtype)])), c])
+        return jnp.concatenate([jnp.exp(u_w), rest])
+    return jnp.concatenate([jax.nn.softmax(jnp.concatenate([u_w, jnp.zeros(1, u.dtype)])), rest])
 
 
 def _negative_log_posterior(u: jax.Array, *args: jax.Array, eta_free: bool, factorised: bool):
@@ -133,29 +178,37 @@ def _optimality(
     eta: jax.Array,
     alpha: jax.Array,
     basis: jax.Array | None = None,
+    gamma: GammaArgs | None = None,
     *,
     eta_free: bool,
     factorised: bool,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """The optimality report of an estimate ``theta`` (``beta`` when eta is free, else ``w``,
-    then the bias coordinates when ``basis`` is given).
+    then the bias coordinates when ``basis`` is given, then γ's coordinates ``v`` when
+    ``gamma`` is given).
 
     Returns the Hessian (K, K) of the log posterior in ``theta``, the log-likelihood and the
     KKT residual (see the module docstring), for one data set.
     """
-    args = (F, actions, mask, eta, alpha, basis)
+    args = (F, actions, mask, eta, alpha, basis, gamma)
     static = {"eta_free": eta_free, "factorised": factorised}
     grad = jax.grad(_log_posterior_natural)(theta, *args, **static)
     hess = jax.hessian(_log_posterior_natural)(theta, *args, **static)
     n = F.shape[1]
-    w_part, bias = _split(theta, n, basis)
+    w_part, bias, features = _unpack(theta, F, basis, gamma)
     g_w = grad[:n]
     ll = log_likelihood(
-        F, actions, w_part, 1.0 if eta_free else eta, mask=mask, factorised=factorised, bias=bias
+        features,
+        actions,
+        w_part,
+        1.0 if eta_free else eta,
+        mask=mask,
+        factorised=factorised,
+        bias=bias,
     )
     excess = g_w if eta_free else g_w - w_part @ g_w
     kkt = jnp.maximum(jnp.maximum(jnp.max(jnp.abs(w_part * excess)), jnp.max(excess)), 0.0)
-    if basis is not None:
+    if theta.size > n:  # the bias and γ coordinates are free: their gradient must vanish
         kkt = jnp.maximum(kkt, jnp.max(jnp.abs(grad[n:])))
     return hess, ll, kkt
 
@@ -187,27 +240,34 @@ def _natural_estimates(
 
 
 def _laplace_sd(
-    hess: np.ndarray, theta: np.ndarray, eta_free: bool, bias_basis: np.ndarray | None = None
-) -> tuple[np.ndarray | None, float | None, np.ndarray | None]:
-    """Delta-method standard errors of ``w``, eta and the action bias from the Hessian.
+    hess: np.ndarray,
+    theta: np.ndarray,
+    eta_free: bool,
+    bias_basis: np.ndarray | None = None,
+    gamma_range: tuple[float, float] | None = None,
+) -> tuple[np.ndarray | None, float | None, np.ndarray | None, np.ndarray | None]:
+    """Delta-method standard errors of ``w``, eta, the action bias and γ from the Hessian.
 
     ``theta`` (K,) and ``hess`` (K, K) are in natural coordinates: the N weight coordinates,
-    then, with ``bias_basis`` (A, A - 1), the bias coordinates ``c`` (``b = B c``). Returns
-    ``(w_sd (N,), eta_sd or None, bias_sd (A,) or None)``, all ``None`` where undefined.
+    then, with ``bias_basis`` (A, A - 1), the bias coordinates ``c`` (``b = B c``), then,
+    with ``gamma_range`` ``(low, high)``, γ's unconstrained coordinates ``v`` (N,). Returns
+    ``(w_sd (N,), eta_sd or None, bias_sd (A,) or None, gamma_sd (N,) or None)``, all
+    ``None`` where undefined.
     """
     k = theta.size
-    n = k if bias_basis is None else k - bias_basis.shape[1]
+    n_bias = 0 if bias_basis is None else bias_basis.shape[1]
+    n = (k - n_bias) // (1 if gamma_range is None else 2)
     w_part = theta[:n]
     try:
         if eta_free:
             cov = np.linalg.inv(-hess)
-        else:  # on the simplex's tangent space in the weights; the bias is free
+        else:  # on the simplex's tangent space in the weights; the other coordinates are free
             tangent = np.zeros((k, k - 1))
             tangent[:n, : n - 1] = simplex_tangent_basis(n)
             tangent[n:, n - 1 :] = np.eye(k - n)
             cov = tangent @ np.linalg.inv(-(tangent.T @ hess @ tangent)) @ tangent.T
     except np.linalg.LinAlgError:
-        return None, None, None
+        return None, None, None, None
     var_eta = None
     if eta_free:
         eta = w_part.sum()
@@ -217,19 +277,27 @@ def _laplace_sd(
     else:
         cov_w = cov[:n, :n]
     var_w = np.diag(cov_w)
-    var_b = None if bias_basis is None else np.diag(bias_basis @ cov[n:, n:] @ bias_basis.T)
-    checked = [var_w] + [v for v in (var_eta, var_b) if v is not None]
+    bias = slice(n, n + n_bias)
+    var_b = None if bias_basis is None else np.diag(bias_basis @ cov[bias, bias] @ bias_basis.T)
+    var_g = None
+    if gamma_range is not None:
+        low, high = gamma_range
+        gamma = low + (high - low) * scipy.special.expit(theta[n + n_bias :])
+        slope = (gamma - low) * (high - gamma) / (high - low)  # dγ/dv
+        var_g = np.diag(cov)[n + n_bias :] * slope**2
+    checked = [var_w] + [v for v in (var_eta, var_b, var_g) if v is not None]
     if not all(np.all(np.isfinite(v)) and np.all(np.asarray(v) >= 0) for v in checked):
-        return None, None, None
+        return None, None, None, None
     return (
         np.sqrt(var_w),
         None if var_eta is None else float(np.sqrt(var_eta)),
         None if var_b is None else np.sqrt(var_b),
+        None if var_g is None else np.sqrt(var_g),
     )
 
 
 def fit_mle(
-    F: np.ndarray,
+    F: np.ndarray | None,
     actions: np.ndarray,
     *,
     eta: float | None = None,
@@ -237,6 +305,10 @@ def fit_mle(
     mask: np.ndarray | None = None,
     factorised: bool = False,
     action_bias: bool = False,
+    gamma_tables: GammaQTables | None = None,
+    states: np.ndarray | None = None,
+    gamma_range: tuple[float, float] | None = None,
+    gamma_starts: Sequence[float] | None = None,
     gtol: float = 1e-9,
     max_iter: int = 1000,
 ) -> PointEstimate:
@@ -244,8 +316,8 @@ def fit_mle(
 
     Parameters
     ----------
-    F : array_like, shape (T, N, A)
-        Unit Q-values.
+    F : array_like, shape (T, N, A), or None
+        Unit Q-values; ``None`` with ``gamma_tables`` (then ``states`` give the data).
     actions : array_like of int, shape (T,)
         Observed actions.
     eta : float, optional
@@ -259,31 +331,59 @@ def fit_mle(
         Maximise the paper's factorised likelihood (Eq. 14) instead of the joint one.
     action_bias : bool, default False
         Estimate intrinsic action preferences too (zero-sum, see the module docstring).
+    gamma_tables : GammaQTables, optional
+        Q-tables as splines in γ (:func:`~bayes_modirl.world.qgamma.gamma_qtables`): every
+        module's discount factor is then estimated on ``gamma_range`` (see the module
+        docstring). Needs ``states``.
+    states : array_like of int, shape (T, N), optional
+        Module state indices of every step, with ``gamma_tables``.
+    gamma_range : (float, float), optional
+        Range of a free γ; default the spline grid's (NUTS's prior range).
+    gamma_starts : sequence of float, optional
+        Starting γ of the optimiser (each the same for every module; the best optimum is
+        kept). Default: the points 1/6, 1/2 and 5/6 of the way through ``gamma_range``.
     gtol : float, default 1e-9
         Gradient tolerance of the optimiser, relative to the number of real steps.
     max_iter : int, default 1000
-        Iteration limit of the optimiser.
+        Iteration limit of the optimiser (per start).
 
     Returns
     -------
     PointEstimate
         ``method`` is ``"mle"`` or ``"map"``; ``details`` holds ``kkt_residual``;
-        ``action_bias`` and ``action_bias_sd`` (A,) are set with ``action_bias``.
+        ``action_bias`` and ``action_bias_sd`` (A,) are set with ``action_bias``, ``gamma``
+        and ``gamma_sd`` (N,) with ``gamma_tables`` (``gamma_sd`` NaN for a γ at an end of
+        its range), and then ``details`` also holds ``gamma_low`` and ``gamma_high``.
 
     Raises
     ------
     InputError
-        If some ``alpha < 1`` (no posterior mode exists), or for an action bias with the
-        factorised likelihood.
+        If some ``alpha < 1`` (no posterior mode exists), for an action bias with the
+        factorised likelihood, for ``gamma_tables`` without ``states`` (or with ``F``), or
+        for a γ range or start outside the spline grid.
     """
+    gamma_bounds = None
+    if gamma_tables is not None:
+        if F is not None:
+            raise InputError("with free gamma give the module states (states=), not F")
+        F, gamma_bounds = (
+            state_codes(gamma_tables, states),
+            check_gamma_range(gamma_tables, gamma_range),
+        )
+    elif states is not None:
+        raise InputError("states are the data of a free-gamma fit; give gamma_tables as well")
     F, actions, mask = check_data(F, actions, mask)
     n = F.shape[1]
     alpha_vec, eta = _check_prior(alpha, eta, n)
     with_bias = check_action_bias(action_bias, 1.0, factorised) is not None
     bias_basis = simplex_tangent_basis(F.shape[2]) if with_bias else None
+    n_bias = 0 if bias_basis is None else bias_basis.shape[1]
     eta_free = eta is None
     static = {"eta_free": eta_free, "factorised": bool(factorised)}
     n_real = int(mask.sum())
+    v_starts = [np.zeros(0)]
+    if gamma_bounds is not None:
+        v_starts = [np.full(n, v) for v in _gamma_start_coordinates(gamma_bounds, gamma_starts)]
 
     with jax.enable_x64(True):
         args = (
@@ -293,6 +393,11 @@ def fit_mle(
             jnp.asarray(1.0 if eta_free else eta, jnp.float64),
             jnp.asarray(alpha_vec, jnp.float64),
             None if bias_basis is None else jnp.asarray(bias_basis, jnp.float64),
+            None
+            if gamma_bounds is None
+            else tuple(
+                jnp.asarray(x, jnp.float64) for x in (*gamma_tables.spline_arrays(), *gamma_bounds)
+            ),
         )
 
         def fun(u: np.ndarray) -> tuple[float, np.ndarray]:
@@ -302,24 +407,30 @@ def fit_mle(
         def hess(u: np.ndarray) -> np.ndarray:
             return np.asarray(_hessian(jnp.asarray(u), *args, **static))
 
-        u0 = np.full(n, -np.log(n)) if eta_free else np.zeros(n - 1)
-        if bias_basis is not None:
-            u0 = np.concatenate([u0, np.zeros(bias_basis.shape[1])])
-        if u0.size == 0:  # one module, eta fixed: nothing to estimate
-            res = scipy.optimize.OptimizeResult(x=u0, success=True, message="nothing to fit", nit=0)
-            res.fun = fun(u0)[0]
-        else:
-            res = scipy.optimize.minimize(
-                fun,
-                u0,
-                jac=True,
-                hess=hess,
-                method="trust-exact",
-                options={"gtol": gtol * max(n_real, 1), "maxiter": max_iter},
-            )
+        u_w = np.full(n, -np.log(n)) if eta_free else np.zeros(n - 1)
+        res = None
+        for v0 in v_starts:
+            u0 = np.concatenate([u_w, np.zeros(n_bias), v0])
+            if u0.size == 0:  # one module, eta fixed: nothing to estimate
+                found = scipy.optimize.OptimizeResult(
+                    x=u0, success=True, message="nothing to fit", nit=0
+                )
+                found.fun = fun(u0)[0]
+            else:
+                found = scipy.optimize.minimize(
+                    fun,
+                    u0,
+                    jac=True,
+                    hess=hess,
+                    method="trust-exact",
+                    options={"gtol": gtol * max(n_real, 1), "maxiter": max_iter},
+                )
+            if res is None or found.fun < res.fun:
+                res = found
         theta_j = _from_unconstrained(jnp.asarray(res.x), eta_free, n)
         theta = np.asarray(theta_j)
         hess_nat, ll, kkt = (np.asarray(x) for x in _optimality_jit(theta_j, *args, **static))
+        gamma_hat = None if gamma_bounds is None else np.asarray(_gamma_of(theta_j[-n:], args[-1]))
     w, eta_hat, beta = _natural_estimates(theta[:n], eta)
     ll, kkt = float(ll), float(kkt)
 
@@ -328,7 +439,15 @@ def fit_mle(
     kkt_tol = 1e-6 * max(n_real, 1)
     converged = bool(kkt <= kkt_tol)
     message = f"{res.message}; KKT residual {kkt:.3g} (tolerance {kkt_tol:.3g})"
-    w_sd, eta_sd, bias_sd = _laplace_sd(hess_nat, theta, eta_free, bias_basis)
+    w_sd, eta_sd, bias_sd, gamma_sd = _laplace_sd(
+        hess_nat, theta, eta_free, bias_basis, gamma_bounds
+    )
+    details = {"kkt_residual": kkt}
+    if gamma_bounds is not None:
+        low, high = gamma_bounds
+        details |= {"gamma_low": low, "gamma_high": high}
+        if gamma_sd is not None:  # no Laplace approximation at an end of the range
+            gamma_sd = np.where(gamma_at_end(gamma_hat, low, high), np.nan, gamma_sd)
     return PointEstimate(
         method="mle" if np.all(alpha_vec == 1) else "map",
         w=w,
@@ -343,10 +462,25 @@ def fit_mle(
         objective=float(res.fun),
         w_sd=w_sd,
         eta_sd=eta_sd,
-        action_bias=None if bias_basis is None else bias_basis @ theta[n:],
+        action_bias=None if bias_basis is None else bias_basis @ theta[n : n + n_bias],
         action_bias_sd=bias_sd,
-        details={"kkt_residual": kkt},
+        gamma=gamma_hat,
+        gamma_sd=gamma_sd,
+        details=details,
     )
+
+
+def _gamma_start_coordinates(
+    bounds: tuple[float, float], starts: Sequence[float] | None
+) -> list[float]:
+    """Unconstrained coordinates ``v`` of the starting γ (see :func:`fit_mle`)."""
+    low, high = bounds
+    if starts is None:
+        starts = [low + (high - low) * q for q in START_FRACTIONS]
+    starts = [float(g) for g in starts]
+    if not starts or not all(low < g < high for g in starts):
+        raise InputError(f"gamma_starts must lie inside ({low}, {high}), got {starts}")
+    return [float(scipy.special.logit((g - low) / (high - low))) for g in starts]
 
 
 # --------------------------------------------------------------------------- many data sets

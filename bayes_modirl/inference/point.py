@@ -7,7 +7,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["PointEstimate"]
+__all__ = ["GAMMA_END", "PointEstimate", "gamma_at_end"]
+
+GAMMA_END: float = 1e-3
+"""A γ estimate closer than this fraction of its range to an end gets no standard error."""
+
+
+def gamma_at_end(gamma: np.ndarray, low: float, high: float) -> np.ndarray:
+    """Whether each γ estimate (N,) lies within :data:`GAMMA_END` of an end of its range."""
+    gamma = np.asarray(gamma, float)
+    return np.minimum(gamma - low, high - gamma) < GAMMA_END * (high - low)
 
 
 def simplex_tangent_basis(n: int) -> np.ndarray:
@@ -49,6 +58,9 @@ class PointEstimate:
     action_bias, action_bias_sd : numpy.ndarray of shape (A,) or None
         Estimated intrinsic action preferences (zero-sum) and their Laplace standard errors,
         for a fit with an action bias.
+    gamma, gamma_sd : numpy.ndarray of shape (N,) or None
+        Estimated discount factors and their Laplace (delta-method) standard errors, for a
+        fit with free γ.
     multiplier : float or None
         Lagrange multiplier of ``sum(w) = 1`` (paper estimators).
     details : dict
@@ -70,5 +82,7 @@ class PointEstimate:
     eta_sd: float | None = None
     action_bias: np.ndarray | None = None
     action_bias_sd: np.ndarray | None = None
+    gamma: np.ndarray | None = None
+    gamma_sd: np.ndarray | None = None
     multiplier: float | None = None
     details: dict[str, float] = field(default_factory=dict)

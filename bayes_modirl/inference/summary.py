@@ -40,9 +40,11 @@ in nats, added to the logits; see :mod:`bayes_modirl.inference.model`) like the 
 a point estimate's Wald interval is not clipped; it is ``None`` for a fit without them.
 ``gamma`` summarises free discount factors (one per module, see
 :mod:`bayes_modirl.world.qgamma`) like the weights; it is ``None`` when the γ were fixed.
-A γ whose posterior sd is above half its prior sd is reported in ``warnings`` (and issued as
-an :class:`~bayes_modirl.inference.identifiability.IdentifiabilityWarning`) as weakly
-identified (:func:`~bayes_modirl.inference.identifiability.gamma_problems`).
+For a point estimate its Wald interval is clipped to γ's range. A γ whose posterior sd (a
+point estimate's standard error) is above half its prior sd is reported in ``warnings``
+(and issued as an :class:`~bayes_modirl.inference.identifiability.IdentifiabilityWarning`)
+as weakly identified (:func:`~bayes_modirl.inference.identifiability.gamma_problems`), and
+so is a point estimate at an end of γ's range (which has no standard error).
 
 ``fit_quality`` says how well the fit predicts the observed actions, against uniformly random
 actions and against the action frequencies (see :mod:`bayes_modirl.inference.fit_quality`):
@@ -82,7 +84,7 @@ from bayes_modirl.inference.identifiability import (
     identifiability_problems,
     warn_identifiability,
 )
-from bayes_modirl.inference.point import PointEstimate
+from bayes_modirl.inference.point import PointEstimate, gamma_at_end
 
 __all__ = ["DEFAULT_CI_PROB", "summarize"]
 
@@ -188,7 +190,9 @@ def _summarize_point(est: PointEstimate, ci_prob: float) -> dict[str, Any]:
         "action_bias": None
         if est.action_bias is None
         else _wald(est.action_bias, est.action_bias_sd, ci_prob, None),
-        "gamma": None,
+        "gamma": None
+        if est.gamma is None
+        else _wald(est.gamma, est.gamma_sd, ci_prob, _gamma_range(est.details)),
         "fit_quality": None,
         "diagnostics": {
             "r_hat_max": None,
@@ -200,12 +204,18 @@ def _summarize_point(est: PointEstimate, ci_prob: float) -> dict[str, Any]:
     }
 
 
+def _gamma_range(details: dict[str, float]) -> tuple[float, float]:
+    """The range of a point estimate's free γ (default [0.5, 0.99])."""
+    return float(details.get("gamma_low", 0.5)), float(details.get("gamma_high", 0.99))
+
+
 def _point_from_datatree(dt: xr.DataTree) -> PointEstimate:
     """The :class:`PointEstimate` stored in a point estimate's DataTree (see ``fit_arrays``)."""
     point = dt["point_estimate"].dataset
     attrs = dt.attrs
-    names = ("w_sd", "eta_sd", "action_bias", "action_bias_sd")
+    names = ("w_sd", "eta_sd", "action_bias", "action_bias_sd", "gamma", "gamma_sd")
     optional = {k: np.asarray(point[k].values) for k in names if k in point}
+    details = {k: float(attrs[k]) for k in ("gamma_low", "gamma_high") if k in attrs}
     return PointEstimate(
         method=str(attrs.get("method", "point")),
         w=np.asarray(point["w"].values),
@@ -222,7 +232,23 @@ def _point_from_datatree(dt: xr.DataTree) -> PointEstimate:
         eta_sd=None if "eta_sd" not in optional else float(optional["eta_sd"]),
         action_bias=optional.get("action_bias"),
         action_bias_sd=optional.get("action_bias_sd"),
+        gamma=optional.get("gamma"),
+        gamma_sd=optional.get("gamma_sd"),
+        details=details,
     )
+
+
+def _gamma_at_end(est: PointEstimate, modules: list[str], low: float, high: float) -> list[str]:
+    """Modules whose γ estimate lies at an end of its range (no standard error there)."""
+    at_end = gamma_at_end(est.gamma, low, high)
+    return [
+        f"the estimated discount factor of module {m!r} lies at the end of its range "
+        f"({g:.3f} in [{low}, {high}]): the likelihood increases up to the bound, so the "
+        f"estimate has no standard error; use a sampler (--method nuts) or fix it "
+        f"(--gamma {m}=VALUE)"
+        for m, g, end in zip(modules, est.gamma, at_end, strict=True)
+        if end
+    ]
 
 
 def _predictive_probs(dt: xr.DataTree) -> tuple[np.ndarray, np.ndarray] | None:
@@ -309,20 +335,22 @@ def summarize(
         predictive = _predictive_probs(fit)
         quality = None if predictive is None else fit_quality(*predictive)
     data_problems = data_problems or []
-    if isinstance(fit, xr.DataTree) and "point_estimate" in fit.children:
-        fit = _point_from_datatree(fit)
+    tree = fit if isinstance(fit, xr.DataTree) else None
+    if tree is not None and "point_estimate" in tree.children:
+        fit = _point_from_datatree(tree)
     if isinstance(fit, PointEstimate):
         summary = _summarize_point(fit, ci_prob)
     else:
         summary = _summarize_posterior(fit, ci_prob)
     summary["fit_quality"] = quality
-    if summary.get("gamma") is not None and isinstance(fit, xr.DataTree):
-        weak = gamma_problems(
-            summary["gamma"]["sd"],
-            [str(m) for m in fit["posterior"].dataset["module"].values],
-            float(fit.attrs.get("gamma_low", 0.5)),
-            float(fit.attrs.get("gamma_high", 0.99)),
-        )
+    if summary.get("gamma") is not None and tree is not None:
+        group = "posterior" if "posterior" in tree.children else "point_estimate"
+        modules = [str(m) for m in tree[group].dataset["module"].values]
+        low = float(tree.attrs.get("gamma_low", 0.5))
+        high = float(tree.attrs.get("gamma_high", 0.99))
+        weak = gamma_problems(summary["gamma"]["sd"], modules, low, high)
+        if isinstance(fit, PointEstimate):
+            weak = _gamma_at_end(fit, modules, low, high) + weak
         if warn:
             warn_identifiability(weak, stacklevel=2, what="discount factors")
         data_problems = list(data_problems) + weak

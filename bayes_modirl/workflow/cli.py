@@ -184,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument(
         "--gamma",
         default=None,
-        help="discount factors: 'free' (inferred, uniform prior on [0.5, 0.99]; nuts), fixed "
+        help="discount factors: 'free' (inferred on [0.5, 0.99]; nuts, mle), fixed "
         "in module order (0.9,0.8,0.95) or by name (walkway=0.8); default the world's",
     )
     f.add_argument("--alpha", type=_positive_float, default=1.0, help="Dirichlet prior (1)")

@@ -600,10 +600,11 @@ def fit(
     gamma
         The modules' discount factors (:func:`parse_gamma`): ``None`` (default) the world's;
         ``"free"`` infers one per module with a uniform prior on [0.5, 0.99] (Q-tables as
-        splines in γ, :mod:`bayes_modirl.world.qgamma`; ``nuts`` only); numbers
-        (``"0.9,0.8,0.95"``, ``{"walkway": 0.8}``) fit with the Q-tables of those γ.
-        Summaries then hold ``gamma`` (posterior mean, sd, interval per module; ``None``
-        when fixed).
+        splines in γ, :mod:`bayes_modirl.world.qgamma`; ``nuts``, and ``mle`` with Laplace
+        standard errors; pooled or ``by_subject``); numbers (``"0.9,0.8,0.95"``,
+        ``{"walkway": 0.8}``) fit with the Q-tables of those γ. Summaries then hold
+        ``gamma`` (posterior mean, sd, interval per module, or the MLE, its standard error
+        and Wald interval; ``None`` when fixed).
     **options
         Passed to the estimator (``draws``, ``warmup``, ``chains``, ``proposal``, ...).
 

@@ -98,13 +98,16 @@ def plot_horizons(
     """Posterior of every module's effective horizon ``1 / (1 - γ)``, one panel per module.
 
     The horizon is the expected number of steps a module looks ahead; the panels draw it on
-    a log axis, one histogram per fit, between the horizons of the prior's range.
+    a log axis, one histogram per fit, between the horizons of the prior's range. A point
+    estimate (``--method mle``) is drawn as a vertical line at its horizon with its 94 %
+    Wald interval shaded (where the standard error is defined).
 
     Parameters
     ----------
     fits
-        A fit's DataTree with a free γ (posterior ``gamma`` (chain, draw, module)), or
-        ``{label: DataTree}`` for several (e.g. subjects).
+        A fit's DataTree with a free γ (posterior ``gamma`` (chain, draw, module), or a
+        point estimate's ``gamma`` (module)), or ``{label: DataTree}`` for several (e.g.
+        subjects).
     path
         Optional PNG destination.
     truth
@@ -117,30 +120,42 @@ def plot_horizons(
     ValueError
         When no fit has a free γ.
     """
+    from scipy.stats import norm
+
     trees = {"": fits} if isinstance(fits, xr.DataTree) else dict(fits)
-    trees = {k: t for k, t in trees.items() if "gamma" in t["posterior"].dataset}
+    trees = {k: t for k, t in trees.items() if "gamma" in _gamma_group(t)}
     if not trees:
         raise ValueError("no fit with a free gamma (fit with --gamma free)")
     first = next(iter(trees.values()))
-    modules = [str(m) for m in first["posterior"].dataset["module"].values]
+    modules = [str(m) for m in _gamma_group(first)["module"].values]
     low = float(first.attrs.get("gamma_low", 0.5))
     high = float(first.attrs.get("gamma_high", 0.99))
     bins = np.geomspace(1 / (1 - low), 1 / (1 - high), 41)
+    z = norm.ppf(0.97)
     fig = Figure(figsize=(3.6 * len(modules), 3.0), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, len(modules), sharey=False))
     for n, (ax, m) in enumerate(zip(axes, modules, strict=True)):
         for j, (label, tree) in enumerate(trees.items()):
-            g = np.ravel(tree["posterior"].dataset["gamma"].isel(module=n).values)
+            group = _gamma_group(tree)
+            g = np.ravel(group["gamma"].isel(module=n).values)
             color = MODULE_COLORS.get(m, "C0") if len(trees) == 1 else f"C{j}"
-            ax.hist(
-                1 / (1 - g),
-                bins=bins,
-                density=True,
-                histtype="step",
-                color=color,
-                lw=1.5,
-                label=label or None,
-            )
+            if "posterior" in tree.children:
+                ax.hist(
+                    1 / (1 - g),
+                    bins=bins,
+                    density=True,
+                    histtype="step",
+                    color=color,
+                    lw=1.5,
+                    label=label or None,
+                )
+                continue
+            ax.axvline(1 / (1 - g[0]), color=color, lw=1.5, label=label or "estimate")
+            sd = float(group["gamma_sd"].isel(module=n)) if "gamma_sd" in group else np.nan
+            if np.isfinite(sd):
+                ends = np.clip([g[0] - z * sd, g[0] + z * sd], low, high)
+                ax.axvspan(*(1 / (1 - ends)), color=color, alpha=0.2, lw=0)
+            ax.set_xlim(bins[0], bins[-1])
         if truth and m in truth:
             ax.axvline(1 / (1 - truth[m]), color="k", ls="--", lw=1, label="truth")
         ax.set_xscale("log")
@@ -151,6 +166,12 @@ def plot_horizons(
         axes[-1].legend(fontsize=7)
     fig.suptitle(title)
     return save(fig, path)
+
+
+def _gamma_group(tree: xr.DataTree) -> xr.Dataset:
+    """The group that holds a fit's γ: ``posterior``, or ``point_estimate`` for an MLE."""
+    name = "posterior" if "posterior" in tree.children else "point_estimate"
+    return tree[name].dataset
 
 
 def ternary_xy(w: np.ndarray) -> np.ndarray:
