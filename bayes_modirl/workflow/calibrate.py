@@ -30,6 +30,12 @@ Samplers (:data:`SAMPLERS`):
     NUTS on the logistic-normal hierarchical model of a small cohort, eta fixed; prior draws
     from the model itself (:class:`numpyro.infer.Predictive`). Ranked: the population
     weights, the population spreads ``sigma`` and the first subject's weights.
+``nuts-gamma-free``
+    NUTS with every module's discount factor free, eta fixed; prior draws
+    ``w ~ Dirichlet(alpha)`` and ``gamma_n ~ Uniform(0.5, 0.99)`` (NumPy), the features of
+    the walk's module states taken from the Q-tables' splines in γ
+    (:func:`~bayes_modirl.world.qgamma.gamma_qtables`, the tables the model uses) at the
+    drawn γ. Ranked: the weights and the γ.
 
 Each fit runs one chain of ``n_kept * max_thin`` draws; the kept draws are spaced by the
 chain's smallest bulk ESS over the ranked parameters (:func:`~bayes_modirl.inference.sbc.thin`).
@@ -92,6 +98,7 @@ SAMPLERS: dict[str, str] = {
     "nuts-eta-free": "NUTS, eta free",
     "gridwalk": "Gridwalk, eta fixed",
     "hierarchical": "hierarchical NUTS (logistic-normal), eta fixed",
+    "nuts-gamma-free": "NUTS, eta fixed, gamma free",
 }
 """Samplers that :func:`calibrate` checks, with a description."""
 
@@ -103,7 +110,8 @@ class CalibrationSettings:
     Attributes
     ----------
     simulations : int
-        Simulations per single-subject sampler (``nuts``, ``nuts-eta-free``, ``gridwalk``).
+        Simulations per single-subject sampler (``nuts``, ``nuts-eta-free``, ``gridwalk``,
+        ``nuts-gamma-free``).
     hierarchical_simulations : int
         Simulations of the hierarchical sampler.
     n_kept : int
@@ -235,6 +243,13 @@ class _Sampler(NamedTuple):
 
 def _features(qtables: QTables, n_subjects: int, n_steps: int, seed: int) -> np.ndarray:
     """Feature tensors of simulated walks, shape (n_subjects, n_steps, N, A)."""
+    states = _states(qtables, n_subjects, n_steps, seed).reshape(n_subjects * n_steps, -1)
+    n, _, a = qtables.shape
+    return qtables.features(states).reshape(n_subjects, n_steps, n, a)
+
+
+def _states(qtables: QTables, n_subjects: int, n_steps: int, seed: int) -> np.ndarray:
+    """Module states of simulated walks, shape (n_subjects, n_steps, N) int."""
     from bayes_modirl.workflow.simulate import simulate_study
 
     study = simulate_study(
@@ -247,8 +262,7 @@ def _features(qtables: QTables, n_subjects: int, n_steps: int, seed: int) -> np.
         qtables=qtables,
     )
     states = study.steps[state_columns(qtables.modules)].to_numpy()
-    n, _, a = qtables.shape
-    return qtables.features(states).reshape(n_subjects, n_steps, n, a)
+    return states.reshape(n_subjects, n_steps, len(qtables.modules))
 
 
 def _softmax_actions(
@@ -329,6 +343,47 @@ def _single_subject(
         return Outcome(truth, draws, divergences)
 
     return _Sampler(parameters, run, settings.max_thin)
+
+
+def _gamma_free(
+    settings: CalibrationSettings, states: np.ndarray, modules: tuple[str, ...], world: Any
+) -> _Sampler:
+    """NUTS with free γ on the module states (T, N) of a walk in ``world``
+    (:class:`~bayes_modirl.world.config.WorldConfig`)."""
+    from bayes_modirl.inference import run_nuts
+    from bayes_modirl.world.qgamma import gamma_qtables
+
+    tables = gamma_qtables(world)
+    n_modules = states.shape[1]
+    alpha = np.full(n_modules, settings.alpha)
+    rows = np.arange(n_modules)[None, :]
+
+    def run(rng: np.random.Generator, fit_seed: int) -> Outcome:
+        w = rng.dirichlet(alpha)
+        gamma = rng.uniform(tables.low, tables.high, n_modules)
+        actions = _softmax_actions(rng, tables.interpolate(gamma)[rows, states], w, settings.eta)
+        dt = run_nuts(
+            None,
+            actions,
+            eta=settings.eta,
+            alpha=alpha,
+            gamma_tables=tables,
+            states=states,
+            draws=settings.n_kept * settings.max_thin,
+            warmup=settings.warmup,
+            chains=1,
+            seed=fit_seed,
+            target_accept=settings.target_accept,
+            log_likelihood=False,
+            posterior_predictive=False,
+            modules=modules,
+        )
+        post = dt["posterior"].dataset
+        draws = np.concatenate([post["w"].values, post["gamma"].values], axis=-1)
+        divergences = int(dt["sample_stats"].dataset["diverging"].values.sum())
+        return Outcome(np.concatenate([w, gamma]), draws, divergences)
+
+    return _Sampler(_sampler_parameters("nuts-gamma-free", modules), run, settings.max_thin)
 
 
 def _hierarchical(
@@ -613,7 +668,7 @@ def calibrate(
     start = time.perf_counter()
     modules = qtables.modules
     results: dict[str, Any] = {}
-    F_single = F_cohort = None
+    F_single = F_cohort = states_single = None
 
     for index, name in enumerate(SAMPLERS):
         if name not in samplers:
@@ -623,6 +678,10 @@ def calibrate(
             if F_cohort is None:
                 F_cohort = _features(qtables, settings.n_subjects, settings.subject_steps, seed + 1)
             F = F_cohort
+        elif name == "nuts-gamma-free":  # the same walk as the other samplers', as states
+            if states_single is None:
+                states_single = _states(qtables, 1, settings.n_steps, seed)[0]
+            F = states_single
         else:
             if F_single is None:
                 F_single = _features(qtables, 1, settings.n_steps, seed)[0]
@@ -641,7 +700,7 @@ def calibrate(
         map_units(
             _simulation,
             {i: (seed, index, i) for i in range(total) if i not in rows},
-            shared=(name, settings, F, modules),
+            shared=(name, settings, F, modules, qtables.config),
             client=client,
             on_result=record,
             desc=f"calibrating {name}",
@@ -687,6 +746,8 @@ def _sampler_parameters(name: str, modules: tuple[str, ...]) -> tuple[str, ...]:
     """The ranked parameters of sampler ``name``."""
     if name == "hierarchical":
         return tuple(f"{kind}_{m}" for kind in ("pop_w", "sigma", "subject_w") for m in modules)
+    if name == "nuts-gamma-free":
+        return tuple(f"{kind}_{m}" for kind in ("w", "gamma") for m in modules)
     return tuple(f"w_{m}" for m in modules) + (("eta",) if name == "nuts-eta-free" else ())
 
 
@@ -698,11 +759,18 @@ def _max_thin(name: str, settings: CalibrationSettings) -> int:
 
 
 def _make_sampler(
-    name: str, settings: CalibrationSettings, F: np.ndarray, modules: tuple[str, ...]
+    name: str,
+    settings: CalibrationSettings,
+    F: np.ndarray,
+    modules: tuple[str, ...],
+    world: Any = None,
 ) -> _Sampler:
-    """Sampler ``name`` on features ``F``: (T, N, A), or (S, T, N, A) for ``hierarchical``."""
+    """Sampler ``name`` on features ``F``: (T, N, A), (S, T, N, A) for ``hierarchical``, or
+    module states (T, N) for ``nuts-gamma-free`` (whose splines in γ are ``world``'s)."""
     if name == "hierarchical":
         return _hierarchical(settings, F, modules)
+    if name == "nuts-gamma-free":
+        return _gamma_free(settings, F, modules, world)
     return _single_subject(name, settings, F, modules)
 
 
@@ -711,11 +779,14 @@ def _simulation(
     settings: CalibrationSettings,
     F: np.ndarray,
     modules: tuple[str, ...],
+    world: Any,
     seed: int,
     index: int,
     i: int,
 ) -> dict[str, Any]:
     """Simulation ``i`` of sampler ``name`` (``index`` in :data:`SAMPLERS`): its ranks row.
+
+    ``F`` and ``world`` are the data and the world of :func:`_make_sampler`.
 
     The simulation's random numbers come from ``SeedSequence([seed, index, i])`` alone, so
     its row is the same wherever and in whatever order it runs. The sampler is made (and
@@ -725,8 +796,10 @@ def _simulation(
     from bayes_modirl.workflow.cluster import worker_cached
 
     F = np.asarray(F)
-    key = ("calibration", name, settings, modules, F.shape, hashlib.sha1(F.tobytes()).hexdigest())
-    sampler = worker_cached(key, lambda: _make_sampler(name, settings, F, modules))
+    digest = hashlib.sha1(F.tobytes()).hexdigest()
+    world_key = None if world is None else world.key()
+    key = ("calibration", name, settings, modules, F.shape, digest, world_key)
+    sampler = worker_cached(key, lambda: _make_sampler(name, settings, F, modules, world))
     rng = np.random.default_rng(np.random.SeedSequence([seed, index, i]))
     fit_seed = int(rng.integers(2**31 - 1))
     tick = time.perf_counter()

@@ -247,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument(
         "--samplers",
         default="all",
-        help="comma-separated: nuts, nuts-eta-free, gridwalk, hierarchical (all)",
+        help="comma-separated: nuts, nuts-eta-free, gridwalk, hierarchical, nuts-gamma-free (all)",
     )
     c.add_argument("--sims", type=_positive_int, default=None, help="simulations per sampler")
     c.add_argument("--seed", type=int, default=0, help="random seed (0)")

@@ -32,7 +32,7 @@ def _run(out, qtables, **kw):
     return cal.calibrate(
         out,
         settings=kw.pop("settings", TINY),
-        samplers=["gridwalk"],
+        samplers=kw.pop("samplers", ["gridwalk"]),
         qtables=qtables,
         progress=False,
         **kw,
@@ -141,6 +141,22 @@ def test_other_settings_in_the_same_folder_are_refused(reference, qtables):
         _run(out, qtables, seed=3)
 
 
+def test_gamma_free_sampler_ranks_weights_and_gammas(tmp_path, qtables):
+    """A tiny run of ``nuts-gamma-free``: prior γ in range, ranks for w and γ."""
+    settings = dataclasses.replace(TINY, simulations=3, warmup=100, max_thin=4)
+    report = _run(tmp_path, qtables, settings=settings, samplers=["nuts-gamma-free"])
+    table = cal.read_ranks(tmp_path, "nuts-gamma-free")
+    params = [f"{k}_{m}" for k in ("w", "gamma") for m in ("target", "obstacle", "walkway")]
+    assert set(report["samplers"]["nuts-gamma-free"]["parameters"]) == set(params)
+    assert list(table["simulation"]) == [0, 1, 2]
+    for p in params:
+        assert table[f"rank_{p}"].between(0, settings.n_kept).all()
+    truth_gamma = table[[f"truth_{p}" for p in params[3:]]].to_numpy()
+    assert np.all((truth_gamma >= 0.5) & (truth_gamma <= 0.99))
+    assert truth_gamma.std() > 0  # drawn, not fixed
+    np.testing.assert_allclose(table[[f"truth_{p}" for p in params[:3]]].sum(axis=1), 1.0)
+
+
 def test_bad_settings_and_samplers():
     with pytest.raises(InputError, match="must divide"):
         dataclasses.replace(TINY, bins=3)
@@ -172,6 +188,7 @@ def test_quick_calibration_is_uniform_for_every_sampler(tmp_path, qtables):
     """The acceptance test: no sampler's ranks are rejected as non-uniform at 1 %."""
     report = cal.calibrate(tmp_path, settings=cal.QUICK, qtables=qtables, progress=False)
     assert set(report["samplers"]) == set(cal.SAMPLERS)
+    assert "nuts-gamma-free" in report["samplers"]
     for name, res in report["samplers"].items():
         assert res["n_simulations"] == cal.QUICK.simulations_of(name)
         assert res["adjusted_p"] >= 0.01, (name, res["parameters"])
