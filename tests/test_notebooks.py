@@ -25,6 +25,7 @@ EXPECTED = [
     "04_reproduce_the_paper",
     "05_predict_new_layouts",
     "06_your_own_world",
+    "07_discount_factors",
     "08_real_recordings",
 ]
 
