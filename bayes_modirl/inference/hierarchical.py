@@ -29,8 +29,19 @@ single-subject prior, :data:`~bayes_modirl.inference.model.ACTION_BIAS_SCALE`),
 ``ς_g ~ HalfNormal(0.5)``, ``ζ_s ~ ZeroSumNormal(1)`` (A,), ``b_s = β_{g(s)} + ς_{g(s)} ζ_s``
 (zero-sum, like both terms); the population value is ``β_g`` (``pop_action_bias``).
 
-Deterministic sites: ``pop_w`` (G, N), ``pop_eta`` (G,) when η is free, and ``w_diff``
-(G − 1, N) = ``pop_w[g] − pop_w[0]`` (each group against the first) when G > 1.
+Discount factors (``gamma_knots`` and ``gamma_coefficients`` given, the splines of
+:class:`~bayes_modirl.world.qgamma.GammaQTables`; ``F`` then holds module state indices):
+every subject has its own γ per module, around its group's on the logit scale of γ's range
+``[low, high]``, non-centred: ``λ_g ~ Normal(0, 1.5)`` (N,), ``ω_g ~ HalfNormal(0.5)`` (N,),
+``ε_s ~ Normal(0, 1)`` (N,), ``γ_s = low + (high − low) · sigmoid(λ_{g(s)} + ω_{g(s)} ⊙ ε_s)``.
+Normal(0, 1.5) on the logit scale puts a nearly flat prior on the population γ across the
+range (the single-subject prior is uniform), and a spread of 0.5 lets subjects' horizons
+differ by a factor of a few. The population value is ``pop_gamma`` =
+``low + (high − low) · sigmoid(λ_g)``, the γ of the group's median subject.
+
+Deterministic sites: ``pop_w`` (G, N), ``pop_eta`` (G,) when η is free, ``gamma`` (S, N) and
+``pop_gamma`` (G, N) with free γ, and ``w_diff`` (G − 1, N) = ``pop_w[g] − pop_w[0]`` (each
+group against the first) when G > 1.
 """
 
 from __future__ import annotations
@@ -48,7 +59,9 @@ import xarray as xr
 from arviz_base import from_dict
 from jax.typing import ArrayLike
 
+from bayes_modirl.errors import InputError
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
+from bayes_modirl.world.qgamma import GammaQTables
 
 __all__ = [
     "POPULATIONS",
@@ -71,6 +84,10 @@ def hierarchical_model(
     mask: ArrayLike,
     group: ArrayLike,
     eta: ArrayLike | None = None,
+    gamma_knots: ArrayLike | None = None,
+    gamma_coefficients: ArrayLike | None = None,
+    gamma_low: ArrayLike = 0.5,
+    gamma_high: ArrayLike = 0.99,
     *,
     n_groups: int = 1,
     population: Population = "logistic-normal",
@@ -81,7 +98,8 @@ def hierarchical_model(
     Parameters
     ----------
     F : array_like, shape (S, T, N, A)
-        Unit Q-values per subject and (padded) step.
+        Unit Q-values per subject and (padded) step; with free γ the module state indices
+        (as numbers, constant over the action axis).
     actions : array_like of int, shape (S, T), optional
         Observed actions (``None`` to sample them).
     mask : array_like of bool, shape (S, T)
@@ -90,6 +108,12 @@ def hierarchical_model(
         Group index of each subject, in ``[0, n_groups)``.
     eta : float, optional
         Fixed inverse temperature of every subject; ``None`` infers subject values.
+    gamma_knots, gamma_coefficients : array_like, optional
+        Knots (G_knots,) and spline coefficients (N, G_knots − 1, 4, S_max, A) of the
+        Q-tables as functions of γ (:meth:`~bayes_modirl.world.qgamma.GammaQTables.spline_arrays`):
+        subject γ around a population γ per group (see the module docstring).
+    gamma_low, gamma_high : float
+        Range of a free γ.
     n_groups : int
         Number of groups G (static: it shapes the model).
     population : {"logistic-normal", "dirichlet"}
@@ -102,7 +126,9 @@ def hierarchical_model(
     Sample sites: population parameters (``mu``, ``sigma``, ``z`` or ``m``, ``kappa``),
     ``w`` (S, N), ``eta_nu``, ``eta_tau``, ``eta_xi`` when η is free, ``pop_action_bias``
     (G, A), ``action_bias_sigma`` (G,), ``action_bias_z`` (S, A) with ``action_bias``;
-    deterministic ``eta`` (S,), ``pop_w``, ``pop_eta``, ``w_diff``, ``action_bias`` (S, A).
+    ``gamma_loc`` (G, N), ``gamma_spread`` (G, N), ``gamma_z`` (S, N) with free γ;
+    deterministic ``eta`` (S,), ``pop_w``, ``pop_eta``, ``w_diff``, ``action_bias`` (S, A),
+    ``gamma`` (S, N), ``pop_gamma`` (G, N).
     With ``actions`` given, their log-likelihood
     enters as the factor ``action``; with ``actions=None``, ``action`` (S, T) is sampled.
     """
@@ -127,6 +153,9 @@ def hierarchical_model(
                 "pop_action_bias", dist.ZeroSumNormal(ACTION_BIAS_SCALE, event_shape=(A,))
             )
             b_sigma = numpyro.sample("action_bias_sigma", dist.HalfNormal(0.5))
+        if gamma_knots is not None:
+            g_loc = numpyro.sample("gamma_loc", dist.Normal(0.0, 1.5).expand([N]).to_event(1))
+            g_spread = numpyro.sample("gamma_spread", dist.HalfNormal(0.5).expand([N]).to_event(1))
     numpyro.deterministic("pop_w", pop_w)
     if n_groups > 1:
         numpyro.deterministic("w_diff", pop_w[1:] - pop_w[:1])
@@ -147,6 +176,14 @@ def hierarchical_model(
         if action_bias:
             zb = numpyro.sample("action_bias_z", dist.ZeroSumNormal(1.0, event_shape=(A,)))
             b_s = numpyro.deterministic("action_bias", pop_b[group] + b_sigma[group, None] * zb)
+        if gamma_knots is not None:
+            gz = numpyro.sample("gamma_z", dist.Normal(0.0, 1.0).expand([N]).to_event(1))
+            width = jnp.asarray(gamma_high, F.dtype) - jnp.asarray(gamma_low, F.dtype)
+            numpyro.deterministic("pop_gamma", gamma_low + width * jax.nn.sigmoid(g_loc))
+            gamma_s = numpyro.deterministic(
+                "gamma", gamma_low + width * jax.nn.sigmoid(g_loc[group] + g_spread[group] * gz)
+            )
+            F = subject_gamma_features(F, gamma_knots, gamma_coefficients, gamma_s)
     logits = action_logits(F, eta_s[:, None] * w)
     if action_bias:
         logits = logits + b_s[:, None, :]
@@ -160,6 +197,31 @@ def hierarchical_model(
             numpyro.sample("action", dist.Categorical(logits=logits))
     else:
         numpyro.factor("action", masked_log_likelihood(logits, jnp.asarray(actions), mask))
+
+
+def subject_gamma_features(
+    codes: ArrayLike, knots: ArrayLike, coefficients: ArrayLike, gamma: ArrayLike
+) -> jax.Array:
+    """Unit Q-values of every subject's module states at the subject's own γ.
+
+    Parameters
+    ----------
+    codes : array_like, shape (S, T, N, A)
+        Module state indices (as numbers, constant over the action axis).
+    knots, coefficients : array_like
+        Knots (G,) and spline coefficients (N, G − 1, 4, S_max, A).
+    gamma : array_like, shape (S, N)
+        Discount factors per subject and module.
+
+    Returns
+    -------
+    jax.Array, shape (S, T, N, A)
+    """
+    from bayes_modirl.inference.model import gamma_features
+
+    return jax.vmap(lambda c, g: gamma_features(c, (knots, coefficients), g, rows_last=False))(
+        jnp.asarray(codes), jnp.asarray(gamma)
+    )
 
 
 def action_logits(F: ArrayLike, beta: ArrayLike) -> jax.Array:
@@ -234,6 +296,8 @@ def run_hierarchical(
     target_accept: float = 0.95,
     workers: int | None = None,
     progress: bool = False,
+    gamma_tables: GammaQTables | None = None,
+    states: np.ndarray | None = None,
 ) -> xr.DataTree:
     """Sample a hierarchical model with NUTS and return an ArviZ DataTree.
 
@@ -243,8 +307,9 @@ def run_hierarchical(
 
     Parameters
     ----------
-    F : numpy.ndarray, shape (S, T, N, A)
-        Padded unit Q-values per subject.
+    F : numpy.ndarray, shape (S, T, N, A), or None
+        Padded unit Q-values per subject; ``None`` with ``gamma_tables`` (then ``states``
+        give the data).
     actions : numpy.ndarray of int, shape (S, T)
     mask : numpy.ndarray of bool, shape (S, T)
         False on padding.
@@ -271,6 +336,12 @@ def run_hierarchical(
         after another in this process).
     progress : bool
         A progress bar over all chains.
+    gamma_tables : GammaQTables, optional
+        Q-tables as splines in γ (:func:`~bayes_modirl.world.qgamma.gamma_qtables`): every
+        subject's γ per module is inferred around a population γ per group, on the grid's
+        range (see the module docstring).
+    states : numpy.ndarray of int, shape (S, T, N), optional
+        Module state indices of every subject and (padded) step, with ``gamma_tables``.
 
     Returns
     -------
@@ -278,7 +349,9 @@ def run_hierarchical(
         ``posterior``: ``w`` (subject, module), ``eta`` (subject), ``pop_w`` (group, module),
         ``pop_eta`` (group), ``w_diff`` (contrast, module), with ``action_bias`` also
         ``action_bias`` (subject, action), ``pop_action_bias`` (group, action) and
-        ``action_bias_sigma`` (group), and the population parameters;
+        ``action_bias_sigma`` (group), with ``gamma_tables`` ``gamma`` (subject, module),
+        ``pop_gamma`` (group, module) and ``gamma_spread`` (group, module), and the
+        population parameters;
         ``sample_stats``: ``diverging``, ``n_steps``, ``acceptance_rate``, ``energy``;
         ``log_likelihood``: ``action_by_trial`` (the log-likelihood of each trial's actions,
         for leave-one-trial-out LOO);
@@ -291,6 +364,23 @@ def run_hierarchical(
     from bayes_modirl.inference._datatree import fit_attrs
     from bayes_modirl.inference.chains import sample_chains
 
+    gamma_args: tuple = (None, None, 0.5, 0.99)
+    if gamma_tables is not None:
+        if F is not None or states is None:
+            raise InputError("with free gamma give the module states (states=), not F")
+        states = np.asarray(states)
+        if states.ndim != 3 or states.shape[:2] != np.shape(mask):
+            raise InputError(f"states must have shape (S, T, N), got {states.shape}")
+        F = np.repeat(states[..., None], gamma_tables.n_actions, axis=-1)
+        knots, coefficients = gamma_tables.spline_arrays()
+        gamma_args = (
+            np.asarray(knots, np.float32),
+            np.asarray(coefficients, np.float32),
+            gamma_tables.low,
+            gamma_tables.high,
+        )
+    elif states is not None:
+        raise InputError("states are the data of a free-gamma fit; give gamma_tables as well")
     F = np.asarray(F, dtype=np.float32)
     S, T, N, _ = F.shape
     actions = np.where(mask, actions, 0).astype(np.int32)
@@ -306,7 +396,7 @@ def run_hierarchical(
     if population not in POPULATIONS:
         raise ValueError(f"population must be one of {POPULATIONS}, got {population!r}")
 
-    args = (F, actions, np.asarray(mask), group, eta)
+    args = (F, actions, np.asarray(mask), group, eta, *gamma_args)
     kwargs = {"n_groups": G, "population": population, "action_bias": bool(action_bias)}
     if workers is None and int(np.sum(mask)) * chains * (warmup + draws) < PARALLEL_MIN_WORK:
         workers = 0  # starting worker processes (seconds each) would cost more than it saves
@@ -324,11 +414,12 @@ def run_hierarchical(
         desc=f"NUTS, {S} subjects",
     )
     per_trial, action_prob = _log_likelihood_by_trial(
-        samples, F, actions, mask, eta, trial, len(trials)
+        samples, F, actions, mask, eta, trial, len(trials), gamma_tables=gamma_tables
     )
     keep_sites = (
         *("w", "eta", "pop_w", "pop_eta", "w_diff", "mu", "sigma", "m", "kappa", "eta_tau"),
         *("action_bias", "pop_action_bias", "action_bias_sigma"),
+        *("gamma", "pop_gamma", "gamma_spread"),
     )
     post = {k: np.asarray(v) for k, v in samples.items() if k in keep_sites}
     contrasts = [f"{g} - {groups[0]}" for g in groups[1:]]
@@ -345,6 +436,9 @@ def run_hierarchical(
         "action_bias": ["subject", "action"],
         "pop_action_bias": ["group", "action"],
         "action_bias_sigma": ["group"],
+        "gamma": ["subject", "module"],
+        "pop_gamma": ["group", "module"],
+        "gamma_spread": ["group", "module"],
         "action_by_trial": ["trial"],
         "action": ["subject", "step"],
         "mask": ["subject", "step"],
@@ -379,6 +473,16 @@ def run_hierarchical(
         chains=chains,
         chain_method=f"{n_workers} worker processes" if n_workers else "sequential",
         target_accept=target_accept,
+        **(
+            {}
+            if gamma_tables is None
+            else {
+                "gamma": "free",
+                "gamma_low": gamma_tables.low,
+                "gamma_high": gamma_tables.high,
+                "gamma_grid": gamma_tables.gammas,
+            }
+        ),
     )
     data = {
         "posterior": post,
@@ -387,6 +491,9 @@ def run_hierarchical(
         "observed_data": {"action": np.where(mask, actions, -1)},
         "constant_data": {"mask": np.asarray(mask), "group": group},
     }
+    if gamma_tables is not None:
+        dims["states"] = ["subject", "step", "module"]
+        data["constant_data"]["states"] = states
     tree = from_dict(data, coords=coords, dims=dims, attrs={"/": attrs})
     tree["predictive_mean"] = xr.Dataset(
         {"action_prob": (("subject", "step", "action"), action_prob)},
@@ -404,6 +511,7 @@ def _log_likelihood_by_trial(
     trial: np.ndarray,
     n_trials: int,
     chunk: int = 50,
+    gamma_tables: GammaQTables | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Log-likelihood of each trial under each draw, and the mean action probabilities.
 
@@ -414,7 +522,8 @@ def _log_likelihood_by_trial(
     Computed in NumPy from the draws' deterministic subject weights ``w`` (and ``eta``), in
     chunks of draws so that the pointwise (S, T) values of all draws never sit in memory at
     once. (NumPy rather than JAX: after NumPyro's parallel chains, a new JAX compilation in
-    the same process can take gigabytes on CPU.)
+    the same process can take gigabytes on CPU.) With ``gamma_tables`` ``F`` holds state
+    codes and every draw's features come from its own subject γ (``samples["gamma"]``).
     """
     from scipy.special import log_softmax
 
@@ -425,6 +534,9 @@ def _log_likelihood_by_trial(
     C, D = w_all.shape[:2]
     eta_all = np.asarray(samples["eta"]) if eta is None else np.full(w_all.shape[:3], eta)
     bias_all = samples.get("action_bias")  # (C, D, S, A) or None
+    gamma_all = None if gamma_tables is None else np.asarray(samples["gamma"], np.float64)
+    if gamma_all is not None:  # per-draw features: fewer draws at a time
+        chunk = max(1, min(chunk, int(2e7 // max(F.size, 1))))
     onehot = np.zeros((mask.size, n_trials))
     rows = np.flatnonzero(mask.ravel())
     onehot[rows, np.asarray(trial).ravel()[rows]] = 1.0
@@ -433,7 +545,12 @@ def _log_likelihood_by_trial(
     for c in range(C):
         for start in range(0, D, chunk):
             sl = slice(start, start + chunk)
-            logits = eta_all[c, sl][..., None, None] * np.einsum("stna,dsn->dsta", F, w_all[c, sl])
+            if gamma_all is None:
+                beta_F = np.einsum("stna,dsn->dsta", F, w_all[c, sl])
+            else:
+                F_d = _features_per_draw(F, gamma_tables, gamma_all[c, sl])
+                beta_F = np.einsum("dstna,dsn->dsta", F_d, w_all[c, sl])
+            logits = eta_all[c, sl][..., None, None] * beta_F
             if bias_all is not None:
                 logits = logits + np.asarray(bias_all[c, sl], np.float64)[:, :, None, :]
             logp = log_softmax(logits, axis=-1)
@@ -441,6 +558,22 @@ def _log_likelihood_by_trial(
             ll = np.take_along_axis(logp, chosen[None], axis=-1)[..., 0]  # (d, S, T)
             out[c, sl] = ll.reshape(ll.shape[0], -1) @ onehot
     return out, np.where(mask[..., None], prob_sum / (C * D), 0.0)
+
+
+def _features_per_draw(codes: np.ndarray, tables: GammaQTables, gamma: np.ndarray) -> np.ndarray:
+    """Features (d, S, T, N, A) of state codes (S, T, N, A) at every draw's subject γ (d, S, N)."""
+    states = np.asarray(codes)[..., 0].astype(np.int64)  # (S, T, N)
+    modules = np.arange(states.shape[-1])[None, :]
+    out = np.empty(gamma.shape[:1] + np.shape(codes))
+    for d, draw in enumerate(gamma):
+        for s, (g, st) in enumerate(zip(draw, states, strict=True)):
+            out[d, s] = tables.interpolate(g)[modules, st]
+    return out
+
+
+def _gamma_attrs(dt: xr.DataTree) -> dict[str, float]:
+    """The range of a free γ, for the views' summaries (empty when γ was fixed)."""
+    return {k: float(dt.attrs[k]) for k in ("gamma_low", "gamma_high") if k in dt.attrs}
 
 
 def subject_view(dt: xr.DataTree, subject: str) -> xr.DataTree:
@@ -454,6 +587,8 @@ def subject_view(dt: xr.DataTree, subject: str) -> xr.DataTree:
     out = {"w": post["w"]}
     if "action_bias" in post:
         out["action_bias"] = post["action_bias"]
+    if "gamma" in post:
+        out["gamma"] = post["gamma"]
     if "eta" in post:
         out["eta"] = post["eta"]
         out["beta"] = post["w"] * post["eta"]
@@ -471,7 +606,9 @@ def subject_view(dt: xr.DataTree, subject: str) -> xr.DataTree:
     if "predictive_mean" in dt.children:  # absent from fits saved before it was added
         prob = dt["predictive_mean"].dataset["action_prob"].sel(subject=subject).values[mask]
         groups["predictive_mean"] = xr.Dataset({"action_prob": (("step", "action"), prob)})
-    return xr.DataTree.from_dict(groups)
+    view = xr.DataTree.from_dict(groups)
+    view.attrs.update(_gamma_attrs(dt))
+    return view
 
 
 def population_view(dt: xr.DataTree, group: str) -> xr.DataTree:
@@ -480,6 +617,8 @@ def population_view(dt: xr.DataTree, group: str) -> xr.DataTree:
     out = {"w": post["pop_w"]}
     if "pop_action_bias" in post:
         out["action_bias"] = post["pop_action_bias"]
+    if "pop_gamma" in post:
+        out["gamma"] = post["pop_gamma"]
     if "pop_eta" in post:
         out["eta"] = post["pop_eta"]
         out["beta"] = post["pop_w"] * post["pop_eta"]
@@ -490,10 +629,12 @@ def population_view(dt: xr.DataTree, group: str) -> xr.DataTree:
         dt["posterior"].dataset["group"].values
     ).index(group)
     n = int(mask.values[in_group].sum())
-    return xr.DataTree.from_dict(
+    view = xr.DataTree.from_dict(
         {
             "posterior": xr.Dataset(out).drop_vars("group", errors="ignore"),
             "sample_stats": dt["sample_stats"].dataset,
             "observed_data": xr.Dataset({"action": ("step", np.zeros(n, np.int8))}),
         }
     )
+    view.attrs.update(_gamma_attrs(dt))
+    return view

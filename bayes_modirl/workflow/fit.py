@@ -395,9 +395,12 @@ def fit_hierarchical(
     action_bias: bool = False,
     seed: int = 0,
     ci_prob: float | None = None,
+    gamma_tables: Any = None,
     **options: Any,
 ) -> StudyFit:
-    """Fit the hierarchical model to validated steps (see :func:`fit`)."""
+    """Fit the hierarchical model to validated steps (see :func:`fit`); with
+    ``gamma_tables`` (:class:`~bayes_modirl.world.qgamma.GammaQTables`) subject γ around a
+    population γ per group."""
     from bayes_modirl.inference import DEFAULT_CI_PROB, summarize
     from bayes_modirl.inference.diagnostics import warn_sampler_problems
     from bayes_modirl.inference.fit_quality import fit_quality_problems, warn_fit_quality
@@ -420,6 +423,10 @@ def fit_hierarchical(
     else:
         labels, group = ["all"], np.zeros(len(subjects), int)
     F, actions, mask = subject_arrays(steps, qtables, subjects)
+    if gamma_tables is not None:
+        states = subject_states(steps, qtables.modules, subjects, pad_to=mask.shape[1])
+        options = {**options, "gamma_tables": gamma_tables, "states": states}
+        F = None
     keys = steps["subject"] + ":" + steps["trial"]
     trial_labels = list(dict.fromkeys(keys))
     trial = np.zeros(mask.shape, int)
@@ -601,7 +608,8 @@ def fit(
         The modules' discount factors (:func:`parse_gamma`): ``None`` (default) the world's;
         ``"free"`` infers one per module with a uniform prior on [0.5, 0.99] (Q-tables as
         splines in γ, :mod:`bayes_modirl.world.qgamma`; ``nuts``, and ``mle`` with Laplace
-        standard errors; pooled or ``by_subject``); numbers (``"0.9,0.8,0.95"``,
+        standard errors; pooled, ``by_subject`` or ``hierarchical``, where subject γ vary
+        around a population γ per group); numbers (``"0.9,0.8,0.95"``,
         ``{"walkway": 0.8}``) fit with the Q-tables of those γ. Summaries then hold
         ``gamma`` (posterior mean, sd, interval per module, or the MLE, its standard error
         and Wald interval; ``None`` when fixed).
@@ -633,8 +641,6 @@ def fit(
 
         check_gamma_method(method)
     qtables, gamma_tables = with_gamma(qtables, gamma_spec)
-    if gamma_tables is not None and hierarchical:
-        raise InputError("a free gamma is not available for hierarchical fits yet; fix --gamma")
     if client is not None and not by_subject:
         raise InputError("a Dask client (--workers, --scheduler) applies to by_subject fits")
     if hierarchical:
@@ -649,6 +655,7 @@ def fit(
             action_bias=action_bias,
             seed=seed,
             progress=bool(progress),
+            gamma_tables=gamma_tables,
             **options,
         )
         return _with_world(dataclasses.replace(result, seed=seed), qtables)
