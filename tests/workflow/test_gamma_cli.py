@@ -1,6 +1,9 @@
-"""``--gamma`` on the command line: parsing, simulated walkers' γ, fixed-γ methods refusing."""
+"""``--gamma`` on the command line: parsing, simulated walkers' γ, fixed-γ methods refusing, the
+MLE's γ in the JSON."""
 
 from __future__ import annotations
+
+import json
 
 import pytest
 
@@ -41,3 +44,18 @@ def test_simulate_records_the_gamma_and_gridwalk_refuses_a_free_one(tmp_path, ca
     code = main(["fit", steps, "--method", "gridwalk", "--eta", "30", "--gamma", "free"])
     assert code != 0
     assert "fixed-gamma method" in capsys.readouterr().err
+
+
+def test_fit_mle_with_free_gamma_prints_gamma_in_the_json(tmp_path, capsys):
+    sim = ["simulate", "--weights", "0.5,0.3,0.2", "--trials", "2", "--steps", "150"]
+    assert main([*sim, "--gamma", "0.6,0.95,0.8", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    steps = str(tmp_path / "steps.csv")
+    argv = ["fit", steps, "--method", "mle", "--eta", "30", "--gamma", "free", "--json"]
+    assert main(argv) == 0
+    (fit,) = json.loads(capsys.readouterr().out)["fits"]
+    gamma = fit["gamma"]
+    assert set(gamma) == {"mean", "sd", "hdi_low", "hdi_high"}
+    assert all(0.5 <= g <= 0.99 for g in gamma["mean"])
+    pairs = zip(gamma["hdi_low"], gamma["mean"], strict=True)
+    assert all(lo is None or 0.5 <= lo <= m for lo, m in pairs)
