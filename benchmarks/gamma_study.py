@@ -1,13 +1,14 @@
 """Recovery of free discount factors, bias of a wrongly fixed γ, and PSIS-LOO between them.
 
 Walkers with γ = (0.6, 0.95, 0.8) (target, obstacle, walkway), w = (0.5, 0.3, 0.2) and
-η = 30 walk 4 trials of 300 steps; each seed is fitted by NUTS (η fixed at its true 30)
+η = 30 walk 4 trials of 300 steps; each seed is fitted by NUTS (η fixed at its true 30, or free)
 with γ free and with γ fixed at the default 0.9, and the two are compared by PSIS-LOO
 leaving out whole trials (:func:`bayes_modirl.compare_gamma`). Printed per seed: whether each
 weight and each γ lies in its 94 % HDI, the ratio of the obstacle's posterior sd of γ to its
 prior's, the fixed-γ fit's weight errors, and the LOO difference; then the totals.
 
-Run: ``python -m benchmarks.gamma_study [--seeds 10] [--draws 1000] [--warmup 500]``
+Run: ``python -m benchmarks.gamma_study [--seeds 10] [--draws 1000] [--warmup 500]
+[--eta free]``
 (about 30 s per seed on two cores). ``tests/workflow/test_gamma_study.py`` runs one seed.
 """
 
@@ -34,7 +35,9 @@ def _interval(tree: Any, name: str) -> np.ndarray:
     return np.stack([hdi.sel(ci_bound="lower").values, hdi.sel(ci_bound="upper").values], axis=-1)
 
 
-def run_seed(seed: int, *, draws: int = 1000, warmup: int = 500, chains: int = 4) -> dict:
+def run_seed(
+    seed: int, *, draws: int = 1000, warmup: int = 500, chains: int = 4, eta: float | None = ETA
+) -> dict:
     """One simulated study, its free- and fixed-γ fits and their LOO comparison.
 
     Returns
@@ -52,7 +55,7 @@ def run_seed(seed: int, *, draws: int = 1000, warmup: int = 500, chains: int = 4
         study.steps,
         qtables,
         {"gamma 0.9": 0.9, "free gamma": "free"},
-        eta=ETA,
+        eta=eta,
         seed=seed,
         draws=draws,
         warmup=warmup,
@@ -87,10 +90,12 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--draws", type=int, default=1000)
     p.add_argument("--warmup", type=int, default=500)
+    p.add_argument("--eta", default=str(ETA), help="fixed eta of the fits, or 'free'")
     args = p.parse_args(argv)
+    eta = None if args.eta == "free" else float(args.eta)
     rows = []
     for seed in range(args.seeds):
-        r = run_seed(seed, draws=args.draws, warmup=args.warmup)
+        r = run_seed(seed, draws=args.draws, warmup=args.warmup, eta=eta)
         rows.append(r)
         print(json.dumps(r), flush=True)
     w_in = np.array([r["w_in"] for r in rows]).sum(axis=0)
