@@ -502,12 +502,12 @@ def resolve_qtables(
     InputError
         When the steps were recorded under another world than the one given.
     """
+    if isinstance(qtables, str | Path):
+        return read_qtables_csv(qtables)  # tables of any task: no world to compare
     if isinstance(world, str | Path):
         world = read_world(world)
     recorded = steps_world(steps) if isinstance(steps, str | Path) else None
     if qtables is not None:
-        if isinstance(qtables, str | Path):
-            return read_qtables_csv(qtables)
         world = world or qtables.config
     if recorded is not None and world is not None and recorded.key() != world.key():
         raise InputError(
