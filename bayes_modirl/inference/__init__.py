@@ -1,4 +1,5 @@
-"""Inference: likelihood, NumPyro model, NUTS, Gridwalk, point estimators, summaries.
+"""Inference: likelihood, NumPyro model, NUTS, Gridwalk, variational inference, point
+estimators, summaries.
 
 Pure functions over arrays: a feature tensor ``F`` of shape (T, N, A) with
 ``F[t, n, a] = Q1^(n)(s_t^(n), a)``, observed actions of shape (T,) and an optional mask.
@@ -42,12 +43,14 @@ from bayes_modirl.inference.nuts import run_nuts
 from bayes_modirl.inference.paper_ml import PAPER_LAMBDA2, fit_paper_ml
 from bayes_modirl.inference.point import PointEstimate
 from bayes_modirl.inference.sufficient import Collapsed, collapse
-from bayes_modirl.inference.summary import DEFAULT_CI_PROB, summarize
+from bayes_modirl.inference.summary import DEFAULT_CI_PROB, summarize, summarize_contrasts
+from bayes_modirl.inference.vi import KHAT_WARN, sample_vi, vi_problems
 
 __all__ = [
     "DEFAULT_CI_PROB",
     "DEFAULT_MODULES",
     "ETA_PRIOR",
+    "KHAT_WARN",
     "METHODS",
     "PAPER_LAMBDA2",
     "Collapsed",
@@ -83,8 +86,11 @@ __all__ = [
     "pointwise_log_likelihood",
     "run_gridwalk",
     "run_nuts",
+    "sample_vi",
     "sampler_diagnostics",
     "simplex_grid",
     "simulate_actions",
     "summarize",
+    "summarize_contrasts",
+    "vi_problems",
 ]

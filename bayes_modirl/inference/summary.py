@@ -54,6 +54,11 @@ hierarchical population, a bare :class:`PointEstimate`). When the model does no 
 the frequencies, ``warnings`` ends with that problem and its remedies, issued as a
 :class:`~bayes_modirl.inference.fit_quality.FitQualityWarning`.
 
+:func:`summarize_contrasts` summarises a hierarchical fit's group contrasts (``w_diff``,
+each group's population weights minus the first group's) the same way, one entry per
+contrast and module with ``p_greater_than_zero`` added; the top-level ``contrasts`` of a
+study fit's JSON (:class:`~bayes_modirl.workflow.fit.StudyFit`).
+
 A saved fit summarises to the same numbers: :func:`summarize` accepts the DataTree of a
 point estimate (group ``point_estimate``) as well as a posterior.
 """
@@ -86,7 +91,7 @@ from bayes_modirl.inference.identifiability import (
 )
 from bayes_modirl.inference.point import PointEstimate, gamma_at_end
 
-__all__ = ["DEFAULT_CI_PROB", "summarize"]
+__all__ = ["DEFAULT_CI_PROB", "summarize", "summarize_contrasts"]
 
 DEFAULT_CI_PROB: float = 0.94
 """Default probability of the credible (or Wald) interval in summaries."""
@@ -101,16 +106,74 @@ def _numbers(xs: Any) -> list[float | None]:
     return [_number(x) for x in np.ravel(xs)]
 
 
+def _hdi(dt: xr.DataTree, name: str, ci_prob: float) -> xr.DataArray:
+    """Highest-density interval of a posterior variable over chains and draws: its
+    non-sample dims plus ``ci_bound`` (``"lower"``, ``"upper"``)."""
+    return arviz_stats.hdi(dt, prob=ci_prob, var_names=[name])[name]
+
+
 def _posterior_moments(dt: xr.DataTree, name: str, ci_prob: float) -> dict[str, Any]:
     """Mean, sd and highest-density interval of a posterior vector variable."""
     x = dt["posterior"].dataset[name]
-    interval = arviz_stats.hdi(dt, prob=ci_prob, var_names=[name])[name]
+    interval = _hdi(dt, name, ci_prob)
     return {
         "mean": _numbers(x.mean(("chain", "draw")).values),
         "sd": _numbers(x.std(("chain", "draw")).values),
         "hdi_low": _numbers(interval.sel(ci_bound="lower").values),
         "hdi_high": _numbers(interval.sel(ci_bound="upper").values),
     }
+
+
+def summarize_contrasts(
+    dt: xr.DataTree, *, ci_prob: float = DEFAULT_CI_PROB
+) -> list[dict[str, Any]]:
+    """The group contrasts of a hierarchical fit, one entry per contrast and module.
+
+    Parameters
+    ----------
+    dt : xarray.DataTree
+        A hierarchical fit (:func:`~bayes_modirl.inference.hierarchical.run_hierarchical`);
+        its posterior ``w_diff`` (chain, draw, contrast, module) holds the difference of
+        every group's population weights from the first group's, labelled ``"B - A"``.
+    ci_prob : float, default 0.94
+        Probability of the highest-density interval (the weights' interval).
+
+    Returns
+    -------
+    list of dict
+        ``{"contrast": "B - A", "module": "obstacle", "mean", "sd", "hdi_low",
+        "hdi_high", "p_greater_than_zero"}`` per contrast (in group order) and module (in
+        module order): the posterior mean, sd and HDI of the difference as for the
+        weights, and the share of draws in which it is above zero. Empty when the fit has
+        one group (no ``w_diff``).
+    """
+    if not 0 < ci_prob < 1:
+        raise ValueError(f"ci_prob must lie in (0, 1), got {ci_prob}")
+    post = dt["posterior"].dataset
+    if "w_diff" not in post:
+        return []
+    diff = post["w_diff"]
+    sample_dims = ("chain", "draw")
+    mean, sd = diff.mean(sample_dims), diff.std(sample_dims)
+    above = (diff > 0).mean(sample_dims)
+    interval = _hdi(dt, "w_diff", ci_prob)
+    out = []
+    for c in diff["contrast"].values:
+        for m in diff["module"].values:
+            at = {"contrast": c, "module": m}
+            bounds = interval.sel(at)
+            out.append(
+                {
+                    "contrast": str(c),
+                    "module": str(m),
+                    "mean": _number(mean.sel(at)),
+                    "sd": _number(sd.sel(at)),
+                    "hdi_low": _number(bounds.sel(ci_bound="lower")),
+                    "hdi_high": _number(bounds.sel(ci_bound="upper")),
+                    "p_greater_than_zero": _number(above.sel(at)),
+                }
+            )
+    return out
 
 
 def _summarize_posterior(dt: xr.DataTree, ci_prob: float) -> dict[str, Any]:

@@ -402,6 +402,11 @@ def _cmd_fit(args: argparse.Namespace) -> None:
         write_json_stdout(result.to_json())
     else:
         print(result.summary().round(4).to_string(index=False))
+        if result.contrasts:  # a hierarchical fit with several groups: as the demo prints them
+            from bayes_modirl.workflow.demo import difference_table
+
+            print("\nDifference of population weights between groups:")
+            print(difference_table(result.datatree))
         if args.out is not None:
             print(f"wrote {args.out}/")
 

@@ -86,6 +86,14 @@ class StudyFit:
     versions
         Versions of Python, the package and its libraries when the fit was made
         (:func:`~bayes_modirl.provenance.package_versions`).
+    world
+        The world configuration whose Q-tables were used (``None`` for Q-tables from a file).
+    qtables_source
+        Where the Q-tables came from (their solver, or the file).
+    contrasts
+        The group contrasts of a hierarchical fit with several groups
+        (:func:`~bayes_modirl.inference.summary.summarize_contrasts`: each group's
+        population weights minus the first group's, per module); empty otherwise.
     """
 
     method: str
@@ -96,13 +104,19 @@ class StudyFit:
     versions: dict[str, str] = field(default_factory=package_versions)
     world: dict[str, Any] | None = None
     qtables_source: str | None = None
+    contrasts: list[dict[str, Any]] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` object.
 
-        ``{"method", "modules", "seed", "versions", "world", "qtables", "fits": [...]}``:
-        ``world`` is the world configuration whose Q-tables were used (``None`` for Q-tables
-        from a file), ``qtables`` where they came from (their solver, or the file).
+        ``{"method", "modules", "seed", "versions", "world", "qtables", "fits": [...],
+        "contrasts": [...]}``: ``world`` is the world configuration whose Q-tables were
+        used (``None`` for Q-tables from a file), ``qtables`` where they came from (their
+        solver, or the file). ``contrasts`` lists the group differences of a hierarchical
+        fit, ``{"contrast": "B - A", "module", "mean", "sd", "hdi_low", "hdi_high",
+        "p_greater_than_zero"}`` per later group and module (each group against the first,
+        with the weights' interval probability); it is ``[]`` for a fit with one group and
+        for fits that are not hierarchical.
         """
         return {
             "method": self.method,
@@ -112,9 +126,10 @@ class StudyFit:
             "world": self.world,
             "qtables": self.qtables_source,
             "fits": [f.to_json() for f in self.fits],
+            "contrasts": [dict(c) for c in self.contrasts],
         }
 
-    def summary(self) -> pd.DataFrame:
+    def summary(self, *, contrasts: bool = False) -> pd.DataFrame:
         """One row per fit and module: mean, sd, interval of the weights; η; diagnostics.
 
         The fit's ``fit_quality`` numbers (``log_score_per_step``, ``uniform_log_score``,
@@ -123,6 +138,12 @@ class StudyFit:
         action preferences, do their posterior means (or estimates), one column
         ``action_bias_<a>`` per action ``a``. ``warnings`` holds the fit's diagnostic
         warnings joined by ``" | "`` (empty when there are none).
+
+        With ``contrasts`` (as in ``summary.csv``), a hierarchical fit's group contrasts
+        follow as rows of their own: ``subject`` ``"contrast:B - A"``, ``module``, and
+        ``mean``, ``sd``, ``hdi_low``, ``hdi_high`` of the difference of the population
+        weights, with a column ``p_greater_than_zero`` (empty on the other rows); their
+        other columns are empty.
         """
         from bayes_modirl.inference.fit_quality import QUALITY_KEYS
 
@@ -155,7 +176,19 @@ class StudyFit:
                         "warnings": " | ".join(s["diagnostics"].get("warnings", [])),
                     }
                 )
-        return pd.DataFrame(rows)
+        table = pd.DataFrame(rows)
+        if not (contrasts and self.contrasts):
+            return table
+        keys = ("mean", "sd", "hdi_low", "hdi_high", "p_greater_than_zero")
+        extra = pd.DataFrame(
+            [
+                {"subject": f"contrast:{c['contrast']}", "module": c["module"]}
+                | {k: c[k] for k in keys}
+                for c in self.contrasts
+            ]
+        )
+        table = table.assign(p_greater_than_zero=np.nan)
+        return pd.concat([table, extra.reindex(columns=table.columns)], ignore_index=True)
 
     def _has_gamma(self) -> bool:
         """Whether any fit inferred the discount factors."""
@@ -167,6 +200,8 @@ class StudyFit:
 
     def save(self, out: Path | str) -> list[Path]:
         """Write the DataTree(s) as NetCDF and ``summary.csv`` (+ ``fit.json``) to ``out``.
+
+        ``summary.csv`` is :meth:`summary` with the group contrasts (``contrasts=True``).
 
         Files: ``fit.nc`` for a pooled or hierarchical fit, ``fit_<subject>.nc`` per subject
         otherwise, and ``horizon.png`` (:func:`~bayes_modirl.workflow.report.plot_horizons`)
@@ -189,7 +224,7 @@ class StudyFit:
                 tree.attrs["qtables"] = str(self.qtables_source)
                 tree.to_netcdf(stage / name, engine="h5netcdf")
                 written.append(out / name)
-            self.summary().to_csv(stage / "summary.csv", index=False)
+            self.summary(contrasts=True).to_csv(stage / "summary.csv", index=False)
             if self._has_gamma() and self.datatree is None:
                 from bayes_modirl.workflow.report import plot_horizons
 
@@ -401,7 +436,7 @@ def fit_hierarchical(
     """Fit the hierarchical model to validated steps (see :func:`fit`); with
     ``gamma_tables`` (:class:`~bayes_modirl.world.qgamma.GammaQTables`) subject γ around a
     population γ per group."""
-    from bayes_modirl.inference import DEFAULT_CI_PROB, summarize
+    from bayes_modirl.inference import DEFAULT_CI_PROB, summarize, summarize_contrasts
     from bayes_modirl.inference.diagnostics import warn_sampler_problems
     from bayes_modirl.inference.fit_quality import fit_quality_problems, warn_fit_quality
     from bayes_modirl.inference.hierarchical import (
@@ -473,7 +508,8 @@ def fit_hierarchical(
         stacklevel=3,
     )
     warn_fit_quality(poor_fit, stacklevel=3)
-    return StudyFit("nuts-hierarchical", qtables.modules, fits, dt)
+    contrasts = summarize_contrasts(dt, ci_prob=prob)
+    return StudyFit("nuts-hierarchical", qtables.modules, fits, dt, contrasts=contrasts)
 
 
 def resolve_qtables(
@@ -781,9 +817,10 @@ def _fit_subject(
 def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
     """Reload a fit saved by :meth:`StudyFit.save`, with its summaries recomputed.
 
-    The DataTrees are read from the NetCDF files and every summary is computed again from
-    them, so a reloaded fit reproduces the saved ``fit.json`` (a test checks it); the seed,
-    versions and fit times come from ``fit.json``.
+    The DataTrees are read from the NetCDF files and every summary (the group contrasts of
+    a hierarchical fit included) is computed again from them, so a reloaded fit reproduces
+    the saved ``fit.json`` (a test checks it); the seed, versions and fit times come from
+    ``fit.json``.
 
     Parameters
     ----------
@@ -799,7 +836,7 @@ def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
     """
     import xarray as xr
 
-    from bayes_modirl.inference import DEFAULT_CI_PROB, summarize
+    from bayes_modirl.inference import DEFAULT_CI_PROB, summarize, summarize_contrasts
     from bayes_modirl.inference.hierarchical import population_view, subject_view
 
     out = Path(out)
@@ -818,7 +855,7 @@ def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
         except (OSError, ValueError) as e:
             raise InputError(f"{path}: cannot read the saved fit ({e})") from None
 
-    fits, datatree = [], None
+    fits, datatree, contrasts = [], None, []
     if method == "nuts-hierarchical":
         datatree = read("fit.nc")
         groups = [str(g) for g in datatree["posterior"].dataset["group"].values]
@@ -831,6 +868,7 @@ def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
             else:
                 view = subject_view(datatree, subject)
             fits.append(SubjectFit(subject, summarize(view, ci_prob=prob), e["seconds"]))
+        contrasts = summarize_contrasts(datatree, ci_prob=prob)
     else:
         for e in entries:
             subject = e["subject"]
@@ -845,6 +883,7 @@ def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
         versions=meta.get("versions") or {},
         world=meta.get("world"),
         qtables_source=meta.get("qtables"),
+        contrasts=contrasts,
     )
 
 

@@ -20,12 +20,13 @@ MODULE_COLORS = {"target": "#e377c2", "obstacle": "#1f77b4", "walkway": "#7f7f7f
 
 
 def hdi_interval(x: np.ndarray, prob: float) -> tuple[float, float]:
-    """Narrowest interval holding ``prob`` of the draws ``x`` (1-D)."""
-    x = np.sort(np.ravel(x))
-    k = max(1, int(np.floor(prob * len(x))))
-    widths = x[k:] - x[: len(x) - k]
-    i = int(np.argmin(widths)) if len(widths) else 0
-    return float(x[i]), float(x[min(i + k, len(x) - 1)])
+    """Narrowest interval holding ``prob`` of the draws ``x`` (any shape, pooled): ArviZ's
+    highest-density interval, the one of the summaries
+    (:mod:`~bayes_modirl.inference.summary`)."""
+    from arviz_stats.base import array_stats
+
+    low, high = array_stats.hdi(np.ravel(x), prob)
+    return float(low), float(high)
 
 
 def plot_forest(
