@@ -54,9 +54,9 @@ class Sizes:
     precision_steps: tuple[int, ...] = (1200, 100_000)
     hier_subjects: tuple[int, ...] = (10, 50, 200)
     hier_steps: int = 1200
-    hier_chains: int = 2
-    hier_draws: int = 100
-    hier_warmup: int = 100
+    hier_chains: int = 4
+    hier_draws: int = 500
+    hier_warmup: int = 500
     demo_args: tuple[str, ...] = ()
 
 

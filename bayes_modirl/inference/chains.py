@@ -48,6 +48,8 @@ def _run_chains(
     warmup: int,
     draws: int,
     target_accept: float,
+    inverse_mass_matrix: dict[tuple[str, ...], np.ndarray] | None = None,
+    init_values: dict[str, np.ndarray] | None = None,
     report: Callable[[int, int], None] | None = None,
 ) -> dict[int, tuple[dict[str, np.ndarray], dict[str, np.ndarray]]]:
     """Run the chains ``chain_ids`` one after another; one compiled NUTS step serves all.
@@ -55,9 +57,20 @@ def _run_chains(
     Returns, per chain, the draws of every site (``draws``, ...) — sampled and deterministic,
     on the constrained scale — and the extra fields (``draws``,).
     """
-    from numpyro.infer import NUTS
+    from numpyro.infer import NUTS, init_to_uniform, init_to_value
 
-    kernel = NUTS(model, target_accept_prob=target_accept)
+    options: dict[str, Any] = {"target_accept_prob": target_accept}
+    if inverse_mass_matrix is not None:  # a diagonal metric in blocks per site
+        options["dense_mass"] = []
+        options["inverse_mass_matrix"] = {
+            k: jax.numpy.asarray(v) for k, v in inverse_mass_matrix.items()
+        }
+    options["init_strategy"] = (
+        init_to_uniform
+        if init_values is None  # numpyro's default
+        else init_to_value(values={k: jax.numpy.asarray(v) for k, v in init_values.items()})
+    )
+    kernel = NUTS(model, **options)
     args = tuple(jax.numpy.asarray(a) if isinstance(a, np.ndarray) else a for a in model_args)
     step = jax.jit(lambda state, a: kernel.sample(state, a, model_kwargs))
     out = {}
@@ -109,6 +122,8 @@ def sample_chains(
     workers: int | None = None,
     progress: bool = False,
     desc: str = "NUTS",
+    inverse_mass_matrix: dict[tuple[str, ...], np.ndarray] | None = None,
+    init_values: dict[str, np.ndarray] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], int]:
     """Run ``chains`` NUTS chains of ``model``, in worker processes where that pays.
 
@@ -129,6 +144,15 @@ def sample_chains(
         A progress bar over all chains' iterations (warm-up and draws).
     desc
         Label of the progress bar.
+    inverse_mass_matrix : dict, optional
+        Starting variances of the diagonal metric, ``{(site,): array of the site's
+        unconstrained size}``; sites left out start at 1. Warm-up adapts them as usual; a
+        good start saves the long trees of the first adaptation window when the posterior
+        scales differ by orders of magnitude.
+    init_values : dict, optional
+        Starting values (constrained) of some sites, the same in every chain; the other
+        sites start at NumPyro's default (uniform in (−2, 2) on the unconstrained scale,
+        different per chain).
 
     Returns
     -------
@@ -159,12 +183,12 @@ def sample_chains(
         if workers == 0:
             results = _run_chains(
                 model, model_args, model_kwargs, range(chains), seed, warmup, draws,
-                target_accept, report=advance,
+                target_accept, inverse_mass_matrix, init_values, report=advance,
             )  # fmt: skip
         else:
             results = _run_in_workers(
                 model, model_args, model_kwargs, chains, workers, seed, warmup, draws,
-                target_accept, advance,
+                target_accept, inverse_mass_matrix, init_values, advance,
             )  # fmt: skip
     finally:
         bar.close()
@@ -175,12 +199,13 @@ def sample_chains(
 
 
 def _run_in_workers(
-    model, model_args, model_kwargs, chains, workers, seed, warmup, draws, target_accept, advance
-):
+    model, model_args, model_kwargs, chains, workers, seed, warmup, draws, target_accept,
+    inverse_mass_matrix, init_values, advance,
+):  # fmt: skip
     """Start ``workers`` processes, each running every ``workers``-th chain; gather results."""
     cache = jax.config.jax_compilation_cache_dir  # the workers share the caller's cache
     host_args = tuple(np.asarray(a) if isinstance(a, jax.Array) else a for a in model_args)
-    job = (seed, warmup, draws, target_accept)
+    job = (seed, warmup, draws, target_accept, inverse_mass_matrix, init_values)
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
     procs = [

@@ -1,33 +1,46 @@
 """Hierarchical models over subjects (and groups of subjects).
 
-Data of S subjects are padded to a common number of steps T and masked, so one compiled model
-serves any cohort of that shape:
+The data of S subjects are collapsed per subject to distinct feature rows with action counts
+and padded to one row count R (:mod:`~bayes_modirl.inference.cohort`):
 
-- ``F`` (S, T, N, A), ``actions`` (S, T), ``mask`` (S, T) bool;
+- ``F`` (N, A, S, R), ``counts`` (A, S, R), rows last;
 - ``group`` (S,) int in ``[0, G)``: each group has its own population.
 
 Two population models of the weights are offered.
 
-``"logistic-normal"`` (default, non-centred)
+``"logistic-normal"`` (default)
     ``μ_g ~ ZeroSumNormal(1)`` (N,), ``σ_g ~ HalfNormal(1)`` (N,),
-    ``z_s ~ ZeroSumNormal(1)`` (N,), ``w_s = softmax(μ_{g(s)} + σ_{g(s)} ⊙ z_s)``. The
+    ``w_s = softmax(μ_{g(s)} + σ_{g(s)} ⊙ z_s)`` with ``z_s ~ ZeroSumNormal(1)`` (N,). The
     population weights reported are ``softmax(μ_g)``, the weights of the group's median
     subject. Softmax ignores a constant added to all logits; the zero-sum constraints remove
-    that direction from μ and z, which keeps NUTS's trees short.
+    that direction from μ and z.
 
 ``"dirichlet"``
     ``m_g ~ Dirichlet(1)``, ``κ_g ~ LogNormal(log 20, 1)``, ``w_s ~ Dirichlet(κ_g m_g)``;
     ``m_g`` are the population weights (the group's mean subject).
 
-Inverse temperatures: fixed (one number for everyone) or ``log η_s = ν_{g(s)} + τ ξ_s`` with
-``ν_g ~ Normal(log 10, 1.5)`` (the prior of the single-subject model on the log scale),
-``τ ~ HalfNormal(0.5)``, ``ξ_s ~ Normal(0, 1)``; the population value is ``exp(ν_g)``.
+Inverse temperatures: fixed (one number for everyone) or ``log η_s ~ Normal(ν_{g(s)}, τ)``
+with ``ν_g ~ Normal(log 10, 1.5)`` (the prior of the single-subject model on the log scale)
+and ``τ ~ HalfNormal(0.5)``; the population value is ``exp(ν_g)``.
 
 Intrinsic action preferences (``action_bias=True``): a zero-sum bias per action added to the
-logits, per subject around its group's, non-centred: ``β_g ~ ZeroSumNormal(1)`` (A,) (the
-single-subject prior, :data:`~bayes_modirl.inference.model.ACTION_BIAS_SCALE`),
-``ς_g ~ HalfNormal(0.5)``, ``ζ_s ~ ZeroSumNormal(1)`` (A,), ``b_s = β_{g(s)} + ς_{g(s)} ζ_s``
-(zero-sum, like both terms); the population value is ``β_g`` (``pop_action_bias``).
+logits, per subject around its group's: ``β_g ~ ZeroSumNormal(1)`` (A,) (the single-subject
+prior, :data:`~bayes_modirl.inference.model.ACTION_BIAS_SCALE`), ``ς_g ~ HalfNormal(0.5)``,
+``b_s = β_{g(s)} + ς_{g(s)} ζ_s`` with ``ζ_s ~ ZeroSumNormal(1)`` (A,); the population value
+is ``β_g`` (``pop_action_bias``).
+
+**How the subjects are sampled.** Each subject's weights, η and bias are sampled in the
+coordinates of :mod:`~bayes_modirl.inference.cohort` — the centred log-ratios of its
+weights, ``log η`` and the bias in a zero-sum basis — in which the population densities
+above are normal (Dirichlet: up to the Jacobian ``∏ w``). Each block is either *centred*,
+whitened by the subject's own Laplace approximation (mode and inverse curvature of its
+likelihood), or *non-centred* (``location + scale · ξ``), as the data decide
+(:func:`~bayes_modirl.inference.cohort.choose_centring`: centred when subjects differ by
+more than their data's noise). Both are exact changes of variables: the posterior is the
+model's. The sampler's metric and the population parameters start from the Laplace
+estimates (:func:`initial_inverse_mass`, :func:`initial_values`). For 200 subjects × 1,200
+steps this takes NUTS from every draw at the maximum tree depth (1,023 leapfrog steps) to
+about 30, with R-hat ≤ 1.01 (``docs/performance.md``).
 
 Discount factors (``gamma_knots`` and ``gamma_coefficients`` given, the splines of
 :class:`~bayes_modirl.world.qgamma.GammaQTables`; ``F`` then holds module state indices):
@@ -37,7 +50,8 @@ every subject has its own γ per module, around its group's on the logit scale o
 Normal(0, 1.5) on the logit scale puts a nearly flat prior on the population γ across the
 range (the single-subject prior is uniform), and a spread of 0.5 lets subjects' horizons
 differ by a factor of a few. The population value is ``pop_gamma`` =
-``low + (high − low) · sigmoid(λ_g)``, the γ of the group's median subject.
+``low + (high − low) · sigmoid(λ_g)``, the γ of the group's median subject. The whitening
+then uses the features at the middle of the range.
 
 Deterministic sites: ``pop_w`` (G, N), ``pop_eta`` (G,) when η is free, ``gamma`` (S, N) and
 ``pop_gamma`` (G, N) with free γ, and ``w_diff`` (G − 1, N) = ``pop_w[g] − pop_w[0]`` (each
@@ -48,6 +62,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from functools import partial
 from typing import Literal
 
 import jax
@@ -60,12 +75,29 @@ from arviz_base import from_dict
 from jax.typing import ArrayLike
 
 from bayes_modirl.errors import InputError
+from bayes_modirl.inference.cohort import (
+    Laplace,
+    choose_centring,
+    chosen_features,
+    cohort_arrays,
+    cohort_log_likelihood,
+    conditional_whitening,
+    logistic_normal_scale,
+    split_coordinates,
+    subject_blocks,
+    subject_dims,
+    subject_laplace,
+    subject_parameters,
+    zero_sum_basis,
+)
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
 from bayes_modirl.world.qgamma import GammaQTables
 
 __all__ = [
     "POPULATIONS",
     "hierarchical_model",
+    "initial_inverse_mass",
+    "initial_values",
     "population_view",
     "run_hierarchical",
     "subject_view",
@@ -80,10 +112,13 @@ POPULATIONS: tuple[str, ...] = ("logistic-normal", "dirichlet")
 
 def hierarchical_model(
     F: ArrayLike,
-    actions: ArrayLike | None,
-    mask: ArrayLike,
+    counts: ArrayLike | None,
     group: ArrayLike,
     eta: ArrayLike | None = None,
+    loc: ArrayLike | None = None,
+    regression: ArrayLike | None = None,
+    scale_tril: ArrayLike | None = None,
+    chosen: ArrayLike | None = None,
     gamma_knots: ArrayLike | None = None,
     gamma_coefficients: ArrayLike | None = None,
     gamma_low: ArrayLike = 0.5,
@@ -92,22 +127,31 @@ def hierarchical_model(
     n_groups: int = 1,
     population: Population = "logistic-normal",
     action_bias: bool = False,
+    noncentred: tuple[str, ...] = (),
 ) -> None:
     """NumPyro model of a cohort: subject weights drawn from group populations.
 
     Parameters
     ----------
-    F : array_like, shape (S, T, N, A)
-        Unit Q-values per subject and (padded) step; with free γ the module state indices
-        (as numbers, constant over the action axis).
-    actions : array_like of int, shape (S, T), optional
-        Observed actions (``None`` to sample them).
-    mask : array_like of bool, shape (S, T)
-        ``False`` marks padding.
+    F : array_like, shape (N, A, S, R)
+        Every subject's distinct feature rows, rows last
+        (:func:`~bayes_modirl.inference.cohort.cohort_arrays`); with free γ the module state
+        indices (as numbers, constant over the action axis).
+    counts : array_like, shape (A, S, R), or None
+        How often each action was taken in each row; ``None`` samples the actions (one per
+        row, for prior predictive draws; rows are then steps, ``F`` uncollapsed).
     group : array_like of int, shape (S,)
         Group index of each subject, in ``[0, n_groups)``.
     eta : float, optional
         Fixed inverse temperature of every subject; ``None`` infers subject values.
+    loc, regression, scale_tril : array_like, optional
+        The subjects' whitening (:class:`~bayes_modirl.inference.cohort.Whitening`, shapes
+        (S, K), (S, |I|, |J|), (S, |I|, |I|)): the centred coordinates ``ψ_I = loc_I +
+        regression @ (ψ_J − loc_J) + scale_tril @ v``. Default: ``ψ_I = v``.
+    chosen : array_like, shape (N, S, R), optional
+        The summed features of the actions taken in each row
+        (:func:`~bayes_modirl.inference.cohort.chosen_features`; not with free γ): a faster
+        likelihood, the same numbers.
     gamma_knots, gamma_coefficients : array_like, optional
         Knots (G_knots,) and spline coefficients (N, G_knots − 1, 4, S_max, A) of the
         Q-tables as functions of γ (:meth:`~bayes_modirl.world.qgamma.GammaQTables.spline_arrays`):
@@ -120,21 +164,29 @@ def hierarchical_model(
         Population model of the weights (see the module docstring).
     action_bias : bool, default False
         Add subject action biases around a population bias per group (static).
+    noncentred : tuple of str
+        Blocks of the subjects' coordinates sampled non-centred (``"weights"``, ``"eta"``,
+        ``"bias"``; static; see :func:`~bayes_modirl.inference.cohort.choose_centring`);
+        the others are centred. A Dirichlet population's weights are always centred.
 
     Notes
     -----
-    Sample sites: population parameters (``mu``, ``sigma``, ``z`` or ``m``, ``kappa``),
-    ``w`` (S, N), ``eta_nu``, ``eta_tau``, ``eta_xi`` when η is free, ``pop_action_bias``
-    (G, A), ``action_bias_sigma`` (G,), ``action_bias_z`` (S, A) with ``action_bias``;
-    ``gamma_loc`` (G, N), ``gamma_spread`` (G, N), ``gamma_z`` (S, N) with free γ;
-    deterministic ``eta`` (S,), ``pop_w``, ``pop_eta``, ``w_diff``, ``action_bias`` (S, A),
-    ``gamma`` (S, N), ``pop_gamma`` (G, N).
-    With ``actions`` given, their log-likelihood
-    enters as the factor ``action``; with ``actions=None``, ``action`` (S, T) is sampled.
+    Sample sites: population parameters (``mu``, ``sigma`` or ``m``, ``kappa``),
+    ``eta_nu``, ``eta_tau`` when η is free, ``pop_action_bias`` (G, A),
+    ``action_bias_sigma`` (G,) with ``action_bias``; ``gamma_loc`` (G, N), ``gamma_spread``
+    (G, N), ``gamma_z`` (S, N) with free γ; with ``counts``, the subjects' centred
+    coordinates ``subject_v`` (S, |I|) (an improper flat site whose density the population
+    and the likelihood give) and standard normal ``<block>_xi`` of the non-centred blocks;
+    without, ``subject_weights`` (or ``subject_w``), ``subject_eta``, ``subject_bias`` drawn
+    from the population and their concatenation ``subject_theta`` (S, K);
+    deterministic ``w`` (S, N), ``eta`` (S,), ``pop_w``, ``pop_eta``, ``w_diff``,
+    ``action_bias`` (S, A), ``gamma`` (S, N), ``pop_gamma`` (G, N). With ``counts`` the
+    log-likelihood enters as the factor ``action``; without, ``action`` (S, R) is sampled.
     """
     F = jnp.asarray(F)
-    S, T, N, A = F.shape
+    N, A, S, _ = F.shape
     group = jnp.asarray(group)
+    V = jnp.asarray(zero_sum_basis(N), F.dtype)
     with numpyro.plate("group", n_groups, dim=-1):
         if population == "logistic-normal":
             mu = numpyro.sample("mu", dist.ZeroSumNormal(1.0, event_shape=(N,)))
@@ -162,41 +214,224 @@ def hierarchical_model(
     if eta is None:
         tau = numpyro.sample("eta_tau", dist.HalfNormal(0.5))
         numpyro.deterministic("pop_eta", jnp.exp(nu))
-    with numpyro.plate("subject", S, dim=-1):
-        if population == "logistic-normal":
-            z = numpyro.sample("z", dist.ZeroSumNormal(1.0, event_shape=(N,)))
-            w = numpyro.deterministic("w", jax.nn.softmax(mu[group] + sigma[group] * z, axis=-1))
-        else:
-            w = numpyro.sample("w", dist.Dirichlet(kappa[group, None] * m[group]))
-        if eta is None:
-            xi = numpyro.sample("eta_xi", dist.Normal(0.0, 1.0))
-            eta_s = numpyro.deterministic("eta", jnp.exp(nu[group] + tau * xi))
-        else:
-            eta_s = jnp.broadcast_to(jnp.asarray(eta, F.dtype), (S,))
-        if action_bias:
-            zb = numpyro.sample("action_bias_z", dist.ZeroSumNormal(1.0, event_shape=(A,)))
-            b_s = numpyro.deterministic("action_bias", pop_b[group] + b_sigma[group, None] * zb)
-        if gamma_knots is not None:
-            gz = numpyro.sample("gamma_z", dist.Normal(0.0, 1.0).expand([N]).to_event(1))
-            width = jnp.asarray(gamma_high, F.dtype) - jnp.asarray(gamma_low, F.dtype)
-            numpyro.deterministic("pop_gamma", gamma_low + width * jax.nn.sigmoid(g_loc))
-            gamma_s = numpyro.deterministic(
-                "gamma", gamma_low + width * jax.nn.sigmoid(g_loc[group] + g_spread[group] * gz)
-            )
-            F = subject_gamma_features(F, gamma_knots, gamma_coefficients, gamma_s)
-    logits = action_logits(F, eta_s[:, None] * w)
-    if action_bias:
-        logits = logits + b_s[:, None, :]
-    mask = jnp.asarray(mask)
-    if actions is None:
-        with (
-            numpyro.plate("subject_obs", S, dim=-2),
-            numpyro.plate("step", T, dim=-1),
-            numpyro.handlers.mask(mask=mask),
-        ):
-            numpyro.sample("action", dist.Categorical(logits=logits))
+
+    # the population's distribution of each block of a subject's coordinates ψ
+    # (see bayes_modirl.inference.cohort): location, scale (a Cholesky factor or a spread)
+    blocks = subject_blocks(N, A, eta_free=eta is None, action_bias=action_bias)
+    K = subject_dims(N, A, eta_free=eta is None, action_bias=action_bias)
+    if population == "logistic-normal":
+        pop = {"weights": ((mu @ V)[group], logistic_normal_scale(sigma)[group])}
     else:
-        numpyro.factor("action", masked_log_likelihood(logits, jnp.asarray(actions), mask))
+        pop = {}
+    if eta is None:
+        pop["eta"] = (nu[group, None], jnp.broadcast_to(tau, (S, 1)))
+    if action_bias:
+        V_A = jnp.asarray(zero_sum_basis(A), F.dtype)
+        pop["bias"] = ((pop_b @ V_A)[group], jnp.broadcast_to(b_sigma[group, None], (S, A - 1)))
+
+    def pop_dist(name: str) -> dist.Distribution:
+        if name == "weights" and population == "dirichlet":
+            return dist.Dirichlet(kappa[group, None] * m[group])
+        location, scale = pop[name]
+        if scale.ndim == 3:
+            return dist.MultivariateNormal(location, scale_tril=scale)
+        return dist.Normal(location, scale).to_event(1)
+
+    def from_standard(name: str, xi: jax.Array) -> jax.Array:
+        location, scale = pop[name]
+        if scale.ndim == 3:
+            return location + jnp.einsum("skj,sj->sk", scale, xi)
+        return location + scale * xi
+
+    if counts is None:  # prior predictive: subjects drawn from their populations
+        parts = []
+        with numpyro.plate("subject", S, dim=-1):
+            for name in blocks:
+                if name == "weights" and population == "dirichlet":
+                    parts.append(jnp.log(numpyro.sample("subject_w", pop_dist(name))) @ V)
+                else:
+                    parts.append(numpyro.sample(f"subject_{name}", pop_dist(name)))
+        theta = numpyro.deterministic("subject_theta", jnp.concatenate(parts, axis=-1))
+    else:
+        noncentred, cen, nonc = split_coordinates(blocks, noncentred, population)
+        theta = jnp.zeros((S, K), F.dtype)
+        loc = jnp.zeros((S, K), F.dtype) if loc is None else jnp.asarray(loc, F.dtype)
+        if nonc:
+            with numpyro.plate("subject", S, dim=-1):
+                values = []
+                for name in noncentred:
+                    d = blocks[name][1] - blocks[name][0]
+                    xi = numpyro.sample(f"{name}_xi", dist.Normal(0.0, 1.0).expand([d]).to_event(1))
+                    values.append(from_standard(name, xi))
+            theta = theta.at[:, jnp.asarray(nonc)].set(jnp.concatenate(values, axis=-1))
+        log_pop = jnp.zeros(S, F.dtype)
+        if cen:
+            v = numpyro.sample(
+                "subject_v", dist.ImproperUniform(dist.constraints.real_vector, (S,), (len(cen),))
+            )
+            theta_c = loc[:, jnp.asarray(cen)]
+            if scale_tril is None:
+                theta_c = theta_c + v
+            else:
+                theta_c = theta_c + jnp.einsum("skj,sj->sk", jnp.asarray(scale_tril, F.dtype), v)
+                if nonc:
+                    theta_c = theta_c + jnp.einsum(
+                        "skj,sj->sk",
+                        jnp.asarray(regression, F.dtype),
+                        theta[:, jnp.asarray(nonc)] - loc[:, jnp.asarray(nonc)],
+                    )
+            theta = theta.at[:, jnp.asarray(cen)].set(theta_c)
+            for name, (a, b) in blocks.items():
+                if name in noncentred:
+                    continue
+                x = theta[:, a:b]
+                if name == "weights" and population == "dirichlet":
+                    # density of the clr coordinates: Dirichlet of w times the Jacobian ∏ w
+                    log_w = jax.nn.log_softmax(x @ V.T, axis=-1)
+                    log_pop = log_pop + pop_dist(name).log_prob(jnp.exp(log_w)) + log_w.sum(-1)
+                else:
+                    log_pop = log_pop + pop_dist(name).log_prob(x)
+        numpyro.factor("subject_population", jnp.sum(log_pop))
+
+    log_beta, b_s = subject_parameters(theta, N, A, eta, action_bias)
+    numpyro.deterministic("w", jax.nn.softmax(log_beta, axis=-1))
+    if eta is None:
+        numpyro.deterministic("eta", jnp.exp(jax.nn.logsumexp(log_beta, axis=-1)))
+    if action_bias:
+        numpyro.deterministic("action_bias", b_s)
+    if gamma_knots is not None:
+        with numpyro.plate("subject_gamma", S, dim=-1):
+            gz = numpyro.sample("gamma_z", dist.Normal(0.0, 1.0).expand([N]).to_event(1))
+        width = jnp.asarray(gamma_high, F.dtype) - jnp.asarray(gamma_low, F.dtype)
+        numpyro.deterministic("pop_gamma", gamma_low + width * jax.nn.sigmoid(g_loc))
+        gamma_s = numpyro.deterministic(
+            "gamma", gamma_low + width * jax.nn.sigmoid(g_loc[group] + g_spread[group] * gz)
+        )
+        F = subject_gamma_features(F, gamma_knots, gamma_coefficients, gamma_s)
+    if counts is None:
+        z = jnp.einsum("nasr,sn->sra", F, jnp.exp(log_beta))
+        if action_bias:
+            z = z + b_s[:, None, :]
+        numpyro.sample("action", dist.Categorical(logits=z))
+    else:
+        numpyro.factor(
+            "action", jnp.sum(cohort_log_likelihood(F, counts, log_beta, b_s, chosen=chosen))
+        )
+
+
+def initial_inverse_mass(
+    laplace: Laplace,
+    group: np.ndarray,
+    blocks: dict[str, tuple[int, int]],
+    noncentred: tuple[str, ...],
+    population: Population,
+) -> dict[tuple[str, ...], np.ndarray]:
+    """Starting variances of the population parameters' metric, from the Laplace estimates.
+
+    With many subjects the population's location is known to about the spread of the
+    subjects' estimates over √S and its log-scales to about 1/√(2S): for 200 subjects
+    posterior sds of 0.01 beside the subjects' whitened coordinates of sd 1. Started from
+    the identity, NUTS's first adaptation window then needs trees of hundreds of leapfrog
+    steps; started from these rough values it does not. Warm-up adapts them as usual.
+
+    Returns
+    -------
+    dict
+        ``{(site,): variances}`` on each site's unconstrained (flattened) scale.
+    """
+    group = np.asarray(group)
+    G = int(group.max()) + 1
+    n_g = np.maximum(np.bincount(group, minlength=G), 1).astype(float)
+
+    def spread(name: str) -> np.ndarray:  # (G,) variance of the block's estimates per group
+        a, b = blocks[name]
+        out = np.ones(G)
+        for g in range(G):
+            x = laplace.loc[group == g, a:b]
+            if len(x) > 1:
+                out[g] = max(float(x.var(axis=0, ddof=1).mean()), 1e-6)
+        return out
+
+    def per_group(v: np.ndarray, d: int) -> np.ndarray:
+        return np.repeat(v, d).astype(np.float64)
+
+    N = blocks["weights"][1] + 1
+    out = {}
+    if population == "logistic-normal":
+        out[("mu",)] = per_group(spread("weights") / n_g, N - 1)
+        out[("sigma",)] = per_group(1.0 / (2.0 * n_g), N)
+    else:
+        out[("m",)] = per_group(spread("weights") / n_g, N - 1)
+        out[("kappa",)] = per_group(2.0 / n_g, 1)
+    if "eta" in blocks:
+        out[("eta_nu",)] = per_group(spread("eta") / n_g, 1)
+        if "eta" not in noncentred:
+            out[("eta_tau",)] = np.array([1.0 / (2.0 * n_g.sum())])
+    if "bias" in blocks:
+        d = blocks["bias"][1] - blocks["bias"][0]
+        out[("pop_action_bias",)] = per_group(spread("bias") / n_g, d)
+        if "bias" not in noncentred:
+            out[("action_bias_sigma",)] = per_group(1.0 / (2.0 * n_g), 1)
+    return out
+
+
+def initial_values(
+    laplace: Laplace,
+    group: np.ndarray,
+    blocks: dict[str, tuple[int, int]],
+    population: Population,
+) -> dict[str, np.ndarray]:
+    """Starting values of the population parameters, from the subjects' Laplace estimates.
+
+    NUTS's default start draws every unconstrained parameter uniformly in (−2, 2): a
+    population η of 1–7 for walkers near 30, say, with every subject's 1,200 steps pulling
+    hard. The first warm-up iterations then need trees of hundreds of leapfrog steps to
+    travel. Started at the estimates' group means and spreads, the population parameters
+    begin in their typical set; the subjects' coordinates keep the default random start
+    (the chains still start apart), which for whitened coordinates lies within a few
+    posterior sds of the mode.
+
+    Returns
+    -------
+    dict of numpy.ndarray
+        Constrained values of ``mu`` and ``sigma`` (or ``m`` and ``kappa``), ``eta_nu`` and
+        ``eta_tau`` (η free), ``pop_action_bias`` and ``action_bias_sigma`` (with a bias).
+    """
+    group = np.asarray(group)
+    G = int(group.max()) + 1
+    loc = laplace.loc
+
+    def mean_sd(name: str) -> tuple[np.ndarray, np.ndarray]:  # per group (G, d), pooled (d,)
+        a, b = blocks[name]
+        means = np.stack([loc[group == g, a:b].mean(axis=0) for g in range(G)])
+        resid = loc[:, a:b] - means[group]
+        sd = np.sqrt(np.maximum((resid**2).sum(axis=0) / max(len(loc) - G, 1), 0.0025))
+        return means, sd
+
+    N = blocks["weights"][1] + 1
+    V = zero_sum_basis(N)
+    y_mean, _ = mean_sd("weights")
+    out = {}
+    if population == "logistic-normal":
+        out["mu"] = y_mean @ V.T
+        clr = loc[:, : N - 1] @ V.T
+        clr_means = np.stack([clr[group == g].mean(axis=0) for g in range(G)])
+        sd = np.sqrt(((clr - clr_means[group]) ** 2).sum(axis=0) / max(len(loc) - G, 1))
+        out["sigma"] = np.tile(np.clip(sd, 0.05, 3.0), (G, 1))
+    else:
+        e = np.exp(y_mean @ V.T)
+        out["m"] = e / e.sum(axis=1, keepdims=True)
+        out["kappa"] = np.full(G, 20.0)
+    if "eta" in blocks:
+        m, sd = mean_sd("eta")
+        out["eta_nu"] = m[:, 0]
+        out["eta_tau"] = np.asarray(float(np.clip(sd[0], 0.05, 2.0)))
+    if "bias" in blocks:
+        m, sd = mean_sd("bias")
+        A = m.shape[1] + 1
+        out["pop_action_bias"] = m @ zero_sum_basis(A).T
+        out["action_bias_sigma"] = np.full(G, float(np.clip(sd.mean(), 0.05, 2.0)))
+    return {k: np.asarray(v, np.float32) for k, v in out.items()}
 
 
 def subject_gamma_features(
@@ -206,8 +441,8 @@ def subject_gamma_features(
 
     Parameters
     ----------
-    codes : array_like, shape (S, T, N, A)
-        Module state indices (as numbers, constant over the action axis).
+    codes : array_like, shape (N, A, S, R)
+        Module state indices (as numbers, constant over the action axis), rows last.
     knots, coefficients : array_like
         Knots (G,) and spline coefficients (N, G − 1, 4, S_max, A).
     gamma : array_like, shape (S, N)
@@ -215,60 +450,15 @@ def subject_gamma_features(
 
     Returns
     -------
-    jax.Array, shape (S, T, N, A)
+    jax.Array, shape (N, A, S, R)
     """
     from bayes_modirl.inference.model import gamma_features
 
-    return jax.vmap(lambda c, g: gamma_features(c, (knots, coefficients), g, rows_last=False))(
-        jnp.asarray(codes), jnp.asarray(gamma)
-    )
-
-
-def action_logits(F: ArrayLike, beta: ArrayLike) -> jax.Array:
-    """Logits of the actions, ``Σ_n β_sn F[s, t, n, a]``.
-
-    Written as N fused multiply-adds rather than an einsum: on CPU, XLA lowers the
-    einsum to a batched dot with tiny inner dimensions, which is several times slower.
-
-    Parameters
-    ----------
-    F : array_like, shape (S, T, N, A)
-    beta : array_like, shape (S, N)
-        Scaled weights ``η_s w_s``.
-
-    Returns
-    -------
-    jax.Array, shape (S, T, A)
-    """
-    F = jnp.asarray(F)
-    beta = jnp.asarray(beta)
-    out = F[:, :, 0, :] * beta[:, 0, None, None]
-    for n in range(1, F.shape[2]):
-        out = out + F[:, :, n, :] * beta[:, n, None, None]
-    return out
-
-
-def masked_log_likelihood(logits: ArrayLike, actions: ArrayLike, mask: ArrayLike) -> jax.Array:
-    """Summed log-probability of the chosen actions over unmasked steps.
-
-    Each step's ``log softmax`` is formed before summing (not as ``Σ chosen logits −
-    Σ logsumexp``, whose two large sums cancel catastrophically in float32).
-
-    Parameters
-    ----------
-    logits : array_like, shape (S, T, A)
-    actions : array_like of int, shape (S, T)
-    mask : array_like of bool, shape (S, T)
-
-    Returns
-    -------
-    jax.Array, shape ()
-    """
-    logits = jnp.asarray(logits)
-    shifted = logits - jax.lax.stop_gradient(logits.max(-1, keepdims=True))
-    chosen = jnp.take_along_axis(shifted, jnp.asarray(actions)[..., None], axis=-1)[..., 0]
-    logp = chosen - jnp.log(jnp.sum(jnp.exp(shifted), axis=-1))
-    return jnp.sum(jnp.where(mask, logp, 0.0))
+    return jax.vmap(
+        lambda c, g: gamma_features(c, (knots, coefficients), g, rows_last=True),
+        in_axes=(2, 0),
+        out_axes=2,
+    )(jnp.asarray(codes), jnp.asarray(gamma))
 
 
 # ---------------------------------------------------------------------------------------
@@ -298,6 +488,10 @@ def run_hierarchical(
     progress: bool = False,
     gamma_tables: GammaQTables | None = None,
     states: np.ndarray | None = None,
+    noncentred: Sequence[str] | None = None,
+    method: Literal["nuts", "vi"] = "nuts",
+    vi_steps: int = 5000,
+    vi_guide: str = "lowrank",
 ) -> xr.DataTree:
     """Sample a hierarchical model with NUTS and return an ArviZ DataTree.
 
@@ -342,6 +536,19 @@ def run_hierarchical(
         range (see the module docstring).
     states : numpy.ndarray of int, shape (S, T, N), optional
         Module state indices of every subject and (padded) step, with ``gamma_tables``.
+    noncentred : sequence of str, optional
+        Blocks of the subjects' coordinates to sample non-centred (``"weights"``, ``"eta"``,
+        ``"bias"``); default: chosen from the data by
+        :func:`~bayes_modirl.inference.cohort.choose_centring` (recorded in the attribute
+        ``noncentred``).
+    method : {"nuts", "vi"}
+        ``"vi"``: a variational approximation (:func:`~bayes_modirl.inference.vi.sample_vi`,
+        ``vi_steps`` optimisation steps of a ``vi_guide`` guide on the same whitened
+        coordinates) with ``chains × draws`` independent draws, checked against the exact
+        posterior by PSIS (attribute ``psis_khat``; above 0.7 the draws are not to be
+        trusted). Fast for screening very large cohorts; NUTS is the reference.
+    vi_steps, vi_guide
+        Settings of ``"vi"``.
 
     Returns
     -------
@@ -396,23 +603,71 @@ def run_hierarchical(
     if population not in POPULATIONS:
         raise ValueError(f"population must be one of {POPULATIONS}, got {population!r}")
 
-    args = (F, actions, np.asarray(mask), group, eta, *gamma_args)
-    kwargs = {"n_groups": G, "population": population, "action_bias": bool(action_bias)}
+    data = cohort_arrays(F, actions, mask)
+    F_laplace = data.F
+    if gamma_tables is not None:  # whitening from the features at the middle of the range
+        mid = np.full(N, 0.5 * (gamma_tables.low + gamma_tables.high))
+        table = np.asarray(gamma_tables.interpolate(mid))  # (N, S_max, A)
+        codes = data.F[:, 0].astype(np.int64)  # (N, S, R)
+        F_laplace = np.moveaxis(table[np.arange(N)[:, None, None], codes], -1, 1)
+    laplace = subject_laplace(F_laplace, data.counts, eta=eta, action_bias=bool(action_bias))
+    blocks = subject_blocks(N, data.F.shape[1], eta_free=eta is None, action_bias=action_bias)
+    if noncentred is None:
+        noncentred = choose_centring(laplace, group, blocks)
+    noncentred, cen, nonc = split_coordinates(blocks, tuple(noncentred), population)
+    whitening = conditional_whitening(laplace, np.asarray(cen, int), np.asarray(nonc, int))
+    args = (
+        data.F,
+        data.counts,
+        group,
+        eta,
+        *(np.asarray(x, np.float32) for x in whitening),
+        None if gamma_tables is not None else chosen_features(data.F, data.counts),
+        *gamma_args,
+    )
+    kwargs = {
+        "n_groups": G,
+        "population": population,
+        "action_bias": bool(action_bias),
+        "noncentred": tuple(noncentred),
+    }
     if workers is None and int(np.sum(mask)) * chains * (warmup + draws) < PARALLEL_MIN_WORK:
         workers = 0  # starting worker processes (seconds each) would cost more than it saves
-    samples, extra, n_workers = sample_chains(
-        hierarchical_model,
-        args,
-        kwargs,
-        chains=chains,
-        warmup=warmup,
-        draws=draws,
-        seed=seed,
-        target_accept=target_accept,
-        workers=workers,
-        progress=progress,
-        desc=f"NUTS, {S} subjects",
-    )
+    vi_info: dict | None = None
+    if method == "vi":
+        from bayes_modirl.inference.vi import sample_vi
+
+        samples, vi_info = sample_vi(
+            hierarchical_model,
+            args,
+            kwargs,
+            draws=draws * chains,
+            steps=vi_steps,
+            seed=seed,
+            guide=vi_guide,
+            progress=progress,
+        )
+        n_workers, chains, warmup, draws = 0, 1, 0, draws * chains
+    elif method == "nuts":
+        samples, extra, n_workers = sample_chains(
+            hierarchical_model,
+            args,
+            kwargs,
+            chains=chains,
+            warmup=warmup,
+            draws=draws,
+            seed=seed,
+            target_accept=target_accept,
+            workers=workers,
+            progress=progress,
+            desc=f"NUTS, {S} subjects",
+            inverse_mass_matrix=initial_inverse_mass(
+                laplace, group, blocks, noncentred, population
+            ),
+            init_values=initial_values(laplace, group, blocks, population),
+        )
+    else:
+        raise InputError(f"hierarchical fits use nuts or vi, not {method!r}")
     per_trial, action_prob = _log_likelihood_by_trial(
         samples, F, actions, mask, eta, trial, len(trials), gamma_tables=gamma_tables
     )
@@ -455,14 +710,24 @@ def run_hierarchical(
         coords["action"] = np.arange(F.shape[3])
     if contrasts:
         coords["contrast"] = contrasts
-    stats = {
-        "diverging": np.asarray(extra["diverging"]),
-        "n_steps": np.asarray(extra["num_steps"]),
-        "acceptance_rate": np.asarray(extra["accept_prob"]),
-        "energy": np.asarray(extra["energy"]),
-    }
+    if vi_info is None:
+        stats = {
+            "diverging": np.asarray(extra["diverging"]),
+            "n_steps": np.asarray(extra["num_steps"]),
+            "acceptance_rate": np.asarray(extra["accept_prob"]),
+            "energy": np.asarray(extra["energy"]),
+        }
+        method_attrs = {"target_accept": target_accept}
+    else:  # the PSIS weights of the draws against the exact posterior
+        stats = {"log_weight": np.asarray(vi_info["log_weights"])[None]}
+        method_attrs = {
+            "psis_khat": float(vi_info["khat"]),
+            "vi_guide": vi_info["guide"],
+            "vi_steps": int(vi_info["steps"]),
+            "vi_final_loss": float(np.asarray(vi_info["elbo"])[-1]),
+        }
     attrs = fit_attrs(
-        "nuts-hierarchical",
+        f"{method}-hierarchical",
         tuple(modules),
         population=population,
         eta=eta,
@@ -472,7 +737,9 @@ def run_hierarchical(
         warmup=warmup,
         chains=chains,
         chain_method=f"{n_workers} worker processes" if n_workers else "sequential",
-        target_accept=target_accept,
+        noncentred=",".join(noncentred) or "none",
+        rows_per_subject=data.n_rows,
+        **method_attrs,
         **(
             {}
             if gamma_tables is None
@@ -510,7 +777,6 @@ def _log_likelihood_by_trial(
     eta: float | None,
     trial: np.ndarray,
     n_trials: int,
-    chunk: int = 50,
     gamma_tables: GammaQTables | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Log-likelihood of each trial under each draw, and the mean action probabilities.
@@ -519,44 +785,96 @@ def _log_likelihood_by_trial(
     draws of every action's probability at every step, shape (S, T, A) (for
     :mod:`~bayes_modirl.inference.fit_quality`; zero on padding).
 
-    Computed in NumPy from the draws' deterministic subject weights ``w`` (and ``eta``), in
-    chunks of draws so that the pointwise (S, T) values of all draws never sit in memory at
-    once. (NumPy rather than JAX: after NumPyro's parallel chains, a new JAX compilation in
-    the same process can take gigabytes on CPU.) With ``gamma_tables`` ``F`` holds state
-    codes and every draw's features come from its own subject γ (``samples["gamma"]``).
+    Computed from the draws' deterministic subject weights ``w`` (and ``eta``, the bias), in
+    chunks of draws so that the pointwise (S, T, A) values of all draws never sit in memory
+    at once: one compiled JAX function per chunk (float32, per-step log-softmax), which for
+    200 subjects × 1,200 steps × 2,000 draws takes seconds where NumPy's einsum took
+    minutes. With ``gamma_tables`` ``F`` holds state codes and every draw's features come
+    from its own subject γ (``samples["gamma"]``), in NumPy.
     """
+    mask = np.asarray(mask)
+    w_all = np.asarray(samples["w"], np.float64)
+    C, D, S, _ = w_all.shape
+    eta_all = np.asarray(samples["eta"]) if eta is None else np.full(w_all.shape[:3], eta)
+    beta_all = w_all * eta_all[..., None]  # (C, D, S, N)
+    A = F.shape[-1]
+    bias_all = samples.get("action_bias")  # (C, D, S, A) or None
+    if bias_all is None:
+        bias_all = np.zeros((C, D, S, A))
+    trial_flat = np.where(mask, trial, n_trials).ravel()  # padding to an extra segment
+    if gamma_tables is not None:
+        return _log_likelihood_by_trial_gamma(
+            samples, F, actions, mask, beta_all, bias_all, trial_flat, n_trials, gamma_tables
+        )
+    prob_sum = np.zeros((*F.shape[:2], A))
+    chunk = max(1, min(64, int(2e7 // max(mask.size * A, 1))))
+    flat_beta = beta_all.reshape(C * D, S, -1)
+    flat_bias = bias_all.reshape(C * D, S, A)
+    args = (
+        jnp.asarray(F, jnp.float32),
+        jnp.asarray(actions, jnp.int32),
+        jnp.asarray(mask),
+        jnp.asarray(trial_flat, jnp.int32),
+    )
+    flat_out = np.zeros((C * D, n_trials))
+    for start in range(0, C * D, chunk):
+        n = min(chunk, C * D - start)
+        beta = np.zeros((chunk, *flat_beta.shape[1:]), np.float32)
+        bias = np.zeros((chunk, S, A), np.float32)
+        beta[:n], bias[:n] = flat_beta[start : start + n], flat_bias[start : start + n]
+        ll, prob = _trial_chunk(jnp.asarray(beta), jnp.asarray(bias), *args, n_trials + 1, n)
+        flat_out[start : start + n] = np.asarray(ll)[:n, :n_trials]
+        prob_sum += np.asarray(prob, np.float64)
+    return flat_out.reshape(C, D, n_trials), np.where(mask[..., None], prob_sum / (C * D), 0.0)
+
+
+@partial(jax.jit, static_argnums=(6,))
+def _trial_chunk(
+    beta: jax.Array,
+    bias: jax.Array,
+    F: jax.Array,
+    actions: jax.Array,
+    mask: jax.Array,
+    trial_flat: jax.Array,
+    n_segments: int,
+    n_real: jax.Array,
+) -> tuple[jax.Array, jax.Array]:
+    """Per-trial log-likelihood (d, n_segments) and summed action probabilities (S, T, A) of
+    a chunk of d draws (the first ``n_real`` of which are real)."""
+    logits = jnp.einsum("stna,dsn->dsta", F, beta) + bias[:, :, None, :]
+    logp = jax.nn.log_softmax(logits, axis=-1)
+    real = (jnp.arange(beta.shape[0]) < n_real)[:, None, None, None]
+    prob = jnp.sum(jnp.where(real, jnp.exp(logp), 0.0), axis=0)
+    chosen = jnp.take_along_axis(logp, actions[None, :, :, None], axis=-1)[..., 0]
+    chosen = jnp.where(mask[None], chosen, 0.0).reshape(beta.shape[0], -1)
+    ll = jax.vmap(lambda c: jax.ops.segment_sum(c, trial_flat, num_segments=n_segments))(chosen)
+    return ll, prob
+
+
+def _log_likelihood_by_trial_gamma(
+    samples, F, actions, mask, beta_all, bias_all, trial_flat, n_trials, gamma_tables
+):
+    """:func:`_log_likelihood_by_trial` of a free-γ fit, in NumPy (features per draw)."""
     from scipy.special import log_softmax
 
-    F = np.asarray(F, np.float64)
-    mask = np.asarray(mask)
-    chosen = np.asarray(actions)[..., None]
-    w_all = np.asarray(samples["w"], np.float64)
-    C, D = w_all.shape[:2]
-    eta_all = np.asarray(samples["eta"]) if eta is None else np.full(w_all.shape[:3], eta)
-    bias_all = samples.get("action_bias")  # (C, D, S, A) or None
-    gamma_all = None if gamma_tables is None else np.asarray(samples["gamma"], np.float64)
-    if gamma_all is not None:  # per-draw features: fewer draws at a time
-        chunk = max(1, min(chunk, int(2e7 // max(F.size, 1))))
-    onehot = np.zeros((mask.size, n_trials))
-    rows = np.flatnonzero(mask.ravel())
-    onehot[rows, np.asarray(trial).ravel()[rows]] = 1.0
+    C, D = beta_all.shape[:2]
+    gamma_all = np.asarray(samples["gamma"], np.float64)
+    chunk = max(1, min(50, int(2e7 // max(F.size, 1))))
+    chosen_idx = np.asarray(actions)[..., None]
     out = np.zeros((C, D, n_trials))
     prob_sum = np.zeros(F.shape[:2] + F.shape[3:])
     for c in range(C):
         for start in range(0, D, chunk):
             sl = slice(start, start + chunk)
-            if gamma_all is None:
-                beta_F = np.einsum("stna,dsn->dsta", F, w_all[c, sl])
-            else:
-                F_d = _features_per_draw(F, gamma_tables, gamma_all[c, sl])
-                beta_F = np.einsum("dstna,dsn->dsta", F_d, w_all[c, sl])
-            logits = eta_all[c, sl][..., None, None] * beta_F
-            if bias_all is not None:
-                logits = logits + np.asarray(bias_all[c, sl], np.float64)[:, :, None, :]
+            F_d = _features_per_draw(F, gamma_tables, gamma_all[c, sl])
+            logits = np.einsum("dstna,dsn->dsta", F_d, beta_all[c, sl])
+            logits = logits + np.asarray(bias_all[c, sl], np.float64)[:, :, None, :]
             logp = log_softmax(logits, axis=-1)
             prob_sum += np.exp(logp).sum(axis=0)
-            ll = np.take_along_axis(logp, chosen[None], axis=-1)[..., 0]  # (d, S, T)
-            out[c, sl] = ll.reshape(ll.shape[0], -1) @ onehot
+            ll = np.take_along_axis(logp, chosen_idx[None], axis=-1)[..., 0]  # (d, S, T)
+            ll = np.where(mask[None], ll, 0.0).reshape(ll.shape[0], -1)
+            for i, row in enumerate(ll):
+                out[c, start + i] = np.bincount(trial_flat, row, minlength=n_trials + 1)[:n_trials]
     return out, np.where(mask[..., None], prob_sum / (C * D), 0.0)
 
 

@@ -148,7 +148,7 @@ class CalibrationSettings:
     n_kept: int = 99
     bins: int = 20
     n_steps: int = 100
-    n_subjects: int = 4
+    n_subjects: int = 30
     subject_steps: int = 50
     warmup: int = 300
     max_thin: int = 10
@@ -389,40 +389,51 @@ def _gamma_free(
 def _hierarchical(
     settings: CalibrationSettings, F: np.ndarray, modules: tuple[str, ...]
 ) -> _Sampler:
-    """The logistic-normal hierarchical model on a cohort's features ``F`` (S, T, N, A)."""
+    """The logistic-normal hierarchical model on a cohort's features ``F`` (S, T, N, A).
+
+    Each simulation draws the population and the subjects from the model's own prior
+    (``numpyro.infer.Predictive``, the model's generative form), then fits them as
+    :func:`~bayes_modirl.inference.hierarchical.run_hierarchical` does: Laplace whitening
+    of every subject, centred or non-centred by the data
+    (:func:`~bayes_modirl.inference.cohort.choose_centring`). One compiled sampler serves
+    each choice.
+    """
     import jax
     import jax.numpy as jnp
     from numpyro.infer import Predictive
 
+    from bayes_modirl.inference.cohort import (
+        choose_centring,
+        chosen_features,
+        cohort_arrays,
+        conditional_whitening,
+        split_coordinates,
+        subject_blocks,
+        subject_laplace,
+    )
     from bayes_modirl.inference.compiled_nuts import compile_nuts
     from bayes_modirl.inference.hierarchical import hierarchical_model
 
-    S, T = F.shape[:2]
-    model = partial(hierarchical_model, n_groups=1, population="logistic-normal")
-    data = (
-        jnp.asarray(F, dtype=jnp.float32),
-        jnp.ones((S, T), dtype=bool),
-        jnp.zeros(S, dtype=jnp.int32),
-        jnp.asarray(settings.eta, dtype=jnp.float32),
-    )
+    S, T, N, A = F.shape
+    population = "logistic-normal"
+    rows = cohort_arrays(F, np.zeros((S, T), int), np.ones((S, T), bool), collapse_rows=False)
+    F_rows = jnp.asarray(rows.F)
+    group = np.zeros(S, np.int32)
+    eta = jnp.asarray(settings.eta, dtype=jnp.float32)
     sites = ("pop_w", "sigma", "w")
+    model = partial(hierarchical_model, n_groups=1, population=population)
     prior = jax.jit(
-        lambda key, F, mask, group, eta: Predictive(
+        lambda key, F, group, eta: Predictive(
             model, num_samples=1, return_sites=[*sites, "action"]
-        )(key, F, None, mask, group, eta)
+        )(key, F, None, group, eta)
     )
-    sample = compile_nuts(
-        model,
-        warmup=settings.hierarchical_warmup,
-        draws=settings.n_kept * settings.hierarchical_max_thin,
-        target_accept=settings.hierarchical_target_accept,
-        sites=sites,
-    )
+    blocks = subject_blocks(N, A, eta_free=False, action_bias=False)
+    samplers: dict[tuple[str, ...], Any] = {}
     parameters = _sampler_parameters("hierarchical", modules)
 
     def run(rng: np.random.Generator, fit_seed: int) -> Outcome:
         key_prior, key_fit = jax.random.split(jax.random.key(fit_seed))
-        draw = prior(key_prior, *data)
+        draw = prior(key_prior, F_rows, group, eta)
         truth = np.concatenate(
             [
                 np.asarray(draw["pop_w"])[0, 0],
@@ -430,8 +441,31 @@ def _hierarchical(
                 np.asarray(draw["w"])[0, 0],
             ]
         )
-        F_, mask, group, eta = data
-        values, stats = sample(key_fit, F_, draw["action"][0], mask, group, eta)
+        actions = np.asarray(draw["action"])[0]  # (S, T)
+        counts = np.zeros((A, S, T), np.float32)
+        counts[actions, np.arange(S)[:, None], np.arange(T)[None, :]] = 1.0
+        laplace = subject_laplace(rows.F, counts, eta=settings.eta, action_bias=False)
+        noncentred, cen, nonc = split_coordinates(
+            blocks, choose_centring(laplace, group, blocks), population
+        )
+        whitening = conditional_whitening(laplace, np.asarray(cen), np.asarray(nonc))
+        if noncentred not in samplers:
+            samplers[noncentred] = compile_nuts(
+                partial(model, noncentred=noncentred),
+                warmup=settings.hierarchical_warmup,
+                draws=settings.n_kept * settings.hierarchical_max_thin,
+                target_accept=settings.hierarchical_target_accept,
+                sites=sites,
+            )
+        values, stats = samplers[noncentred](
+            key_fit,
+            F_rows,
+            jnp.asarray(counts),
+            group,
+            eta,
+            *(jnp.asarray(x, jnp.float32) for x in whitening),
+            jnp.asarray(chosen_features(rows.F, counts)),
+        )
         draws = np.concatenate(
             [
                 np.asarray(values["pop_w"])[:, :, 0],

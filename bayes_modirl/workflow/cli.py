@@ -176,9 +176,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("steps", type=Path, help="steps.csv (subject, trial, step, action, s_...)")
     f.add_argument(
         "--method",
-        choices=["nuts", "gridwalk", "mle", "paper-ml", "paper-rml"],
+        choices=["nuts", "gridwalk", "mle", "paper-ml", "paper-rml", "vi"],
         default="nuts",
-        help="estimator (nuts)",
+        help="estimator (nuts); vi: a variational approximation of a --hierarchical fit, "
+        "checked by PSIS (warns when Pareto k-hat > 0.7)",
     )
     f.add_argument("--eta", default="free", help="fixed inverse temperature, or 'free' (free)")
     f.add_argument(
@@ -358,8 +359,10 @@ def _cmd_fit(args: argparse.Namespace) -> None:
         for k, v in (("draws", args.draws), ("warmup", args.warmup), ("chains", args.chains))
         if v is not None
     }
-    if options and args.method not in ("nuts", "gridwalk"):
+    if options and args.method not in ("nuts", "gridwalk", "vi"):
         raise InputError(f"--draws/--warmup/--chains apply to nuts and gridwalk, not {args.method}")
+    if args.method == "vi" and not args.hierarchical:
+        raise InputError("--method vi is for hierarchical fits (--hierarchical); use nuts or mle")
     if args.hierarchical and args.by_subject:
         raise InputError("choose one of --hierarchical and --by-subject")
     if args.groups is not None and not args.hierarchical:

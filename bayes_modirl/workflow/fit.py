@@ -491,6 +491,18 @@ def fit_hierarchical(
     fits = [
         SubjectFit(k, summarize(v, ci_prob=prob, warn=False), seconds) for k, v in views.items()
     ]
+    method = str(dt.attrs["method"])
+    if method == "vi-hierarchical":  # the draws are independent: PSIS k-hat is the check
+        from bayes_modirl.inference.vi import vi_problems
+
+        khat = float(dt.attrs["psis_khat"])
+        problems = vi_problems({"khat": khat})
+        for f in fits:
+            f.summary["diagnostics"]["psis_khat"] = khat
+            f.summary["diagnostics"]["warnings"] = [
+                *problems,
+                *f.summary["diagnostics"]["warnings"],
+            ]
     # one warning for the whole fit: the views share the chains, so most problems (e.g.
     # divergences) would otherwise repeat once per subject; a poor fit is the subject's own
     where: dict[str, list[str]] = {}
@@ -509,7 +521,7 @@ def fit_hierarchical(
     )
     warn_fit_quality(poor_fit, stacklevel=3)
     contrasts = summarize_contrasts(dt, ci_prob=prob)
-    return StudyFit("nuts-hierarchical", qtables.modules, fits, dt, contrasts=contrasts)
+    return StudyFit(method, qtables.modules, fits, dt, contrasts=contrasts)
 
 
 def resolve_qtables(
@@ -593,7 +605,10 @@ def fit(
         An encoded-steps table or the path of a ``steps.csv``.
     method
         ``"nuts"`` (default), ``"gridwalk"``, ``"mle"``, ``"paper-ml"`` (Eq. 20) or
-        ``"paper-rml"`` (Eq. 24).
+        ``"paper-rml"`` (Eq. 24); with ``hierarchical``, ``"nuts"`` or ``"vi"`` (a
+        variational approximation checked by PSIS, see
+        :func:`~bayes_modirl.inference.hierarchical.run_hierarchical`; options
+        ``vi_steps``, ``vi_guide``).
     eta
         A fixed inverse temperature, or ``None`` / ``"free"`` (default) to infer it.
     alpha
@@ -680,8 +695,8 @@ def fit(
     if client is not None and not by_subject:
         raise InputError("a Dask client (--workers, --scheduler) applies to by_subject fits")
     if hierarchical:
-        if method != "nuts":
-            raise InputError(f"hierarchical fits use NUTS, not {method}")
+        if method not in ("nuts", "vi"):
+            raise InputError(f"hierarchical fits use nuts or vi, not {method}")
         result = fit_hierarchical(
             steps,
             qtables,
@@ -692,9 +707,12 @@ def fit(
             seed=seed,
             progress=bool(progress),
             gamma_tables=gamma_tables,
+            method=method,
             **options,
         )
         return _with_world(dataclasses.replace(result, seed=seed), qtables)
+    if method == "vi":
+        raise InputError("--method vi is for hierarchical fits (--hierarchical); use nuts or mle")
     common = dict(
         method=method,
         eta=eta_value,
@@ -856,7 +874,7 @@ def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
             raise InputError(f"{path}: cannot read the saved fit ({e})") from None
 
     fits, datatree, contrasts = [], None, []
-    if method == "nuts-hierarchical":
+    if method.endswith("-hierarchical"):
         datatree = read("fit.nc")
         groups = [str(g) for g in datatree["posterior"].dataset["group"].values]
         for e in entries:

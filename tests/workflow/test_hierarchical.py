@@ -131,29 +131,48 @@ def test_cli_hierarchical_json(cohort, tmp_path, capsys):
 
 
 def test_cohort_log_likelihood_matches_numpy_reference():
-    """The model's factor equals a per-step NumPy log-softmax, padding excluded, in float32."""
+    """The model's factor on collapsed rows equals a per-step NumPy log-softmax over the
+    unpadded steps, in float32, with and without an action bias."""
     from scipy.special import log_softmax
 
-    from bayes_modirl.inference.hierarchical import action_logits, masked_log_likelihood
+    from bayes_modirl.inference.cohort import (
+        chosen_features,
+        cohort_arrays,
+        cohort_log_likelihood,
+    )
 
     rng = np.random.default_rng(0)
     S, T, N, A = 3, 400, 3, 5
-    F = rng.normal(0, 3, (S, T, N, A)).astype(np.float32)
+    # few distinct rows, so that the collapse groups many steps
+    pool = rng.normal(0, 3, (40, N, A)).astype(np.float32)
+    F = pool[rng.integers(0, 40, (S, T))]
     beta = rng.uniform(1, 40, (S, N))
+    bias = rng.normal(0, 1, (S, A))
+    bias -= bias.mean(axis=1, keepdims=True)
     actions = rng.integers(0, A, (S, T))
     mask = np.arange(T)[None, :] < np.array([[400], [250], [17]])
-    ref_logits = np.einsum("stna,sn->sta", F.astype(np.float64), beta)
-    ref = np.take_along_axis(log_softmax(ref_logits, -1), actions[..., None], -1)[..., 0]
-    ref_total = ref[mask].sum()
-    logits = action_logits(F, beta.astype(np.float32))
-    np.testing.assert_allclose(np.asarray(logits), ref_logits, rtol=1e-5, atol=1e-3)
-    got = float(masked_log_likelihood(logits, actions, mask))
-    # float32 per-step terms: the total is accurate to ~1e-6 relative, not to the cancellation
-    # error of large sums (which would be ~1e-2 relative here)
-    assert abs(got - ref_total) < 1e-5 * abs(ref_total) + 1e-2, (got, ref_total)
+    data = cohort_arrays(F, actions, mask)
+    assert data.n_rows < T  # collapsed
+    assert data.counts.sum() == mask.sum()
+    for b in (None, bias):
+        ref_logits = np.einsum("stna,sn->sta", F.astype(np.float64), beta)
+        if b is not None:
+            ref_logits = ref_logits + b[:, None, :]
+        ref = np.take_along_axis(log_softmax(ref_logits, -1), actions[..., None], -1)[..., 0]
+        ref_subject = np.where(mask, ref, 0.0).sum(axis=1)
+        for chosen in (None, chosen_features(data.F, data.counts)):
+            got = np.asarray(
+                cohort_log_likelihood(
+                    data.F, data.counts, np.log(beta).astype(np.float32),
+                    None if b is None else b.astype(np.float32), chosen=chosen,
+                )
+            )  # fmt: skip
+            # float32 per-row terms: accurate to ~1e-6 relative, not to the cancellation
+            # error of large sums (which would be ~1e-2 relative here)
+            np.testing.assert_allclose(got, ref_subject, rtol=1e-5, atol=1e-2)
     # padding really is excluded: changing padded actions changes nothing
     other = np.where(mask, actions, (actions + 1) % A)
-    assert float(masked_log_likelihood(logits, other, mask)) == got
+    np.testing.assert_array_equal(cohort_arrays(F, other, mask).counts, data.counts)
 
 
 def test_sampler_trouble_is_one_warning_per_fit(cohort, qtables):
@@ -171,3 +190,94 @@ def test_sampler_trouble_is_one_warning_per_fit(cohort, qtables):
     assert "ESS" in str(trouble[0].message)
     # each subject's summary still lists its own problems
     assert all(f.summary["diagnostics"]["warnings"] for f in res.fits)
+
+
+def test_centring_is_only_a_reparametrisation(cohort, qtables):
+    """Centred (whitened) and non-centred subject coordinates sample the same posterior:
+    population weights and η agree within a few Monte Carlo standard errors."""
+    import arviz_stats as azs
+
+    from bayes_modirl.inference.hierarchical import run_hierarchical
+    from bayes_modirl.workflow.fit import subject_arrays
+
+    steps, _, _ = cohort
+    subjects = list(dict.fromkeys(steps["subject"]))
+    F, actions, mask = subject_arrays(steps, qtables, subjects)
+    fits = [
+        run_hierarchical(
+            F, actions, mask, noncentred=nc, draws=400, warmup=400, chains=2, seed=3, workers=0
+        )
+        for nc in ((), ("weights", "eta"))
+    ]
+    assert [f.attrs["noncentred"] for f in fits] == ["none", "weights,eta"]
+    for var in ("pop_w", "pop_eta", "w"):
+        a, b = (f["posterior"].dataset[var] for f in fits)
+        se = np.hypot(azs.mcse(a).values, azs.mcse(b).values)
+        diff = np.abs(a.mean(("chain", "draw")).values - b.mean(("chain", "draw")).values)
+        assert np.all(diff < 4 * se + 1e-3), (var, diff, se)
+
+
+def test_cli_hierarchical_vi(cohort, tmp_path, capsys):
+    """--method vi fits the cohort by SVI and reports the PSIS check; on this small cohort the
+    approximation is poor and the fit says so."""
+    import warnings
+
+    from bayes_modirl.inference import SamplerWarning
+
+    _, _, st = cohort
+    write_study(st, tmp_path)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        code = main(
+            [
+                "fit", str(tmp_path / "steps.csv"), "--hierarchical", "--method", "vi",
+                "--draws", "200", "--chains", "1", "--json",
+            ]
+        )  # fmt: skip
+    assert code == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["method"] == "vi-hierarchical"
+    khat = res["fits"][0]["diagnostics"]["psis_khat"]
+    assert khat == res["fits"][-1]["diagnostics"]["psis_khat"]
+    if khat > 0.7:
+        assert any("k-hat" in w for w in res["fits"][0]["diagnostics"]["warnings"])
+        assert any(
+            issubclass(r.category, SamplerWarning) and "k-hat" in str(r.message) for r in record
+        )
+    # the approximation's means are still in the right region
+    pop = res["fits"][-1]["weights"]["mean"]
+    assert abs(sum(pop) - 1) < 1e-5 and pop[0] > pop[1]
+    assert main(["fit", str(tmp_path / "steps.csv"), "--method", "vi"]) == 2
+    assert "for hierarchical fits" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_two_groups_of_thirty_recovered_and_a_difference_of_0_2_detected(qtables):
+    """60 simulated subjects in two groups whose population weights differ by 0.2 (target
+    and walkway): every population weight lies inside its 94 % interval, and the intervals
+    of the two 0.2 differences exclude 0."""
+    from bayes_modirl.inference.cohort import zero_sum_basis
+
+    rng = np.random.default_rng(11)
+    pop = {"A": np.array([0.5, 0.3, 0.2]), "B": np.array([0.3, 0.3, 0.4])}
+    V = zero_sum_basis(3)
+    w = []
+    for g in ("A", "B"):
+        # logistic-normal subjects around the group's median weights, spread 0.3
+        eps = rng.standard_normal((30, 2)) @ V.T
+        logits = np.log(pop[g]) + 0.3 * eps
+        e = np.exp(logits)
+        w.append(e / e.sum(axis=1, keepdims=True))
+    w = np.concatenate(w)
+    st = simulate_study(w, 30.0, n_subjects=60, n_trials=2, n_steps=300, seed=12, qtables=qtables)
+    steps = st.steps.astype({"trial": str})
+    steps["group"] = np.where(steps["subject"].isin([f"S{i:02d}" for i in range(1, 31)]), "A", "B")
+    res = fit(steps, hierarchical=True, qtables=qtables, draws=500, warmup=500, chains=2, seed=0)
+    fits = {f.subject: f.summary for f in res.fits}
+    for g, truth in pop.items():
+        s = fits[f"population:{g}"]["weights"]
+        lo, hi = np.array(s["hdi_low"]), np.array(s["hdi_high"])
+        assert np.all((lo < truth) & (truth < hi)), (g, lo, truth, hi)
+    contrasts = {c["module"]: c for c in res.contrasts}
+    assert contrasts["target"]["hdi_high"] < 0 < contrasts["walkway"]["hdi_low"]
+    assert res.datatree["sample_stats"].dataset["diverging"].values.sum() == 0
