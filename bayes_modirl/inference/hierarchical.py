@@ -97,6 +97,7 @@ __all__ = [
     "POPULATIONS",
     "hierarchical_model",
     "initial_inverse_mass",
+    "initial_subject_values",
     "initial_values",
     "population_view",
     "run_hierarchical",
@@ -434,6 +435,51 @@ def initial_values(
     return {k: np.asarray(v, np.float32) for k, v in out.items()}
 
 
+def initial_subject_values(
+    laplace: Laplace,
+    group: np.ndarray,
+    blocks: dict[str, tuple[int, int]],
+    noncentred: tuple[str, ...],
+    population: Population,
+) -> dict[str, np.ndarray]:
+    """The subjects' coordinates at their Laplace modes, for a variational guide's start.
+
+    The centred coordinates ``subject_v`` are 0 there (the whitening is centred on the
+    modes); a non-centred block's ``<block>_xi`` is the mode standardised by the population
+    start of :func:`initial_values` (the weights by the inverse of their Cholesky factor).
+
+    Returns
+    -------
+    dict of numpy.ndarray
+    """
+    from bayes_modirl.inference.cohort import split_coordinates
+
+    group = np.asarray(group)
+    start = initial_values(laplace, group, blocks, population)
+    noncentred, cen, _ = split_coordinates(blocks, tuple(noncentred), population)
+    out: dict[str, np.ndarray] = {}
+    if cen:
+        out["subject_v"] = np.zeros((len(group), len(cen)), np.float32)
+    for name in noncentred:
+        a, b = blocks[name]
+        x = laplace.loc[:, a:b]
+        if name == "eta":
+            xi = (x - start["eta_nu"][group, None]) / start["eta_tau"]
+        elif name == "bias":
+            V_A = zero_sum_basis(b - a + 1)
+            xi = (x - (start["pop_action_bias"] @ V_A)[group]) / start["action_bias_sigma"][
+                group, None
+            ]
+        else:
+            V = zero_sum_basis(b - a + 1)
+            L = np.asarray(logistic_normal_scale(jnp.asarray(start["sigma"], jnp.float64)))
+            xi = np.stack(
+                [np.linalg.solve(L[g], x[s] - start["mu"][g] @ V) for s, g in enumerate(group)]
+            )
+        out[f"{name}_xi"] = np.asarray(xi, np.float32)
+    return out
+
+
 def subject_gamma_features(
     codes: ArrayLike, knots: ArrayLike, coefficients: ArrayLike, gamma: ArrayLike
 ) -> jax.Array:
@@ -646,6 +692,10 @@ def run_hierarchical(
             seed=seed,
             guide=vi_guide,
             progress=progress,
+            init_values={
+                **initial_values(laplace, group, blocks, population),
+                **initial_subject_values(laplace, group, blocks, noncentred, population),
+            },
         )
         n_workers, chains, warmup, draws = 0, 1, 0, draws * chains
     elif method == "nuts":

@@ -50,18 +50,29 @@ FINAL_RATE: float = 0.1
 _BATCH = 100
 
 
-def _guide(model: Callable[..., None], guide: str, rank: int | None) -> Any:
-    """The automatic guide named ``guide`` for ``model``."""
-    from numpyro.infer import autoguide
+def _guide(
+    model: Callable[..., None],
+    guide: str,
+    rank: int | None,
+    init_values: dict[str, np.ndarray] | None = None,
+) -> Any:
+    """The automatic guide named ``guide`` for ``model``, centred at first on
+    ``init_values`` where given (NumPyro's default start elsewhere)."""
+    from numpyro.infer import autoguide, init_to_median, init_to_value
 
+    init = (
+        init_to_median
+        if init_values is None
+        else init_to_value(values={k: jnp.asarray(v) for k, v in init_values.items()})
+    )
     if guide == "lowrank":
-        return autoguide.AutoLowRankMultivariateNormal(model, rank=rank)
+        return autoguide.AutoLowRankMultivariateNormal(model, rank=rank, init_loc_fn=init)
     if rank is not None:
         raise ValueError(f"rank applies to the lowrank guide, not {guide!r}")
     if guide == "meanfield":
-        return autoguide.AutoNormal(model)
+        return autoguide.AutoNormal(model, init_loc_fn=init)
     if guide == "flow":
-        return autoguide.AutoIAFNormal(model)
+        return autoguide.AutoIAFNormal(model, init_loc_fn=init)
     raise ValueError(f"guide must be one of {GUIDES}, got {guide!r}")
 
 
@@ -88,6 +99,7 @@ def sample_vi(
     rank: int | None = None,
     learning_rate: float = 0.01,
     progress: bool = False,
+    init_values: dict[str, np.ndarray] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict]:
     """Fit an approximate posterior with NumPyro SVI and draw from it.
 
@@ -121,12 +133,17 @@ def sample_vi(
         final parameters (a constant step size leaves them jittering by about its size).
     progress : bool, default False
         NumPyro's progress bar over the optimisation steps.
+    init_values : dict, optional
+        Starting values (constrained) of the guide's location for some sites (NumPyro's
+        ``init_to_value``; the others start at their prior medians). A start near the
+        posterior matters for models with parameters whose posterior is far narrower than
+        their prior, where Adam's small steps would otherwise not get there.
 
     Returns
     -------
     samples : dict of str to numpy.ndarray
         Every latent sample site and every deterministic site of the model, on the
-        constrained scale, each of shape (1, draws, *site shape) (a chain axis of 1, like a
+        constrained scale, each of shape ``(1, draws, *site_shape)`` (a chain axis of 1, like a
         single NUTS chain). Observed sites and factors are left out.
     info : dict
         ``"khat"`` (float): the PSIS Pareto k̂ of the importance ratios
@@ -156,7 +173,7 @@ def sample_vi(
     start = time.perf_counter()
     model_kwargs = dict(model_kwargs or {})
     args = _as_jax(tuple(model_args))
-    q = _guide(model, guide, rank)
+    q = _guide(model, guide, rank, init_values)
     svi = SVI(model, q, Adam(_schedule(learning_rate, steps)), Trace_ELBO())
     key = jax.random.key(seed)
     result = svi.run(

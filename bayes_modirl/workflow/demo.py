@@ -80,18 +80,15 @@ def subject_table(
 
 
 def difference_table(dt) -> str:
-    """The printed group difference: mean, 94 % HDI and P(> 0) per module."""
-    diff = dt["posterior"].dataset["w_diff"]
-    lines = []
-    for c in diff["contrast"].values:
-        for m in diff["module"].values:
-            x = diff.sel(contrast=c, module=m).values.ravel()
-            lo, hi = report.hdi_interval(x, 0.94)
-            lines.append(
-                f"  {m:>9} ({c}): {x.mean():+.3f}  94% HDI [{lo:+.3f}, {hi:+.3f}]  "
-                f"P(>0) = {np.mean(x > 0):.3f}"
-            )
-    return "\n".join(lines)
+    """The printed group difference: mean, 94 % HDI and P(> 0) per module (the numbers of
+    :func:`~bayes_modirl.inference.summary.summarize_contrasts`, as the JSON has them)."""
+    from bayes_modirl.inference import summarize_contrasts
+
+    return "\n".join(
+        f"  {c['module']:>9} ({c['contrast']}): {c['mean']:+.3f}  94% HDI "
+        f"[{c['hdi_low']:+.3f}, {c['hdi_high']:+.3f}]  P(>0) = {c['p_greater_than_zero']:.3f}"
+        for c in summarize_contrasts(dt, ci_prob=0.94)
+    )
 
 
 def run_demo(
