@@ -299,7 +299,9 @@ def map_units(
                     deliver(key, fn(*shared, *args))
             return results
         distributed = require_distributed()
-        common = client.scatter(list(shared), hash=False) if shared else []
+        # every worker holds the shared data: scattered data have no recipe, so a single
+        # copy would die with its worker and take every unit that needs it along
+        common = client.scatter(list(shared), hash=False, broadcast=True) if shared else []
         cache_dir = _compilation_cache_dir()
         pending = {
             client.submit(
