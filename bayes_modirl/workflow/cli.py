@@ -55,6 +55,16 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _nonnegative_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (v >= 0 and np.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"must be 0 or a positive number, got {text!r}")
+    return v
+
+
 def _add_world(p: argparse.ArgumentParser, what: str = "") -> None:
     p.add_argument(
         "--world",
@@ -162,6 +172,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="rows read at a time, for bounded memory (default: 200000 for files over "
         "64 MiB, else the whole file; 0: the whole file)",
+    )
+    e.add_argument(
+        "--smooth",
+        type=_nonnegative_float,
+        default=None,
+        metavar="SECONDS",
+        help="fit every trial's steps to its samples with a least-squares spline, knots "
+        "SECONDS apart, and remove the gait sway; 0: resample by arc length (default: fit "
+        "trials with times and at least 2 samples per model step, knots one step apart)",
     )
 
     k = sub.add_parser(
@@ -343,6 +362,7 @@ def _cmd_encode(args: argparse.Namespace) -> None:
         _world(args),
         chunk_rows=args.chunk_rows,
         progress=None,
+        smooth=args.smooth,
     )
     print(report, file=sys.stderr)
     print(args.out)

@@ -1,5 +1,13 @@
 """Encoding raw trajectory CSVs (``trajectories.csv`` + ``layout.csv``) into ``steps.csv``.
 
+Dense recordings (a tracker's samples, at least
+:data:`~bayes_modirl.world.kinematics.MIN_SAMPLES_PER_STEP` per model step, with times) have
+their steps fitted by :func:`~bayes_modirl.world.kinematics.track_steps` (step times, a
+least-squares spline, decoded turns, the gait sway removed); sparser ones, and files without
+times, are resampled by arc length (:func:`~bayes_modirl.world.trajectory.encode_trajectory`).
+``smooth`` chooses: ``None`` decides per trial, ``0`` always resamples by arc length, a number
+of seconds fits every trial with the spline's knots that far apart.
+
 Long recordings are read in chunks of rows and written trial by trial
 (:func:`encode_to_csv`), so that memory stays bounded however long the file; a trial may
 straddle chunks. The steps are the same as those of reading the whole file.
@@ -20,8 +28,19 @@ from bayes_modirl.errors import InputError
 from bayes_modirl.workflow.io import state_columns
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.geometry import Walkway
+from bayes_modirl.world.kinematics import (
+    MIN_SAMPLES_PER_STEP,
+    path_steps,
+    samples_per_step,
+    track_steps,
+)
 from bayes_modirl.world.layout import Layout
-from bayes_modirl.world.trajectory import encode_trajectory, resample_by_arc_length
+from bayes_modirl.world.trajectory import (
+    EncodedTrial,
+    encode_steps,
+    encode_trajectory,
+    resample_by_arc_length,
+)
 
 #: Fewest usable samples a trial needs (two steps of arc length after resampling).
 MIN_SAMPLES = 3
@@ -40,11 +59,15 @@ class EncodingReport:
         Trials encoded and steps produced.
     dropped_samples
         Samples with missing x or y, per (subject, trial).
+    fitted
+        Per (subject, trial) whose steps were fitted to dense samples: the removed gait
+        sway's root-mean-square amplitude (m) and frequency (Hz).
     """
 
     n_trials: int = 0
     n_steps: int = 0
     dropped_samples: dict[tuple[str, str], int] = field(default_factory=dict)
+    fitted: dict[tuple[str, str], tuple[float, float]] = field(default_factory=dict)
 
     @property
     def n_dropped(self) -> int:
@@ -55,6 +78,13 @@ class EncodingReport:
         s = f"encoded {self.n_trials} trials into {self.n_steps} steps"
         if self.n_dropped:
             s += f"; dropped {self.n_dropped} samples with missing x or y"
+        if self.fitted:
+            sway = np.array(list(self.fitted.values()))
+            s += (
+                f"; {len(self.fitted)} dense trials had their steps fitted (gait sway of "
+                f"{100 * np.median(sway[:, 0]):.1f} cm rms at {np.nanmedian(sway[:, 1]):.2f} Hz "
+                "removed)"
+            )
         return s
 
 
@@ -123,6 +153,7 @@ def encode_study(
     config: WorldConfig | None = None,
     *,
     names: tuple[str, str] = ("trajectories", "layout"),
+    smooth: float | None = None,
 ) -> tuple[pd.DataFrame, EncodingReport]:
     """Encode validated trajectory and layout tables into an encoded-steps table.
 
@@ -138,6 +169,9 @@ def encode_study(
         World configuration (default :class:`WorldConfig()`).
     names
         File names used in error messages.
+    smooth
+        How dense recordings are encoded (see the module's description): ``None``, ``0``
+        or the knot spacing in seconds.
 
     Returns
     -------
@@ -145,7 +179,7 @@ def encode_study(
         ``subject, trial, step, action, s_<module>...``.
     report : EncodingReport
     """
-    encoder = _TrialEncoder(layout, config, names)
+    encoder = _TrialEncoder(layout, config, names, smooth)
     frames = [
         encoder.encode(subject, trial, g)
         for (subject, trial), g in trajectories.groupby(["subject", "trial"], sort=False)
@@ -157,8 +191,15 @@ class _TrialEncoder:
     """Encodes one trial's validated samples at a time, checking them and keeping the report."""
 
     def __init__(
-        self, layout: pd.DataFrame, config: WorldConfig | None, names: tuple[str, str]
+        self,
+        layout: pd.DataFrame,
+        config: WorldConfig | None,
+        names: tuple[str, str],
+        smooth: float | None = None,
     ) -> None:
+        if smooth is not None and not (np.isfinite(smooth) and smooth >= 0):
+            raise InputError(f"smooth must be 0 or a positive number of seconds, got {smooth}")
+        self.smooth = smooth
         self.cfg = config or WorldConfig()
         self.layouts = layouts_from_table(layout, names[1], self.cfg)
         self.per_subject = "subject" in layout.columns
@@ -190,9 +231,6 @@ class _TrialEncoder:
             raise InputError(
                 f"{where} has {len(cols['x'])} usable samples; at least {MIN_SAMPLES} are needed"
             )
-        h0 = None
-        if "heading" in cols and np.isfinite(cols["heading"][0]):
-            h0 = float(cols["heading"][0])
         xy = np.stack([cols["x"], cols["y"]], axis=1)
         with np.errstate(over="ignore", invalid="ignore"):
             length = float(np.hypot(*np.diff(xy, axis=0).T).sum())
@@ -201,13 +239,10 @@ class _TrialEncoder:
                 f"{where}: the path is {length:.3g} m long, more than {MAX_STEPS} model steps "
                 "(positions must be in metres; check for a stray sample)"
             )
-        # the steps encoding will give, checked first: with none it has nothing to index
-        n_steps = len(resample_by_arc_length(xy, cfg.step_length)) - 1 - (h0 is None)
-        if n_steps < 1:
-            raise InputError(
-                f"{where} is shorter than two model steps ({2 * cfg.step_length:g} m of path)"
-            )
-        enc = encode_trajectory(xy, self.layouts[key], cfg, initial_heading=h0)
+        if self._dense(cols, xy, where):
+            enc = self._fitted((subject, trial), cols["t"], xy, key, where)
+        else:
+            enc = self._resampled(cols, xy, key, where)
         df = pd.DataFrame(
             {
                 "subject": subject,
@@ -220,6 +255,56 @@ class _TrialEncoder:
         report.n_trials += 1
         report.n_steps += len(df)
         return df
+
+    def _dense(self, cols: dict[str, np.ndarray], xy: np.ndarray, where: str) -> bool:
+        """Whether a trial's steps are fitted to its samples rather than resampled."""
+        if self.smooth == 0:
+            return False
+        t = cols.get("t")
+        timed = t is not None and bool(np.isfinite(t).all()) and bool(np.all(np.diff(t) > 0))
+        if self.smooth is not None:
+            if not timed:
+                raise InputError(
+                    f"{where}: smooth = {self.smooth:g} s needs sample times: a 't' column "
+                    "with finite, strictly increasing times"
+                )
+            return True
+        return timed and samples_per_step(t, xy, self.cfg.step_length) >= MIN_SAMPLES_PER_STEP
+
+    def _fitted(
+        self, trial: tuple[str, str], t: np.ndarray, xy: np.ndarray, key: tuple, where: str
+    ) -> EncodedTrial:
+        """The steps of a dense recording, fitted (:func:`track_steps`)."""
+        if path_steps(t, xy, self.cfg.step_length) < 2:
+            raise InputError(
+                f"{where} is shorter than two model steps ({2 * self.cfg.step_length:g} m of path)"
+            )
+        ts = track_steps(t, xy, self.cfg, smooth=self.smooth or None)
+        if len(ts.actions) < 1:
+            raise InputError(
+                f"{where} is shorter than two model steps ({2 * self.cfg.step_length:g} m of path)"
+            )
+        self.report.fitted[trial] = (ts.sway, ts.sway_hz)
+        p = ts.points
+        return encode_steps(
+            p[1:-1], ts.heading[:-1], ts.actions, p[2:], self.layouts[key], self.cfg
+        )
+
+    def _resampled(
+        self, cols: dict[str, np.ndarray], xy: np.ndarray, key: tuple, where: str
+    ) -> EncodedTrial:
+        """The steps of a sparse recording, resampled by arc length."""
+        cfg = self.cfg
+        h0 = None
+        if "heading" in cols and np.isfinite(cols["heading"][0]):
+            h0 = float(cols["heading"][0])
+        # the steps encoding will give, checked first: with none it has nothing to index
+        n_steps = len(resample_by_arc_length(xy, cfg.step_length)) - 1 - (h0 is None)
+        if n_steps < 1:
+            raise InputError(
+                f"{where} is shorter than two model steps ({2 * cfg.step_length:g} m of path)"
+            )
+        return encode_trajectory(xy, self.layouts[key], cfg, initial_heading=h0)
 
 
 def _trials_in_chunks(chunks: Iterator[pd.DataFrame], where: str) -> Iterator[pd.DataFrame]:
@@ -275,6 +360,7 @@ def iter_encoded(
     config: WorldConfig | None = None,
     *,
     chunk_rows: int | None = None,
+    smooth: float | None = None,
 ) -> tuple[Iterator[pd.DataFrame], EncodingReport]:
     """Encode ``trajectories.csv`` trial by trial, reading it in chunks of rows.
 
@@ -302,7 +388,9 @@ def iter_encoded(
 
     trajectories = Path(trajectories)
     kinds = (config or WorldConfig()).object_kinds
-    encoder = _TrialEncoder(read_layout(layout, kinds), config, (str(trajectories), str(layout)))
+    encoder = _TrialEncoder(
+        read_layout(layout, kinds), config, (str(trajectories), str(layout)), smooth
+    )
     rows = _chunked(trajectories, chunk_rows)
     chunks = (
         validate_trajectories(c, trajectories)
@@ -323,13 +411,14 @@ def encode_files(
     config: WorldConfig | None = None,
     *,
     chunk_rows: int | None = None,
+    smooth: float | None = None,
 ) -> tuple[pd.DataFrame, EncodingReport]:
     """Read, validate and encode ``trajectories.csv`` and ``layout.csv``.
 
-    ``chunk_rows`` is that of :func:`iter_encoded`; the steps are held in memory (use
-    :func:`encode_to_csv` for recordings too long for that).
+    ``chunk_rows`` and ``smooth`` are those of :func:`iter_encoded`; the steps are held in
+    memory (use :func:`encode_to_csv` for recordings too long for that).
     """
-    steps, report = iter_encoded(trajectories, layout, config, chunk_rows=chunk_rows)
+    steps, report = iter_encoded(trajectories, layout, config, chunk_rows=chunk_rows, smooth=smooth)
     return pd.concat(list(steps), ignore_index=True), report
 
 
@@ -341,6 +430,7 @@ def encode_to_csv(
     *,
     chunk_rows: int | None = None,
     progress: bool | None = False,
+    smooth: float | None = None,
 ) -> EncodingReport:
     """Encode ``trajectories.csv`` and ``layout.csv`` straight into a ``steps.csv``.
 
@@ -362,6 +452,8 @@ def encode_to_csv(
     progress
         Show a progress bar of the steps written on stderr (``None``: when stderr is a
         terminal).
+    smooth
+        How dense recordings are encoded (see :func:`iter_encoded`).
 
     Returns
     -------
@@ -372,7 +464,7 @@ def encode_to_csv(
     from bayes_modirl.workflow.files import atomic_write
     from bayes_modirl.workflow.io import STEP_ID_COLUMNS, write_steps_world
 
-    steps, report = iter_encoded(trajectories, layout, config, chunk_rows=chunk_rows)
+    steps, report = iter_encoded(trajectories, layout, config, chunk_rows=chunk_rows, smooth=smooth)
     columns = [*STEP_ID_COLUMNS, *state_columns((config or WorldConfig()).module_names)]
 
     def write(path: Path) -> None:

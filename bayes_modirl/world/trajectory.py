@@ -110,11 +110,42 @@ def encode_trajectory(
         heading = np.concatenate([[np.nan], direction])
         start = 1
     turns = wrap_angle(heading[start + 1 :] - heading[start:-1])
-    actions = nearest_action(turns, cfg)
-    pos = p[start:-1]
-    h = heading[start:-1]
-    T = len(actions)
+    return encode_steps(
+        p[start:-1], heading[start:-1], nearest_action(turns, cfg), p[start + 1 :], layout, cfg
+    )
 
+
+def encode_steps(
+    pos: np.ndarray,
+    heading: np.ndarray,
+    actions: np.ndarray,
+    after: np.ndarray,
+    layout: Layout,
+    cfg: WorldConfig,
+) -> EncodedTrial:
+    """Observe the module states of given steps.
+
+    Parameters
+    ----------
+    pos
+        Where each step starts, shape (T, 2).
+    heading
+        Heading there (rad), shape (T,).
+    actions
+        The action of each step, shape (T,).
+    after
+        Where each step ends, shape (T, 2) (objects of a collected kind vanish once it is
+        within contact radius).
+    layout
+        The trial's walkway and objects.
+    cfg
+        World configuration.
+
+    Returns
+    -------
+    EncodedTrial
+    """
+    T = len(actions)
     # objects of a consumed kind vanish after the step that first enters contact (as in the
     # simulator); other kinds stay
     objects, alive = {}, {}
@@ -123,10 +154,10 @@ def encode_trajectory(
         objects[kind] = np.broadcast_to(pts, (T, *pts.shape))
         alive[kind] = np.ones((T, len(pts)), bool)
         if kind in cfg.consumed_kinds and len(pts):
-            d = np.hypot(*(pts[None] - p[start + 1 :, None]).transpose(2, 0, 1))  # (T, K)
+            d = np.hypot(*(pts[None] - after[:, None]).transpose(2, 0, 1))  # (T, K)
             hit = d < cfg.contact_radius
             first = np.where(hit.any(axis=0), hit.argmax(axis=0), T)  # step index of touching
             alive[kind] = np.arange(T)[:, None] <= first[None, :]
     walkways = () if layout.walkway is None else (layout.walkway,)
-    scene = Scene(pos, h, objects, alive, walkways, np.zeros(T, int))
-    return EncodedTrial(observe(scene, cfg), actions, pos, h)
+    scene = Scene(pos, heading, objects, alive, walkways, np.zeros(T, int))
+    return EncodedTrial(observe(scene, cfg), np.asarray(actions), pos, heading)
