@@ -6,8 +6,10 @@ the raw files as ``encode`` does and reports, per trial and overall:
 * sampling: samples, duration, median interval (rate), gaps (intervals over 3 × the median),
   missing positions;
 * walking speed (path length over duration);
-* heading changes per model step (the path resampled at the world's step length, as the
-  encoder does) against the action set, and the share that fall between two actions;
+* heading changes per model step (as the encoder finds them: for dense recordings the steps
+  fitted to the samples with the gait sway taken out, else the path resampled at the world's
+  step length) against the action set, and the share that fall between two actions; the
+  gait sway removed from dense recordings;
 * the action frequencies the encoder gives;
 * the signed distance to the walkway centre line, against its width;
 * how close objects of each kind come.
@@ -33,6 +35,7 @@ from bayes_modirl.workflow.io import read_layout, read_trajectories
 from bayes_modirl.workflow.plots import kind_color
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.geometry import wrap_angle
+from bayes_modirl.world.kinematics import MIN_SAMPLES_PER_STEP, samples_per_step, track_steps
 from bayes_modirl.world.trajectory import resample_by_arc_length
 
 __all__ = ["CheckReport", "check_recording", "suggest_world"]
@@ -67,6 +70,9 @@ class CheckReport:
     suggestion
         Suggested world settings (``step_length``, ``turns_deg``) and why, or empty when the
         data agree with the world.
+    sway
+        Per dense trial (steps fitted to the samples): the removed gait sway's
+        root-mean-square amplitude (m) and frequency (Hz), shape (D, 2).
     """
 
     trials: pd.DataFrame
@@ -77,6 +83,7 @@ class CheckReport:
     nearest_m: dict[str, np.ndarray]
     config: WorldConfig
     suggestion: dict[str, Any] = field(default_factory=dict)
+    sway: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     def to_json(self) -> dict[str, Any]:
         """JSON-serialisable summary (what ``check.json`` holds)."""
@@ -105,6 +112,9 @@ class CheckReport:
             "share_near": {
                 k: float(np.mean(v < NEAR_M)) if v.size else None for k, v in self.nearest_m.items()
             },
+            "fitted_trials": len(self.sway),
+            "sway_rms_m": float(np.median(self.sway[:, 0])) if len(self.sway) else None,
+            "sway_hz": float(np.nanmedian(self.sway[:, 1])) if len(self.sway) else None,
             "suggestion": self.suggestion,
         }
 
@@ -125,6 +135,12 @@ class CheckReport:
                 for t, p in zip(j["turns_deg"], j["action_share"], strict=True)
             ),
         ]
+        if j["fitted_trials"]:
+            lines.insert(
+                2,
+                f"{j['fitted_trials']} dense trials: steps fitted to the samples, gait sway "
+                f"of {100 * j['sway_rms_m']:.1f} cm rms at {j['sway_hz']:.2f} Hz taken out",
+            )
         if j["walkway_median_abs_half_widths"] is not None:
             lines.append(
                 "walkway: median distance to the centre line "
@@ -241,22 +257,34 @@ def _trial_table(traj: pd.DataFrame) -> pd.DataFrame:
 
 def _geometry(
     traj: pd.DataFrame, layout: pd.DataFrame, cfg: WorldConfig, step: float
-) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """Heading changes (deg), walkway distances (in half-widths of each trial's walkway)
-    and nearest-object distances (m) per resampled point."""
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], np.ndarray]:
+    """Heading changes (deg), walkway distances (in half-widths of each trial's walkway),
+    nearest-object distances (m) per resampled point, and the sway of dense trials."""
     layouts = layouts_from_table(layout, "layout", cfg)
     per_subject = "subject" in layout.columns
-    turns, rho = [], []
+    turns, rho, sway = [], [], []
     near: dict[str, list[np.ndarray]] = {k: [] for k in cfg.object_kinds}
     for (subject, trial), g in traj.groupby(["subject", "trial"], sort=False):
         g = g.dropna(subset=["x", "y"])
         if "t" in g.columns and g["t"].notna().all():
             g = g.sort_values("t", kind="stable")
-        p = resample_by_arc_length(g[["x", "y"]].to_numpy(), step)
+        xy = g[["x", "y"]].to_numpy()
+        p = resample_by_arc_length(xy, step)
         if len(p) < 3:
             continue
-        heading = np.arctan2(*np.diff(p, axis=0).T[::-1])
-        turns.append(np.rad2deg(wrap_angle(np.diff(heading))))
+        t = g["t"].to_numpy() if "t" in g.columns else None
+        if (
+            t is not None
+            and np.isfinite(t).all()
+            and np.all(np.diff(t) > 0)
+            and samples_per_step(t, xy, step) >= MIN_SAMPLES_PER_STEP
+        ):
+            ts = track_steps(t, xy, cfg.replace(step_length=step))
+            turns.append(np.rad2deg(ts.turns))
+            sway.append((ts.sway, ts.sway_hz))
+        else:
+            heading = np.arctan2(*np.diff(p, axis=0).T[::-1])
+            turns.append(np.rad2deg(wrap_angle(np.diff(heading))))
         lay = layouts.get((subject, trial) if per_subject else (trial,))
         if lay is None:
             continue
@@ -268,7 +296,8 @@ def _geometry(
             if len(objs):
                 near[k].append(np.hypot(*(p[:, None] - objs[None]).transpose(2, 0, 1)).min(1))
     cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0)  # noqa: E731
-    return cat(turns), cat(rho), {k: cat(v) for k, v in near.items()}
+    sway_ = np.array(sway, float).reshape(-1, 2)
+    return cat(turns), cat(rho), {k: cat(v) for k, v in near.items()}, sway_
 
 
 def check_recording(
@@ -302,7 +331,7 @@ def check_recording(
     spacing = float(trials["sample_spacing_m"].median())
     first = suggest_world(spacing, np.zeros(0), cfg)
     step = first.get("step_length", cfg.step_length)
-    turns, rho, near = _geometry(traj, lay, cfg, step)
+    turns, rho, near, sway = _geometry(traj, lay, cfg, step)
     share = np.bincount(steps["action"], minlength=cfg.n_actions) / max(len(steps), 1)
     report = CheckReport(
         trials,
@@ -313,6 +342,7 @@ def check_recording(
         near,
         cfg,
         suggest_world(spacing, turns, cfg),
+        sway,
     )
     if out is not None:
         write_check(report, out)

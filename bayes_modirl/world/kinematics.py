@@ -84,6 +84,8 @@ class TrackedSteps:
         Walking direction of each step ``points[i] → points[i + 1]`` (rad), shape (M − 1,).
     actions
         Decoded action of each heading change ``i → i + 1``, shape (M − 2,).
+    turns
+        Those heading changes as measured, the sway taken out (rad), shape (M − 2,).
     sway
         Amplitude of the fitted lateral sway (m, root mean square), 0 when none was fitted.
     sway_hz
@@ -94,6 +96,7 @@ class TrackedSteps:
     points: np.ndarray
     heading: np.ndarray
     actions: np.ndarray
+    turns: np.ndarray
     sway: float
     sway_hz: float
 
@@ -362,7 +365,9 @@ def track_steps(
     seg = np.diff(points, axis=0)
     direction = np.arctan2(seg[:, 1], seg[:, 0])
     if len(direction) < 2:
-        return TrackedSteps(at, points, direction, np.zeros(0, int), 0.0, float("nan"))
+        none = np.zeros(0)
+        return TrackedSteps(at, points, direction, none.astype(int), none, 0.0, float("nan"))
     actions, heading, sway, sway_hz = decompose_headings(direction, cfg, step_seconds)
+    turns = wrap_angle(np.diff(np.unwrap(direction) - sway))
     points, rms = remove_sway(points, heading, sway, step_seconds)
-    return TrackedSteps(at, points, wrap_angle(heading), actions, rms, sway_hz)
+    return TrackedSteps(at, points, wrap_angle(heading), actions, turns, rms, sway_hz)

@@ -65,9 +65,16 @@ def test_check_on_a_degraded_recording(study, tmp_path, rate):
     j = rep.to_json()
     assert j["median_rate_hz"] == pytest.approx(rate, rel=0.05)
     assert j["median_speed_m_s"] == pytest.approx(1.33, rel=0.1)
-    assert j["share_between_actions"] > 0.2  # what misassigned actions look like
     if rate < 10:  # samples 0.4 m apart: one model step per sample is suggested
+        assert j["share_between_actions"] > 0.2  # what misassigned actions look like
         assert j["suggestion"]["step_length"] == pytest.approx(1.33 / rate, rel=0.1)
+        assert j["fitted_trials"] == 0 and j["sway_rms_m"] is None
+    else:  # the steps fitted to the samples, the sway (2.5 cm at 0.9 Hz) taken out
+        assert j["share_between_actions"] < 0.06  # 0.46 when resampled by arc length
+        assert j["fitted_trials"] == 2 and "gait sway" in str(rep)
+        assert j["sway_rms_m"] == pytest.approx(0.025 / np.sqrt(2), rel=0.15)
+        assert j["sway_hz"] == pytest.approx(0.9, abs=0.03)
+        assert j["suggestion"] == {}
 
 
 def test_suggested_step_length_is_the_walkers(tmp_path):
