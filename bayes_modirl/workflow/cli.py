@@ -223,8 +223,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     f.add_argument(
         "--action-bias",
-        action="store_true",
-        help="add one zero-sum preference per action to the logits (nuts, mle)",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="add one zero-sum preference per action to the logits (nuts, mle; default: "
+        "on when eta is free, off with --eta)",
     )
     f.add_argument("--draws", type=_positive_int, default=None, help="draws per chain")
     f.add_argument("--warmup", type=_positive_int, default=None, help="warm-up per chain")

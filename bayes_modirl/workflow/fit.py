@@ -36,6 +36,10 @@ from bayes_modirl.world.worldfile import read_world
 
 #: The ``subject`` of a fit that pools all rows.
 POOLED = None
+#: Methods whose η-free fits add the action bias unless told otherwise: PSIS-LOO by trial
+#: prefers it on recordings like the real ones (docs/real_recordings.md), and on walks
+#: without a preference it costs 1–3 nats and leaves the weights where they were.
+BIAS_DEFAULT = ("nuts", "mle", "vi")
 
 
 @dataclass(frozen=True)
@@ -591,7 +595,7 @@ def fit(
     qtables: QTables | str | Path | None = None,
     world: WorldConfig | str | Path | None = None,
     progress: bool | None = None,
-    action_bias: bool = False,
+    action_bias: bool | None = None,
     client: Any = None,
     gamma: str | float | Sequence[float] | Mapping[str, float] | None = None,
     checkpoint: Path | str | None = None,
@@ -643,6 +647,8 @@ def fit(
         ``η Σ_n w_n Q1^(n) + b_a`` (``nuts`` and ``mle``, and hierarchical fits with subject
         biases around a population bias per group; see
         :mod:`bayes_modirl.inference.model`). Reported as ``action_bias`` in the summaries.
+        ``None`` (default): on when η is free and the method has it (:data:`BIAS_DEFAULT`),
+        off with a fixed η and for Gridwalk and the paper's estimators.
     client
         With ``by_subject``, fit the subjects on the workers of this Dask client
         (``distributed.Client``; see :mod:`bayes_modirl.workflow.cluster`). The
@@ -686,6 +692,8 @@ def fit(
             n_actions=qtables.n_actions,
         )
     eta_value = parse_eta(eta)
+    if action_bias is None:
+        action_bias = eta_value is None and method in BIAS_DEFAULT
     gamma_spec = parse_gamma(gamma, modules)
     if gamma_spec == "free":
         from bayes_modirl.inference.api import check_gamma_method

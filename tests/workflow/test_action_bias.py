@@ -102,8 +102,11 @@ def test_simulated_walker_with_a_bias_is_recovered_with_it(biased_walker, qtable
         assert w["hdi_low"][n] <= true_w <= w["hdi_high"][n], w
     for a in range(5):
         assert b["hdi_low"][a] <= truth[a] <= b["hdi_high"][a], b
-    without = fit(st.steps, qtables=qtables, seed=1, draws=400, warmup=400,
+    without = fit(st.steps, qtables=qtables, action_bias=False, seed=1, draws=400, warmup=400,
                   chains=2).fits[0].summary  # fmt: skip
+    default = fit(st.steps, qtables=qtables, seed=1, draws=400, warmup=400,
+                  chains=2).fits[0].summary  # fmt: skip
+    assert default["action_bias"] == b  # η free: on by default
     # in this world the bias hardly moves the weights (no module's values single out going
     # straight), but a model without it explains the walker much worse, step by step
     gain = (

@@ -56,7 +56,7 @@ def test_json_schema_pooled_mle(study_dir, capsys):
     (f,) = res["fits"]
     assert set(f) == SCHEMA_FIT_KEYS
     assert f["subject"] is None and f["n_steps"] == 1200 and f["eta"] is None
-    assert f["action_bias"] is None  # off by default
+    assert f["action_bias"] is None  # off by default with a fixed eta
     assert set(f["weights"]) == {"mean", "sd", "hdi_low", "hdi_high"}
     assert all(len(v) == 3 for v in f["weights"].values())
     assert set(f["fit_quality"]) == {
