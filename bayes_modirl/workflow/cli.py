@@ -114,7 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="encode and fit the bundled example study, write a report")
     d.add_argument("--out", type=Path, default=Path("report"), help="report folder (report/)")
     d.add_argument("--seed", type=int, default=0, help="random seed (0)")
-    d.add_argument("--draws", type=_positive_int, default=300, help="draws per chain (300)")
+    d.add_argument("--draws", type=_positive_int, default=500, help="draws per chain (500)")
     d.add_argument("--warmup", type=_positive_int, default=300, help="warm-up per chain (300)")
     d.add_argument("--chains", type=_positive_int, default=4, help="chains (4)")
     d.add_argument(

@@ -96,7 +96,7 @@ def run_demo(
     *,
     data: Path | str = EXAMPLE_DIR,
     seed: int = 0,
-    draws: int = 300,
+    draws: int = 500,
     warmup: int = 300,
     chains: int = 4,
     max_subjects: int | None = None,
