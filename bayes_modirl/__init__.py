@@ -18,7 +18,8 @@ The public surface, by layer:
   :func:`fit` (pooled, per subject or hierarchical), :func:`load_fit`, :func:`compare_module_sets`,
   :func:`log_likelihood_by_trial` (for PSIS-LOO by trial),
   :func:`compare_gamma` (fixed against free discount factors),
-  :func:`predict_walks`, :func:`posterior_draws`, :func:`action_frequency_check`,
+  :func:`predict_walks`, :func:`posterior_draws`, :func:`posterior_action_bias`,
+  :func:`action_frequency_check`,
   :func:`reproduce` (the paper's figures), :func:`compare_samplers` (Gridwalk against NUTS),
   and the plots :func:`plot_value_functions`, :func:`plot_trajectories`, :func:`plot_forest`,
   :func:`plot_simplex`, :func:`plot_group_difference`, :func:`plot_action_frequencies`,
@@ -54,6 +55,7 @@ from bayes_modirl.workflow.plots import plot_trajectories, plot_value_functions
 from bayes_modirl.workflow.predict import (
     action_frequency_check,
     plot_action_frequencies,
+    posterior_action_bias,
     posterior_draws,
     predict_walks,
 )
@@ -139,6 +141,7 @@ __all__ = [
     "plot_simplex",
     "plot_trajectories",
     "plot_value_functions",
+    "posterior_action_bias",
     "posterior_draws",
     "predict_walks",
     "read_layout",

@@ -3,13 +3,15 @@
 Simulated walkers (w = 0.5, 0.3, 0.2; η = 30; 4 trials × 300 steps) are recorded as a head
 tracker would (:class:`bayes_modirl.world.tracker.Tracker`: gait sway 2.5 cm at 0.9 Hz,
 3 mm noise, ±20 % timing jitter, 1 % lost samples, no heading) at each rate, encoded with
-``encode``'s settings and fitted with NUTS (η free). Per rate it reports the share of fits
+``encode``'s settings and fitted with NUTS (η free; with the action bias, the default, or
+without it, ``--no-action-bias``). Per rate it reports the share of fits
 whose 94 % intervals hold every true weight, the weight RMS error, the mean η relative to
 the truth, and the share of encoded steps that go straight.
 
 Usage (from the repository root)::
 
-    python benchmarks/tracker.py [--seeds 10] [--rates exact,90,3.3] [--out out/tracker.json]
+    python benchmarks/tracker.py [--seeds 10] [--rates exact,90,3.3] [--no-action-bias]
+        [--out out/tracker.json]
 
 docs/real_recordings.md holds the figures.
 """
@@ -67,10 +69,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--rates", default="exact,90,3.3")
     p.add_argument("--draws", type=int, default=500)
+    p.add_argument("--no-action-bias", dest="action_bias", action="store_false")
     p.add_argument("--out", type=Path, default=None)
     args = p.parse_args(argv)
     q = bm.load_qtables()
-    nuts = {"draws": args.draws, "warmup": args.draws, "chains": 2}
+    nuts = {"draws": args.draws, "warmup": args.draws, "chains": 2, "action_bias": args.action_bias}
     rows = []
     start = time.perf_counter()
     for rate in args.rates.split(","):

@@ -30,6 +30,7 @@ from bayes_modirl.workflow.io import read_layout, read_trajectories, write_steps
 from bayes_modirl.workflow.predict import (
     action_frequency_check,
     plot_action_frequencies,
+    posterior_action_bias,
     posterior_draws,
     predict_walks,
 )
@@ -174,6 +175,7 @@ def run_demo(
     shown = per_group.groupby(per_group).head(1).index.tolist()
     for s in shown:
         w, eta = posterior_draws(dt, subject=s, n=20, seed=seed)
+        bias = posterior_action_bias(dt, subject=s, n=20, seed=seed)
         mine = traj[traj["subject"] == s]
         trials = list(dict.fromkeys(mine["trial"]))[:2]
         frames = []
@@ -184,14 +186,25 @@ def run_demo(
             key = (s, trial) if "subject" in lay.columns else (trial,)
             n_steps = int((steps["subject"] == s).sum() / max(1, len(set(mine["trial"]))))
             walks = predict_walks(
-                w, eta, layouts[key], q, n_steps=n_steps, seed=seed, start_xy=xy0, start_heading=h0
+                w,
+                eta,
+                layouts[key],
+                q,
+                n_steps=n_steps,
+                seed=seed,
+                start_xy=xy0,
+                start_heading=h0,
+                action_bias=bias,
             )
             frames.append(walks.assign(subject=s, trial=trial))
         report.plot_predictive_trajectories(
             traj, lay, pd.concat(frames), out / f"trajectories_{s}.png", subject=s, trials=trials
         )
         w, eta = posterior_draws(dt, subject=s, n=200, seed=seed)
-        check = action_frequency_check(steps[steps["subject"] == s], w, eta, q, seed=seed)
+        bias = posterior_action_bias(dt, subject=s, n=200, seed=seed)
+        check = action_frequency_check(
+            steps[steps["subject"] == s], w, eta, q, seed=seed, action_bias=bias
+        )
         plot_action_frequencies(
             check, q, out / f"ppc_actions_{s}.png", title=f"subject {s}: " + "action frequencies"
         )

@@ -1,7 +1,8 @@
 """Posterior prediction: walks in new (or the observed) layouts, and action-frequency checks.
 
-* :func:`predict_walks` — simulate the walker with weights and η drawn from a posterior, in
-  any layout: the paper's promise of predicting behaviour in novel configurations.
+* :func:`predict_walks` — simulate the walker with weights and η (and, when the fit has one,
+  the action bias: :func:`posterior_action_bias`) drawn from a posterior, in any layout: the
+  paper's promise of predicting behaviour in novel configurations.
 * :func:`action_frequency_check` / :func:`plot_action_frequencies` — how often each action
   was taken per bearing bin of each module, observed against the posterior predictive
   distribution (expected frequency and a 94 % band from simulated actions).
@@ -35,16 +36,43 @@ def posterior_draws(
     eta : numpy.ndarray
         Shape (n,); the fixed η repeated when it was not inferred.
     """
-    post = dt["posterior"].dataset
-    if subject is not None and "subject" in post["w"].dims:
-        post = post.sel(subject=subject)
+    post = _posterior(dt, subject)
     w = post["w"].stack(sample=("chain", "draw")).transpose("sample", "module").values
     if "eta" in post:
         eta = post["eta"].stack(sample=("chain", "draw")).values
     else:
         eta = np.full(len(w), float(dt.attrs["eta"]))
-    idx = np.random.default_rng(seed).choice(len(w), size=min(n, len(w)), replace=False)
+    idx = _draw_index(len(w), n, seed)
     return w[idx], eta[idx]
+
+
+def posterior_action_bias(
+    dt: xr.DataTree, *, subject: str | None = None, n: int = 20, seed: int = 0
+) -> np.ndarray | None:
+    """The action bias of the same draws as :func:`posterior_draws` (same ``n`` and ``seed``).
+
+    Returns
+    -------
+    numpy.ndarray or None
+        Shape (n, A); ``None`` when the fit has no action bias.
+    """
+    post = _posterior(dt, subject)
+    if "action_bias" not in post:
+        return None
+    b = post["action_bias"].stack(sample=("chain", "draw")).transpose("sample", "action").values
+    return b[_draw_index(len(b), n, seed)]
+
+
+def _posterior(dt: xr.DataTree, subject: str | None) -> xr.Dataset:
+    post = dt["posterior"].dataset
+    if subject is not None and "subject" in post["w"].dims:
+        post = post.sel(subject=subject)
+    return post
+
+
+def _draw_index(total: int, n: int, seed: int) -> np.ndarray:
+    """Which of ``total`` draws to use: ``n`` distinct, chosen by ``seed``."""
+    return np.random.default_rng(seed).choice(total, size=min(n, total), replace=False)
 
 
 def predict_walks(
@@ -57,6 +85,7 @@ def predict_walks(
     seed: int = 0,
     start_xy: np.ndarray | None = None,
     start_heading: float | None = None,
+    action_bias: np.ndarray | None = None,
 ) -> pd.DataFrame:
     """Walks of the walker with each posterior draw, all in one layout.
 
@@ -74,6 +103,8 @@ def predict_walks(
         Seed of the simulated choices.
     start_xy, start_heading
         Common starting pose (2,) and heading; default: the walkway's start.
+    action_bias
+        The draws' action bias, shape (D, A) (:func:`posterior_action_bias`); default none.
 
     Returns
     -------
@@ -87,7 +118,8 @@ def predict_walks(
             "start_xy": np.broadcast_to(np.asarray(start_xy, float), (D, 2)),
             "start_heading": np.full(D, float(start_heading)),
         }
-    ep = simulate([layout] * D, weights, eta, qtables, n_steps, np.random.default_rng(seed), **kw)
+    rng = np.random.default_rng(seed)
+    ep = simulate([layout] * D, weights, eta, qtables, n_steps, rng, action_bias=action_bias, **kw)
     return pd.DataFrame(
         {
             "draw": np.repeat(np.arange(D), n_steps + 1),
@@ -105,6 +137,7 @@ def action_frequency_check(
     qtables: QTables,
     *,
     seed: int = 0,
+    action_bias: np.ndarray | None = None,
 ) -> pd.DataFrame:
     """Observed and posterior-predictive action frequencies per bearing bin of each module.
 
@@ -123,6 +156,8 @@ def action_frequency_check(
         Unit Q-tables.
     seed
         Seed of the simulated actions.
+    action_bias
+        The draws' action bias, shape (D, A) (:func:`posterior_action_bias`); default none.
 
     Returns
     -------
@@ -132,6 +167,8 @@ def action_frequency_check(
     states = steps[state_columns(qtables.modules)].to_numpy()
     F = qtables.features(states)  # (T, N, A)
     logits = eta[:, None, None] * np.einsum("tna,dn->dta", F, weights)
+    if action_bias is not None:
+        logits = logits + np.asarray(action_bias, float)[:, None, :]
     logits -= logits.max(axis=-1, keepdims=True)
     p = np.exp(logits)
     p /= p.sum(axis=-1, keepdims=True)  # (D, T, A)

@@ -134,8 +134,9 @@ def simulate(
         point, laterally within a quarter of the walkway width, heading along the walkway
         within ±10°.
     action_bias
-        Intrinsic preference of each action, added to the logits, shape (A,) (default none):
-        the walker picks actions by ``softmax(η Σₙ wₙ Q₁⁽ⁿ⁾ + b)``.
+        Intrinsic preference of each action, added to the logits, shape (A,) or one per
+        walker (B, A) (default none): the walker picks actions by
+        ``softmax(η Σₙ wₙ Q₁⁽ⁿ⁾ + b)``.
 
     Returns
     -------
@@ -149,8 +150,10 @@ def simulate(
     w = np.broadcast_to(np.asarray(weights, float), (B, q.shape[0]))
     eta_b = np.broadcast_to(np.asarray(eta, float), (B,))
     bias = np.zeros(q.shape[2]) if action_bias is None else np.asarray(action_bias, float)
-    if bias.shape != (q.shape[2],):
-        raise ValueError(f"action_bias must have shape ({q.shape[2]},), got {bias.shape}")
+    if bias.shape not in ((q.shape[2],), (B, q.shape[2])):
+        raise ValueError(
+            f"action_bias must have shape ({q.shape[2]},) or ({B}, {q.shape[2]}), got {bias.shape}"
+        )
     walkways: list[Walkway] = []
     walkway_index = np.zeros(B, int)
     for i, lay in enumerate(layouts):
