@@ -35,7 +35,7 @@ from bayes_modirl.workflow.io import read_layout, read_trajectories
 from bayes_modirl.workflow.plots import kind_color
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.geometry import wrap_angle
-from bayes_modirl.world.kinematics import MIN_SAMPLES_PER_STEP, samples_per_step, track_steps
+from bayes_modirl.world.kinematics import is_dense, track_steps
 from bayes_modirl.world.trajectory import resample_by_arc_length
 
 __all__ = ["CheckReport", "check_recording", "suggest_world"]
@@ -273,12 +273,7 @@ def _geometry(
         if len(p) < 3:
             continue
         t = g["t"].to_numpy() if "t" in g.columns else None
-        if (
-            t is not None
-            and np.isfinite(t).all()
-            and np.all(np.diff(t) > 0)
-            and samples_per_step(t, xy, step) >= MIN_SAMPLES_PER_STEP
-        ):
+        if is_dense(t, xy, step):
             ts = track_steps(t, xy, cfg.replace(step_length=step))
             turns.append(np.rad2deg(ts.turns))
             sway.append((ts.sway, ts.sway_hz))

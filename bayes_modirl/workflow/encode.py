@@ -28,12 +28,7 @@ from bayes_modirl.errors import InputError
 from bayes_modirl.workflow.io import state_columns
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.geometry import Walkway
-from bayes_modirl.world.kinematics import (
-    MIN_SAMPLES_PER_STEP,
-    path_steps,
-    samples_per_step,
-    track_steps,
-)
+from bayes_modirl.world.kinematics import is_dense, path_steps, track_steps, usable_times
 from bayes_modirl.world.layout import Layout
 from bayes_modirl.world.trajectory import (
     EncodedTrial,
@@ -261,29 +256,29 @@ class _TrialEncoder:
         if self.smooth == 0:
             return False
         t = cols.get("t")
-        timed = t is not None and bool(np.isfinite(t).all()) and bool(np.all(np.diff(t) > 0))
         if self.smooth is not None:
-            if not timed:
+            if not usable_times(t):
                 raise InputError(
                     f"{where}: smooth = {self.smooth:g} s needs sample times: a 't' column "
                     "with finite, strictly increasing times"
                 )
             return True
-        return timed and samples_per_step(t, xy, self.cfg.step_length) >= MIN_SAMPLES_PER_STEP
+        return is_dense(t, xy, self.cfg.step_length)
+
+    def _too_short(self, where: str) -> InputError:
+        return InputError(
+            f"{where} is shorter than two model steps ({2 * self.cfg.step_length:g} m of path)"
+        )
 
     def _fitted(
         self, trial: tuple[str, str], t: np.ndarray, xy: np.ndarray, key: tuple, where: str
     ) -> EncodedTrial:
         """The steps of a dense recording, fitted (:func:`track_steps`)."""
         if path_steps(t, xy, self.cfg.step_length) < 2:
-            raise InputError(
-                f"{where} is shorter than two model steps ({2 * self.cfg.step_length:g} m of path)"
-            )
+            raise self._too_short(where)
         ts = track_steps(t, xy, self.cfg, smooth=self.smooth or None)
         if len(ts.actions) < 1:
-            raise InputError(
-                f"{where} is shorter than two model steps ({2 * self.cfg.step_length:g} m of path)"
-            )
+            raise self._too_short(where)
         self.report.fitted[trial] = (ts.sway, ts.sway_hz)
         p = ts.points
         return encode_steps(
@@ -299,11 +294,8 @@ class _TrialEncoder:
         if "heading" in cols and np.isfinite(cols["heading"][0]):
             h0 = float(cols["heading"][0])
         # the steps encoding will give, checked first: with none it has nothing to index
-        n_steps = len(resample_by_arc_length(xy, cfg.step_length)) - 1 - (h0 is None)
-        if n_steps < 1:
-            raise InputError(
-                f"{where} is shorter than two model steps ({2 * cfg.step_length:g} m of path)"
-            )
+        if len(resample_by_arc_length(xy, cfg.step_length)) - 1 - (h0 is None) < 1:
+            raise self._too_short(where)
         return encode_trajectory(xy, self.layouts[key], cfg, initial_heading=h0)
 
 

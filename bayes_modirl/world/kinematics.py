@@ -44,11 +44,13 @@ __all__ = [
     "TrackedSteps",
     "decompose_headings",
     "fit_positions",
+    "is_dense",
     "path_steps",
     "remove_sway",
     "samples_per_step",
     "step_times",
     "track_steps",
+    "usable_times",
 ]
 
 #: Fewest samples per model step (median) for which the steps are fitted from the samples;
@@ -118,6 +120,20 @@ def samples_per_step(t: np.ndarray, xy: np.ndarray, step_length: float) -> float
         return 0.0
     step = step_length / _speed(t, xy)
     return float(step / np.median(np.diff(t)))
+
+
+def usable_times(t: np.ndarray | None) -> bool:
+    """Whether sample times can place the steps: present, finite, strictly increasing."""
+    return t is not None and bool(np.isfinite(t).all()) and bool(np.all(np.diff(t) > 0))
+
+
+def is_dense(t: np.ndarray | None, xy: np.ndarray, step_length: float) -> bool:
+    """Whether a recording's steps are fitted to its samples (:func:`track_steps`) by default.
+
+    It needs :func:`usable_times` and at least :data:`MIN_SAMPLES_PER_STEP` samples per
+    model step.
+    """
+    return usable_times(t) and samples_per_step(t, xy, step_length) >= MIN_SAMPLES_PER_STEP
 
 
 def path_steps(t: np.ndarray, xy: np.ndarray, step_length: float) -> float:
