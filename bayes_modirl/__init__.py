@@ -15,7 +15,8 @@ The public surface, by layer:
   :func:`steps_arrays`, :func:`read_qtables_csv`, :func:`write_qtables_csv`,
   :func:`encode_files`, :func:`encode_study`, :func:`check_recording` (a data report),
   :func:`tracker_recording` (simulated walks as a head tracker records them, :class:`Tracker`),
-  :func:`fit` (pooled, per subject or hierarchical), :func:`load_fit`, :func:`compare_module_sets`,
+  :func:`fit` (pooled, per subject or hierarchical), :func:`fit_sparse` (sparse recordings,
+  the decisions between samples summed out), :func:`load_fit`, :func:`compare_module_sets`,
   :func:`log_likelihood_by_trial` (for PSIS-LOO by trial),
   :func:`compare_gamma` (fixed against free discount factors),
   :func:`predict_walks`, :func:`posterior_draws`, :func:`posterior_action_bias`,
@@ -77,6 +78,7 @@ from bayes_modirl.workflow.simulate import (
     tracker_recording,
     write_study,
 )
+from bayes_modirl.workflow.sparse import fit_sparse
 from bayes_modirl.world.config import MODULES, WorldConfig
 from bayes_modirl.world.geometry import Walkway
 from bayes_modirl.world.layout import Layout, sample_layout
@@ -128,6 +130,7 @@ __all__ = [
     "encode_study",
     "extra_module_data",
     "fit",
+    "fit_sparse",
     "gamma_qtables",
     "load_fit",
     "load_qtables",

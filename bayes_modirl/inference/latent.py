@@ -1,0 +1,358 @@
+r"""The likelihood of a sparse recording, summed over the decisions between its samples.
+
+Between samples ``j`` and ``j + 1`` the walker decides ``n_j`` times unseen. With its heading
+at sample ``j`` on a lattice (window index ``m``), the candidate sequences ``r`` of
+:func:`~bayes_modirl.world.sparse.candidate_sequences` give a transition matrix over the
+headings,
+
+.. math::
+
+    T_j[m, m'] = \sum_{r: m \to m'} \prod_i \pi(a_{ri} \mid s_{ri})
+                 \; \mathcal N_2\big(y_{j+1};\ \mathrm{end}_r,\ \sigma^2 I\big),
+
+with ``π`` the model's softmax policy (η Σₙ wₙ Q₁⁽ⁿ⁾ + b) and ``σ`` the spread of the
+recorded position about the walker's (gait sway, noise, and the steps' timing). The forward
+algorithm then gives ``log p(y | w, η, b, σ) = Σ_j log Σ_{m'} α_{j+1}[m']`` with ``α``
+normalised at every sample and started uniform at each trial's first interval (and after a
+gap). The decisions' states are collapsed to distinct rows, as for encoded steps.
+
+:func:`latent_model` puts the package's priors on it (Dirichlet weights, ``η ~ LogNormal``
+of :data:`~bayes_modirl.inference.model.ETA_PRIOR`, optionally the zero-sum action bias) and
+``σ ~ LogNormal(log 2 cm, 1)``; :func:`fit_latent_map` maximises the likelihood, and
+:func:`sample_latent` runs NUTS.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import numpyro
+import numpyro.distributions as dist
+from numpyro.infer import MCMC, NUTS
+from scipy.optimize import minimize
+
+from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
+from bayes_modirl.world.sparse import Candidates
+
+__all__ = [
+    "SIGMA_PRIOR",
+    "LatentArrays",
+    "fit_latent_map",
+    "latent_arrays",
+    "latent_log_likelihood",
+    "latent_model",
+    "sample_latent",
+]
+
+SIGMA_PRIOR: tuple[float, float] = (math.log(0.02), 1.0)
+"""``(loc, scale)`` of the LogNormal prior on the emission's ``sigma`` (m)."""
+
+
+@dataclass(frozen=True)
+class LatentArrays:
+    """The candidates of one or more trials, ready for the likelihood.
+
+    Attributes
+    ----------
+    F
+        Unit Q-values of the distinct decision states, shape (U, N, A).
+    code
+        Row of ``F`` of each decision, shape (R, S) int.
+    actions
+        Shape (R, S) int.
+    mask
+        Shape (R, S) float (1 for a real decision).
+    sq_dist
+        Shape (R,) (m²).
+    segment
+        ``(interval · W + start) · W + end`` of each sequence, shape (R,) int.
+    restart
+        Shape (J,) bool.
+    window
+        W.
+    n_decisions
+        Real decisions over all candidates (for the record).
+    n_steps
+        Model steps of all trials.
+    trial_of_interval
+        Shape (J,) int: the trial of each interval.
+    """
+
+    F: np.ndarray
+    code: np.ndarray
+    actions: np.ndarray
+    mask: np.ndarray
+    sq_dist: np.ndarray
+    segment: np.ndarray
+    restart: np.ndarray
+    window: int
+    n_decisions: int
+    n_steps: int
+    trial_of_interval: np.ndarray
+
+    @property
+    def n_intervals(self) -> int:
+        """Number of intervals J."""
+        return len(self.restart)
+
+
+def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
+    """Stack trials' candidates and collapse their decision states.
+
+    Parameters
+    ----------
+    candidates
+        One per trial, all with the same window.
+    features
+        ``states (P, N) -> unit Q-values (P, N, A)``, e.g.
+        :meth:`~bayes_modirl.world.qtables.QTables.features`.
+
+    Returns
+    -------
+    LatentArrays
+    """
+    W = candidates[0].window
+    S = max(c.states.shape[1] for c in candidates)
+    base = 0
+    segs, restarts, trials, states, actions, masks, d2 = [], [], [], [], [], [], []
+    for i, c in enumerate(candidates):
+        pad = ((0, 0), (0, S - c.states.shape[1]))
+        states.append(np.pad(c.states, (*pad, (0, 0))))
+        actions.append(np.pad(c.actions, pad))
+        masks.append(np.pad(c.mask, pad))
+        d2.append(c.sq_dist)
+        segs.append(((base + c.interval) * W + c.start) * W + c.end)
+        restarts.append(c.restart)
+        trials.append(np.full(c.n_intervals, i))
+        base += c.n_intervals
+    states_all = np.concatenate(states)
+    mask = np.concatenate(masks)
+    distinct, inverse = np.unique(states_all[mask], axis=0, return_inverse=True)
+    code = np.zeros(mask.shape, int)
+    code[mask] = inverse.reshape(-1)
+    return LatentArrays(
+        F=np.asarray(features(distinct), np.float32),
+        code=code,
+        actions=np.concatenate(actions),
+        mask=mask.astype(np.float32),
+        sq_dist=np.concatenate(d2).astype(np.float32),
+        segment=np.concatenate(segs),
+        restart=np.concatenate(restarts),
+        window=W,
+        n_decisions=int(mask.sum()),
+        n_steps=int(sum(c.n_steps for c in candidates)),
+        trial_of_interval=np.concatenate(trials),
+    )
+
+
+def latent_log_likelihood(
+    arrays: LatentArrays,
+    w: jax.Array,
+    eta: jax.Array,
+    bias: jax.Array | None,
+    sigma: jax.Array,
+    *,
+    per_trial: bool = False,
+) -> jax.Array:
+    """``log p(samples | w, η, b, σ)`` by the forward algorithm (see the module docstring).
+
+    Parameters
+    ----------
+    arrays
+        From :func:`latent_arrays`.
+    w
+        Module weights, shape (N,).
+    eta
+        Inverse temperature, shape ().
+    bias
+        Action bias, shape (A,), or ``None``.
+    sigma
+        Emission spread (m), shape ().
+    per_trial
+        Return one log-likelihood per trial instead of their sum.
+
+    Returns
+    -------
+    jax.Array
+        Shape () or (trials,).
+    """
+    W, J = arrays.window, arrays.n_intervals
+    F = jnp.asarray(arrays.F)
+    logits = eta * jnp.einsum("una,n->ua", F, w)
+    if bias is not None:
+        logits = logits + bias
+    logp = jax.nn.log_softmax(logits, axis=-1)  # (U, A)
+    node = logp[jnp.asarray(arrays.code), jnp.asarray(arrays.actions)] * jnp.asarray(arrays.mask)
+    v = (
+        node.sum(axis=1)
+        - jnp.asarray(arrays.sq_dist) / (2 * sigma**2)
+        - jnp.log(2 * jnp.pi * sigma**2)
+    )
+    seg = jnp.asarray(arrays.segment)
+    n_seg = J * W * W
+    top = jax.ops.segment_max(v, seg, n_seg)
+    top = jnp.where(jnp.isfinite(top), top, 0.0)
+    total = jax.ops.segment_sum(jnp.exp(v - top[seg]), seg, n_seg)
+    log_t = jnp.where(total > 0, jnp.log(jnp.maximum(total, 1e-30)) + top, -1e30)
+    log_t = log_t.reshape(J, W, W)
+    uniform = jnp.full(W, -jnp.log(W))
+
+    def step(alpha: jax.Array, x: tuple[jax.Array, jax.Array]) -> tuple[jax.Array, jax.Array]:
+        t_j, restart = x
+        alpha = jnp.where(restart, uniform, alpha)
+        new = jax.nn.logsumexp(alpha[:, None] + t_j, axis=0)
+        norm = jax.nn.logsumexp(new)
+        reached = norm > -1e29
+        return jnp.where(reached, new - norm, uniform), jnp.where(reached, norm, 0.0)
+
+    _, norms = jax.lax.scan(step, uniform, (log_t, jnp.asarray(arrays.restart)))
+    if per_trial:
+        n_trials = int(arrays.trial_of_interval.max()) + 1
+        return jax.ops.segment_sum(norms, jnp.asarray(arrays.trial_of_interval), n_trials)
+    return norms.sum()
+
+
+def latent_model(
+    arrays: LatentArrays,
+    alpha: np.ndarray,
+    *,
+    bias_scale: float | None = ACTION_BIAS_SCALE,
+    eta_prior: tuple[float, float] = ETA_PRIOR,
+    sigma: float | None = None,
+    sigma_prior: tuple[float, float] = SIGMA_PRIOR,
+) -> None:
+    """NumPyro model: the package's priors with :func:`latent_log_likelihood`.
+
+    Parameters
+    ----------
+    arrays
+        From :func:`latent_arrays`.
+    alpha
+        Dirichlet concentration, shape (N,).
+    bias_scale
+        Scale of the zero-sum action bias's prior; ``None``: no bias.
+    sigma
+        A fixed emission spread (m); ``None``: inferred, with ``sigma_prior``.
+    eta_prior, sigma_prior
+        ``(loc, scale)`` of the LogNormal priors on η and σ.
+    """
+    w = numpyro.sample("w", dist.Dirichlet(jnp.asarray(alpha, jnp.float32)))
+    eta = numpyro.sample("eta", dist.LogNormal(*eta_prior))
+    bias = None
+    if bias_scale is not None:
+        A = arrays.F.shape[-1]
+        bias = numpyro.sample("action_bias", dist.ZeroSumNormal(bias_scale, event_shape=(A,)))
+    if sigma is None:
+        sigma = numpyro.sample("sigma", dist.LogNormal(*sigma_prior))
+    numpyro.factor("log_likelihood", latent_log_likelihood(arrays, w, eta, bias, sigma))
+
+
+def _unpack(x: jax.Array, N: int, A: int, bias: bool, sigma: float | None) -> tuple[jax.Array, ...]:
+    w = jax.nn.softmax(jnp.concatenate([x[: N - 1], jnp.zeros(1)]))
+    eta = jnp.exp(x[N - 1])
+    k = N
+    if sigma is None:
+        sigma, k = jnp.exp(x[N]), N + 1
+    b = None
+    if bias:
+        free = x[k:]
+        b = jnp.concatenate([free, -free.sum(keepdims=True)])
+    return w, eta, b, sigma
+
+
+def fit_latent_map(
+    arrays: LatentArrays,
+    *,
+    bias: bool = False,
+    sigma: float | None = None,
+    start: dict[str, np.ndarray] | None = None,
+) -> dict[str, np.ndarray]:
+    """Maximum-likelihood ``w``, ``η``, ``σ`` (and the bias) by L-BFGS.
+
+    Parameters
+    ----------
+    arrays
+        From :func:`latent_arrays`.
+    bias
+        Whether to fit an action bias.
+    sigma
+        A fixed emission spread (m); ``None``: estimated too.
+    start
+        A previous estimate to start from (keys ``w``, ``eta``, ``sigma``).
+
+    Returns
+    -------
+    dict
+        ``w`` (N,), ``eta``, ``sigma``, ``action_bias`` (A,) or ``None``, ``log_likelihood``.
+    """
+    N, A = arrays.F.shape[1:]
+    free_sigma = sigma is None
+    x0 = np.zeros(N + free_sigma + (A - 1 if bias else 0))
+    x0[N - 1] = math.log(10.0)
+    if free_sigma:
+        x0[N] = math.log(0.02)
+    if start is not None:
+        lw = np.log(np.maximum(np.asarray(start["w"], float), 1e-6))
+        x0[: N - 1] = lw[:-1] - lw[-1]
+        x0[N - 1] = math.log(float(start["eta"]))
+        if free_sigma:
+            x0[N] = math.log(float(start["sigma"]))
+
+    def negative(x: jax.Array) -> jax.Array:
+        return -latent_log_likelihood(arrays, *_unpack(x, N, A, bias, sigma))
+
+    value_and_grad = jax.jit(jax.value_and_grad(negative))
+
+    def objective(x: np.ndarray) -> tuple[float, np.ndarray]:
+        v, g = value_and_grad(jnp.asarray(x, jnp.float32))
+        return float(v), np.asarray(g, float)
+
+    res = minimize(objective, x0, jac=True, method="L-BFGS-B")
+    w, eta, b, sigma = _unpack(jnp.asarray(res.x, jnp.float32), N, A, bias, sigma)
+    return {
+        "w": np.asarray(w, float),
+        "eta": float(eta),
+        "sigma": float(sigma),
+        "action_bias": None if b is None else np.asarray(b, float),
+        "log_likelihood": -float(res.fun),
+    }
+
+
+def sample_latent(
+    arrays: LatentArrays,
+    alpha: np.ndarray,
+    *,
+    draws: int = 500,
+    warmup: int = 500,
+    chains: int = 2,
+    seed: int = 0,
+    bias_scale: float | None = ACTION_BIAS_SCALE,
+    sigma: float | None = None,
+    progress: bool = False,
+    target_accept: float = 0.8,
+) -> MCMC:
+    """NUTS on :func:`latent_model` (chains one after another).
+
+    Returns
+    -------
+    numpyro.infer.MCMC
+        After ``run``; ``get_samples(group_by_chain=True)`` gives (C, D, ...) draws.
+    """
+    kernel = NUTS(latent_model, target_accept_prob=target_accept)
+    mcmc = MCMC(
+        kernel,
+        num_warmup=warmup,
+        num_samples=draws,
+        num_chains=chains,
+        chain_method="sequential",
+        progress_bar=progress,
+    )
+    mcmc.run(
+        jax.random.PRNGKey(seed), arrays, np.asarray(alpha), bias_scale=bias_scale, sigma=sigma
+    )
+    return mcmc

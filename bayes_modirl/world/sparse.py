@@ -1,0 +1,272 @@
+"""Candidate action sequences between the samples of a sparse recording.
+
+A tracker that samples less often than the walker steps (3.3 Hz against 10 model steps per
+second in the default world) sees the net result of two to four decisions between two
+samples, not the decisions themselves. Resampling such a path by arc length invents straight
+steps and a sharp turn at every sample, and biases η and the weights
+(``docs/real_recordings.md``). The likelihood of :mod:`bayes_modirl.inference.latent` sums
+over the unobserved decisions instead: a hidden Markov model whose hidden state at each
+sample is the walker's heading on the lattice of the action set's turns, and whose
+transition from one sample to the next sums, over every sequence of actions, the policy's
+probability of the sequence times the density of the next sample given where the sequence
+ends.
+
+This module does the geometry, which does not depend on the parameters:
+
+- the walker takes ``n_steps`` equal steps in equal time from the first sample to the last
+  (step ``k`` starts at ``t0 + k Δ``);
+- its heading lies on the lattice ``offset + m · unit`` (``unit``: the turns' common
+  divisor, 15° by default); at each sample only ``2 · half_window + 1`` headings around the
+  direction of the path there are considered;
+- from a sample, at heading ``m``, every sequence of the actions decided before the next
+  sample is walked (the first decision comes where the current step ends); the sequences
+  whose end lies nearest the next sample are kept (``keep`` of them per start heading), with
+  the module states at each of their decisions and the squared distance of their end from
+  the next sample.
+
+The next interval starts again from the recorded sample: the positions are taken as known at
+the samples (within the emission's ``sigma``), the headings are not.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from bayes_modirl.errors import InputError
+from bayes_modirl.world.config import WorldConfig
+from bayes_modirl.world.layout import Layout
+from bayes_modirl.world.modules import Scene
+from bayes_modirl.world.walker import observe
+
+__all__ = ["Candidates", "candidate_sequences", "lattice_unit"]
+
+#: Most decisions between two samples; a longer gap restarts the chain after it.
+MAX_DECISIONS = 6
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """The action sequences kept for every interval between two samples of one trial.
+
+    Row ``r`` is one sequence, from start heading ``start[r]`` at sample ``interval[r]`` to
+    end heading ``end[r]`` at the next sample (both window indices, ``0 … window − 1``).
+
+    Attributes
+    ----------
+    states
+        Module states at each decision, shape (R, S, N) int (S: most decisions per
+        interval; padding where ``mask`` is false).
+    actions
+        The sequence's actions, shape (R, S) int.
+    mask
+        Which decisions exist, shape (R, S) bool.
+    sq_dist
+        Squared distance (m²) from the sequence's end to the next sample, shape (R,).
+    interval, start, end
+        Shape (R,) int each.
+    restart
+        Whether the chain starts afresh at each interval (the trial's first, and after a
+        gap longer than :data:`MAX_DECISIONS` decisions), shape (J,) bool.
+    window
+        Number of headings considered at each sample.
+    n_steps
+        Model steps of the trial.
+    offset
+        The heading lattice's offset (rad).
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    mask: np.ndarray
+    sq_dist: np.ndarray
+    interval: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+    restart: np.ndarray
+    window: int
+    n_steps: int
+    offset: float
+
+    @property
+    def n_intervals(self) -> int:
+        """Number of intervals J (samples − 1)."""
+        return len(self.restart)
+
+
+def lattice_unit(cfg: WorldConfig) -> tuple[float, np.ndarray]:
+    """The turns' common unit (rad) and each action's turn in units.
+
+    Raises
+    ------
+    InputError
+        If the turns are not integer multiples of the smallest non-zero one.
+    """
+    turns = np.asarray(cfg.turns_rad)
+    nonzero = np.abs(turns[np.abs(turns) > 1e-9])
+    if not len(nonzero):
+        raise InputError("sparse fitting needs at least one action that turns")
+    unit = float(nonzero.min())
+    k = turns / unit
+    if not np.allclose(k, np.round(k), atol=1e-6):
+        raise InputError(
+            "sparse fitting needs turns that are multiples of the smallest one "
+            f"({np.rad2deg(unit):g}°); turns_deg = {list(cfg.turns_deg)}"
+        )
+    return unit, np.round(k).astype(int)
+
+
+@cache
+def _sequences(n: int, n_actions: int) -> np.ndarray:
+    return np.array(list(itertools.product(range(n_actions), repeat=n)), int).reshape(-1, n)
+
+
+def candidate_sequences(
+    t: np.ndarray,
+    xy: np.ndarray,
+    layout: Layout,
+    cfg: WorldConfig,
+    n_steps: int,
+    offset: float,
+    *,
+    half_window: int = 3,
+    keep: int = 24,
+) -> Candidates:
+    """Walk every action sequence between consecutive samples and keep the closest.
+
+    Parameters
+    ----------
+    t
+        Sample times (s), shape (K,), strictly increasing.
+    xy
+        Recorded positions (m), shape (K, 2).
+    layout
+        The trial's walkway and objects.
+    cfg
+        World configuration (step length, action set, modules).
+    n_steps
+        Number of model steps from the first sample to the last.
+    offset
+        Offset (rad) of the heading lattice.
+    half_window
+        Headings considered on each side of the path's direction at a sample.
+    keep
+        Sequences kept per interval and start heading (the nearest to the next sample).
+
+    Returns
+    -------
+    Candidates
+    """
+    t = np.asarray(t, float) - float(t[0])
+    xy = np.asarray(xy, float)
+    unit, k_turn = lattice_unit(cfg)
+    turns = k_turn * unit
+    A = len(turns)
+    L = cfg.step_length
+    dt = t[-1] / n_steps
+    u = np.clip(t / dt, 0.0, n_steps - 1e-9)
+    step_of = u.astype(int)
+    frac = u - step_of
+    # the path's direction at each sample: the mean of the chords on either side
+    z = np.exp(1j * np.arctan2(*np.diff(xy, axis=0).T[::-1]))
+    direction = np.unwrap(np.angle(np.concatenate([z[:1], z[:-1] + z[1:], z[-1:]])))
+    centre = np.round((direction - offset) / unit).astype(int)
+    W = 2 * half_window + 1
+    rel = np.arange(-half_window, half_window + 1)
+
+    # which objects of a consumed kind are gone: touched along the samples' straight path
+    tau = np.arange(n_steps + 1) * dt
+    path = np.stack([np.interp(tau, t, xy[:, 0]), np.interp(tau, t, xy[:, 1])], axis=1)
+    kinds = list(dict.fromkeys([*cfg.object_kinds, *layout.objects]))
+    touched = {}
+    for kind in kinds:
+        pts = layout.of(kind)
+        if kind in cfg.consumed_kinds and len(pts):
+            d = np.hypot(*(pts[None] - path[1:, None]).transpose(2, 0, 1))  # (n, K)
+            hit = d < cfg.contact_radius
+            touched[kind] = np.where(hit.any(axis=0), hit.argmax(axis=0), n_steps)
+
+    J = len(t) - 1
+    restart = np.zeros(J, bool)
+    restart[0] = True
+    S = int(min(MAX_DECISIONS, max(1, np.diff(step_of).max())))
+    parts: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("pos", "head", "step", "act", "mask", "d2", "j", "m", "e")
+    }
+    for j in range(J):
+        n = int(step_of[j + 1] - step_of[j])
+        if n < 1 or n > S:
+            if j + 1 < J:
+                restart[j + 1] = True
+            continue
+        seqs = _sequences(n, A)  # (Q, n)
+        m = centre[j] + rel  # (W,)
+        h0 = offset + m * unit
+        h = h0[:, None, None] + np.cumsum(turns[seqs], axis=1)[None]  # (W, Q, n) after turns
+        step = L * np.stack([np.cos(h), np.sin(h)], axis=-1)  # (W, Q, n, 2)
+        first = xy[j] + (1.0 - frac[j]) * L * np.stack([np.cos(h0), np.sin(h0)], axis=-1)
+        walked = np.cumsum(step, axis=2)
+        at = first[:, None, None] + np.concatenate(
+            [np.zeros_like(walked[:, :, :1]), walked[:, :, :-1]], axis=2
+        )  # (W, Q, n, 2): where each decision is taken
+        before = np.concatenate(
+            [np.broadcast_to(h0[:, None, None], (W, len(seqs), 1)), h[:, :, :-1]], axis=2
+        )
+        end = at[:, :, -1] + frac[j + 1] * step[:, :, -1]
+        d2 = np.sum((end - xy[j + 1]) ** 2, axis=-1)  # (W, Q)
+        m_end = m[:, None] + k_turn[seqs].sum(axis=1)[None] - centre[j + 1] + half_window
+        d2 = np.where((m_end >= 0) & (m_end < W), d2, np.inf)
+        best = np.argsort(d2, axis=1)[:, :keep]  # (W, keep)
+        wi = np.repeat(np.arange(W), best.shape[1])
+        qi = best.reshape(-1)
+        ok = np.isfinite(d2[wi, qi])
+        wi, qi = wi[ok], qi[ok]
+        if not len(wi):
+            if j + 1 < J:
+                restart[j + 1] = True
+            continue
+        pad = ((0, 0), (0, S - n))
+        parts["pos"].append(np.pad(at[wi, qi], (*pad, (0, 0))))
+        parts["head"].append(np.pad(before[wi, qi], pad))
+        parts["step"].append(np.pad(step_of[j] + 1 + np.arange(n)[None].repeat(len(wi), 0), pad))
+        parts["act"].append(np.pad(seqs[qi], pad))
+        parts["mask"].append(np.pad(np.ones((len(wi), n), bool), pad))
+        parts["d2"].append(d2[wi, qi])
+        parts["j"].append(np.full(len(wi), j))
+        parts["m"].append(wi)
+        parts["e"].append(m_end[wi, qi])
+    if not parts["j"]:
+        raise InputError("no action sequence of the model reaches the recorded samples")
+    cat = {k: np.concatenate(v) for k, v in parts.items()}
+    R = len(cat["j"])
+    mask = cat["mask"]
+    pos = cat["pos"][mask]  # (P, 2): every real decision
+    step_index = cat["step"][mask]
+    P = len(pos)
+    objects = {k: np.broadcast_to(layout.of(k), (P, *layout.of(k).shape)) for k in kinds}
+    alive = {
+        k: (step_index[:, None] <= touched[k][None])
+        if k in touched
+        else np.ones((P, len(layout.of(k))), bool)
+        for k in kinds
+    }
+    walkways = () if layout.walkway is None else (layout.walkway,)
+    scene = Scene(pos, cat["head"][mask], objects, alive, walkways, np.zeros(P, int))
+    states = np.zeros((R, S, len(cfg.modules)), int)
+    states[mask] = observe(scene, cfg)
+    return Candidates(
+        states=states,
+        actions=cat["act"],
+        mask=mask,
+        sq_dist=cat["d2"],
+        interval=cat["j"],
+        start=cat["m"],
+        end=cat["e"],
+        restart=restart,
+        window=W,
+        n_steps=int(n_steps),
+        offset=float(offset),
+    )

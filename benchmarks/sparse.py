@@ -1,0 +1,109 @@
+"""Sparse (3.3 Hz) tracker recordings fitted with the decisions between samples summed out.
+
+Simulated walkers (w = 0.5, 0.3, 0.2; η = 30; 4 trials × 300 steps), recorded as a head
+tracker would at 3.3 Hz (sway 2.5 cm at 0.9 Hz, 3 mm noise, ±20 % jitter, 1 % lost, no
+heading), fitted by :func:`bayes_modirl.workflow.sparse.fit_sparse` with the lattice offset
+known (the walker's initial heading) or estimated, and, for comparison, by the exact walks'
+and the arc-length encoding's fits with the same method. Prints one line per fit and the
+means.
+
+Usage (from the repository root)::
+
+    python benchmarks/sparse.py [--seeds 0,1,2] [--method mle|nuts] [--offsets known,estimated]
+        [--sigma 0.035] [--action-bias]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+import bayes_modirl as bm
+from bayes_modirl.workflow.simulate import tracker_recording
+from bayes_modirl.workflow.sparse import SIGMA, fit_sparse
+from bayes_modirl.world.tracker import Tracker
+
+TRUE_W = np.array([0.5, 0.3, 0.2])
+TRUE_ETA = 30.0
+
+
+def _row(name: str, seed: int, eta: float, w: dict) -> dict:
+    m = np.array(w["mean"])
+    covered = None
+    if "hdi_low" in w:
+        lo, hi = np.array(w["hdi_low"]), np.array(w["hdi_high"])
+        covered = bool(np.all((lo <= TRUE_W) & (TRUE_W <= hi)))
+    rms = float(np.sqrt(np.mean((m - TRUE_W) ** 2)))
+    print(
+        f"{name:10s} seed {seed}: eta {eta:6.2f}  w {np.round(m, 3)}  rms {rms:.3f}"
+        f"  covered {covered}",
+        flush=True,
+    )
+    return {"name": name, "eta": eta, "rms": rms, "covered": covered}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the comparison and print the means per fit kind."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--method", default="mle", choices=("mle", "nuts"))
+    p.add_argument("--offsets", default="known,estimated")
+    p.add_argument("--sigma", type=float, default=SIGMA)
+    p.add_argument("--action-bias", action="store_true")
+    p.add_argument("--rate", type=float, default=3.3)
+    args = p.parse_args(argv)
+    q = bm.load_qtables()
+    rows = []
+    for seed in map(int, args.seeds.split(",")):
+        study = bm.simulate_study(TRUE_W, TRUE_ETA, n_trials=4, n_steps=300, seed=seed, qtables=q)
+        rec = tracker_recording(study, Tracker(rate_hz=args.rate), seed=seed)
+        with warnings.catch_warnings(), tempfile.TemporaryDirectory() as tmp:
+            warnings.simplefilter("ignore")
+            folder = Path(tmp)
+            bm.write_study(study, folder)
+            rec.to_csv(folder / "rec.csv", index=False)
+            arc, _ = bm.encode_files(folder / "rec.csv", folder / "layout.csv")
+            for name, steps in (("exact", study.steps), ("arc length", arc)):
+                s = (
+                    bm.fit(
+                        steps,
+                        method=args.method,
+                        qtables=q,
+                        seed=seed,
+                        action_bias=args.action_bias,
+                    )
+                    .fits[0]
+                    .summary
+                )
+                rows.append(_row(name, seed, s["eta"]["mean"], s["weights"]))
+            for kind in args.offsets.split(","):
+                offs = list(study.episodes.heading[:, 0]) if kind == "known" else None
+                r = fit_sparse(
+                    rec,
+                    study.layout,
+                    method=args.method,
+                    qtables=q,
+                    seed=seed,
+                    sigma=args.sigma,
+                    action_bias=args.action_bias,
+                    offsets=offs,
+                )
+                rows.append(_row(f"sparse, {kind}", seed, r["eta"]["mean"], r["weights"]))
+    print("\n| fit | mean η / 30 | weight RMS | all weights inside 94 % |\n|---|---|---|---|")
+    for name in dict.fromkeys(r["name"] for r in rows):
+        sel = [r for r in rows if r["name"] == name]
+        cov = [r["covered"] for r in sel if r["covered"] is not None]
+        share = f"{np.mean(cov):.0%}" if cov else "–"
+        print(
+            f"| {name} | {np.mean([r['eta'] for r in sel]) / TRUE_ETA:.2f} "
+            f"| {np.mean([r['rms'] for r in sel]):.3f} | {share} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,131 @@
+"""Candidate action sequences between sparse samples, and their likelihood
+(world/sparse.py, inference/latent.py, workflow/sparse.py)."""
+
+import itertools
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bayes_modirl.errors import InputError
+from bayes_modirl.inference.latent import latent_arrays, latent_log_likelihood
+from bayes_modirl.workflow.encode import encode_files
+from bayes_modirl.workflow.fit import fit
+from bayes_modirl.workflow.simulate import simulate_study, tracker_recording, write_study
+from bayes_modirl.workflow.sparse import fit_sparse
+from bayes_modirl.world.config import WorldConfig
+from bayes_modirl.world.sparse import candidate_sequences, lattice_unit
+from bayes_modirl.world.tracker import Tracker, record
+
+CFG = WorldConfig()
+QUIET = Tracker(rate_hz=3.3, sway_m=0.0, noise_m=0.0)
+
+
+@pytest.fixture(scope="module")
+def study(qtables):
+    return simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=2, n_steps=300, seed=2, qtables=qtables)
+
+
+def test_lattice_unit_of_the_default_turns_and_a_bad_action_set():
+    unit, k = lattice_unit(CFG)
+    assert np.isclose(np.rad2deg(unit), 15.0)
+    assert k.tolist() == [-2, -1, 0, 1, 2]
+    with pytest.raises(InputError, match="multiples"):
+        lattice_unit(WorldConfig(turns_deg=(-20.0, 0.0, 15.0)))
+
+
+def test_the_walkers_own_actions_are_the_nearest_candidate(study):
+    """Without sway or noise, the walker's decisions between two samples end exactly on
+    the next sample, and the candidate that does is the walker's."""
+    ep = study.episodes
+    t, y = record(ep.xy[0], 0.1, QUIET, np.random.default_rng(0))
+    c = candidate_sequences(t, y, study.layouts[0], CFG, 300, float(ep.heading[0, 0]))
+    step_of = np.minimum((t / 0.1).astype(int), 299)
+    found = 0
+    for j in range(c.n_intervals):
+        rows = np.flatnonzero(c.interval == j)
+        if not len(rows):
+            continue
+        n = step_of[j + 1] - step_of[j]
+        true = ep.actions[0, step_of[j] + 1 : step_of[j] + 1 + n]
+        best = rows[np.argmin(c.sq_dist[rows])]
+        assert c.sq_dist[best] < 1e-12
+        # sequences that end on the sample: the walker's is one of them
+        exact = rows[c.sq_dist[rows] < 1e-12]
+        assert any(np.array_equal(c.actions[r, :n], true) for r in exact)
+        # and the states of its decisions are the walker's (objects are taken as collected
+        # where the samples' straight path touches them, which can differ by a step)
+        r = next(r for r in exact if np.array_equal(c.actions[r, :n], true))
+        found += np.array_equal(c.states[r, :n], ep.states[0, step_of[j] + 1 : step_of[j] + 1 + n])
+    assert found > 0.95 * c.n_intervals
+
+
+def test_forward_algorithm_equals_the_sum_over_every_chain_of_sequences(study, qtables):
+    """Independent reference: sum, over every chain of candidates that join up (the end
+    heading of one interval is the start of the next), of the product of their policy and
+    emission terms, started uniform over the window."""
+    ep = study.episodes
+    t, y = record(ep.xy[1], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(3))
+    keep = 6
+    c = candidate_sequences(t[:5], y[:5], study.layouts[1], CFG, 13, 0.1, keep=keep)
+    arr = latent_arrays([c], qtables.features)
+    w, eta, b, sigma = np.array([0.6, 0.3, 0.1]), 20.0, np.array([0.2, 0.0, 0.5, -0.3, -0.4]), 0.03
+    got = float(latent_log_likelihood(arr, jnp.asarray(w), eta, jnp.asarray(b), sigma))
+
+    R, S, N = c.states.shape
+    F = qtables.features(c.states.reshape(-1, N)).reshape(R, S, N, -1)
+    v = np.empty(len(c.sq_dist))
+    for r in range(len(v)):
+        total = 0.0
+        for i in np.flatnonzero(c.mask[r]):
+            z = eta * F[r, i].T @ w + b
+            total += z[c.actions[r, i]] - np.log(np.exp(z).sum())
+        v[r] = total - c.sq_dist[r] / (2 * sigma**2) - np.log(2 * np.pi * sigma**2)
+    by_interval = [np.flatnonzero(c.interval == j) for j in range(c.n_intervals)]
+    assert not c.restart[1:].any() and all(len(g) for g in by_interval)
+    terms = []
+    for chain in itertools.product(*by_interval):
+        if all(c.end[a] == c.start[b_] for a, b_ in itertools.pairwise(chain)):
+            terms.append(sum(v[r] for r in chain) - np.log(c.window))
+    assert len(terms) > 10
+    want = float(np.logaddexp.reduce(terms))
+    assert got == pytest.approx(want, rel=1e-4, abs=1e-3)
+
+
+def test_sparse_fit_recovers_eta_where_arc_length_encoding_does_not(study, qtables, tmp_path):
+    """3.3 Hz without sway: the summed-out likelihood's η is near the exact walk's
+    (maximum likelihood on both), while resampling by arc length loses a third of it."""
+    rec = tracker_recording(study, Tracker(rate_hz=3.3, sway_m=0.0), seed=2)
+    offsets = list(study.episodes.heading[:, 0])
+    sparse = fit_sparse(
+        rec,
+        study.layout,
+        method="mle",
+        qtables=qtables,
+        sigma=0.01,
+        action_bias=False,
+        offsets=offsets,
+    )
+    exact = fit(study.steps, method="mle", qtables=qtables, action_bias=False).fits[0].summary
+    ratio = sparse["eta"]["mean"] / exact["eta"]["mean"]
+    assert 0.8 < ratio < 1.2
+    w_exact = np.array(exact["weights"]["mean"])
+    assert np.max(np.abs(np.array(sparse["weights"]["mean"]) - w_exact)) < 0.1
+    assert [tr["n_steps"] for tr in sparse["trials"]] == pytest.approx([300, 300], rel=0.05)
+    write_study(study, tmp_path)
+    rec.to_csv(tmp_path / "rec.csv", index=False)
+    arc, _ = encode_files(tmp_path / "rec.csv", tmp_path / "layout.csv")
+    resampled = fit(arc, method="mle", qtables=qtables, action_bias=False).fits[0].summary
+    assert resampled["eta"]["mean"] / exact["eta"]["mean"] < 0.8
+
+
+def test_sparse_fit_input_errors(study, qtables):
+    rec = tracker_recording(study, QUIET, seed=2)
+    with pytest.raises(InputError, match="'t' column"):
+        fit_sparse(rec.drop(columns="t"), study.layout, qtables=qtables)
+    with pytest.raises(InputError, match="method"):
+        fit_sparse(rec, study.layout, method="gridwalk", qtables=qtables)
+    with pytest.raises(InputError, match="offsets"):
+        fit_sparse(rec, study.layout, method="mle", qtables=qtables, offsets=[0.0])
+    with pytest.raises(InputError, match="no layout"):
+        fit_sparse(rec.assign(trial=rec["trial"].astype(str) + "x"), study.layout, qtables=qtables)
