@@ -92,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
                     action_bias=args.action_bias,
                     offsets=offs,
                 )
-                rows.append(_row(f"sparse, {kind}", seed, r["eta"]["mean"], r["weights"]))
+                fit0 = r["fits"][0]
+                rows.append(_row(f"sparse, {kind}", seed, fit0["eta"]["mean"], fit0["weights"]))
     print("\n| fit | mean η / 30 | weight RMS | all weights inside 94 % |\n|---|---|---|---|")
     for name in dict.fromkeys(r["name"] for r in rows):
         sel = [r for r in rows if r["name"] == name]

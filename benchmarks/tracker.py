@@ -10,8 +10,12 @@ the truth, and the share of encoded steps that go straight.
 
 Usage (from the repository root)::
 
-    python benchmarks/tracker.py [--seeds 10] [--rates exact,90,3.3] [--no-action-bias]
-        [--out out/tracker.json]
+    python benchmarks/tracker.py [--seeds 10] [--first-seed 0] [--rates exact,90,3.3]
+        [--no-action-bias] [--sparse] [--out out/tracker.json]
+
+``--sparse`` fits the recordings that are sparser than the model's steps (3.3 Hz) with
+:func:`bayes_modirl.fit_sparse` (the decisions between samples summed out) instead of
+encoding them.
 
 docs/real_recordings.md holds the figures.
 """
@@ -29,16 +33,26 @@ from pathlib import Path
 import numpy as np
 
 import bayes_modirl as bm
-from bayes_modirl.workflow.simulate import tracker_recording
+from bayes_modirl.workflow.simulate import STEP_SECONDS, tracker_recording
 from bayes_modirl.world.tracker import Tracker
 
 TRUE_W = np.array([0.5, 0.3, 0.2])
 TRUE_ETA = 30.0
 
 
-def run(rate: str, seed: int, q: bm.QTables, nuts: dict) -> dict:
-    """One simulated study, recorded at ``rate`` (or exactly), encoded and fitted."""
+def run(rate: str, seed: int, q: bm.QTables, nuts: dict, sparse: bool = False) -> dict:
+    """One simulated study, recorded at ``rate`` (or exactly), encoded and fitted.
+
+    With ``sparse``, recordings of fewer samples than model steps are fitted by
+    :func:`~bayes_modirl.workflow.sparse.fit_sparse` instead of being encoded.
+    """
     study = bm.simulate_study(TRUE_W, TRUE_ETA, n_trials=4, n_steps=300, seed=seed, qtables=q)
+    if sparse and rate != "exact" and float(rate) * STEP_SECONDS < 1:
+        rec = tracker_recording(study, Tracker(rate_hz=float(rate)), seed=seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = bm.fit_sparse(rec, study.layout, qtables=q, seed=seed, **nuts)["fits"][0]
+        return _row(rate, seed, res, n_steps=res["n_steps"], straight=float("nan"))
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         bm.write_study(study, folder)
@@ -49,17 +63,23 @@ def run(rate: str, seed: int, q: bm.QTables, nuts: dict) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = bm.fit(steps, qtables=q, seed=seed, **nuts).fits[0].summary
+    straight = float(np.mean(steps["action"] == q.config.turns_deg.index(0.0)))
+    return _row(rate, seed, res, n_steps=len(steps), straight=straight)
+
+
+def _row(rate: str, seed: int, res: dict, *, n_steps: int, straight: float) -> dict:
     w = res["weights"]
     lo, hi, mean = (np.array(w[k]) for k in ("hdi_low", "hdi_high", "mean"))
     return {
         "rate": rate,
         "seed": seed,
-        "steps": len(steps),
+        "steps": n_steps,
         "covered": bool(np.all((lo <= TRUE_W) & (TRUE_W <= hi))),
         "rms": float(np.sqrt(np.mean((mean - TRUE_W) ** 2))),
         "eta": res["eta"]["mean"],
         "weights": mean.tolist(),
-        "straight": float(np.mean(steps["action"] == q.config.turns_deg.index(0.0))),
+        "sd": list(w["sd"]),
+        "straight": straight,
     }
 
 
@@ -67,6 +87,12 @@ def main(argv: list[str] | None = None) -> int:
     """Run the recovery study and print a Markdown table."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--first-seed", type=int, default=0)
+    p.add_argument(
+        "--sparse",
+        action="store_true",
+        help="fit recordings sparser than the model's steps with bm.fit_sparse",
+    )
     p.add_argument("--rates", default="exact,90,3.3")
     p.add_argument("--draws", type=int, default=500)
     p.add_argument("--no-action-bias", dest="action_bias", action="store_false")
@@ -77,8 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     start = time.perf_counter()
     for rate in args.rates.split(","):
-        for seed in range(args.seeds):
-            rows.append(run(rate, seed, q, nuts))
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
+            rows.append(run(rate, seed, q, nuts, sparse=args.sparse))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     print("| recording | fits | all weights inside 94 % | weight RMS | mean η / 30 | "
           "straight steps |")  # fmt: skip

@@ -69,6 +69,10 @@ class LatentArrays:
         Shape (R, S) float (1 for a real decision).
     sq_dist
         Shape (R,) (m²).
+    end_offset
+        Each sequence's end minus the next sample, shape (R, 2) (m).
+    row_interval
+        The interval of each sequence, shape (R,) int.
     segment
         ``(interval · W + start) · W + end`` of each sequence, shape (R,) int.
     restart
@@ -88,6 +92,8 @@ class LatentArrays:
     actions: np.ndarray
     mask: np.ndarray
     sq_dist: np.ndarray
+    end_offset: np.ndarray
+    row_interval: np.ndarray
     segment: np.ndarray
     restart: np.ndarray
     window: int
@@ -120,12 +126,15 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
     S = max(c.states.shape[1] for c in candidates)
     base = 0
     segs, restarts, trials, states, actions, masks, d2 = [], [], [], [], [], [], []
+    offsets, rows = [], []
     for i, c in enumerate(candidates):
         pad = ((0, 0), (0, S - c.states.shape[1]))
         states.append(np.pad(c.states, (*pad, (0, 0))))
         actions.append(np.pad(c.actions, pad))
         masks.append(np.pad(c.mask, pad))
         d2.append(c.sq_dist)
+        offsets.append(c.end_offset)
+        rows.append(base + c.interval)
         segs.append(((base + c.interval) * W + c.start) * W + c.end)
         restarts.append(c.restart)
         trials.append(np.full(c.n_intervals, i))
@@ -141,6 +150,8 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
         actions=np.concatenate(actions),
         mask=mask.astype(np.float32),
         sq_dist=np.concatenate(d2).astype(np.float32),
+        end_offset=np.concatenate(offsets).astype(np.float32),
+        row_interval=np.concatenate(rows),
         segment=np.concatenate(segs),
         restart=np.concatenate(restarts),
         window=W,
@@ -158,6 +169,7 @@ def latent_log_likelihood(
     sigma: jax.Array,
     *,
     per_trial: bool = False,
+    shift: jax.Array | None = None,
 ) -> jax.Array:
     """``log p(samples | w, η, b, σ)`` by the forward algorithm (see the module docstring).
 
@@ -175,6 +187,9 @@ def latent_log_likelihood(
         Emission spread (m), shape ().
     per_trial
         Return one log-likelihood per trial instead of their sum.
+    shift
+        Shape (J, 2): a displacement added to every interval's sequence ends (m), e.g.
+        the change of the gait sway from one sample to the next; ``None``: none.
 
     Returns
     -------
@@ -188,11 +203,12 @@ def latent_log_likelihood(
         logits = logits + bias
     logp = jax.nn.log_softmax(logits, axis=-1)  # (U, A)
     node = logp[jnp.asarray(arrays.code), jnp.asarray(arrays.actions)] * jnp.asarray(arrays.mask)
-    v = (
-        node.sum(axis=1)
-        - jnp.asarray(arrays.sq_dist) / (2 * sigma**2)
-        - jnp.log(2 * jnp.pi * sigma**2)
-    )
+    if shift is None:
+        d2 = jnp.asarray(arrays.sq_dist)
+    else:
+        e = jnp.asarray(arrays.end_offset) + shift[jnp.asarray(arrays.row_interval)]
+        d2 = jnp.sum(e**2, axis=-1)
+    v = node.sum(axis=1) - d2 / (2 * sigma**2) - jnp.log(2 * jnp.pi * sigma**2)
     seg = jnp.asarray(arrays.segment)
     n_seg = J * W * W
     top = jax.ops.segment_max(v, seg, n_seg)

@@ -242,6 +242,40 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--out", type=Path, default=None, help="folder for NetCDF + summary.csv")
     _add_cluster(f, "subjects of --by-subject")
 
+    fs = sub.add_parser(
+        "fit-sparse",
+        help="fit sparse recordings (fewer samples than model steps) without encoding them",
+    )
+    fs.add_argument("trajectories", type=Path, help="trajectories.csv with sample times t")
+    fs.add_argument("layout", type=Path, help="layout.csv")
+    fs.add_argument("--method", choices=["nuts", "mle"], default="nuts", help="estimator (nuts)")
+    fs.add_argument(
+        "--sigma",
+        type=_positive_float,
+        default=None,
+        help="spread (m) of a recorded position about the walker's once the sway is off "
+        "(default: inferred; with --no-sway about 0.035 for a head tracker)",
+    )
+    fs.add_argument(
+        "--sway",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="estimate each trial's gait sway (a sinusoid) and take it off the samples (on)",
+    )
+    fs.add_argument(
+        "--action-bias",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="add one zero-sum preference per action to the logits (on)",
+    )
+    fs.add_argument("--alpha", type=_positive_float, default=1.0, help="Dirichlet prior (1)")
+    fs.add_argument("--draws", type=_positive_int, default=500, help="draws per chain (500)")
+    fs.add_argument("--warmup", type=_positive_int, default=500, help="warm-up per chain (500)")
+    fs.add_argument("--chains", type=_positive_int, default=2, help="chains (2)")
+    fs.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    _add_world(fs)
+    fs.add_argument("--out", type=Path, default=None, help="fit.json to write")
+
     r = sub.add_parser("reproduce", help="reproduce the paper's figures (PNG + CSV)")
     r.add_argument(
         "figure",
@@ -436,6 +470,31 @@ def _cmd_fit(args: argparse.Namespace) -> None:
             print(f"wrote {args.out}/")
 
 
+def _cmd_fit_sparse(args: argparse.Namespace) -> None:
+    from bayes_modirl.workflow.files import write_json
+    from bayes_modirl.workflow.sparse import SIGMA, fit_sparse, summary_table
+
+    cfg = _world(args)
+    result = fit_sparse(
+        args.trajectories,
+        args.layout,
+        method=args.method,
+        world=cfg,
+        sigma=SIGMA if args.sigma is None and not args.sway else args.sigma,
+        sway=args.sway,
+        action_bias=args.action_bias,
+        alpha=args.alpha,
+        draws=args.draws,
+        warmup=args.warmup,
+        chains=args.chains,
+        seed=args.seed,
+        progress=True,
+    )
+    print(summary_table(result).round(4).to_string(index=False))
+    if args.out is not None:
+        print(write_json(args.out, result))
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> None:
     from bayes_modirl.inference import enable_compilation_cache
     from bayes_modirl.workflow.experiments import reproduce
@@ -577,6 +636,7 @@ COMMANDS = {
     "simulate": _cmd_simulate,
     "encode": _cmd_encode,
     "fit": _cmd_fit,
+    "fit-sparse": _cmd_fit_sparse,
     "example": _cmd_example,
     "reproduce": _cmd_reproduce,
     "qtables": _cmd_qtables,

@@ -7,16 +7,20 @@ which sums over the actions between two samples instead of inventing them
 (``docs/real_recordings.md``, "Sparse recordings").
 
 Per trial, the model's steps are equal in time from the first sample to the last, as many
-as the path has step lengths (:func:`~bayes_modirl.world.kinematics.path_steps`); the
-offset of the heading lattice is estimated by maximum likelihood (a profile over
-:data:`N_OFFSETS` offsets at a pilot estimate of the parameters, twice). The emission's
-spread ``sigma`` is fixed (:data:`SIGMA`, the head's gait sway plus noise): with the
-decisions free, the likelihood explains the sway by extra turns when ``sigma`` is
-estimated, and η comes out low.
+as the path has step lengths (:func:`~bayes_modirl.world.kinematics.path_steps`). A pilot
+fit absorbs the gait sway in a wide emission (:data:`SIGMA`) and estimates the heading
+lattice's offset of every trial by maximum likelihood (a profile over :data:`N_OFFSETS`
+offsets, twice); then each trial's sway, a sinusoid along the path's normal, is estimated
+by maximum likelihood too (:func:`estimate_sway`) and taken off the samples, and the
+emission's spread ``sigma`` is inferred with the weights. Without the sway's removal and
+with ``sigma`` inferred, the free decisions explain the sway by extra turns (``sigma``
+comes out near 1 cm) and the weights are biased; with ``sway=False`` give a ``sigma`` that
+holds the sway.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -35,13 +39,32 @@ from bayes_modirl.world.sparse import Candidates, candidate_sequences, lattice_u
 if TYPE_CHECKING:
     from bayes_modirl.inference.latent import LatentArrays
 
-__all__ = ["N_OFFSETS", "SIGMA", "SparseTrial", "fit_sparse", "sparse_trials"]
+__all__ = [
+    "N_OFFSETS",
+    "SIGMA",
+    "SparseTrial",
+    "estimate_sway",
+    "fit_sparse",
+    "sparse_trials",
+    "summary_table",
+]
 
 #: Default spread (m) of a recorded position about the walker's: gait sway of 2-3 cm.
 SIGMA = 0.035
 
 #: Lattice offsets tried per trial (evenly over one unit of turn).
 N_OFFSETS = 12
+
+#: Frequencies (Hz) searched for the gait sway (below 0.45 × the sampling rate), the
+#: grid's step, and the largest amplitude (m) on the sine and cosine axes of its grid.
+SWAY_BAND_HZ = (0.5, 2.5)
+SWAY_GRID_HZ = 0.01
+SWAY_MAX_M = 0.04
+
+#: Emission spread (m) while the sway is searched, and sequences kept per start heading
+#: then (more than for the fit: the sway moves the samples by centimetres).
+SWAY_SIGMA = 0.01
+SWAY_KEEP = 96
 
 CI_PROB = 0.94
 
@@ -55,11 +78,14 @@ class SparseTrial:
         self.subject, self.trial, self.t, self.xy, self.layout = subject, trial, t, xy, layout
         self.n_steps = max(round(path_steps(t, xy, cfg.step_length)), 2)
         self.offset = 0.0
+        self.sway: tuple[float, float] | None = None
 
-    def candidates(self, cfg: WorldConfig, offset: float | None = None) -> Candidates:
+    def candidates(
+        self, cfg: WorldConfig, offset: float | None = None, keep: int = 24
+    ) -> Candidates:
         """The trial's candidate sequences at its (or the given) lattice offset."""
         off = self.offset if offset is None else offset
-        return candidate_sequences(self.t, self.xy, self.layout, cfg, self.n_steps, off)
+        return candidate_sequences(self.t, self.xy, self.layout, cfg, self.n_steps, off, keep=keep)
 
 
 def sparse_trials(
@@ -133,6 +159,67 @@ def _profile_offsets(
         tr.offset = float(grid[int(np.argmax(ll))])
 
 
+def estimate_sway(
+    trial: SparseTrial, cfg: WorldConfig, q: QTables, est: dict[str, Any]
+) -> tuple[float, float]:
+    """Fit one trial's gait sway at the estimate ``est`` and take it off its samples.
+
+    The sway is ``s(t) = a sin 2πft + b cos 2πft`` along the path's normal: it moves the
+    sample at ``t`` by ``s(t)`` sideways, and so every interval's end relative to its start by
+    ``s(t_{j+1}) n_{j+1} − s(t_j) n_j``. The likelihood (σ = :data:`SWAY_SIGMA`) is
+    profiled over ``f`` on a grid of :data:`SWAY_GRID_HZ` in :data:`SWAY_BAND_HZ` and over
+    ``(a, b)`` on a 5 × 5 grid of ±:data:`SWAY_MAX_M`, then refined by L-BFGS.
+
+    Returns
+    -------
+    amplitude : float
+        ``√(a² + b²)`` (m).
+    frequency : float
+        ``f`` (Hz).
+    """
+    import jax
+    import jax.numpy as jnp
+    from scipy.optimize import minimize
+
+    from bayes_modirl.inference.latent import latent_arrays, latent_log_likelihood
+
+    c = trial.candidates(cfg, keep=SWAY_KEEP)
+    arr = latent_arrays([c], q.features)
+    t = jnp.asarray(c.times, jnp.float32)
+    normal = jnp.asarray(c.normal, jnp.float32)
+    w, eta, bias = jnp.asarray(est["w"]), est["eta"], est.get("action_bias")
+
+    def ll(x: jax.Array) -> jax.Array:
+        phase = 2 * jnp.pi * x[2] * t
+        at = (x[0] * jnp.sin(phase) + x[1] * jnp.cos(phase))[:, None] * normal
+        return latent_log_likelihood(arr, w, eta, bias, SWAY_SIGMA, shift=at[1:] - at[:-1])
+
+    on_grid = jax.jit(jax.vmap(ll))
+    rate = (len(c.times) - 1) / float(c.times[-1])
+    freqs = np.arange(SWAY_BAND_HZ[0], min(SWAY_BAND_HZ[1], 0.45 * rate), SWAY_GRID_HZ)
+    axis = np.linspace(-SWAY_MAX_M, SWAY_MAX_M, 5)
+    a_grid, b_grid = (g.ravel() for g in np.meshgrid(axis, axis))
+    best, x_best = -np.inf, np.zeros(3)
+    for f in freqs:
+        x = np.stack([a_grid, b_grid, np.full_like(a_grid, f)], axis=1).astype(np.float32)
+        v = np.asarray(on_grid(jnp.asarray(x)))
+        i = int(np.argmax(v))
+        if v[i] > best:
+            best, x_best = float(v[i]), x[i].astype(float)
+    value_and_grad = jax.jit(jax.value_and_grad(lambda x: -ll(x)))
+
+    def objective(x: np.ndarray) -> tuple[float, np.ndarray]:
+        v, g = value_and_grad(jnp.asarray(x, jnp.float32))
+        return float(v), np.asarray(g, float)
+
+    res = minimize(objective, x_best, jac=True, method="L-BFGS-B")
+    a, b, f = res.x if np.isfinite(res.fun) and -res.fun >= best else x_best
+    phase = 2 * np.pi * f * c.times
+    trial.xy = trial.xy - (a * np.sin(phase) + b * np.cos(phase))[:, None] * c.normal
+    trial.sway = (float(np.hypot(a, b)), float(f))
+    return trial.sway
+
+
 def fit_sparse(
     trajectories: pd.DataFrame | str | Path,
     layout: pd.DataFrame | str | Path,
@@ -140,7 +227,8 @@ def fit_sparse(
     method: str = "nuts",
     world: WorldConfig | None = None,
     qtables: QTables | None = None,
-    sigma: float = SIGMA,
+    sigma: float | None = None,
+    sway: bool = True,
     action_bias: bool = True,
     alpha: float = 1.0,
     draws: int = 500,
@@ -150,19 +238,24 @@ def fit_sparse(
     progress: bool = False,
     offsets: list[float] | None = None,
 ) -> dict[str, Any]:
-    """Fit one walker's sparse recordings with the decisions between samples summed out.
+    """Fit sparse recordings, one fit per subject, with the decisions between samples summed out.
 
     Parameters
     ----------
     trajectories, layout
-        Tables (or CSV paths) in the package's formats; ``trajectories`` needs ``t``. All
-        trials are fitted together (one walker).
+        Tables (or CSV paths) in the package's formats; ``trajectories`` needs ``t``. Each
+        subject's trials are fitted together.
     method
         ``"nuts"`` (posterior) or ``"mle"`` (maximum likelihood).
     world, qtables
         World configuration and its unit Q-tables (default: the package's world).
     sigma
-        Spread (m) of a recorded position about the walker's.
+        Spread (m) of a recorded position about the walker's, once the sway is taken off;
+        ``None``: inferred (LogNormal prior around 2 cm).
+    sway
+        Estimate each trial's gait sway by maximum likelihood (:func:`estimate_sway`) and
+        take it off the samples. With ``sway=False`` give a ``sigma`` that holds the sway
+        (:data:`SIGMA`, 3.5 cm, for a head tracker).
     action_bias
         Whether to fit intrinsic action preferences (zero-sum normal, scale 1 nat).
     alpha
@@ -170,22 +263,20 @@ def fit_sparse(
     draws, warmup, chains, seed, progress
         NUTS settings.
     offsets
-        The heading lattice's offset (rad) per trial, when known (a simulated walker's
-        initial heading); ``None``: estimated.
+        The heading lattice's offset (rad) of every trial in file order, when known (a
+        simulated walker's initial heading); ``None``: estimated.
 
     Returns
     -------
     dict
-        ``method``, ``modules``, ``n_steps``, ``n_intervals``, ``weights`` (``mean``,
-        ``sd``, ``hdi_low``, ``hdi_high``; point estimates for ``"mle"``), ``eta``,
-        ``action_bias`` (or ``None``), ``diagnostics`` (NUTS), ``trials`` (per trial:
-        ``n_steps`` and the lattice ``offset_deg``), ``sigma``, ``seconds``.
+        ``method``, ``modules``, ``sigma`` and ``fits``, one per subject: ``subject``,
+        ``n_steps``, ``n_intervals``, ``weights`` (``mean``, ``sd``, ``hdi_low``,
+        ``hdi_high``, the 94 % HDI; the point estimate's ``mean`` only for ``"mle"``),
+        ``eta``, ``action_bias`` (or ``None``), ``diagnostics`` (NUTS; else ``None``),
+        ``trials`` (``trial``, ``n_steps`` and the lattice's ``offset_deg``), ``seconds``.
     """
-    from bayes_modirl.inference.latent import fit_latent_map
-
     if method not in ("nuts", "mle"):
         raise InputError(f"method must be 'nuts' or 'mle', got {method!r}")
-    start = time.perf_counter()
     cfg = world or WorldConfig()
     q = qtables or load_qtables(cfg)
     trials = sparse_trials(trajectories, layout, cfg)
@@ -194,25 +285,84 @@ def fit_sparse(
             raise InputError(f"offsets: {len(offsets)} given for {len(trials)} trials")
         for tr, off in zip(trials, offsets, strict=True):
             tr.offset = float(off)
+    subjects = list(dict.fromkeys(tr.subject for tr in trials))
+    settings = {
+        "method": method,
+        "sigma": sigma,
+        "action_bias": action_bias,
+        "alpha": alpha,
+        "draws": draws,
+        "warmup": warmup,
+        "chains": chains,
+        "seed": seed,
+        "progress": progress,
+        "estimate_offsets": offsets is None,
+        "sway": sway,
+    }
+    fits = [
+        _fit_walker([tr for tr in trials if tr.subject == s], cfg, q, **settings) for s in subjects
+    ]
+    return {"method": method, "modules": list(cfg.module_names), "sigma": sigma, "fits": fits}
+
+
+def _fit_walker(
+    trials: list[SparseTrial],
+    cfg: WorldConfig,
+    q: QTables,
+    *,
+    method: str,
+    sigma: float,
+    action_bias: bool,
+    alpha: float,
+    draws: int,
+    warmup: int,
+    chains: int,
+    seed: int,
+    progress: bool,
+    estimate_offsets: bool,
+    sway: bool,
+) -> dict[str, Any]:
+    """One subject's fit (see :func:`fit_sparse`)."""
+    from bayes_modirl.inference.latent import fit_latent_map
+
+    start = time.perf_counter()
+    if progress:
+        print(
+            f"subject {trials[0].subject}: {len(trials)} trials; candidate sequences"
+            + (", the lattice's offsets" if estimate_offsets else "")
+            + f" and the maximum-likelihood estimate ({method})",
+            file=sys.stderr,
+            flush=True,
+        )
+    # pilot: the sway absorbed by a wide emission, the lattice's offsets profiled
     arrays = _arrays(trials, cfg, q)
-    est = fit_latent_map(arrays, bias=action_bias, sigma=sigma)
-    for _ in range(0 if offsets is not None else 2):
-        _profile_offsets(trials, cfg, q, est, sigma)
+    est = fit_latent_map(arrays, bias=action_bias, sigma=SIGMA)
+    for _ in range(2 if estimate_offsets else 0):
+        _profile_offsets(trials, cfg, q, est, SIGMA)
         arrays = _arrays(trials, cfg, q)
+        est = fit_latent_map(arrays, bias=action_bias, sigma=SIGMA, start=est)
+    if sway:
+        for tr in trials:
+            estimate_sway(tr, cfg, q, est)
+        arrays = _arrays(trials, cfg, q)
+    if sway or sigma != SIGMA:
         est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
+        if estimate_offsets:
+            _profile_offsets(trials, cfg, q, est, est["sigma"])
+            arrays = _arrays(trials, cfg, q)
+            est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
     modules = tuple(cfg.module_names)
     out: dict[str, Any] = {
-        "method": method,
-        "modules": list(modules),
+        "subject": trials[0].subject,
         "n_steps": arrays.n_steps,
         "n_intervals": arrays.n_intervals,
-        "sigma": sigma,
         "trials": [
             {
-                "subject": tr.subject,
                 "trial": tr.trial,
                 "n_steps": tr.n_steps,
                 "offset_deg": float(np.rad2deg(tr.offset)),
+                "sway_m": None if tr.sway is None else tr.sway[0],
+                "sway_hz": None if tr.sway is None else tr.sway[1],
             }
             for tr in trials
         ],
@@ -223,13 +373,18 @@ def fit_sparse(
             "weights": {"mean": est["w"].tolist()},
             "eta": {"mean": est["eta"]},
             "action_bias": None if b is None else {"mean": b.tolist()},
+            "sigma": {"mean": est["sigma"]},
             "log_likelihood": est["log_likelihood"],
             "diagnostics": None,
         }
     else:
         import arviz_base
 
-        from bayes_modirl.inference.diagnostics import sampler_diagnostics
+        from bayes_modirl.inference.diagnostics import (
+            sampler_diagnostics,
+            sampler_problems,
+            warn_sampler_problems,
+        )
         from bayes_modirl.inference.latent import sample_latent
         from bayes_modirl.inference.model import ACTION_BIAS_SCALE
         from bayes_modirl.inference.summary import _posterior_moments
@@ -252,11 +407,37 @@ def fit_sparse(
             dims={"w": ["module"], "action_bias": ["action"]},
             coords={"module": list(modules)},
         )
+        diagnostics = sampler_diagnostics(dt, ["w", "eta"])
+        warn_sampler_problems(
+            [f"subject {out['subject']}: {p}" for p in sampler_problems(diagnostics, eta_free=True)]
+        )
         out |= {
             "weights": _posterior_moments(dt, "w", CI_PROB),
             "eta": {k: v[0] for k, v in _posterior_moments(dt, "eta", CI_PROB).items()},
             "action_bias": _posterior_moments(dt, "action_bias", CI_PROB) if action_bias else None,
-            "diagnostics": sampler_diagnostics(dt, ["w", "eta"]),
+            "sigma": (
+                {k: v[0] for k, v in _posterior_moments(dt, "sigma", CI_PROB).items()}
+                if sigma is None
+                else {"mean": sigma}
+            ),
+            "diagnostics": diagnostics,
         }
     out["seconds"] = time.perf_counter() - start
     return out
+
+
+def summary_table(result: dict[str, Any]) -> pd.DataFrame:
+    """One row per subject and module: the weight's mean (sd and 94 % HDI for NUTS), η."""
+    rows = []
+    for f in result["fits"]:
+        w = f["weights"]
+        for n, module in enumerate(result["modules"]):
+            row = {"subject": f["subject"], "module": module, "mean": w["mean"][n]}
+            for k in ("sd", "hdi_low", "hdi_high"):
+                if k in w:
+                    row[k] = w[k][n]
+            row["eta"] = f["eta"]["mean"]
+            if f["diagnostics"]:
+                row["r_hat_max"] = f["diagnostics"]["r_hat_max"]
+            rows.append(row)
+    return pd.DataFrame(rows)

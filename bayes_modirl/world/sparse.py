@@ -66,11 +66,17 @@ class Candidates:
         Which decisions exist, shape (R, S) bool.
     sq_dist
         Squared distance (m²) from the sequence's end to the next sample, shape (R,).
+    end_offset
+        The sequence's end minus the next sample (m), shape (R, 2).
     interval, start, end
         Shape (R,) int each.
     restart
         Whether the chain starts afresh at each interval (the trial's first, and after a
         gap longer than :data:`MAX_DECISIONS` decisions), shape (J,) bool.
+    times
+        Sample times from the first (s), shape (J + 1,).
+    normal
+        Unit normal (to the left) of the path's direction at each sample, shape (J + 1, 2).
     window
         Number of headings considered at each sample.
     n_steps
@@ -83,10 +89,13 @@ class Candidates:
     actions: np.ndarray
     mask: np.ndarray
     sq_dist: np.ndarray
+    end_offset: np.ndarray
     interval: np.ndarray
     start: np.ndarray
     end: np.ndarray
     restart: np.ndarray
+    times: np.ndarray
+    normal: np.ndarray
     window: int
     n_steps: int
     offset: float
@@ -194,7 +203,7 @@ def candidate_sequences(
     restart[0] = True
     S = int(min(MAX_DECISIONS, max(1, np.diff(step_of).max())))
     parts: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("pos", "head", "step", "act", "mask", "d2", "j", "m", "e")
+        k: [] for k in ("pos", "head", "step", "act", "mask", "d2", "off", "j", "m", "e")
     }
     for j in range(J):
         n = int(step_of[j + 1] - step_of[j])
@@ -235,6 +244,7 @@ def candidate_sequences(
         parts["act"].append(np.pad(seqs[qi], pad))
         parts["mask"].append(np.pad(np.ones((len(wi), n), bool), pad))
         parts["d2"].append(d2[wi, qi])
+        parts["off"].append(end[wi, qi] - xy[j + 1])
         parts["j"].append(np.full(len(wi), j))
         parts["m"].append(wi)
         parts["e"].append(m_end[wi, qi])
@@ -262,10 +272,13 @@ def candidate_sequences(
         actions=cat["act"],
         mask=mask,
         sq_dist=cat["d2"],
+        end_offset=cat["off"],
         interval=cat["j"],
         start=cat["m"],
         end=cat["e"],
         restart=restart,
+        times=t,
+        normal=np.stack([-np.sin(direction), np.cos(direction)], axis=1),
         window=W,
         n_steps=int(n_steps),
         offset=float(offset),

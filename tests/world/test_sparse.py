@@ -2,6 +2,7 @@
 (world/sparse.py, inference/latent.py, workflow/sparse.py)."""
 
 import itertools
+import json
 
 import jax.numpy as jnp
 import numpy as np
@@ -9,10 +10,11 @@ import pytest
 
 from bayes_modirl.errors import InputError
 from bayes_modirl.inference.latent import latent_arrays, latent_log_likelihood
+from bayes_modirl.workflow.cli import main
 from bayes_modirl.workflow.encode import encode_files
 from bayes_modirl.workflow.fit import fit
 from bayes_modirl.workflow.simulate import simulate_study, tracker_recording, write_study
-from bayes_modirl.workflow.sparse import fit_sparse
+from bayes_modirl.workflow.sparse import SparseTrial, estimate_sway, fit_sparse
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.sparse import candidate_sequences, lattice_unit
 from bayes_modirl.world.tracker import Tracker, record
@@ -103,10 +105,13 @@ def test_sparse_fit_recovers_eta_where_arc_length_encoding_does_not(study, qtabl
         method="mle",
         qtables=qtables,
         sigma=0.01,
+        sway=False,
         action_bias=False,
         offsets=offsets,
     )
     exact = fit(study.steps, method="mle", qtables=qtables, action_bias=False).fits[0].summary
+    assert len(sparse["fits"]) == 1
+    sparse = sparse["fits"][0]
     ratio = sparse["eta"]["mean"] / exact["eta"]["mean"]
     assert 0.8 < ratio < 1.2
     w_exact = np.array(exact["weights"]["mean"])
@@ -129,3 +134,46 @@ def test_sparse_fit_input_errors(study, qtables):
         fit_sparse(rec, study.layout, method="mle", qtables=qtables, offsets=[0.0])
     with pytest.raises(InputError, match="no layout"):
         fit_sparse(rec.assign(trial=rec["trial"].astype(str) + "x"), study.layout, qtables=qtables)
+
+
+def test_fit_sparse_cli_writes_the_fit_per_subject(qtables, tmp_path, capsys):
+    """Two subjects, one short trial each: one fit per subject, the JSON written."""
+    study = simulate_study(
+        [0.5, 0.3, 0.2], 30.0, n_subjects=2, n_trials=1, n_steps=60, seed=5, qtables=qtables
+    )
+    write_study(study, tmp_path)
+    rec = tracker_recording(study, Tracker(rate_hz=3.3), seed=5)
+    rec.to_csv(tmp_path / "rec.csv", index=False)
+    out = tmp_path / "fit.json"
+    main(["fit-sparse", str(tmp_path / "rec.csv"), str(tmp_path / "layout.csv"),
+          "--method", "mle", "--out", str(out)])  # fmt: skip
+    printed = capsys.readouterr().out
+    result = json.loads(out.read_text())
+    assert [f["subject"] for f in result["fits"]] == list(study.trajectories["subject"].unique())
+    for f in result["fits"]:
+        assert np.isclose(sum(f["weights"]["mean"]), 1.0)
+        assert f["eta"]["mean"] > 0
+        assert 0 <= f["trials"][0]["offset_deg"] < 15
+    assert "walkway" in printed and str(out) in printed
+
+
+def test_the_gait_sway_is_found_and_taken_off(study, qtables):
+    """A 3.3 Hz recording with sway 2.5 cm at 0.9 Hz: the likelihood finds the frequency,
+    and the samples it leaves lie nearer the walker's body path than the recorded ones."""
+    ep = study.episodes
+    rng = np.random.default_rng(8)
+    t, y = record(ep.xy[0], 0.1, Tracker(rate_hz=3.3), rng)
+    trial = SparseTrial("S01", "1", t, y, study.layouts[0], CFG)
+    trial.offset = float(ep.heading[0, 0])
+    est = {"w": np.array([0.5, 0.3, 0.2]), "eta": 30.0, "action_bias": None}
+    amplitude, frequency = estimate_sway(trial, CFG, qtables, est)
+    assert frequency == pytest.approx(0.9, abs=0.03)
+    assert 0.01 < amplitude < 0.035
+    # the walker's body at the sample times (it walks straight between its step positions)
+    u = np.minimum(t / 0.1, 300 - 1e-9)
+    k = u.astype(int)
+    body = ep.xy[0][k] + (u - k)[:, None] * (ep.xy[0][k + 1] - ep.xy[0][k])
+    before = np.sqrt(np.mean(np.sum((y - body) ** 2, axis=1)))
+    after = np.sqrt(np.mean(np.sum((trial.xy - body) ** 2, axis=1)))
+    assert before > 0.015  # the sway's rms, 1.8 cm
+    assert after < 0.6 * before
