@@ -10,7 +10,7 @@ means.
 Usage (from the repository root)::
 
     python benchmarks/sparse.py [--seeds 0,1,2] [--method mle|nuts] [--offsets known,estimated]
-        [--sigma M] [--no-sway] [--action-bias]
+        [--sigma M] [--sway] [--action-bias]
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 
 import bayes_modirl as bm
 from bayes_modirl.workflow.simulate import tracker_recording
-from bayes_modirl.workflow.sparse import fit_sparse
+from bayes_modirl.workflow.sparse import SIGMA, fit_sparse
 from bayes_modirl.world.tracker import Tracker
 
 TRUE_W = np.array([0.5, 0.3, 0.2])
@@ -52,8 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", default="0,1,2")
     p.add_argument("--method", default="mle", choices=("mle", "nuts"))
     p.add_argument("--offsets", default="known,estimated")
-    p.add_argument("--sigma", type=float, default=None, help="fixed sigma (m); default inferred")
-    p.add_argument("--no-sway", dest="sway", action="store_false")
+    p.add_argument("--sigma", type=float, default=SIGMA, help="fixed sigma (m)")
+    p.add_argument("--infer-sigma", dest="sigma", action="store_const", const=None)
+    p.add_argument("--sway", action="store_true", help="estimate the sway first")
     p.add_argument("--action-bias", action="store_true")
     p.add_argument("--rate", type=float, default=3.3)
     args = p.parse_args(argv)

@@ -11,7 +11,7 @@ the truth, and the share of encoded steps that go straight.
 Usage (from the repository root)::
 
     python benchmarks/tracker.py [--seeds 10] [--first-seed 0] [--rates exact,90,3.3]
-        [--no-action-bias] [--sparse] [--out out/tracker.json]
+        [--no-action-bias] [--sparse [--sway]] [--out out/tracker.json]
 
 ``--sparse`` fits the recordings that are sparser than the model's steps (3.3 Hz) with
 :func:`bayes_modirl.fit_sparse` (the decisions between samples summed out) instead of
@@ -40,18 +40,19 @@ TRUE_W = np.array([0.5, 0.3, 0.2])
 TRUE_ETA = 30.0
 
 
-def run(rate: str, seed: int, q: bm.QTables, nuts: dict, sparse: bool = False) -> dict:
+def run(rate: str, seed: int, q: bm.QTables, nuts: dict, sparse: dict | None = None) -> dict:
     """One simulated study, recorded at ``rate`` (or exactly), encoded and fitted.
 
-    With ``sparse``, recordings of fewer samples than model steps are fitted by
-    :func:`~bayes_modirl.workflow.sparse.fit_sparse` instead of being encoded.
+    With ``sparse`` (options of :func:`~bayes_modirl.workflow.sparse.fit_sparse`),
+    recordings of fewer samples than model steps are fitted by it instead of being encoded.
     """
     study = bm.simulate_study(TRUE_W, TRUE_ETA, n_trials=4, n_steps=300, seed=seed, qtables=q)
-    if sparse and rate != "exact" and float(rate) * STEP_SECONDS < 1:
+    if sparse is not None and rate != "exact" and float(rate) * STEP_SECONDS < 1:
         rec = tracker_recording(study, Tracker(rate_hz=float(rate)), seed=seed)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res = bm.fit_sparse(rec, study.layout, qtables=q, seed=seed, **nuts)["fits"][0]
+            fits = bm.fit_sparse(rec, study.layout, qtables=q, seed=seed, **nuts, **sparse)
+        res = fits["fits"][0]
         return _row(rate, seed, res, n_steps=res["n_steps"], straight=float("nan"))
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -93,6 +94,11 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="fit recordings sparser than the model's steps with bm.fit_sparse",
     )
+    p.add_argument(
+        "--sway",
+        action="store_true",
+        help="with --sparse: estimate the sway and infer sigma (fit_sparse(sway=True, sigma=None))",
+    )
     p.add_argument("--rates", default="exact,90,3.3")
     p.add_argument("--draws", type=int, default=500)
     p.add_argument("--no-action-bias", dest="action_bias", action="store_false")
@@ -104,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     for rate in args.rates.split(","):
         for seed in range(args.first_seed, args.first_seed + args.seeds):
-            rows.append(run(rate, seed, q, nuts, sparse=args.sparse))
+            sparse = ({"sway": True, "sigma": None} if args.sway else {}) if args.sparse else None
+            rows.append(run(rate, seed, q, nuts, sparse=sparse))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     print("| recording | fits | all weights inside 94 % | weight RMS | mean η / 30 | "
           "straight steps |")  # fmt: skip

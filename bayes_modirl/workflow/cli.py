@@ -253,14 +253,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--sigma",
         type=_positive_float,
         default=None,
-        help="spread (m) of a recorded position about the walker's once the sway is off "
-        "(default: inferred; with --no-sway about 0.035 for a head tracker)",
+        help="spread (m) of a recorded position about the walker's (0.035: a head "
+        "tracker's gait sway; with --sway, default: inferred)",
     )
     fs.add_argument(
         "--sway",
         action=argparse.BooleanOptionalAction,
-        default=True,
-        help="estimate each trial's gait sway (a sinusoid) and take it off the samples (on)",
+        default=False,
+        help="estimate each trial's gait sway (a sinusoid) and take it off the samples "
+        "(off: its intervals came out too narrow on simulated recordings)",
     )
     fs.add_argument(
         "--action-bias",
@@ -480,7 +481,7 @@ def _cmd_fit_sparse(args: argparse.Namespace) -> None:
         args.layout,
         method=args.method,
         world=cfg,
-        sigma=SIGMA if args.sigma is None and not args.sway else args.sigma,
+        sigma=args.sigma if args.sigma is not None or args.sway else SIGMA,
         sway=args.sway,
         action_bias=args.action_bias,
         alpha=args.alpha,

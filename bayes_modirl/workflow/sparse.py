@@ -7,15 +7,14 @@ which sums over the actions between two samples instead of inventing them
 (``docs/real_recordings.md``, "Sparse recordings").
 
 Per trial, the model's steps are equal in time from the first sample to the last, as many
-as the path has step lengths (:func:`~bayes_modirl.world.kinematics.path_steps`). A pilot
-fit absorbs the gait sway in a wide emission (:data:`SIGMA`) and estimates the heading
-lattice's offset of every trial by maximum likelihood (a profile over :data:`N_OFFSETS`
-offsets, twice); then each trial's sway, a sinusoid along the path's normal, is estimated
-by maximum likelihood too (:func:`estimate_sway`) and taken off the samples, and the
-emission's spread ``sigma`` is inferred with the weights. Without the sway's removal and
-with ``sigma`` inferred, the free decisions explain the sway by extra turns (``sigma``
-comes out near 1 cm) and the weights are biased; with ``sway=False`` give a ``sigma`` that
-holds the sway.
+as the path has step lengths (:func:`~bayes_modirl.world.kinematics.path_steps`), and the
+heading lattice's offset is estimated by maximum likelihood (a profile over
+:data:`N_OFFSETS` offsets at a pilot estimate, twice). The emission's spread ``sigma`` is
+fixed by default (:data:`SIGMA`, 3.5 cm: it holds the head's gait sway). With ``sigma``
+inferred instead, the free decisions explain the sway by extra turns (``sigma`` comes out
+near 1 cm) and the weights are biased. ``sway=True`` estimates each trial's sway, a
+sinusoid along the path's normal, by maximum likelihood (:func:`estimate_sway`) and takes it
+off the samples; ``sigma`` can then be inferred, but the intervals come out too narrow.
 """
 
 from __future__ import annotations
@@ -227,8 +226,8 @@ def fit_sparse(
     method: str = "nuts",
     world: WorldConfig | None = None,
     qtables: QTables | None = None,
-    sigma: float | None = None,
-    sway: bool = True,
+    sigma: float | None = SIGMA,
+    sway: bool = False,
     action_bias: bool = True,
     alpha: float = 1.0,
     draws: int = 500,
@@ -250,12 +249,14 @@ def fit_sparse(
     world, qtables
         World configuration and its unit Q-tables (default: the package's world).
     sigma
-        Spread (m) of a recorded position about the walker's, once the sway is taken off;
-        ``None``: inferred (LogNormal prior around 2 cm).
+        Spread (m) of a recorded position about the walker's (default :data:`SIGMA`,
+        3.5 cm: a head tracker's gait sway and noise); ``None``: inferred (LogNormal prior
+        around 2 cm).
     sway
         Estimate each trial's gait sway by maximum likelihood (:func:`estimate_sway`) and
-        take it off the samples. With ``sway=False`` give a ``sigma`` that holds the sway
-        (:data:`SIGMA`, 3.5 cm, for a head tracker).
+        take it off the samples first; then give a smaller ``sigma`` or ``None``. Measured
+        on simulated head-tracker recordings, this gives intervals that are too narrow
+        (docs/real_recordings.md), so it is off by default.
     action_bias
         Whether to fit intrinsic action preferences (zero-sum normal, scale 1 nat).
     alpha
