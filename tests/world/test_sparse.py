@@ -177,3 +177,23 @@ def test_the_gait_sway_is_found_and_taken_off(study, qtables):
     after = np.sqrt(np.mean(np.sum((trial.xy - body) ** 2, axis=1)))
     assert before > 0.015  # the sway's rms, 1.8 cm
     assert after < 0.6 * before
+
+
+def test_fit_sparse_posterior_summary(qtables):
+    """NUTS on one short recording: weights on the simplex with their HDI around the mean,
+    η, the action bias and σ summarised, sampler diagnostics reported."""
+    study = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=1, n_steps=90, seed=7, qtables=qtables)
+    rec = tracker_recording(study, Tracker(rate_hz=3.3), seed=7)
+    result = fit_sparse(rec, study.layout, qtables=qtables, draws=150, warmup=150, seed=1)
+    (f,) = result["fits"]
+    w = f["weights"]
+    assert np.isclose(sum(w["mean"]), 1.0, atol=1e-6)
+    bounds = zip(w["hdi_low"], w["mean"], w["hdi_high"], strict=True)
+    assert all(lo <= m <= hi for lo, m, hi in bounds)
+    assert all(s > 0 for s in w["sd"])
+    assert f["eta"]["hdi_low"] < f["eta"]["mean"] < f["eta"]["hdi_high"]
+    assert len(f["action_bias"]["mean"]) == 5
+    assert np.isclose(sum(f["action_bias"]["mean"]), 0.0, atol=1e-5)
+    assert f["sigma"] == {"mean": 0.035}
+    d = f["diagnostics"]
+    assert d["n_chains"] == 2 and d["n_draws"] == 150 and d["divergences"] is not None
