@@ -40,6 +40,7 @@ from bayes_modirl.errors import InputError
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.layout import Layout
 from bayes_modirl.world.modules import Scene
+from bayes_modirl.world.trajectory import first_contact
 from bayes_modirl.world.walker import observe
 
 __all__ = ["Candidates", "candidate_sequences", "lattice_unit"]
@@ -194,9 +195,7 @@ def candidate_sequences(
     for kind in kinds:
         pts = layout.of(kind)
         if kind in cfg.consumed_kinds and len(pts):
-            d = np.hypot(*(pts[None] - path[1:, None]).transpose(2, 0, 1))  # (n, K)
-            hit = d < cfg.contact_radius
-            touched[kind] = np.where(hit.any(axis=0), hit.argmax(axis=0), n_steps)
+            touched[kind] = first_contact(path[1:], pts, cfg.contact_radius)
 
     J = len(t) - 1
     restart = np.zeros(J, bool)

@@ -115,6 +115,28 @@ def encode_trajectory(
     )
 
 
+def first_contact(after: np.ndarray, objects: np.ndarray, radius: float) -> np.ndarray:
+    """The first step whose end comes within ``radius`` of each object.
+
+    Parameters
+    ----------
+    after
+        Where each step ends, shape (T, 2).
+    objects
+        Object centres, shape (K, 2).
+    radius
+        Contact radius (m).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (K,) int: the step index, ``T`` for an object never reached.
+    """
+    d = np.hypot(*(objects[None] - after[:, None]).transpose(2, 0, 1))  # (T, K)
+    hit = d < radius
+    return np.where(hit.any(axis=0), hit.argmax(axis=0), len(after))
+
+
 def encode_steps(
     pos: np.ndarray,
     heading: np.ndarray,
@@ -154,9 +176,7 @@ def encode_steps(
         objects[kind] = np.broadcast_to(pts, (T, *pts.shape))
         alive[kind] = np.ones((T, len(pts)), bool)
         if kind in cfg.consumed_kinds and len(pts):
-            d = np.hypot(*(pts[None] - after[:, None]).transpose(2, 0, 1))  # (T, K)
-            hit = d < cfg.contact_radius
-            first = np.where(hit.any(axis=0), hit.argmax(axis=0), T)  # step index of touching
+            first = first_contact(after, pts, cfg.contact_radius)
             alive[kind] = np.arange(T)[:, None] <= first[None, :]
     walkways = () if layout.walkway is None else (layout.walkway,)
     scene = Scene(pos, heading, objects, alive, walkways, np.zeros(T, int))
