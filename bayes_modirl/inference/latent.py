@@ -79,12 +79,8 @@ class LatentArrays:
         Shape (J,) bool.
     window
         W.
-    n_decisions
-        Real decisions over all candidates (for the record).
     n_steps
         Model steps of all trials.
-    trial_of_interval
-        Shape (J,) int: the trial of each interval.
     """
 
     F: np.ndarray
@@ -97,9 +93,7 @@ class LatentArrays:
     segment: np.ndarray
     restart: np.ndarray
     window: int
-    n_decisions: int
     n_steps: int
-    trial_of_interval: np.ndarray
 
     @property
     def n_intervals(self) -> int:
@@ -125,9 +119,9 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
     W = candidates[0].window
     S = max(c.states.shape[1] for c in candidates)
     base = 0
-    segs, restarts, trials, states, actions, masks, d2 = [], [], [], [], [], [], []
+    segs, restarts, states, actions, masks, d2 = [], [], [], [], [], []
     offsets, rows = [], []
-    for i, c in enumerate(candidates):
+    for c in candidates:
         pad = ((0, 0), (0, S - c.states.shape[1]))
         states.append(np.pad(c.states, (*pad, (0, 0))))
         actions.append(np.pad(c.actions, pad))
@@ -137,7 +131,6 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
         rows.append(base + c.interval)
         segs.append(((base + c.interval) * W + c.start) * W + c.end)
         restarts.append(c.restart)
-        trials.append(np.full(c.n_intervals, i))
         base += c.n_intervals
     states_all = np.concatenate(states)
     mask = np.concatenate(masks)
@@ -155,9 +148,7 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
         segment=np.concatenate(segs),
         restart=np.concatenate(restarts),
         window=W,
-        n_decisions=int(mask.sum()),
         n_steps=int(sum(c.n_steps for c in candidates)),
-        trial_of_interval=np.concatenate(trials),
     )
 
 
@@ -168,7 +159,6 @@ def latent_log_likelihood(
     bias: jax.Array | None,
     sigma: jax.Array,
     *,
-    per_trial: bool = False,
     shift: jax.Array | None = None,
 ) -> jax.Array:
     """``log p(samples | w, η, b, σ)`` by the forward algorithm (see the module docstring).
@@ -185,8 +175,6 @@ def latent_log_likelihood(
         Action bias, shape (A,), or ``None``.
     sigma
         Emission spread (m), shape ().
-    per_trial
-        Return one log-likelihood per trial instead of their sum.
     shift
         Shape (J, 2): a displacement added to every interval's sequence ends (m), e.g.
         the change of the gait sway from one sample to the next; ``None``: none.
@@ -194,7 +182,7 @@ def latent_log_likelihood(
     Returns
     -------
     jax.Array
-        Shape () or (trials,).
+        Shape ().
     """
     W, J = arrays.window, arrays.n_intervals
     F = jnp.asarray(arrays.F)
@@ -227,9 +215,6 @@ def latent_log_likelihood(
         return jnp.where(reached, new - norm, uniform), jnp.where(reached, norm, 0.0)
 
     _, norms = jax.lax.scan(step, uniform, (log_t, jnp.asarray(arrays.restart)))
-    if per_trial:
-        n_trials = int(arrays.trial_of_interval.max()) + 1
-        return jax.ops.segment_sum(norms, jnp.asarray(arrays.trial_of_interval), n_trials)
     return norms.sum()
 
 

@@ -408,19 +408,19 @@ def _fit_walker(
             dims={"w": ["module"], "action_bias": ["action"]},
             coords={"module": list(modules)},
         )
+
+        def scalar(name: str) -> dict[str, float | None]:
+            return {k: v[0] for k, v in _posterior_moments(dt, name, CI_PROB).items()}
+
         diagnostics = sampler_diagnostics(dt, ["w", "eta"])
         warn_sampler_problems(
             [f"subject {out['subject']}: {p}" for p in sampler_problems(diagnostics, eta_free=True)]
         )
         out |= {
             "weights": _posterior_moments(dt, "w", CI_PROB),
-            "eta": {k: v[0] for k, v in _posterior_moments(dt, "eta", CI_PROB).items()},
+            "eta": scalar("eta"),
             "action_bias": _posterior_moments(dt, "action_bias", CI_PROB) if action_bias else None,
-            "sigma": (
-                {k: v[0] for k, v in _posterior_moments(dt, "sigma", CI_PROB).items()}
-                if sigma is None
-                else {"mean": sigma}
-            ),
+            "sigma": scalar("sigma") if sigma is None else {"mean": sigma},
             "diagnostics": diagnostics,
         }
     out["seconds"] = time.perf_counter() - start
