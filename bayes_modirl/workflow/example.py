@@ -28,6 +28,8 @@ ETA = 30.0
 #: Between-subject spread: sd of the log-weights (logistic-normal) and of log η.
 SUBJECT_SD = 0.25
 ETA_LOG_SD = 0.15
+#: Decimals the drawn weights and η are rounded to (see :func:`example_weights`).
+TRUTH_DECIMALS = 10
 
 
 def _example_dir() -> Path:
@@ -64,13 +66,21 @@ softmax(log w_group + {sd} z) with z standard normal, eta = {eta:g} exp({esd} z)
 
 
 def example_weights(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """Subject weights (S, N), η (S,) and group labels of the example study."""
+    """Subject weights (S, N), η (S,) and group labels of the example study.
+
+    The draws are rounded to ``TRUTH_DECIMALS`` decimals (the weights then renormalised, an
+    exactly rounded operation): ``np.exp`` and ``np.log`` may differ in the last bit between
+    CPUs, and the rounding keeps such differences out of the bundled files.
+    """
     weights, etas, groups = [], [], []
     for g, w in GROUP_WEIGHTS.items():
         logits = np.log(np.asarray(w))[None] + SUBJECT_SD * rng.standard_normal((GROUP_SIZE, 3))
         e = np.exp(logits)
-        weights.append(e / e.sum(axis=1, keepdims=True))
-        etas.append(ETA * np.exp(ETA_LOG_SD * rng.standard_normal(GROUP_SIZE)))
+        w_ = np.round(e / e.sum(axis=1, keepdims=True), TRUTH_DECIMALS)
+        weights.append(w_ / w_.sum(axis=1, keepdims=True))
+        etas.append(
+            np.round(ETA * np.exp(ETA_LOG_SD * rng.standard_normal(GROUP_SIZE)), TRUTH_DECIMALS)
+        )
         groups += [g] * GROUP_SIZE
     return np.concatenate(weights), np.concatenate(etas), groups
 
