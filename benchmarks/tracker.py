@@ -11,7 +11,8 @@ the truth, and the share of encoded steps that go straight.
 Usage (from the repository root)::
 
     python benchmarks/tracker.py [--seeds 10] [--first-seed 0] [--rates exact,90,3.3]
-        [--no-action-bias] [--sparse [--sway]] [--out out/tracker.json]
+        [--seed-list 3,5] [--no-action-bias] [--sparse [--sway] [--sigma M]]
+        [--out out/tracker.json]
 
 ``--sparse`` fits the recordings that are sparser than the model's steps (3.3 Hz) with
 :func:`bayes_modirl.fit_sparse` (the decisions between samples summed out) instead of
@@ -99,6 +100,13 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="with --sparse: estimate the sway and infer sigma (fit_sparse(sway=True, sigma=None))",
     )
+    p.add_argument(
+        "--sigma",
+        type=float,
+        default=None,
+        help="with --sparse: fit_sparse's fixed sigma (m; default its own)",
+    )
+    p.add_argument("--seed-list", default=None, help="comma-separated seeds (overrides --seeds)")
     p.add_argument("--rates", default="exact,90,3.3")
     p.add_argument("--draws", type=int, default=500)
     p.add_argument("--no-action-bias", dest="action_bias", action="store_false")
@@ -106,11 +114,18 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     q = bm.load_qtables()
     nuts = {"draws": args.draws, "warmup": args.draws, "chains": 2, "action_bias": args.action_bias}
+    seeds = (
+        [int(x) for x in args.seed_list.split(",")]
+        if args.seed_list
+        else list(range(args.first_seed, args.first_seed + args.seeds))
+    )
     rows = []
     start = time.perf_counter()
     for rate in args.rates.split(","):
-        for seed in range(args.first_seed, args.first_seed + args.seeds):
+        for seed in seeds:
             sparse = ({"sway": True, "sigma": None} if args.sway else {}) if args.sparse else None
+            if sparse is not None and args.sigma is not None:
+                sparse["sigma"] = args.sigma
             rows.append(run(rate, seed, q, nuts, sparse=sparse))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     print("| recording | fits | all weights inside 94 % | weight RMS | mean η / 30 | "
