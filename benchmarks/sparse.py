@@ -10,12 +10,14 @@ means.
 Usage (from the repository root)::
 
     python benchmarks/sparse.py [--seeds 0,1,2] [--method mle|nuts] [--offsets known,estimated]
-        [--sigma M] [--sway] [--action-bias]
+        [--steps spline,known,profiled] [--sigma M | --sigma ALONG,ACROSS] [--sway]
+        [--sway-m M] [--action-bias]
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import tempfile
 import warnings
 from pathlib import Path
@@ -52,7 +54,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", default="0,1,2")
     p.add_argument("--method", default="mle", choices=("mle", "nuts"))
     p.add_argument("--offsets", default="known,estimated")
-    p.add_argument("--sigma", type=float, default=SIGMA, help="fixed sigma (m)")
+    p.add_argument(
+        "--sigma",
+        type=lambda x: float(x) if "," not in x else tuple(map(float, x.split(","))),
+        default=SIGMA,
+        help="fixed sigma (m): M or ALONG,ACROSS",
+    )
+    p.add_argument(
+        "--steps",
+        default="spline",
+        help="step counts: spline (the smoothed path's), known (the walk's), profiled",
+    )
+    p.add_argument("--sway-m", type=float, default=0.025, help="the recording's sway (m)")
     p.add_argument("--infer-sigma", dest="sigma", action="store_const", const=None)
     p.add_argument("--sway", action="store_true", help="estimate the sway first")
     p.add_argument("--action-bias", action="store_true")
@@ -62,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for seed in map(int, args.seeds.split(",")):
         study = bm.simulate_study(TRUE_W, TRUE_ETA, n_trials=4, n_steps=300, seed=seed, qtables=q)
-        rec = tracker_recording(study, Tracker(rate_hz=args.rate), seed=seed)
+        rec = tracker_recording(study, Tracker(rate_hz=args.rate, sway_m=args.sway_m), seed=seed)
         with warnings.catch_warnings(), tempfile.TemporaryDirectory() as tmp:
             warnings.simplefilter("ignore")
             folder = Path(tmp)
@@ -82,8 +95,9 @@ def main(argv: list[str] | None = None) -> int:
                     .summary
                 )
                 rows.append(_row(name, seed, s["eta"]["mean"], s["weights"]))
-            for kind in args.offsets.split(","):
+            for kind, counts in itertools.product(args.offsets.split(","), args.steps.split(",")):
                 offs = list(study.episodes.heading[:, 0]) if kind == "known" else None
+                known = [study.episodes.actions.shape[1]] * study.episodes.actions.shape[0]
                 r = fit_sparse(
                     rec,
                     study.layout,
@@ -94,9 +108,13 @@ def main(argv: list[str] | None = None) -> int:
                     sway=args.sway,
                     action_bias=args.action_bias,
                     offsets=offs,
+                    n_steps=known if counts == "known" else None,
+                    profile_steps=counts == "profiled",
                 )
                 fit0 = r["fits"][0]
-                rows.append(_row(f"sparse, {kind}", seed, fit0["eta"]["mean"], fit0["weights"]))
+                name = f"sparse, offsets {kind}, steps {counts}"
+                rows.append(_row(name, seed, fit0["eta"]["mean"], fit0["weights"]))
+                print(f"  steps per trial {[t['n_steps'] for t in fit0['trials']]}", flush=True)
     print("\n| fit | mean η / 30 | weight RMS | all weights inside 94 % |\n|---|---|---|---|")
     for name in dict.fromkeys(r["name"] for r in rows):
         sel = [r for r in rows if r["name"] == name]

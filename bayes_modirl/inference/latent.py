@@ -8,10 +8,14 @@ headings,
 .. math::
 
     T_j[m, m'] = \sum_{r: m \to m'} \prod_i \pi(a_{ri} \mid s_{ri})
-                 \; \mathcal N_2\big(y_{j+1};\ \mathrm{end}_r,\ \sigma^2 I\big),
+                 \; \mathcal N\big(u_r;\ 0,\ \sigma_\parallel^2\big)
+                 \; \mathcal N\big(v_r;\ 0,\ \sigma_\perp^2\big),
 
-with ``π`` the model's softmax policy (η Σₙ wₙ Q₁⁽ⁿ⁾ + b) and ``σ`` the spread of the
-recorded position about the walker's (gait sway, noise, and the steps' timing). The forward
+with ``π`` the model's softmax policy (η Σₙ wₙ Q₁⁽ⁿ⁾ + b), ``u_r`` and ``v_r`` the
+components of the sequence's end minus the next sample along the path and across it, and
+``σ = (σ_∥, σ_⊥)`` the spread of the recorded position about the walker's along and across
+the path (a head's gait sway is lateral; noise and the steps' timing are in both). A scalar
+``σ`` is isotropic. The forward
 algorithm then gives ``log p(y | w, η, b, σ) = Σ_j log Σ_{m'} α_{j+1}[m']`` with ``α``
 normalised at every sample and started uniform at each trial's first interval (and after a
 gap). The decisions' states are collapsed to distinct rows, as for encoded steps.
@@ -67,10 +71,10 @@ class LatentArrays:
         Shape (R, S) int.
     mask
         Shape (R, S) float (1 for a real decision).
-    sq_dist
-        Shape (R,) (m²).
     end_offset
         Each sequence's end minus the next sample, shape (R, 2) (m).
+    end_normal
+        Unit normal of the path at that sample, shape (R, 2).
     row_interval
         The interval of each sequence, shape (R,) int.
     segment
@@ -87,8 +91,8 @@ class LatentArrays:
     code: np.ndarray
     actions: np.ndarray
     mask: np.ndarray
-    sq_dist: np.ndarray
     end_offset: np.ndarray
+    end_normal: np.ndarray
     row_interval: np.ndarray
     segment: np.ndarray
     restart: np.ndarray
@@ -119,14 +123,14 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
     W = candidates[0].window
     S = max(c.states.shape[1] for c in candidates)
     base = 0
-    segs, restarts, states, actions, masks, d2 = [], [], [], [], [], []
+    segs, restarts, states, actions, masks, normals = [], [], [], [], [], []
     offsets, rows = [], []
     for c in candidates:
         pad = ((0, 0), (0, S - c.states.shape[1]))
         states.append(np.pad(c.states, (*pad, (0, 0))))
         actions.append(np.pad(c.actions, pad))
         masks.append(np.pad(c.mask, pad))
-        d2.append(c.sq_dist)
+        normals.append(c.normal[c.interval + 1])
         offsets.append(c.end_offset)
         rows.append(base + c.interval)
         segs.append(((base + c.interval) * W + c.start) * W + c.end)
@@ -142,8 +146,8 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
         code=code,
         actions=np.concatenate(actions),
         mask=mask.astype(np.float32),
-        sq_dist=np.concatenate(d2).astype(np.float32),
         end_offset=np.concatenate(offsets).astype(np.float32),
+        end_normal=np.concatenate(normals).astype(np.float32),
         row_interval=np.concatenate(rows),
         segment=np.concatenate(segs),
         restart=np.concatenate(restarts),
@@ -174,7 +178,7 @@ def latent_log_likelihood(
     bias
         Action bias, shape (A,), or ``None``.
     sigma
-        Emission spread (m), shape ().
+        Emission spread (m): shape () (isotropic) or (2,) (along and across the path).
     shift
         Shape (J, 2): a displacement added to every interval's sequence ends (m), e.g.
         the change of the gait sway from one sample to the next; ``None``: none.
@@ -191,12 +195,19 @@ def latent_log_likelihood(
         logits = logits + bias
     logp = jax.nn.log_softmax(logits, axis=-1)  # (U, A)
     node = logp[jnp.asarray(arrays.code), jnp.asarray(arrays.actions)] * jnp.asarray(arrays.mask)
-    if shift is None:
-        d2 = jnp.asarray(arrays.sq_dist)
-    else:
-        e = jnp.asarray(arrays.end_offset) + shift[jnp.asarray(arrays.row_interval)]
-        d2 = jnp.sum(e**2, axis=-1)
-    v = node.sum(axis=1) - d2 / (2 * sigma**2) - jnp.log(2 * jnp.pi * sigma**2)
+    e = jnp.asarray(arrays.end_offset)
+    if shift is not None:
+        e = e + shift[jnp.asarray(arrays.row_interval)]
+    n = jnp.asarray(arrays.end_normal)
+    across = jnp.sum(e * n, axis=-1)
+    along = e[:, 0] * n[:, 1] - e[:, 1] * n[:, 0]
+    s_along, s_across = jnp.broadcast_to(jnp.asarray(sigma), (2,))
+    emission = (
+        -(along**2) / (2 * s_along**2)
+        - across**2 / (2 * s_across**2)
+        - jnp.log(2 * jnp.pi * s_along * s_across)
+    )
+    v = node.sum(axis=1) + emission
     seg = jnp.asarray(arrays.segment)
     n_seg = J * W * W
     top = jax.ops.segment_max(v, seg, n_seg)
@@ -224,7 +235,7 @@ def latent_model(
     *,
     bias_scale: float | None = ACTION_BIAS_SCALE,
     eta_prior: tuple[float, float] = ETA_PRIOR,
-    sigma: float | None = None,
+    sigma: float | tuple[float, float] | None = None,
     sigma_prior: tuple[float, float] = SIGMA_PRIOR,
 ) -> None:
     """NumPyro model: the package's priors with :func:`latent_log_likelihood`.
@@ -238,7 +249,8 @@ def latent_model(
     bias_scale
         Scale of the zero-sum action bias's prior; ``None``: no bias.
     sigma
-        A fixed emission spread (m); ``None``: inferred, with ``sigma_prior``.
+        A fixed emission spread (m), isotropic or ``(along, across)`` the path; ``None``: an
+        isotropic one inferred, with ``sigma_prior``.
     eta_prior, sigma_prior
         ``(loc, scale)`` of the LogNormal priors on η and σ.
     """
@@ -253,7 +265,9 @@ def latent_model(
     numpyro.factor("log_likelihood", latent_log_likelihood(arrays, w, eta, bias, sigma))
 
 
-def _unpack(x: jax.Array, N: int, A: int, bias: bool, sigma: float | None) -> tuple[jax.Array, ...]:
+def _unpack(
+    x: jax.Array, N: int, A: int, bias: bool, sigma: float | tuple[float, float] | None
+) -> tuple[jax.Array, ...]:
     w = jax.nn.softmax(jnp.concatenate([x[: N - 1], jnp.zeros(1)]))
     eta = jnp.exp(x[N - 1])
     k = N
@@ -270,7 +284,7 @@ def fit_latent_map(
     arrays: LatentArrays,
     *,
     bias: bool = False,
-    sigma: float | None = None,
+    sigma: float | tuple[float, float] | None = None,
     start: dict[str, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """Maximum-likelihood ``w``, ``η``, ``σ`` (and the bias) by L-BFGS.
@@ -282,14 +296,16 @@ def fit_latent_map(
     bias
         Whether to fit an action bias.
     sigma
-        A fixed emission spread (m); ``None``: estimated too.
+        A fixed emission spread (m), isotropic or ``(along, across)`` the path; ``None``: an
+        isotropic one estimated too.
     start
         A previous estimate to start from (keys ``w``, ``eta``, ``sigma``).
 
     Returns
     -------
     dict
-        ``w`` (N,), ``eta``, ``sigma``, ``action_bias`` (A,) or ``None``, ``log_likelihood``.
+        ``w`` (N,), ``eta``, ``sigma`` (a float, or a list of two), ``action_bias`` (A,) or
+        ``None``, ``log_likelihood``.
     """
     N, A = arrays.F.shape[1:]
     free_sigma = sigma is None
@@ -302,7 +318,7 @@ def fit_latent_map(
         x0[: N - 1] = lw[:-1] - lw[-1]
         x0[N - 1] = math.log(float(start["eta"]))
         if free_sigma:
-            x0[N] = math.log(float(start["sigma"]))
+            x0[N] = float(np.mean(np.log(start["sigma"])))
 
     def negative(x: jax.Array) -> jax.Array:
         return -latent_log_likelihood(arrays, *_unpack(x, N, A, bias, sigma))
@@ -318,7 +334,7 @@ def fit_latent_map(
     return {
         "w": np.asarray(w, float),
         "eta": float(eta),
-        "sigma": float(sigma),
+        "sigma": float(sigma) if np.ndim(sigma) == 0 else [float(v) for v in sigma],
         "action_bias": None if b is None else np.asarray(b, float),
         "log_likelihood": -float(res.fun),
     }
@@ -333,7 +349,7 @@ def sample_latent(
     chains: int = 2,
     seed: int = 0,
     bias_scale: float | None = ACTION_BIAS_SCALE,
-    sigma: float | None = None,
+    sigma: float | tuple[float, float] | None = None,
     progress: bool = False,
     target_accept: float = 0.8,
 ) -> MCMC:

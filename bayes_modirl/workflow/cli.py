@@ -55,6 +55,15 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _spread(text: str) -> float | tuple[float, float]:
+    """``M`` (isotropic) or ``ALONG,ACROSS`` (m), each positive."""
+    parts = text.split(",")
+    if len(parts) > 2:
+        raise argparse.ArgumentTypeError(f"expected M or ALONG,ACROSS, got {text!r}")
+    values = tuple(_positive_float(p) for p in parts)
+    return values[0] if len(values) == 1 else values
+
+
 def _nonnegative_float(text: str) -> float:
     try:
         v = float(text)
@@ -251,10 +260,10 @@ def build_parser() -> argparse.ArgumentParser:
     fs.add_argument("--method", choices=["nuts", "mle"], default="nuts", help="estimator (nuts)")
     fs.add_argument(
         "--sigma",
-        type=_positive_float,
+        type=_spread,
         default=None,
-        help="spread (m) of a recorded position about the walker's (0.035: a head "
-        "tracker's gait sway; with --sway, default: inferred)",
+        help="spread (m) of a recorded position about the walker's, M or ALONG,ACROSS the "
+        "path (0.035: a head tracker's gait sway; with --sway, default: inferred)",
     )
     fs.add_argument(
         "--sway",

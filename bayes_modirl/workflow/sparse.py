@@ -7,10 +7,12 @@ which sums over the actions between two samples instead of inventing them
 (``docs/real_recordings.md``, "Sparse recordings").
 
 Per trial, the model's steps are equal in time from the first sample to the last, as many
-as the path has step lengths (:func:`~bayes_modirl.world.kinematics.path_steps`), and the
-heading lattice's offset is estimated by maximum likelihood (a profile over
-:data:`N_OFFSETS` offsets at a pilot estimate, twice). The emission's spread ``sigma`` is
-fixed by default (:data:`SIGMA`, 3.5 cm: it holds the head's gait sway). With ``sigma``
+as the smoothed path has step lengths (:func:`~bayes_modirl.world.kinematics.path_steps`;
+or given, ``n_steps``; or the most likely of :data:`STEP_RATIOS` times that,
+``profile_steps``), and the heading lattice's offset is estimated by maximum likelihood (a
+profile over :data:`N_OFFSETS` offsets at a pilot estimate, twice). The emission's spread
+``sigma`` is fixed by default (:data:`SIGMA`, 3.5 cm: it holds the head's gait sway), or
+given along and across the path. With ``sigma``
 inferred instead, the free decisions explain the sway by extra turns (``sigma`` comes out
 near 1 cm) and the weights are biased. ``sway=True`` estimates each trial's sway, a
 sinusoid along the path's normal, by maximum likelihood (:func:`estimate_sway`) and takes it
@@ -41,6 +43,7 @@ if TYPE_CHECKING:
 __all__ = [
     "N_OFFSETS",
     "SIGMA",
+    "STEP_RATIOS",
     "SparseTrial",
     "estimate_sway",
     "fit_sparse",
@@ -53,6 +56,10 @@ SIGMA = 0.035
 
 #: Lattice offsets tried per trial (evenly over one unit of turn).
 N_OFFSETS = 12
+
+#: Step counts tried per trial, as ratios to the smoothed path's length in steps: a
+#: smoothing spline cuts the corners of the walker's turns between samples.
+STEP_RATIOS = tuple(np.round(np.arange(0.96, 1.121, 0.02), 2))
 
 #: Frequencies (Hz) searched for the gait sway (below 0.45 × the sampling rate), the
 #: grid's step, and the largest amplitude (m) on the sine and cosine axes of its grid.
@@ -75,7 +82,8 @@ class SparseTrial:
         self, subject: str, trial: str, t: np.ndarray, xy: np.ndarray, layout: Any, cfg: WorldConfig
     ) -> None:
         self.subject, self.trial, self.t, self.xy, self.layout = subject, trial, t, xy, layout
-        self.n_steps = max(round(path_steps(t, xy, cfg.step_length)), 2)
+        self.path_steps = path_steps(t, xy, cfg.step_length)
+        self.n_steps = max(round(self.path_steps), 2)
         self.offset = 0.0
         self.sway: tuple[float, float] | None = None
 
@@ -133,29 +141,59 @@ def _arrays(trials: list[SparseTrial], cfg: WorldConfig, q: QTables) -> LatentAr
     return latent_arrays([tr.candidates(cfg) for tr in trials], q.features)
 
 
-def _profile_offsets(
-    trials: list[SparseTrial], cfg: WorldConfig, q: QTables, est: dict[str, Any], sigma: float
+def _profile(
+    trials: list[SparseTrial],
+    cfg: WorldConfig,
+    q: QTables,
+    est: dict[str, Any],
+    sigma: float | tuple[float, float],
+    name: str,
+    grid: Any,
 ) -> None:
-    """Set each trial's lattice offset to the best of :data:`N_OFFSETS` at ``est``."""
+    """Set each trial's attribute ``name`` to the best value of ``grid(trial)`` at ``est``."""
     from bayes_modirl.inference.latent import latent_arrays, latent_log_likelihood
 
-    unit, _ = lattice_unit(cfg)
-    grid = np.arange(N_OFFSETS) * unit / N_OFFSETS
     bias = est.get("action_bias")
     for tr in trials:
-        ll = [
-            float(
-                latent_log_likelihood(
-                    latent_arrays([tr.candidates(cfg, off)], q.features),
-                    est["w"],
-                    est["eta"],
-                    bias,
-                    sigma,
-                )
-            )
-            for off in grid
-        ]
-        tr.offset = float(grid[int(np.argmax(ll))])
+        values = list(grid(tr))
+        ll = []
+        for v in values:
+            setattr(tr, name, v)
+            arrays = latent_arrays([tr.candidates(cfg)], q.features)
+            ll.append(float(latent_log_likelihood(arrays, est["w"], est["eta"], bias, sigma)))
+        setattr(tr, name, values[int(np.argmax(ll))])
+
+
+def _profile_offsets(
+    trials: list[SparseTrial],
+    cfg: WorldConfig,
+    q: QTables,
+    est: dict[str, Any],
+    sigma: float | tuple[float, float],
+) -> None:
+    """Set each trial's lattice offset to the best of :data:`N_OFFSETS` at ``est``."""
+    unit, _ = lattice_unit(cfg)
+    grid = np.arange(N_OFFSETS) * unit / N_OFFSETS
+    _profile(trials, cfg, q, est, sigma, "offset", lambda tr: [float(g) for g in grid])
+
+
+def _profile_steps(
+    trials: list[SparseTrial],
+    cfg: WorldConfig,
+    q: QTables,
+    est: dict[str, Any],
+    sigma: float | tuple[float, float],
+) -> None:
+    """Set each trial's step count to the best of :data:`STEP_RATIOS` × its path's steps."""
+    _profile(
+        trials,
+        cfg,
+        q,
+        est,
+        sigma,
+        "n_steps",
+        lambda tr: dict.fromkeys(max(round(r * tr.path_steps), 2) for r in STEP_RATIOS),
+    )
 
 
 def estimate_sway(
@@ -226,7 +264,7 @@ def fit_sparse(
     method: str = "nuts",
     world: WorldConfig | None = None,
     qtables: QTables | None = None,
-    sigma: float | None = SIGMA,
+    sigma: float | tuple[float, float] | None = SIGMA,
     sway: bool = False,
     action_bias: bool = True,
     alpha: float = 1.0,
@@ -236,6 +274,8 @@ def fit_sparse(
     seed: int = 0,
     progress: bool = False,
     offsets: list[float] | None = None,
+    n_steps: list[int] | None = None,
+    profile_steps: bool = False,
 ) -> dict[str, Any]:
     """Fit sparse recordings, one fit per subject, with the decisions between samples summed out.
 
@@ -250,8 +290,8 @@ def fit_sparse(
         World configuration and its unit Q-tables (default: the package's world).
     sigma
         Spread (m) of a recorded position about the walker's (default :data:`SIGMA`,
-        3.5 cm: a head tracker's gait sway and noise); ``None``: inferred (LogNormal prior
-        around 2 cm).
+        3.5 cm: a head tracker's gait sway and noise), or ``(along, across)`` the path;
+        ``None``: an isotropic one inferred (LogNormal prior around 2 cm).
     sway
         Estimate each trial's gait sway by maximum likelihood (:func:`estimate_sway`) and
         take it off the samples first; then give a smaller ``sigma`` or ``None``. Measured
@@ -266,6 +306,14 @@ def fit_sparse(
     offsets
         The heading lattice's offset (rad) of every trial in file order, when known (a
         simulated walker's initial heading); ``None``: estimated.
+    n_steps
+        The model steps of every trial in file order, when known (a simulated walk's);
+        ``None``: the smoothed path's length in steps, or, with ``profile_steps``, the most
+        likely of :data:`STEP_RATIOS` times it. The weights are sensitive to it
+        (docs/real_recordings.md).
+    profile_steps
+        Profile each trial's step count by likelihood at the pilot estimate (twice, with
+        the offsets).
 
     Returns
     -------
@@ -286,6 +334,11 @@ def fit_sparse(
             raise InputError(f"offsets: {len(offsets)} given for {len(trials)} trials")
         for tr, off in zip(trials, offsets, strict=True):
             tr.offset = float(off)
+    if n_steps is not None:
+        if len(n_steps) != len(trials):
+            raise InputError(f"n_steps: {len(n_steps)} given for {len(trials)} trials")
+        for tr, n in zip(trials, n_steps, strict=True):
+            tr.n_steps = int(n)
     subjects = list(dict.fromkeys(tr.subject for tr in trials))
     settings = {
         "method": method,
@@ -298,6 +351,7 @@ def fit_sparse(
         "seed": seed,
         "progress": progress,
         "estimate_offsets": offsets is None,
+        "estimate_steps": profile_steps and n_steps is None,
         "sway": sway,
     }
     fits = [
@@ -312,7 +366,7 @@ def _fit_walker(
     q: QTables,
     *,
     method: str,
-    sigma: float,
+    sigma: float | tuple[float, float] | None,
     action_bias: bool,
     alpha: float,
     draws: int,
@@ -321,6 +375,7 @@ def _fit_walker(
     seed: int,
     progress: bool,
     estimate_offsets: bool,
+    estimate_steps: bool,
     sway: bool,
 ) -> dict[str, Any]:
     """One subject's fit (see :func:`fit_sparse`)."""
@@ -335,11 +390,15 @@ def _fit_walker(
             file=sys.stderr,
             flush=True,
         )
-    # pilot: the sway absorbed by a wide emission, the lattice's offsets profiled
+    # pilot: the sway absorbed by a wide emission, the lattice's offsets and step counts
+    # profiled
     arrays = _arrays(trials, cfg, q)
     est = fit_latent_map(arrays, bias=action_bias, sigma=SIGMA)
-    for _ in range(2 if estimate_offsets else 0):
-        _profile_offsets(trials, cfg, q, est, SIGMA)
+    for _ in range(2 if estimate_offsets or estimate_steps else 0):
+        if estimate_offsets:
+            _profile_offsets(trials, cfg, q, est, SIGMA)
+        if estimate_steps:
+            _profile_steps(trials, cfg, q, est, SIGMA)
         arrays = _arrays(trials, cfg, q)
         est = fit_latent_map(arrays, bias=action_bias, sigma=SIGMA, start=est)
     if sway:
@@ -348,8 +407,11 @@ def _fit_walker(
         arrays = _arrays(trials, cfg, q)
     if sway or sigma != SIGMA:
         est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
-        if estimate_offsets:
-            _profile_offsets(trials, cfg, q, est, est["sigma"])
+        if estimate_offsets or estimate_steps:
+            if estimate_offsets:
+                _profile_offsets(trials, cfg, q, est, est["sigma"])
+            if estimate_steps:
+                _profile_steps(trials, cfg, q, est, est["sigma"])
             arrays = _arrays(trials, cfg, q)
             est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
     modules = tuple(cfg.module_names)

@@ -62,17 +62,29 @@ def test_the_walkers_own_actions_are_the_nearest_candidate(study):
     assert found > 0.95 * c.n_intervals
 
 
-def test_forward_algorithm_equals_the_sum_over_every_chain_of_sequences(study, qtables):
+@pytest.mark.parametrize("sigma", [0.03, (0.01, 0.03)])
+def test_forward_algorithm_equals_the_sum_over_every_chain_of_sequences(study, qtables, sigma):
     """Independent reference: sum, over every chain of candidates that join up (the end
     heading of one interval is the start of the next), of the product of their policy and
-    emission terms, started uniform over the window."""
+    emission terms, started uniform over the window; the emission isotropic, or with its
+    own spread along and across the path (the end's offset projected on the path's
+    direction and normal at the next sample, computed here with angles)."""
     ep = study.episodes
     t, y = record(ep.xy[1], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(3))
     keep = 6
     c = candidate_sequences(t[:5], y[:5], study.layouts[1], CFG, 13, 0.1, keep=keep)
     arr = latent_arrays([c], qtables.features)
-    w, eta, b, sigma = np.array([0.6, 0.3, 0.1]), 20.0, np.array([0.2, 0.0, 0.5, -0.3, -0.4]), 0.03
+    w, eta, b = np.array([0.6, 0.3, 0.1]), 20.0, np.array([0.2, 0.0, 0.5, -0.3, -0.4])
     got = float(latent_log_likelihood(arr, jnp.asarray(w), eta, jnp.asarray(b), sigma))
+    s_along, s_across = np.broadcast_to(sigma, 2)
+    direction = np.arctan2(-c.normal[:, 0], c.normal[:, 1])[c.interval + 1]  # normal's right
+    rel = np.arctan2(c.end_offset[:, 1], c.end_offset[:, 0]) - direction
+    along, across = np.sqrt(c.sq_dist) * np.cos(rel), np.sqrt(c.sq_dist) * np.sin(rel)
+    emission = (
+        -(along**2) / (2 * s_along**2)
+        - across**2 / (2 * s_across**2)
+        - np.log(2 * np.pi * s_along * s_across)
+    )
 
     R, S, N = c.states.shape
     F = qtables.features(c.states.reshape(-1, N)).reshape(R, S, N, -1)
@@ -82,7 +94,7 @@ def test_forward_algorithm_equals_the_sum_over_every_chain_of_sequences(study, q
         for i in np.flatnonzero(c.mask[r]):
             z = eta * F[r, i].T @ w + b
             total += z[c.actions[r, i]] - np.log(np.exp(z).sum())
-        v[r] = total - c.sq_dist[r] / (2 * sigma**2) - np.log(2 * np.pi * sigma**2)
+        v[r] = total + emission[r]
     by_interval = [np.flatnonzero(c.interval == j) for j in range(c.n_intervals)]
     assert not c.restart[1:].any() and all(len(g) for g in by_interval)
     terms = []
@@ -124,6 +136,32 @@ def test_sparse_fit_recovers_eta_where_arc_length_encoding_does_not(study, qtabl
     assert resampled["eta"]["mean"] / exact["eta"]["mean"] < 0.8
 
 
+def test_the_step_count_profile_finds_the_walks_count(study, qtables):
+    """3.3 Hz without sway: the smoothed path cuts the corners of the walker's turns and
+    is short by more than 1.5 % of the walk's 300 steps; the likelihood's profile over
+    the counts comes within 1 % of them (with the offsets known)."""
+    rec = tracker_recording(study, Tracker(rate_hz=3.3, sway_m=0.0), seed=2)
+    offsets = list(study.episodes.heading[:, 0])
+    spline = fit_sparse(
+        rec, study.layout, method="mle", qtables=qtables, sigma=0.01, action_bias=False,
+        offsets=offsets,
+    )  # fmt: skip
+    profiled = fit_sparse(
+        rec, study.layout, method="mle", qtables=qtables, sigma=0.01, action_bias=False,
+        offsets=offsets, profile_steps=True,
+    )  # fmt: skip
+    before = np.array([tr["n_steps"] for tr in spline["fits"][0]["trials"]])
+    after = np.array([tr["n_steps"] for tr in profiled["fits"][0]["trials"]])
+    assert np.all(before < 0.985 * 300)
+    assert np.all(np.abs(after - 300) <= 3)
+    assert profiled["fits"][0]["log_likelihood"] > spline["fits"][0]["log_likelihood"]
+    known = fit_sparse(
+        rec, study.layout, method="mle", qtables=qtables, sigma=0.01, action_bias=False,
+        offsets=offsets, n_steps=[300, 301],
+    )  # fmt: skip
+    assert [tr["n_steps"] for tr in known["fits"][0]["trials"]] == [300, 301]
+
+
 def test_sparse_fit_input_errors(study, qtables):
     rec = tracker_recording(study, QUIET, seed=2)
     with pytest.raises(InputError, match="'t' column"):
@@ -132,6 +170,8 @@ def test_sparse_fit_input_errors(study, qtables):
         fit_sparse(rec, study.layout, method="gridwalk", qtables=qtables)
     with pytest.raises(InputError, match="offsets"):
         fit_sparse(rec, study.layout, method="mle", qtables=qtables, offsets=[0.0])
+    with pytest.raises(InputError, match="n_steps"):
+        fit_sparse(rec, study.layout, method="mle", qtables=qtables, n_steps=[300])
     with pytest.raises(InputError, match="no layout"):
         fit_sparse(rec.assign(trial=rec["trial"].astype(str) + "x"), study.layout, qtables=qtables)
 
@@ -197,3 +237,20 @@ def test_fit_sparse_posterior_summary(qtables):
     assert f["sigma"] == {"mean": 0.035}
     d = f["diagnostics"]
     assert d["n_chains"] == 2 and d["n_draws"] == 150 and d["divergences"] is not None
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [("1,2,3", "ALONG,ACROSS"), ("0.01,-1", "positive"), ("x", "expected a number")],
+)
+def test_fit_sparse_cli_rejects_a_bad_sigma(text, message, tmp_path, capsys):
+    args = ["fit-sparse", str(tmp_path / "r.csv"), str(tmp_path / "l.csv"), "--sigma", text]
+    assert main(args) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_fit_sparse_cli_sigma_along_and_across():
+    from bayes_modirl.workflow.cli import _spread
+
+    assert _spread("0.01,0.035") == (0.01, 0.035)
+    assert _spread("0.02") == 0.02
