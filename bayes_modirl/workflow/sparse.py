@@ -87,12 +87,11 @@ class SparseTrial:
         self.offset = 0.0
         self.sway: tuple[float, float] | None = None
 
-    def candidates(
-        self, cfg: WorldConfig, offset: float | None = None, keep: int = 24
-    ) -> Candidates:
-        """The trial's candidate sequences at its (or the given) lattice offset."""
-        off = self.offset if offset is None else offset
-        return candidate_sequences(self.t, self.xy, self.layout, cfg, self.n_steps, off, keep=keep)
+    def candidates(self, cfg: WorldConfig, keep: int = 24) -> Candidates:
+        """The trial's candidate sequences at its step count and lattice offset."""
+        return candidate_sequences(
+            self.t, self.xy, self.layout, cfg, self.n_steps, self.offset, keep=keep
+        )
 
 
 def sparse_trials(
@@ -147,15 +146,17 @@ def _profile(
     q: QTables,
     est: dict[str, Any],
     sigma: float | tuple[float, float],
-    name: str,
-    grid: Any,
+    *,
+    offsets: bool,
+    steps: bool,
 ) -> None:
-    """Set each trial's attribute ``name`` to the best value of ``grid(trial)`` at ``est``."""
+    """Set each trial's lattice offset (to the best of :data:`N_OFFSETS`) and then its step
+    count (the best of :data:`STEP_RATIOS` × its path's steps) by likelihood at ``est``."""
     from bayes_modirl.inference.latent import latent_arrays, latent_log_likelihood
 
     bias = est.get("action_bias")
-    for tr in trials:
-        values = list(grid(tr))
+
+    def best(tr: SparseTrial, name: str, values: list[Any]) -> None:
         ll = []
         for v in values:
             setattr(tr, name, v)
@@ -163,37 +164,13 @@ def _profile(
             ll.append(float(latent_log_likelihood(arrays, est["w"], est["eta"], bias, sigma)))
         setattr(tr, name, values[int(np.argmax(ll))])
 
-
-def _profile_offsets(
-    trials: list[SparseTrial],
-    cfg: WorldConfig,
-    q: QTables,
-    est: dict[str, Any],
-    sigma: float | tuple[float, float],
-) -> None:
-    """Set each trial's lattice offset to the best of :data:`N_OFFSETS` at ``est``."""
     unit, _ = lattice_unit(cfg)
-    grid = np.arange(N_OFFSETS) * unit / N_OFFSETS
-    _profile(trials, cfg, q, est, sigma, "offset", lambda tr: [float(g) for g in grid])
-
-
-def _profile_steps(
-    trials: list[SparseTrial],
-    cfg: WorldConfig,
-    q: QTables,
-    est: dict[str, Any],
-    sigma: float | tuple[float, float],
-) -> None:
-    """Set each trial's step count to the best of :data:`STEP_RATIOS` × its path's steps."""
-    _profile(
-        trials,
-        cfg,
-        q,
-        est,
-        sigma,
-        "n_steps",
-        lambda tr: dict.fromkeys(max(round(r * tr.path_steps), 2) for r in STEP_RATIOS),
-    )
+    for tr in trials:
+        if offsets:
+            best(tr, "offset", [float(g) for g in np.arange(N_OFFSETS) * unit / N_OFFSETS])
+        if steps:
+            counts = dict.fromkeys(max(round(r * tr.path_steps), 2) for r in STEP_RATIOS)
+            best(tr, "n_steps", list(counts))
 
 
 def estimate_sway(
@@ -395,10 +372,7 @@ def _fit_walker(
     arrays = _arrays(trials, cfg, q)
     est = fit_latent_map(arrays, bias=action_bias, sigma=SIGMA)
     for _ in range(2 if estimate_offsets or estimate_steps else 0):
-        if estimate_offsets:
-            _profile_offsets(trials, cfg, q, est, SIGMA)
-        if estimate_steps:
-            _profile_steps(trials, cfg, q, est, SIGMA)
+        _profile(trials, cfg, q, est, SIGMA, offsets=estimate_offsets, steps=estimate_steps)
         arrays = _arrays(trials, cfg, q)
         est = fit_latent_map(arrays, bias=action_bias, sigma=SIGMA, start=est)
     if sway:
@@ -408,10 +382,9 @@ def _fit_walker(
     if sway or sigma != SIGMA:
         est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
         if estimate_offsets or estimate_steps:
-            if estimate_offsets:
-                _profile_offsets(trials, cfg, q, est, est["sigma"])
-            if estimate_steps:
-                _profile_steps(trials, cfg, q, est, est["sigma"])
+            _profile(
+                trials, cfg, q, est, est["sigma"], offsets=estimate_offsets, steps=estimate_steps
+            )
             arrays = _arrays(trials, cfg, q)
             est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
     modules = tuple(cfg.module_names)
