@@ -3,6 +3,8 @@
 
 import itertools
 import json
+import subprocess
+import sys
 
 import jax.numpy as jnp
 import numpy as np
@@ -219,12 +221,24 @@ def test_the_gait_sway_is_found_and_taken_off(study, qtables):
     assert after < 0.6 * before
 
 
-def test_fit_sparse_posterior_summary(qtables):
-    """NUTS on one short recording: weights on the simplex with their HDI around the mean,
-    η, the action bias and σ summarised, sampler diagnostics reported."""
+def test_fit_sparse_posterior_summary(qtables, tmp_path):
+    """NUTS on one short recording, by ``bayes-modirl fit-sparse`` in a process of its own
+    (XLA's CPU compiler has failed to load this sampler late in a long test process, and
+    the fit does not depend on what ran before): weights on the simplex with their HDI
+    around the mean, η, the action bias and σ summarised, sampler diagnostics reported."""
     study = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=1, n_steps=90, seed=7, qtables=qtables)
-    rec = tracker_recording(study, Tracker(rate_hz=3.3), seed=7)
-    result = fit_sparse(rec, study.layout, qtables=qtables, draws=150, warmup=150, seed=1)
+    write_study(study, tmp_path)
+    tracker_recording(study, Tracker(rate_hz=3.3), seed=7).to_csv(tmp_path / "rec.csv", index=False)
+    out = tmp_path / "fit.json"
+    r = subprocess.run(
+        [sys.executable, "-m", "bayes_modirl", "fit-sparse", str(tmp_path / "rec.csv"),
+         str(tmp_path / "layout.csv"), "--draws", "150", "--warmup", "150", "--seed", "1",
+         "--out", str(out)],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    result = json.loads(out.read_text())
+    assert result["method"] == "nuts"
     (f,) = result["fits"]
     w = f["weights"]
     assert np.isclose(sum(w["mean"]), 1.0, atol=1e-6)
