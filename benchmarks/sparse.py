@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 import bayes_modirl as bm
+from bayes_modirl.workflow.cli import _spread
 from bayes_modirl.workflow.simulate import tracker_recording
 from bayes_modirl.workflow.sparse import SIGMA, fit_sparse
 from bayes_modirl.world.tracker import Tracker
@@ -56,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--offsets", default="known,estimated")
     p.add_argument(
         "--sigma",
-        type=lambda x: float(x) if "," not in x else tuple(map(float, x.split(","))),
+        type=_spread,
         default=SIGMA,
         help="fixed sigma (m): M or ALONG,ACROSS",
     )

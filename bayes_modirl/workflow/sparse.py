@@ -165,9 +165,10 @@ def _profile(
         setattr(tr, name, values[int(np.argmax(ll))])
 
     unit, _ = lattice_unit(cfg)
+    offset_grid = [float(g) for g in np.arange(N_OFFSETS) * unit / N_OFFSETS]
     for tr in trials:
         if offsets:
-            best(tr, "offset", [float(g) for g in np.arange(N_OFFSETS) * unit / N_OFFSETS])
+            best(tr, "offset", offset_grid)
         if steps:
             counts = dict.fromkeys(max(round(r * tr.path_steps), 2) for r in STEP_RATIOS)
             best(tr, "n_steps", list(counts))
