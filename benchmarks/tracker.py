@@ -11,7 +11,7 @@ the truth, and the share of encoded steps that go straight.
 Usage (from the repository root)::
 
     python benchmarks/tracker.py [--seeds 10] [--first-seed 0] [--rates exact,90,3.3]
-        [--seed-list 3,5] [--no-action-bias] [--sparse [--sway] [--sigma M]]
+        [--seed-list 3,5] [--no-action-bias] [--sparse [--sway] [--sigma M] [--profile-steps]]
         [--out out/tracker.json]
 
 ``--sparse`` fits the recordings that are sparser than the model's steps (3.3 Hz) with
@@ -106,6 +106,11 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="with --sparse: fit_sparse's fixed sigma (m; default its own)",
     )
+    p.add_argument(
+        "--profile-steps",
+        action="store_true",
+        help="with --sparse: profile the walker's step ratio (fit_sparse(profile_steps=True))",
+    )
     p.add_argument("--seed-list", default=None, help="comma-separated seeds (overrides --seeds)")
     p.add_argument("--rates", default="exact,90,3.3")
     p.add_argument("--draws", type=int, default=500)
@@ -126,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
             sparse = ({"sway": True, "sigma": None} if args.sway else {}) if args.sparse else None
             if sparse is not None and args.sigma is not None:
                 sparse["sigma"] = args.sigma
+            if sparse is not None and args.profile_steps:
+                sparse["profile_steps"] = True
             rows.append(run(rate, seed, q, nuts, sparse=sparse))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     print("| recording | fits | all weights inside 94 % | weight RMS | mean η / 30 | "

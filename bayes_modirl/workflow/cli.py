@@ -273,6 +273,13 @@ def build_parser() -> argparse.ArgumentParser:
         "(off: its intervals came out too narrow on simulated recordings)",
     )
     fs.add_argument(
+        "--profile-steps",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="choose each walker's model steps per smoothed path length (one ratio for all "
+        "its trials) by likelihood (on; off: as many as the smoothed path has step lengths)",
+    )
+    fs.add_argument(
         "--action-bias",
         action=argparse.BooleanOptionalAction,
         default=True,
@@ -492,6 +499,7 @@ def _cmd_fit_sparse(args: argparse.Namespace) -> None:
         world=cfg,
         sigma=args.sigma if args.sigma is not None or args.sway else SIGMA,
         sway=args.sway,
+        profile_steps=args.profile_steps,
         action_bias=args.action_bias,
         alpha=args.alpha,
         draws=args.draws,

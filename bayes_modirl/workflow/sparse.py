@@ -57,9 +57,17 @@ SIGMA = 0.035
 #: Lattice offsets tried per trial (evenly over one unit of turn).
 N_OFFSETS = 12
 
-#: Step counts tried per trial, as ratios to the smoothed path's length in steps: a
-#: smoothing spline cuts the corners of the walker's turns between samples.
-STEP_RATIOS = tuple(np.round(np.arange(0.96, 1.121, 0.02), 2))
+#: The emission's spreads within which every sequence's end is kept (and at least the
+#: 24 nearest per start heading). The likelihood converges with it: on a 3.3 Hz recording
+#: of 1200 steps (σ = 3.5 cm) it rises by 97 nats from 24 sequences kept to 72, by 16
+#: more to 150 and by 2 more to 300, and too few favour too few steps
+#: (docs/real_recordings.md).
+RADIUS_SIGMAS = 4.0
+
+#: Ratios of a walker's model steps to its smoothed paths' length in steps, tried for all
+#: of its trials together (one walking speed): the smoothed path misses the zigzag of the
+#: walker's turns between samples and is short by 2-3 % for the simulated walkers.
+STEP_RATIOS = tuple(np.round(np.arange(0.98, 1.061, 0.01), 2))
 
 #: Frequencies (Hz) searched for the gait sway (below 0.45 × the sampling rate), the
 #: grid's step, and the largest amplitude (m) on the sine and cosine axes of its grid.
@@ -67,10 +75,8 @@ SWAY_BAND_HZ = (0.5, 2.5)
 SWAY_GRID_HZ = 0.01
 SWAY_MAX_M = 0.04
 
-#: Emission spread (m) while the sway is searched, and sequences kept per start heading
-#: then (more than for the fit: the sway moves the samples by centimetres).
+#: Emission spread (m) while the sway is searched.
 SWAY_SIGMA = 0.01
-SWAY_KEEP = 96
 
 CI_PROB = 0.94
 
@@ -85,12 +91,18 @@ class SparseTrial:
         self.path_steps = path_steps(t, xy, cfg.step_length)
         self.n_steps = max(round(self.path_steps), 2)
         self.offset = 0.0
+        self.radius = 0.0
+        self.raw_xy = xy
         self.sway: tuple[float, float] | None = None
 
-    def candidates(self, cfg: WorldConfig, keep: int = 24) -> Candidates:
-        """The trial's candidate sequences at its step count and lattice offset."""
+    def set_step_ratio(self, ratio: float) -> None:
+        """Take ``ratio`` × the smoothed path's length in steps as the step count."""
+        self.n_steps = max(round(ratio * self.path_steps), 2)
+
+    def candidates(self, cfg: WorldConfig) -> Candidates:
+        """The trial's candidate sequences at its step count, lattice offset and radius."""
         return candidate_sequences(
-            self.t, self.xy, self.layout, cfg, self.n_steps, self.offset, keep=keep
+            self.t, self.xy, self.layout, cfg, self.n_steps, self.offset, radius=self.radius
         )
 
 
@@ -140,6 +152,11 @@ def _arrays(trials: list[SparseTrial], cfg: WorldConfig, q: QTables) -> LatentAr
     return latent_arrays([tr.candidates(cfg) for tr in trials], q.features)
 
 
+def _set_radius(trials: list[SparseTrial], sigma: float | tuple[float, float]) -> None:
+    for tr in trials:
+        tr.radius = RADIUS_SIGMAS * float(np.max(sigma))
+
+
 def _profile(
     trials: list[SparseTrial],
     cfg: WorldConfig,
@@ -149,29 +166,38 @@ def _profile(
     *,
     offsets: bool,
     steps: bool,
-) -> None:
-    """Set each trial's lattice offset (to the best of :data:`N_OFFSETS`) and then its step
-    count (the best of :data:`STEP_RATIOS` × its path's steps) by likelihood at ``est``."""
+) -> float | None:
+    """Set each trial's lattice offset (to the best of :data:`N_OFFSETS`) and then the
+    walker's step ratio (the best of :data:`STEP_RATIOS`, for all trials together) by
+    likelihood at ``est``; return that ratio (``None`` when not profiled)."""
     from bayes_modirl.inference.latent import latent_arrays, latent_log_likelihood
 
     bias = est.get("action_bias")
 
-    def best(tr: SparseTrial, name: str, values: list[Any]) -> None:
-        ll = []
-        for v in values:
-            setattr(tr, name, v)
-            arrays = latent_arrays([tr.candidates(cfg)], q.features)
-            ll.append(float(latent_log_likelihood(arrays, est["w"], est["eta"], bias, sigma)))
-        setattr(tr, name, values[int(np.argmax(ll))])
+    def ll(tr: SparseTrial) -> float:
+        arrays = latent_arrays([tr.candidates(cfg)], q.features)
+        return float(latent_log_likelihood(arrays, est["w"], est["eta"], bias, sigma))
 
-    unit, _ = lattice_unit(cfg)
-    offset_grid = [float(g) for g in np.arange(N_OFFSETS) * unit / N_OFFSETS]
+    if offsets:
+        unit, _ = lattice_unit(cfg)
+        grid = [float(g) for g in np.arange(N_OFFSETS) * unit / N_OFFSETS]
+        for tr in trials:
+            values = []
+            for g in grid:
+                tr.offset = g
+                values.append(ll(tr))
+            tr.offset = grid[int(np.argmax(values))]
+    if not steps:
+        return None
+    totals = []
+    for r in STEP_RATIOS:
+        for tr in trials:
+            tr.set_step_ratio(r)
+        totals.append(sum(ll(tr) for tr in trials))
+    ratio = STEP_RATIOS[int(np.argmax(totals))]
     for tr in trials:
-        if offsets:
-            best(tr, "offset", offset_grid)
-        if steps:
-            counts = dict.fromkeys(max(round(r * tr.path_steps), 2) for r in STEP_RATIOS)
-            best(tr, "n_steps", list(counts))
+        tr.set_step_ratio(ratio)
+    return float(ratio)
 
 
 def estimate_sway(
@@ -198,7 +224,8 @@ def estimate_sway(
 
     from bayes_modirl.inference.latent import latent_arrays, latent_log_likelihood
 
-    c = trial.candidates(cfg, keep=SWAY_KEEP)
+    trial.xy, trial.radius = trial.raw_xy, RADIUS_SIGMAS * SWAY_SIGMA
+    c = trial.candidates(cfg)
     arr = latent_arrays([c], q.features)
     t = jnp.asarray(c.times, jnp.float32)
     normal = jnp.asarray(c.normal, jnp.float32)
@@ -230,7 +257,7 @@ def estimate_sway(
     res = minimize(objective, x_best, jac=True, method="L-BFGS-B")
     a, b, f = res.x if np.isfinite(res.fun) and -res.fun >= best else x_best
     phase = 2 * np.pi * f * c.times
-    trial.xy = trial.xy - (a * np.sin(phase) + b * np.cos(phase))[:, None] * c.normal
+    trial.xy = trial.raw_xy - (a * np.sin(phase) + b * np.cos(phase))[:, None] * c.normal
     trial.sway = (float(np.hypot(a, b)), float(f))
     return trial.sway
 
@@ -253,7 +280,7 @@ def fit_sparse(
     progress: bool = False,
     offsets: list[float] | None = None,
     n_steps: list[int] | None = None,
-    profile_steps: bool = False,
+    profile_steps: bool = True,
 ) -> dict[str, Any]:
     """Fit sparse recordings, one fit per subject, with the decisions between samples summed out.
 
@@ -286,12 +313,13 @@ def fit_sparse(
         simulated walker's initial heading); ``None``: estimated.
     n_steps
         The model steps of every trial in file order, when known (a simulated walk's);
-        ``None``: the smoothed path's length in steps, or, with ``profile_steps``, the most
-        likely of :data:`STEP_RATIOS` times it. The weights are sensitive to it
-        (docs/real_recordings.md).
+        ``None``: a ratio times the smoothed path's length in steps (see
+        ``profile_steps``). The weights are sensitive to it (docs/real_recordings.md).
     profile_steps
-        Profile each trial's step count by likelihood at the pilot estimate (twice, with
-        the offsets).
+        Choose that ratio, one for all of a walker's trials (its walking speed), as the
+        most likely of :data:`STEP_RATIOS` at the maximum-likelihood estimate (twice,
+        with the offsets; default). ``False``: 1, as many steps as the smoothed path
+        has step lengths, which is 2-3 % short for the simulated walkers.
 
     Returns
     -------
@@ -300,7 +328,8 @@ def fit_sparse(
         ``n_steps``, ``n_intervals``, ``weights`` (``mean``, ``sd``, ``hdi_low``,
         ``hdi_high``, the 94 % HDI; the point estimate's ``mean`` only for ``"mle"``),
         ``eta``, ``action_bias`` (or ``None``), ``diagnostics`` (NUTS; else ``None``),
-        ``trials`` (``trial``, ``n_steps`` and the lattice's ``offset_deg``), ``seconds``.
+        ``step_ratio`` (profiled; else ``None``), ``trials`` (``trial``, ``n_steps``, the
+        lattice's ``offset_deg`` and the sway found), ``seconds``.
     """
     if method not in ("nuts", "mle"):
         raise InputError(f"method must be 'nuts' or 'mle', got {method!r}")
@@ -368,31 +397,42 @@ def _fit_walker(
             file=sys.stderr,
             flush=True,
         )
-    # pilot: the sway absorbed by a wide emission, the lattice's offsets and step counts
-    # profiled
+    # pilot: the sway absorbed by a wide emission, the lattice's offsets profiled
     arrays = _arrays(trials, cfg, q)
     est = fit_latent_map(arrays, bias=action_bias, sigma=SIGMA)
-    for _ in range(2 if estimate_offsets or estimate_steps else 0):
-        _profile(trials, cfg, q, est, SIGMA, offsets=estimate_offsets, steps=estimate_steps)
+    for _ in range(2 if estimate_offsets else 0):
+        _profile(trials, cfg, q, est, SIGMA, offsets=True, steps=False)
         arrays = _arrays(trials, cfg, q)
         est = fit_latent_map(arrays, bias=action_bias, sigma=SIGMA, start=est)
-    if sway:
-        for tr in trials:
-            estimate_sway(tr, cfg, q, est)
+    ratio = None
+    # the fit: the sequences within a few spreads, the step ratio profiled there; with the
+    # sway, which depends on the count, estimated again at the new count and the offsets
+    # profiled again on the corrected samples
+    rounds = (2 if sway else 1) if estimate_steps else (1 if sway or sigma != SIGMA else 0)
+    for k in range(rounds):
+        if sway:
+            for tr in trials:
+                estimate_sway(tr, cfg, q, est)
+        _set_radius(trials, sigma if sigma is not None else est["sigma"] if k else SWAY_SIGMA)
         arrays = _arrays(trials, cfg, q)
-    if sway or sigma != SIGMA:
         est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
-        if estimate_offsets or estimate_steps:
-            _profile(
-                trials, cfg, q, est, est["sigma"], offsets=estimate_offsets, steps=estimate_steps
+        _set_radius(trials, est["sigma"])
+        if estimate_steps:
+            ratio = _profile(
+                trials, cfg, q, est, est["sigma"], offsets=estimate_offsets and sway, steps=True
             )
             arrays = _arrays(trials, cfg, q)
             est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
+    if not rounds:
+        _set_radius(trials, SIGMA)
+        arrays = _arrays(trials, cfg, q)
+        est = fit_latent_map(arrays, bias=action_bias, sigma=SIGMA, start=est)
     modules = tuple(cfg.module_names)
     out: dict[str, Any] = {
         "subject": trials[0].subject,
         "n_steps": arrays.n_steps,
         "n_intervals": arrays.n_intervals,
+        "step_ratio": ratio,
         "trials": [
             {
                 "trial": tr.trial,

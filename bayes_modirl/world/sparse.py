@@ -20,7 +20,8 @@ This module does the geometry, which does not depend on the parameters:
   direction of the path there are considered;
 - from a sample, at heading ``m``, every sequence of the actions decided before the next
   sample is walked (the first decision comes where the current step ends); the sequences
-  whose end lies nearest the next sample are kept (``keep`` of them per start heading), with
+  whose end lies nearest the next sample are kept (``keep`` of them per start heading, and
+  all within ``radius``), with
   the module states at each of their decisions and the squared distance of their end from
   the next sample.
 
@@ -144,6 +145,7 @@ def candidate_sequences(
     *,
     half_window: int = 3,
     keep: int = 24,
+    radius: float = 0.0,
 ) -> Candidates:
     """Walk every action sequence between consecutive samples and keep the closest.
 
@@ -165,6 +167,9 @@ def candidate_sequences(
         Headings considered on each side of the path's direction at a sample.
     keep
         Sequences kept per interval and start heading (the nearest to the next sample).
+    radius
+        Also kept: every sequence whose end lies within ``radius`` (m) of the next sample
+        (a few of the emission's spreads, so that the sum over the sequences converges).
 
     Returns
     -------
@@ -227,11 +232,11 @@ def candidate_sequences(
         d2 = np.sum((end - xy[j + 1]) ** 2, axis=-1)  # (W, Q)
         m_end = m[:, None] + k_turn[seqs].sum(axis=1)[None] - centre[j + 1] + half_window
         d2 = np.where((m_end >= 0) & (m_end < W), d2, np.inf)
-        best = np.argsort(d2, axis=1)[:, :keep]  # (W, keep)
-        wi = np.repeat(np.arange(W), best.shape[1])
-        qi = best.reshape(-1)
-        ok = np.isfinite(d2[wi, qi])
-        wi, qi = wi[ok], qi[ok]
+        order = np.argsort(d2, axis=1)  # (W, Q)
+        near = np.take_along_axis(d2, order, axis=1)
+        take = ((np.arange(len(seqs)) < keep)[None] | (near <= radius**2)) & np.isfinite(near)
+        wi, rank = np.nonzero(take)
+        qi = order[wi, rank]
         if not len(wi):
             if j + 1 < J:
                 restart[j + 1] = True

@@ -16,7 +16,13 @@ from bayes_modirl.workflow.cli import main
 from bayes_modirl.workflow.encode import encode_files
 from bayes_modirl.workflow.fit import fit
 from bayes_modirl.workflow.simulate import simulate_study, tracker_recording, write_study
-from bayes_modirl.workflow.sparse import SparseTrial, estimate_sway, fit_sparse
+from bayes_modirl.workflow.sparse import (
+    STEP_RATIOS,
+    SparseTrial,
+    estimate_sway,
+    fit_sparse,
+    sparse_trials,
+)
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.sparse import candidate_sequences, lattice_unit
 from bayes_modirl.world.tracker import Tracker, record
@@ -108,6 +114,29 @@ def test_forward_algorithm_equals_the_sum_over_every_chain_of_sequences(study, q
     assert got == pytest.approx(want, rel=1e-4, abs=1e-3)
 
 
+@pytest.mark.parametrize("sigma", [0.035, 0.01])
+def test_the_sum_over_sequences_converges_within_a_few_spreads(study, qtables, sigma):
+    """A 3.3 Hz recording with sway: keeping every sequence that ends within 4σ of the
+    next sample gives the likelihood of keeping those within 6σ to 0.05 nats, while the
+    24 nearest per start heading alone fall short by more than a nat (by tens of nats
+    at σ = 3.5 cm)."""
+    ep = study.episodes
+    t, y = record(ep.xy[0], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(4))
+    w = jnp.asarray([0.5, 0.3, 0.2])
+
+    def ll(radius: float) -> float:
+        c = candidate_sequences(
+            t, y, study.layouts[0], CFG, 300, float(ep.heading[0, 0]), radius=radius
+        )
+        return float(
+            latent_log_likelihood(latent_arrays([c], qtables.features), w, 30.0, None, sigma)
+        )
+
+    nearest, within4, within6 = ll(0.0), ll(4 * sigma), ll(6 * sigma)
+    assert abs(within6 - within4) < 0.05
+    assert within6 - nearest > (10.0 if sigma > 0.02 else 1.0)
+
+
 def test_sparse_fit_recovers_eta_where_arc_length_encoding_does_not(study, qtables, tmp_path):
     """3.3 Hz without sway: the summed-out likelihood's η is near the exact walk's
     (maximum likelihood on both), while resampling by arc length loses a third of it."""
@@ -139,23 +168,27 @@ def test_sparse_fit_recovers_eta_where_arc_length_encoding_does_not(study, qtabl
 
 
 def test_the_step_count_profile_finds_the_walks_count(study, qtables):
-    """3.3 Hz without sway: the smoothed path cuts the corners of the walker's turns and
+    """3.3 Hz without sway: the smoothed path misses the zigzag of the walker's turns and
     is short by more than 1.5 % of the walk's 300 steps; the likelihood's profile over
-    the counts comes within 1 % of them (with the offsets known)."""
+    one step ratio for both trials comes within 1 % of them (with the offsets known)."""
     rec = tracker_recording(study, Tracker(rate_hz=3.3, sway_m=0.0), seed=2)
     offsets = list(study.episodes.heading[:, 0])
     spline = fit_sparse(
         rec, study.layout, method="mle", qtables=qtables, sigma=0.01, action_bias=False,
-        offsets=offsets,
+        offsets=offsets, profile_steps=False,
     )  # fmt: skip
     profiled = fit_sparse(
         rec, study.layout, method="mle", qtables=qtables, sigma=0.01, action_bias=False,
-        offsets=offsets, profile_steps=True,
+        offsets=offsets,
     )  # fmt: skip
     before = np.array([tr["n_steps"] for tr in spline["fits"][0]["trials"]])
     after = np.array([tr["n_steps"] for tr in profiled["fits"][0]["trials"]])
     assert np.all(before < 0.985 * 300)
     assert np.all(np.abs(after - 300) <= 3)
+    ratio = profiled["fits"][0]["step_ratio"]
+    assert spline["fits"][0]["step_ratio"] is None and ratio > 1.01
+    paths = [tr.path_steps for tr in sparse_trials(rec, study.layout, CFG)]
+    assert after.tolist() == [round(ratio * n) for n in paths]
     assert profiled["fits"][0]["log_likelihood"] > spline["fits"][0]["log_likelihood"]
     known = fit_sparse(
         rec, study.layout, method="mle", qtables=qtables, sigma=0.01, action_bias=False,
@@ -196,6 +229,7 @@ def test_fit_sparse_cli_writes_the_fit_per_subject(qtables, tmp_path, capsys):
         assert np.isclose(sum(f["weights"]["mean"]), 1.0)
         assert f["eta"]["mean"] > 0
         assert 0 <= f["trials"][0]["offset_deg"] < 15
+        assert f["step_ratio"] in STEP_RATIOS  # profiled by default
     assert "walkway" in printed and str(out) in printed
 
 
