@@ -10,7 +10,7 @@ means.
 Usage (from the repository root)::
 
     python benchmarks/sparse.py [--seeds 0,1,2] [--method mle|nuts] [--offsets known,estimated]
-        [--steps spline,known,profiled] [--sigma M | --sigma ALONG,ACROSS] [--sway]
+        [--steps spline,known,profiled,1.03] [--sigma M | --sigma ALONG,ACROSS] [--sway]
         [--sway-m M] [--action-bias]
 """
 
@@ -27,11 +27,13 @@ import numpy as np
 import bayes_modirl as bm
 from bayes_modirl.workflow.cli import _spread
 from bayes_modirl.workflow.simulate import tracker_recording
-from bayes_modirl.workflow.sparse import SIGMA, fit_sparse
+from bayes_modirl.workflow.sparse import SIGMA, fit_sparse, sparse_trials
+from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.tracker import Tracker
 
 TRUE_W = np.array([0.5, 0.3, 0.2])
 TRUE_ETA = 30.0
+CFG = WorldConfig()
 
 
 def _row(name: str, seed: int, eta: float, w: dict) -> dict:
@@ -64,7 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--steps",
         default="spline",
-        help="step counts: spline (the smoothed path's), known (the walk's), profiled",
+        help="step counts: spline (the smoothed path's), known (the walk's), profiled, "
+        "or a number (that ratio times the smoothed path's)",
     )
     p.add_argument("--sway-m", type=float, default=0.025, help="the recording's sway (m)")
     p.add_argument("--infer-sigma", dest="sigma", action="store_const", const=None)
@@ -99,6 +102,9 @@ def main(argv: list[str] | None = None) -> int:
             for kind, counts in itertools.product(args.offsets.split(","), args.steps.split(",")):
                 offs = list(study.episodes.heading[:, 0]) if kind == "known" else None
                 known = [study.episodes.actions.shape[1]] * study.episodes.actions.shape[0]
+                if counts not in ("spline", "known", "profiled"):
+                    paths = [tr.path_steps for tr in sparse_trials(rec, study.layout, CFG)]
+                    known = [max(round(float(counts) * n), 2) for n in paths]
                 r = fit_sparse(
                     rec,
                     study.layout,
@@ -109,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
                     sway=args.sway,
                     action_bias=args.action_bias,
                     offsets=offs,
-                    n_steps=known if counts == "known" else None,
+                    n_steps=None if counts in ("spline", "profiled") else known,
                     profile_steps=counts == "profiled",
                 )
                 fit0 = r["fits"][0]

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import jax
@@ -46,20 +47,36 @@ from bayes_modirl.world.sparse import Candidates
 __all__ = [
     "SIGMA_PRIOR",
     "LatentArrays",
+    "device_arrays",
     "fit_latent_map",
     "latent_arrays",
     "latent_log_likelihood",
     "latent_model",
+    "log_likelihood_at",
     "sample_latent",
+    "sway_log_likelihood",
+    "sway_on_grid",
+    "sway_value_and_grad",
 ]
 
 SIGMA_PRIOR: tuple[float, float] = (math.log(0.02), 1.0)
 """``(loc, scale)`` of the LogNormal prior on the emission's ``sigma`` (m)."""
 
 
+@partial(
+    jax.tree_util.register_dataclass,
+    data_fields=[
+        *("F", "code", "actions", "mask", "end_offset", "end_normal"),
+        *("row_interval", "segment", "restart"),
+    ],
+    meta_fields=["window", "n_steps"],
+)
 @dataclass(frozen=True)
 class LatentArrays:
     """The candidates of one or more trials, ready for the likelihood.
+
+    A JAX pytree: compiled functions take it as an argument (its arrays are not baked into
+    the compiled code as constants).
 
     Attributes
     ----------
@@ -280,6 +297,97 @@ def _unpack(
     return w, eta, b, sigma
 
 
+def _hashable(sigma: float | tuple[float, float] | list[float]) -> float | tuple[float, ...]:
+    return float(sigma) if np.ndim(sigma) == 0 else tuple(float(v) for v in sigma)
+
+
+def device_arrays(arrays: LatentArrays) -> LatentArrays:
+    """``arrays`` with its arrays on the device, to be passed to compiled functions."""
+    return jax.tree_util.tree_map(jnp.asarray, arrays)
+
+
+@partial(jax.jit, static_argnames=("bias", "sigma"))
+def _negative_value_and_grad(
+    x: jax.Array, arrays: LatentArrays, bias: bool, sigma: float | tuple[float, ...] | None
+) -> tuple[jax.Array, jax.Array]:
+    N, A = arrays.F.shape[1:]
+
+    def negative(x: jax.Array) -> jax.Array:
+        return -latent_log_likelihood(arrays, *_unpack(x, N, A, bias, sigma))
+
+    return jax.value_and_grad(negative)(x)
+
+
+@partial(jax.jit, static_argnames=("sigma",))
+def _log_likelihood_at(
+    arrays: LatentArrays,
+    w: jax.Array,
+    eta: jax.Array,
+    bias: jax.Array | None,
+    sigma: float | tuple[float, ...],
+) -> jax.Array:
+    return latent_log_likelihood(arrays, w, eta, bias, sigma)
+
+
+def log_likelihood_at(
+    arrays: LatentArrays,
+    w: np.ndarray,
+    eta: float,
+    bias: np.ndarray | None,
+    sigma: float | tuple[float, float] | list[float],
+) -> float:
+    """:func:`latent_log_likelihood` at one point, compiled (``arrays`` as an argument)."""
+    b = None if bias is None else jnp.asarray(bias, jnp.float32)
+    w = jnp.asarray(w, jnp.float32)
+    data = device_arrays(arrays)
+    return float(_log_likelihood_at(data, w, jnp.float32(eta), b, _hashable(sigma)))
+
+
+def sway_log_likelihood(
+    x: jax.Array,
+    arrays: LatentArrays,
+    times: jax.Array,
+    normal: jax.Array,
+    w: jax.Array,
+    eta: jax.Array,
+    bias: jax.Array | None,
+    sigma: float,
+) -> jax.Array:
+    """:func:`latent_log_likelihood` of one trial with a gait sway taken off its samples.
+
+    The sway ``s(t) = x₀ sin 2πx₂t + x₁ cos 2πx₂t`` moves the sample at ``t`` by ``s(t)``
+    along the path's normal, and so every interval's end relative to its start by
+    ``s(t_{j+1}) n_{j+1} − s(t_j) n_j``.
+
+    Parameters
+    ----------
+    x
+        ``(a, b, f)``: the sine and cosine amplitudes (m) and the frequency (Hz), shape (3,).
+    arrays
+        One trial's, from :func:`latent_arrays`.
+    times, normal
+        The trial's sample times (s), shape (J + 1,), and path normals, shape (J + 1, 2).
+    w, eta, bias, sigma
+        As for :func:`latent_log_likelihood` (``sigma`` isotropic).
+    """
+    phase = 2 * jnp.pi * x[2] * times
+    at = (x[0] * jnp.sin(phase) + x[1] * jnp.cos(phase))[:, None] * normal
+    return latent_log_likelihood(arrays, w, eta, bias, sigma, shift=at[1:] - at[:-1])
+
+
+@partial(jax.jit, static_argnames=("sigma",))
+def sway_on_grid(xs: jax.Array, *args: Any, sigma: float) -> jax.Array:
+    """:func:`sway_log_likelihood` at every row of ``xs`` (B, 3), compiled; ``args`` are
+    its ``arrays, times, normal, w, eta, bias``. Returns shape (B,)."""
+    return jax.vmap(lambda x: sway_log_likelihood(x, *args, sigma))(xs)
+
+
+@partial(jax.jit, static_argnames=("sigma",))
+def sway_value_and_grad(x: jax.Array, *args: Any, sigma: float) -> tuple[jax.Array, jax.Array]:
+    """The negative :func:`sway_log_likelihood` and its gradient in ``x``, compiled."""
+    return jax.value_and_grad(lambda x: -sway_log_likelihood(x, *args, sigma))(x)
+
+
 def fit_latent_map(
     arrays: LatentArrays,
     *,
@@ -320,13 +428,11 @@ def fit_latent_map(
         if free_sigma:
             x0[N] = float(np.mean(np.log(start["sigma"])))
 
-    def negative(x: jax.Array) -> jax.Array:
-        return -latent_log_likelihood(arrays, *_unpack(x, N, A, bias, sigma))
-
-    value_and_grad = jax.jit(jax.value_and_grad(negative))
+    fixed = None if sigma is None else _hashable(sigma)
+    data = device_arrays(arrays)
 
     def objective(x: np.ndarray) -> tuple[float, np.ndarray]:
-        v, g = value_and_grad(jnp.asarray(x, jnp.float32))
+        v, g = _negative_value_and_grad(jnp.asarray(x, jnp.float32), data, bias, fixed)
         return float(v), np.asarray(g, float)
 
     res = minimize(objective, x0, jac=True, method="L-BFGS-B")
@@ -368,6 +474,7 @@ def sample_latent(
         num_chains=chains,
         chain_method="sequential",
         progress_bar=progress,
+        jit_model_args=True,
     )
     mcmc.run(
         jax.random.PRNGKey(seed), arrays, np.asarray(alpha), bias_scale=bias_scale, sigma=sigma

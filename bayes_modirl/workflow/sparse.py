@@ -7,16 +7,18 @@ which sums over the actions between two samples instead of inventing them
 (``docs/real_recordings.md``, "Sparse recordings").
 
 Per trial, the model's steps are equal in time from the first sample to the last, as many
-as the smoothed path has step lengths (:func:`~bayes_modirl.world.kinematics.path_steps`;
-or given, ``n_steps``; or the most likely of :data:`STEP_RATIOS` times that,
-``profile_steps``), and the heading lattice's offset is estimated by maximum likelihood (a
-profile over :data:`N_OFFSETS` offsets at a pilot estimate, twice). The emission's spread
-``sigma`` is fixed by default (:data:`SIGMA`, 3.5 cm: it holds the head's gait sway), or
-given along and across the path. With ``sigma``
-inferred instead, the free decisions explain the sway by extra turns (``sigma`` comes out
-near 1 cm) and the weights are biased. ``sway=True`` estimates each trial's sway, a
-sinusoid along the path's normal, by maximum likelihood (:func:`estimate_sway`) and takes it
-off the samples; ``sigma`` can then be inferred, but the intervals come out too narrow.
+as a ratio times the smoothed path's length in steps
+(:func:`~bayes_modirl.world.kinematics.path_steps`): one ratio per walker, the most likely
+of :data:`STEP_RATIOS` (``profile_steps``, the default), or 1, or counts given
+(``n_steps``). The heading lattice's offset is estimated by maximum likelihood (a profile
+over :data:`N_OFFSETS` offsets at a pilot estimate, twice). The likelihood sums over every
+sequence that ends within :data:`RADIUS_SIGMAS` spreads of the next sample. The emission's
+spread ``sigma`` is fixed by default (:data:`SIGMA`, 3.5 cm: it holds the head's gait
+sway), or given along and across the path. With ``sigma`` inferred instead, the free
+decisions explain the sway by extra turns (``sigma`` comes out near 1 cm) and the weights
+are biased. ``sway=True`` estimates each trial's sway, a sinusoid along the path's normal,
+by maximum likelihood (:func:`estimate_sway`) and takes it off the samples; ``sigma`` can
+then be inferred.
 """
 
 from __future__ import annotations
@@ -170,13 +172,13 @@ def _profile(
     """Set each trial's lattice offset (to the best of :data:`N_OFFSETS`) and then the
     walker's step ratio (the best of :data:`STEP_RATIOS`, for all trials together) by
     likelihood at ``est``; return that ratio (``None`` when not profiled)."""
-    from bayes_modirl.inference.latent import latent_arrays, latent_log_likelihood
+    from bayes_modirl.inference.latent import latent_arrays, log_likelihood_at
 
     bias = est.get("action_bias")
 
     def ll(tr: SparseTrial) -> float:
         arrays = latent_arrays([tr.candidates(cfg)], q.features)
-        return float(latent_log_likelihood(arrays, est["w"], est["eta"], bias, sigma))
+        return log_likelihood_at(arrays, est["w"], est["eta"], bias, sigma)
 
     if offsets:
         unit, _ = lattice_unit(cfg)
@@ -218,25 +220,27 @@ def estimate_sway(
     frequency : float
         ``f`` (Hz).
     """
-    import jax
     import jax.numpy as jnp
     from scipy.optimize import minimize
 
-    from bayes_modirl.inference.latent import latent_arrays, latent_log_likelihood
+    from bayes_modirl.inference.latent import (
+        device_arrays,
+        latent_arrays,
+        sway_on_grid,
+        sway_value_and_grad,
+    )
 
     trial.xy, trial.radius = trial.raw_xy, RADIUS_SIGMAS * SWAY_SIGMA
     c = trial.candidates(cfg)
-    arr = latent_arrays([c], q.features)
-    t = jnp.asarray(c.times, jnp.float32)
-    normal = jnp.asarray(c.normal, jnp.float32)
-    w, eta, bias = jnp.asarray(est["w"]), est["eta"], est.get("action_bias")
-
-    def ll(x: jax.Array) -> jax.Array:
-        phase = 2 * jnp.pi * x[2] * t
-        at = (x[0] * jnp.sin(phase) + x[1] * jnp.cos(phase))[:, None] * normal
-        return latent_log_likelihood(arr, w, eta, bias, SWAY_SIGMA, shift=at[1:] - at[:-1])
-
-    on_grid = jax.jit(jax.vmap(ll))
+    bias = est.get("action_bias")
+    args = (
+        device_arrays(latent_arrays([c], q.features)),
+        jnp.asarray(c.times, jnp.float32),
+        jnp.asarray(c.normal, jnp.float32),
+        jnp.asarray(est["w"], jnp.float32),
+        jnp.float32(est["eta"]),
+        None if bias is None else jnp.asarray(bias, jnp.float32),
+    )
     rate = (len(c.times) - 1) / float(c.times[-1])
     freqs = np.arange(SWAY_BAND_HZ[0], min(SWAY_BAND_HZ[1], 0.45 * rate), SWAY_GRID_HZ)
     axis = np.linspace(-SWAY_MAX_M, SWAY_MAX_M, 5)
@@ -244,14 +248,13 @@ def estimate_sway(
     best, x_best = -np.inf, np.zeros(3)
     for f in freqs:
         x = np.stack([a_grid, b_grid, np.full_like(a_grid, f)], axis=1).astype(np.float32)
-        v = np.asarray(on_grid(jnp.asarray(x)))
+        v = np.asarray(sway_on_grid(jnp.asarray(x), *args, sigma=SWAY_SIGMA))
         i = int(np.argmax(v))
         if v[i] > best:
             best, x_best = float(v[i]), x[i].astype(float)
-    value_and_grad = jax.jit(jax.value_and_grad(lambda x: -ll(x)))
 
     def objective(x: np.ndarray) -> tuple[float, np.ndarray]:
-        v, g = value_and_grad(jnp.asarray(x, jnp.float32))
+        v, g = sway_value_and_grad(jnp.asarray(x, jnp.float32), *args, sigma=SWAY_SIGMA)
         return float(v), np.asarray(g, float)
 
     res = minimize(objective, x_best, jac=True, method="L-BFGS-B")
