@@ -302,8 +302,9 @@ def fit_sparse(
         ``None``: an isotropic one inferred (LogNormal prior around 2 cm).
     sway
         Estimate each trial's gait sway by maximum likelihood (:func:`estimate_sway`) and
-        take it off the samples first; then give a smaller ``sigma`` or ``None``. Measured
-        on simulated head-tracker recordings, this gives intervals that are too narrow
+        take it off the samples first (again at the profiled step count); then give a
+        smaller ``sigma`` or ``None``. Measured on simulated head-tracker recordings, it
+        brings η nearer the truth but gives intervals that are too narrow
         (docs/real_recordings.md), so it is off by default.
     action_bias
         Whether to fit intrinsic action preferences (zero-sum normal, scale 1 nat).
