@@ -18,8 +18,6 @@ from bayes_modirl.workflow.fit import fit
 from bayes_modirl.workflow.simulate import simulate_study, tracker_recording, write_study
 from bayes_modirl.workflow.sparse import (
     STEP_RATIOS,
-    SparseTrial,
-    estimate_sway,
     fit_sparse,
     sparse_trials,
 )
@@ -211,7 +209,16 @@ def test_sparse_fit_input_errors(study, qtables):
         fit_sparse(rec.assign(trial=rec["trial"].astype(str) + "x"), study.layout, qtables=qtables)
 
 
-def test_fit_sparse_cli_writes_the_fit_per_subject(qtables, tmp_path, capsys):
+def _in_a_process(*argv: str) -> subprocess.CompletedProcess:
+    """Run ``python argv...`` in a process of its own. XLA's CPU compiler has failed to load
+    the sparse fits' programs late in the long test process ("Failed to materialize
+    symbols"), and these fits do not depend on what ran before."""
+    r = subprocess.run([sys.executable, *argv], capture_output=True, text=True, check=False)
+    assert r.returncode == 0, r.stderr
+    return r
+
+
+def test_fit_sparse_cli_writes_the_fit_per_subject(tmp_path, qtables):
     """Two subjects, one short trial each: one fit per subject, the JSON written."""
     study = simulate_study(
         [0.5, 0.3, 0.2], 30.0, n_subjects=2, n_trials=1, n_steps=60, seed=5, qtables=qtables
@@ -220,9 +227,10 @@ def test_fit_sparse_cli_writes_the_fit_per_subject(qtables, tmp_path, capsys):
     rec = tracker_recording(study, Tracker(rate_hz=3.3), seed=5)
     rec.to_csv(tmp_path / "rec.csv", index=False)
     out = tmp_path / "fit.json"
-    main(["fit-sparse", str(tmp_path / "rec.csv"), str(tmp_path / "layout.csv"),
-          "--method", "mle", "--out", str(out)])  # fmt: skip
-    printed = capsys.readouterr().out
+    printed = _in_a_process(
+        "-m", "bayes_modirl", "fit-sparse", str(tmp_path / "rec.csv"),
+        str(tmp_path / "layout.csv"), "--method", "mle", "--out", str(out),
+    ).stdout  # fmt: skip
     result = json.loads(out.read_text())
     assert [f["subject"] for f in result["fits"]] == list(study.trajectories["subject"].unique())
     for f in result["fits"]:
@@ -233,24 +241,42 @@ def test_fit_sparse_cli_writes_the_fit_per_subject(qtables, tmp_path, capsys):
     assert "walkway" in printed and str(out) in printed
 
 
-def test_the_gait_sway_is_found_and_taken_off(study, qtables):
+SWAY_SEARCH = """
+import json, sys
+import numpy as np
+from bayes_modirl.workflow.simulate import simulate_study
+from bayes_modirl.workflow.sparse import SparseTrial, estimate_sway
+from bayes_modirl.world.config import WorldConfig
+from bayes_modirl.world.qtables import load_qtables
+from bayes_modirl.world.tracker import Tracker, record
+
+q, cfg = load_qtables(), WorldConfig()
+study = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=2, n_steps=300, seed=2, qtables=q)
+ep = study.episodes
+t, y = record(ep.xy[0], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(8))
+trial = SparseTrial("S01", "1", t, y, study.layouts[0], cfg)
+trial.offset = float(ep.heading[0, 0])
+est = {"w": np.array([0.5, 0.3, 0.2]), "eta": 30.0, "action_bias": None}
+amplitude, frequency = estimate_sway(trial, cfg, q, est)
+json.dump({"amplitude": amplitude, "frequency": frequency, "xy": trial.xy.tolist()}, sys.stdout)
+"""
+
+
+def test_the_gait_sway_is_found_and_taken_off(study):
     """A 3.3 Hz recording with sway 2.5 cm at 0.9 Hz: the likelihood finds the frequency,
-    and the samples it leaves lie nearer the walker's body path than the recorded ones."""
+    and the samples it leaves lie nearer the walker's body path than the recorded ones
+    (the search runs in a process of its own, on this module's study and recording)."""
     ep = study.episodes
-    rng = np.random.default_rng(8)
-    t, y = record(ep.xy[0], 0.1, Tracker(rate_hz=3.3), rng)
-    trial = SparseTrial("S01", "1", t, y, study.layouts[0], CFG)
-    trial.offset = float(ep.heading[0, 0])
-    est = {"w": np.array([0.5, 0.3, 0.2]), "eta": 30.0, "action_bias": None}
-    amplitude, frequency = estimate_sway(trial, CFG, qtables, est)
-    assert frequency == pytest.approx(0.9, abs=0.03)
-    assert 0.01 < amplitude < 0.035
+    t, y = record(ep.xy[0], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(8))
+    found = json.loads(_in_a_process("-c", SWAY_SEARCH).stdout)
+    assert found["frequency"] == pytest.approx(0.9, abs=0.03)
+    assert 0.01 < found["amplitude"] < 0.035
     # the walker's body at the sample times (it walks straight between its step positions)
     u = np.minimum(t / 0.1, 300 - 1e-9)
     k = u.astype(int)
     body = ep.xy[0][k] + (u - k)[:, None] * (ep.xy[0][k + 1] - ep.xy[0][k])
     before = np.sqrt(np.mean(np.sum((y - body) ** 2, axis=1)))
-    after = np.sqrt(np.mean(np.sum((trial.xy - body) ** 2, axis=1)))
+    after = np.sqrt(np.mean(np.sum((np.array(found["xy"]) - body) ** 2, axis=1)))
     assert before > 0.015  # the sway's rms, 1.8 cm
     assert after < 0.6 * before
 
@@ -264,13 +290,11 @@ def test_fit_sparse_posterior_summary(qtables, tmp_path):
     write_study(study, tmp_path)
     tracker_recording(study, Tracker(rate_hz=3.3), seed=7).to_csv(tmp_path / "rec.csv", index=False)
     out = tmp_path / "fit.json"
-    r = subprocess.run(
-        [sys.executable, "-m", "bayes_modirl", "fit-sparse", str(tmp_path / "rec.csv"),
-         str(tmp_path / "layout.csv"), "--draws", "150", "--warmup", "150", "--seed", "1",
-         "--out", str(out)],
-        capture_output=True, text=True, check=False,
+    _in_a_process(
+        "-m", "bayes_modirl", "fit-sparse", str(tmp_path / "rec.csv"),
+        str(tmp_path / "layout.csv"), "--draws", "150", "--warmup", "150", "--seed", "1",
+        "--out", str(out),
     )  # fmt: skip
-    assert r.returncode == 0, r.stderr
     result = json.loads(out.read_text())
     assert result["method"] == "nuts"
     (f,) = result["fits"]
