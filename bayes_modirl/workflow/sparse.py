@@ -230,7 +230,8 @@ def estimate_sway(
         sway_value_and_grad,
     )
 
-    trial.xy, trial.radius = trial.raw_xy, RADIUS_SIGMAS * SWAY_SIGMA
+    trial.xy = trial.raw_xy
+    _set_radius([trial], SWAY_SIGMA)
     c = trial.candidates(cfg)
     bias = est.get("action_bias")
     args = (
