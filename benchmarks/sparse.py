@@ -11,7 +11,7 @@ Usage (from the repository root)::
 
     python benchmarks/sparse.py [--seeds 0,1,2] [--method mle|nuts] [--offsets known,estimated]
         [--steps spline,known,profiled,1.03] [--sigma M | --sigma ALONG,ACROSS] [--sway]
-        [--sway-m M] [--action-bias]
+        [--sway-m M] [--action-bias] [--position sample|hidden]
 """
 
 from __future__ import annotations
@@ -60,9 +60,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--sigma",
         type=_spread,
-        default=SIGMA,
-        help="fixed sigma (m): M or ALONG,ACROSS",
+        default=None,
+        help=f"fixed sigma (m): M or ALONG,ACROSS (default: fit_sparse's, {SIGMA} for "
+        "--position sample, inferred for hidden)",
     )
+    p.add_argument("--position", default="sample", choices=("sample", "hidden"))
     p.add_argument(
         "--steps",
         default="spline",
@@ -70,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         "or a number (that ratio times the smoothed path's)",
     )
     p.add_argument("--sway-m", type=float, default=0.025, help="the recording's sway (m)")
-    p.add_argument("--infer-sigma", dest="sigma", action="store_const", const=None)
+    p.add_argument("--infer-sigma", dest="sigma", action="store_const", const="infer")
     p.add_argument("--sway", action="store_true", help="estimate the sway first")
     p.add_argument("--action-bias", action="store_true")
     p.add_argument("--rate", type=float, default=3.3)
@@ -109,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
                     rec,
                     study.layout,
                     method=args.method,
+                    position=args.position,
                     qtables=q,
                     seed=seed,
                     sigma=args.sigma,

@@ -11,7 +11,8 @@ the truth, and the share of encoded steps that go straight.
 Usage (from the repository root)::
 
     python benchmarks/tracker.py [--seeds 10] [--first-seed 0] [--rates exact,90,3.3]
-        [--seed-list 3,5] [--no-action-bias] [--sparse [--sway] [--sigma M] [--profile-steps]]
+        [--seed-list 3,5] [--no-action-bias] [--sparse [--sparse-method laplace|nuts]
+        [--position hidden|sample] [--sway] [--sigma M] [--profile-steps]]
         [--out out/tracker.json]
 
 ``--sparse`` fits the recordings that are sparser than the model's steps (3.3 Hz) with
@@ -98,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--sway",
         action="store_true",
-        help="with --sparse: estimate the sway and infer sigma (fit_sparse(sway=True, sigma=None))",
+        help="with --sparse: the sinusoidal sway estimated, sigma inferred (position='sample')",
     )
     p.add_argument(
         "--sigma",
@@ -110,6 +111,18 @@ def main(argv: list[str] | None = None) -> int:
         "--profile-steps",
         action="store_true",
         help="with --sparse: profile the walker's step ratio (fit_sparse(profile_steps=True))",
+    )
+    p.add_argument(
+        "--sparse-method",
+        default=None,
+        choices=("laplace", "nuts"),
+        help="with --sparse: fit_sparse's method (default its own, laplace)",
+    )
+    p.add_argument(
+        "--position",
+        default=None,
+        choices=("hidden", "sample"),
+        help="with --sparse: fit_sparse's position (default its own, hidden)",
     )
     p.add_argument("--seed-list", default=None, help="comma-separated seeds (overrides --seeds)")
     p.add_argument("--rates", default="exact,90,3.3")
@@ -128,7 +141,14 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     for rate in args.rates.split(","):
         for seed in seeds:
-            sparse = ({"sway": True, "sigma": None} if args.sway else {}) if args.sparse else None
+            sparse = (
+                ({"sway": True, "sigma": "infer", "position": "sample"} if args.sway else {})
+                if args.sparse
+                else None
+            )
+            for key in ("sparse_method", "position"):
+                if sparse is not None and getattr(args, key) is not None:
+                    sparse[key.removeprefix("sparse_")] = getattr(args, key)
             if sparse is not None and args.sigma is not None:
                 sparse["sigma"] = args.sigma
             if sparse is not None and args.profile_steps:

@@ -32,6 +32,7 @@ from bayes_modirl.inference.identifiability import (
 from bayes_modirl.inference.latent import (
     LatentArrays,
     fit_latent_map,
+    laplace_draws,
     latent_arrays,
     latent_log_likelihood,
     latent_model,
@@ -52,6 +53,11 @@ from bayes_modirl.inference.paper_ml import PAPER_LAMBDA2, fit_paper_ml
 from bayes_modirl.inference.point import PointEstimate
 from bayes_modirl.inference.sufficient import Collapsed, collapse
 from bayes_modirl.inference.summary import DEFAULT_CI_PROB, summarize, summarize_contrasts
+from bayes_modirl.inference.tracking import (
+    TrackingArrays,
+    tracking_arrays,
+    tracking_log_likelihood,
+)
 from bayes_modirl.inference.vi import KHAT_WARN, sample_vi, vi_problems
 
 __all__ = [
@@ -72,6 +78,7 @@ __all__ = [
     "LatentArrays",
     "PointEstimate",
     "SamplerWarning",
+    "TrackingArrays",
     "action_log_probs",
     "action_logits",
     "build_kernel",
@@ -91,6 +98,7 @@ __all__ = [
     "grid_units",
     "identifiability_problems",
     "init",
+    "laplace_draws",
     "latent_arrays",
     "latent_log_likelihood",
     "latent_model",
@@ -106,5 +114,7 @@ __all__ = [
     "simulate_actions",
     "summarize",
     "summarize_contrasts",
+    "tracking_arrays",
+    "tracking_log_likelihood",
     "vi_problems",
 ]

@@ -49,6 +49,7 @@ __all__ = [
     "LatentArrays",
     "device_arrays",
     "fit_latent_map",
+    "laplace_draws",
     "latent_arrays",
     "latent_log_likelihood",
     "latent_model",
@@ -120,6 +121,13 @@ class LatentArrays:
     def n_intervals(self) -> int:
         """Number of intervals J."""
         return len(self.restart)
+
+    def log_likelihood(
+        self, w: jax.Array, eta: jax.Array, bias: jax.Array | None, sigma: jax.Array
+    ) -> jax.Array:
+        """:func:`latent_log_likelihood`; the compiled functions below call this method, so
+        that they take :class:`~bayes_modirl.inference.tracking.TrackingArrays` as well."""
+        return latent_log_likelihood(self, w, eta, bias, sigma)
 
 
 def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
@@ -279,7 +287,7 @@ def latent_model(
         bias = numpyro.sample("action_bias", dist.ZeroSumNormal(bias_scale, event_shape=(A,)))
     if sigma is None:
         sigma = numpyro.sample("sigma", dist.LogNormal(*sigma_prior))
-    numpyro.factor("log_likelihood", latent_log_likelihood(arrays, w, eta, bias, sigma))
+    numpyro.factor("log_likelihood", arrays.log_likelihood(w, eta, bias, sigma))
 
 
 def _unpack(
@@ -313,7 +321,7 @@ def _negative_value_and_grad(
     N, A = arrays.F.shape[1:]
 
     def negative(x: jax.Array) -> jax.Array:
-        return -latent_log_likelihood(arrays, *_unpack(x, N, A, bias, sigma))
+        return -arrays.log_likelihood(*_unpack(x, N, A, bias, sigma))
 
     return jax.value_and_grad(negative)(x)
 
@@ -326,7 +334,7 @@ def _log_likelihood_at(
     bias: jax.Array | None,
     sigma: float | tuple[float, ...],
 ) -> jax.Array:
-    return latent_log_likelihood(arrays, w, eta, bias, sigma)
+    return arrays.log_likelihood(w, eta, bias, sigma)
 
 
 def log_likelihood_at(
@@ -443,7 +451,81 @@ def fit_latent_map(
         "sigma": float(sigma) if np.ndim(sigma) == 0 else [float(v) for v in sigma],
         "action_bias": None if b is None else np.asarray(b, float),
         "log_likelihood": -float(res.fun),
+        "x": np.asarray(res.x, float),
     }
+
+
+@partial(jax.jit, static_argnames=("bias", "sigma"))
+def _hessian(
+    x: jax.Array, arrays: LatentArrays, bias: bool, sigma: float | tuple[float, ...] | None
+) -> jax.Array:
+    N, A = arrays.F.shape[1:]
+    return jax.hessian(lambda x: -arrays.log_likelihood(*_unpack(x, N, A, bias, sigma)))(x)
+
+
+def laplace_draws(
+    arrays: LatentArrays,
+    est: dict[str, np.ndarray],
+    *,
+    bias: bool = False,
+    sigma: float | tuple[float, float] | None = None,
+    draws: int = 4000,
+    seed: int = 0,
+) -> dict[str, np.ndarray]:
+    """Draws from the Laplace approximation at the maximum-likelihood estimate.
+
+    A normal in the unconstrained coordinates of :func:`fit_latent_map` (the weights'
+    log-ratios to the last, log η, log σ, the bias's first A − 1 components) with the
+    inverse Hessian of the negative log likelihood as its covariance: the posterior under
+    a flat prior in those coordinates, to first order.
+
+    Parameters
+    ----------
+    arrays
+        As for :func:`fit_latent_map`.
+    est
+        Its result (with ``x``).
+    bias, sigma
+        As for :func:`fit_latent_map`.
+    draws, seed
+        Number of draws and their seed.
+
+    Returns
+    -------
+    dict
+        ``w`` (D, N), ``eta`` (D,), ``sigma`` (D,) when inferred, ``action_bias`` (D, A)
+        when fitted.
+
+    Raises
+    ------
+    InputError
+        If the Hessian is not positive definite (no maximum).
+    """
+    from bayes_modirl.errors import InputError
+
+    N, A = arrays.F.shape[1:]
+    fixed = None if sigma is None else _hashable(sigma)
+    x = np.asarray(est["x"], float)
+    H = np.asarray(_hessian(jnp.asarray(x, jnp.float32), device_arrays(arrays), bias, fixed))
+    H = (H + H.T) / 2
+    try:
+        chol = np.linalg.cholesky(np.linalg.inv(H))
+        if not np.all(np.isfinite(chol)) or np.linalg.eigvalsh(H).min() <= 0:
+            raise np.linalg.LinAlgError
+    except np.linalg.LinAlgError:
+        raise InputError(
+            "the likelihood's Hessian at the estimate is not positive definite: no Laplace "
+            "approximation (try method='nuts')"
+        ) from None
+    z = np.random.default_rng(seed).standard_normal((draws, len(x)))
+    xs = jnp.asarray(x + z @ chol.T, jnp.float32)
+    w, eta, b, s = jax.vmap(lambda v: _unpack(v, N, A, bias, sigma))(xs)
+    out = {"w": np.asarray(w, float), "eta": np.asarray(eta, float)}
+    if sigma is None:
+        out["sigma"] = np.asarray(s, float)
+    if bias:
+        out["action_bias"] = np.asarray(b, float)
+    return out
 
 
 def sample_latent(

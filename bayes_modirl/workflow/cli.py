@@ -257,20 +257,36 @@ def build_parser() -> argparse.ArgumentParser:
     )
     fs.add_argument("trajectories", type=Path, help="trajectories.csv with sample times t")
     fs.add_argument("layout", type=Path, help="layout.csv")
-    fs.add_argument("--method", choices=["nuts", "mle"], default="nuts", help="estimator (nuts)")
+    fs.add_argument(
+        "--method",
+        choices=["laplace", "nuts", "mle"],
+        default="laplace",
+        help="estimator: draws from the Laplace approximation at the maximum-likelihood "
+        "estimate (laplace, the default: minutes), the posterior by NUTS (nuts: tens of "
+        "minutes per subject), or the estimate alone (mle)",
+    )
+    fs.add_argument(
+        "--position",
+        choices=["hidden", "sample"],
+        default="hidden",
+        help="hidden (default): the walker's body and the head's gait sway are hidden "
+        "states, the samples noisy measurements of them; sample: every interval starts at "
+        "its recorded sample",
+    )
     fs.add_argument(
         "--sigma",
         type=_spread,
         default=None,
-        help="spread (m) of a recorded position about the walker's, M or ALONG,ACROSS the "
-        "path (0.035: a head tracker's gait sway; with --sway, default: inferred)",
+        help="hidden: the tracker's noise (m; default inferred); sample: the spread of a "
+        "recorded position about the walker's, M or ALONG,ACROSS the path (default 0.035; "
+        "with --sway, inferred)",
     )
     fs.add_argument(
         "--sway",
         action=argparse.BooleanOptionalAction,
         default=False,
-        help="estimate each trial's gait sway (a sinusoid) and take it off the samples "
-        "(off: its intervals came out too narrow on simulated recordings)",
+        help="with --position sample: estimate each trial's gait sway as a sinusoid and "
+        "take it off the samples",
     )
     fs.add_argument(
         "--profile-steps",
@@ -489,15 +505,16 @@ def _cmd_fit(args: argparse.Namespace) -> None:
 
 def _cmd_fit_sparse(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.files import write_json
-    from bayes_modirl.workflow.sparse import SIGMA, fit_sparse, summary_table
+    from bayes_modirl.workflow.sparse import fit_sparse, summary_table
 
     cfg = _world(args)
     result = fit_sparse(
         args.trajectories,
         args.layout,
         method=args.method,
+        position=args.position,
         world=cfg,
-        sigma=args.sigma if args.sigma is not None or args.sway else SIGMA,
+        sigma="infer" if args.sigma is None and args.sway else args.sigma,
         sway=args.sway,
         profile_steps=args.profile_steps,
         action_bias=args.action_bias,

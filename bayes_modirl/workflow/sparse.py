@@ -2,23 +2,29 @@
 
 :func:`fit_sparse` takes raw trajectories and layouts (tables or CSV paths) of recordings
 that sample less often than the walker steps (a few Hz), and fits the module weights, η and
-optionally the action bias with the likelihood of :mod:`bayes_modirl.inference.latent`,
-which sums over the actions between two samples instead of inventing them
-(``docs/real_recordings.md``, "Sparse recordings").
+optionally the action bias with a likelihood that sums over the actions between two samples
+instead of inventing them (``docs/real_recordings.md``, "Sparse recordings").
+
+By default (``position="hidden"``) the walker's body position and the head's gait sway are
+hidden states and each sample a noisy measurement of them
+(:mod:`bayes_modirl.inference.tracking`): one gait frequency per walker is found by
+likelihood (:func:`gait_frequency`), the body path is filtered, the candidate sequences are
+walked between its filtered positions, and the tracker noise is inferred. With
+``position="sample"`` every interval starts at its recorded sample instead
+(:mod:`bayes_modirl.inference.latent`); its emission's spread ``sigma`` holds the sway
+(:data:`SIGMA`, 3.5 cm), or ``sway=True`` estimates each trial's sway as a sinusoid
+(:func:`estimate_sway`) and takes it off the samples.
 
 Per trial, the model's steps are equal in time from the first sample to the last, as many
 as a ratio times the smoothed path's length in steps
 (:func:`~bayes_modirl.world.kinematics.path_steps`): one ratio per walker, the most likely
-of :data:`STEP_RATIOS` (``profile_steps``, the default), or 1, or counts given
-(``n_steps``). The heading lattice's offset is estimated by maximum likelihood (a profile
-over :data:`N_OFFSETS` offsets at a pilot estimate, twice). The likelihood sums over every
-sequence that ends within :data:`RADIUS_SIGMAS` spreads of the next sample. The emission's
-spread ``sigma`` is fixed by default (:data:`SIGMA`, 3.5 cm: it holds the head's gait
-sway), or given along and across the path. With ``sigma`` inferred instead, the free
-decisions explain the sway by extra turns (``sigma`` comes out near 1 cm) and the weights
-are biased. ``sway=True`` estimates each trial's sway, a sinusoid along the path's normal,
-by maximum likelihood (:func:`estimate_sway`) and takes it off the samples; ``sigma`` can
-then be inferred.
+of :data:`STEP_RATIOS` (``profile_steps``, the default), and with the body hidden each
+trial's count then within :data:`COUNT_SPAN` of it; or 1; or counts given (``n_steps``).
+The heading lattice's offset is estimated by maximum likelihood (a profile over
+:data:`N_OFFSETS` offsets at a pilot estimate, twice).
+
+The posterior is summarised from draws of the Laplace approximation at the
+maximum-likelihood estimate (``method="laplace"``, the default), or sampled by NUTS.
 """
 
 from __future__ import annotations
@@ -41,14 +47,17 @@ from bayes_modirl.world.sparse import Candidates, candidate_sequences, lattice_u
 
 if TYPE_CHECKING:
     from bayes_modirl.inference.latent import LatentArrays
+    from bayes_modirl.inference.tracking import TrackingArrays
 
 __all__ = [
+    "COUNT_SPAN",
     "N_OFFSETS",
     "SIGMA",
     "STEP_RATIOS",
     "SparseTrial",
     "estimate_sway",
     "fit_sparse",
+    "gait_frequency",
     "sparse_trials",
     "summary_table",
 ]
@@ -71,6 +80,11 @@ RADIUS_SIGMAS = 4.0
 #: walker's turns between samples and is short by 2-3 % for the simulated walkers.
 STEP_RATIOS = tuple(np.round(np.arange(0.98, 1.061, 0.01), 2))
 
+#: With the body hidden, each trial's step count is then profiled within ± this many
+#: steps of the walker's ratio times its smoothed path's length (the likelihood is sharp
+#: enough to tell them apart, and one ratio for all trials is a step or two off for each).
+COUNT_SPAN = 4
+
 #: Frequencies (Hz) searched for the gait sway (below 0.45 × the sampling rate), the
 #: grid's step, and the largest amplitude (m) on the sine and cosine axes of its grid.
 SWAY_BAND_HZ = (0.5, 2.5)
@@ -79,6 +93,18 @@ SWAY_MAX_M = 0.04
 
 #: Emission spread (m) while the sway is searched.
 SWAY_SIGMA = 0.01
+
+#: With the body and the gait hidden (``position="hidden"``): the step (Hz) of the grid of
+#: gait frequencies searched (in :data:`SWAY_BAND_HZ`, one for all of a walker's trials),
+#: the tracker noise (m) assumed while it is searched and the body first filtered, and
+#: the sequences kept: within :data:`FIRST_RADIUS_M` of the recorded samples (at least 24
+#: per start heading) for that first pass, then within :data:`BODY_RADIUS_M` of the
+#: filtered body (at least :data:`BODY_KEEP`).
+GAIT_GRID_HZ = 0.02
+PILOT_NOISE_M = 0.005
+FIRST_RADIUS_M = 0.10
+BODY_RADIUS_M = 0.05
+BODY_KEEP = 4
 
 CI_PROB = 0.94
 
@@ -94,6 +120,7 @@ class SparseTrial:
         self.n_steps = max(round(self.path_steps), 2)
         self.offset = 0.0
         self.radius = 0.0
+        self.keep = 24
         self.raw_xy = xy
         self.sway: tuple[float, float] | None = None
 
@@ -104,8 +131,9 @@ class SparseTrial:
     def candidates(self, cfg: WorldConfig) -> Candidates:
         """The trial's candidate sequences at its step count, lattice offset and radius."""
         return candidate_sequences(
-            self.t, self.xy, self.layout, cfg, self.n_steps, self.offset, radius=self.radius
-        )
+            self.t, self.xy, self.layout, cfg, self.n_steps, self.offset,
+            keep=self.keep, radius=self.radius,
+        )  # fmt: skip
 
 
 def sparse_trials(
@@ -148,10 +176,19 @@ def sparse_trials(
     return trials
 
 
-def _arrays(trials: list[SparseTrial], cfg: WorldConfig, q: QTables) -> LatentArrays:
+def _arrays(
+    trials: list[SparseTrial], cfg: WorldConfig, q: QTables, gait_hz: float | None = None
+) -> LatentArrays | TrackingArrays:
+    """The likelihood's arrays: the samples as start points, or (with ``gait_hz``) the
+    body and the gait hidden, the candidates walked between the trials' current ``xy``."""
     from bayes_modirl.inference.latent import latent_arrays
+    from bayes_modirl.inference.tracking import tracking_arrays
 
-    return latent_arrays([tr.candidates(cfg) for tr in trials], q.features)
+    candidates = [tr.candidates(cfg) for tr in trials]
+    if gait_hz is None:
+        return latent_arrays(candidates, q.features)
+    shift = [tr.raw_xy - tr.xy for tr in trials]
+    return tracking_arrays(candidates, q.features, gait_hz, shift=shift)
 
 
 def _set_radius(trials: list[SparseTrial], sigma: float | tuple[float, float]) -> None:
@@ -168,16 +205,20 @@ def _profile(
     *,
     offsets: bool,
     steps: bool,
+    gait_hz: float | None = None,
+    counts: bool = False,
 ) -> float | None:
     """Set each trial's lattice offset (to the best of :data:`N_OFFSETS`) and then the
     walker's step ratio (the best of :data:`STEP_RATIOS`, for all trials together) by
-    likelihood at ``est``; return that ratio (``None`` when not profiled)."""
-    from bayes_modirl.inference.latent import latent_arrays, log_likelihood_at
+    likelihood at ``est``; return that ratio (``None`` when not profiled). With
+    ``counts``, set each trial's step count instead, to the best within
+    ±:data:`COUNT_SPAN` of its current one."""
+    from bayes_modirl.inference.latent import log_likelihood_at
 
     bias = est.get("action_bias")
 
-    def ll(tr: SparseTrial) -> float:
-        arrays = latent_arrays([tr.candidates(cfg)], q.features)
+    def ll(group: list[SparseTrial]) -> float:
+        arrays = _arrays(group, cfg, q, gait_hz)
         return log_likelihood_at(arrays, est["w"], est["eta"], bias, sigma)
 
     if offsets:
@@ -187,15 +228,23 @@ def _profile(
             values = []
             for g in grid:
                 tr.offset = g
-                values.append(ll(tr))
+                values.append(ll([tr]))
             tr.offset = grid[int(np.argmax(values))]
+    if counts:
+        for tr in trials:
+            tried = tr.n_steps + np.arange(-COUNT_SPAN, COUNT_SPAN + 1)
+            values = []
+            for n in tried:
+                tr.n_steps = int(n)
+                values.append(ll([tr]))
+            tr.n_steps = int(tried[int(np.argmax(values))])
     if not steps:
         return None
     totals = []
     for r in STEP_RATIOS:
         for tr in trials:
             tr.set_step_ratio(r)
-        totals.append(sum(ll(tr) for tr in trials))
+        totals.append(ll(trials) if gait_hz is not None else sum(ll([tr]) for tr in trials))
     ratio = STEP_RATIOS[int(np.argmax(totals))]
     for tr in trials:
         tr.set_step_ratio(ratio)
@@ -266,14 +315,64 @@ def estimate_sway(
     return trial.sway
 
 
+def gait_frequency(
+    trials: list[SparseTrial], cfg: WorldConfig, q: QTables, est: dict[str, Any]
+) -> tuple[float, TrackingArrays]:
+    """The walker's gait frequency (Hz) by likelihood at ``est``, the body and gait hidden.
+
+    A profile over a grid of :data:`GAIT_GRID_HZ` in :data:`SWAY_BAND_HZ` (below 0.45 × the
+    sampling rate), the tracker noise at :data:`PILOT_NOISE_M`, refined between the best
+    point's neighbours; one frequency for all the trials, walked from the recorded samples.
+
+    Returns
+    -------
+    frequency : float
+    arrays : TrackingArrays
+        The trials' arrays at that frequency.
+    """
+    from dataclasses import replace
+
+    from scipy.optimize import minimize_scalar
+
+    from bayes_modirl.inference.latent import device_arrays, log_likelihood_at
+
+    for tr in trials:
+        tr.xy, tr.radius, tr.keep = tr.raw_xy, FIRST_RADIUS_M, 24
+    arrays = device_arrays(_arrays(trials, cfg, q, gait_hz=1.0))
+    bias = est.get("action_bias")
+
+    def ll(f: float) -> float:
+        at = replace(arrays, frequency=np.float32(f))
+        return log_likelihood_at(at, est["w"], est["eta"], bias, PILOT_NOISE_M)
+
+    rate = min((len(tr.t) - 1) / float(tr.t[-1] - tr.t[0]) for tr in trials)
+    freqs = np.arange(SWAY_BAND_HZ[0], min(SWAY_BAND_HZ[1], 0.45 * rate), GAIT_GRID_HZ)
+    if not len(freqs):
+        raise InputError(
+            f"the recording samples at {rate:.2g} Hz: too slowly to see a gait of "
+            f"{SWAY_BAND_HZ[0]} Hz or more; use position='sample'"
+        )
+    values = [ll(f) for f in freqs]
+    best = float(freqs[int(np.argmax(values))])
+    res = minimize_scalar(
+        lambda f: -ll(f),
+        bounds=(best - GAIT_GRID_HZ, best + GAIT_GRID_HZ),
+        method="bounded",
+        options={"xatol": 1e-3},
+    )
+    frequency = float(res.x) if np.isfinite(res.fun) and -res.fun >= max(values) else best
+    return frequency, replace(arrays, frequency=np.float32(frequency))
+
+
 def fit_sparse(
     trajectories: pd.DataFrame | str | Path,
     layout: pd.DataFrame | str | Path,
     *,
-    method: str = "nuts",
+    method: str = "laplace",
+    position: str = "hidden",
     world: WorldConfig | None = None,
     qtables: QTables | None = None,
-    sigma: float | tuple[float, float] | None = SIGMA,
+    sigma: float | tuple[float, float] | str | None = None,
     sway: bool = False,
     action_bias: bool = True,
     alpha: float = 1.0,
@@ -294,25 +393,34 @@ def fit_sparse(
         Tables (or CSV paths) in the package's formats; ``trajectories`` needs ``t``. Each
         subject's trials are fitted together.
     method
-        ``"nuts"`` (posterior) or ``"mle"`` (maximum likelihood).
+        ``"laplace"`` (draws from the Laplace approximation at the maximum-likelihood
+        estimate: seconds; the default), ``"nuts"`` (the posterior by NUTS: tens of minutes
+        per subject with ``position="hidden"``) or ``"mle"`` (the estimate alone).
+    position
+        ``"hidden"`` (default): the walker's body position and the head's gait sway are
+        hidden states, the samples noisy measurements of them
+        (:mod:`bayes_modirl.inference.tracking`), with one gait frequency per walker found
+        by likelihood (:func:`gait_frequency`). ``"sample"``: every interval starts at its
+        recorded sample (:mod:`bayes_modirl.inference.latent`), the sway absorbed by
+        ``sigma`` or estimated as a sinusoid (``sway``).
     world, qtables
         World configuration and its unit Q-tables (default: the package's world).
     sigma
-        Spread (m) of a recorded position about the walker's (default :data:`SIGMA`,
-        3.5 cm: a head tracker's gait sway and noise), or ``(along, across)`` the path;
-        ``None``: an isotropic one inferred (LogNormal prior around 2 cm).
+        ``None`` (default): the tracker noise inferred (LogNormal prior around 2 cm) with
+        ``position="hidden"``; the spread of a recorded position about the walker's fixed
+        at :data:`SIGMA` (3.5 cm: a head tracker's gait sway and noise) with
+        ``position="sample"``. A number fixes it (m); ``(along, across)`` the path gives
+        its two spreads (``"sample"`` only); ``"infer"`` infers an isotropic one.
     sway
-        Estimate each trial's gait sway by maximum likelihood (:func:`estimate_sway`) and
-        take it off the samples first (again at the profiled step count); then give a
-        smaller ``sigma`` or ``None``. Measured on simulated head-tracker recordings, it
-        brings η nearer the truth but gives intervals that are too narrow
-        (docs/real_recordings.md), so it is off by default.
+        With ``position="sample"``: estimate each trial's gait sway by maximum likelihood
+        (:func:`estimate_sway`) and take it off the samples first (again at the profiled
+        step count); then give a smaller ``sigma`` or ``"infer"``.
     action_bias
         Whether to fit intrinsic action preferences (zero-sum normal, scale 1 nat).
     alpha
         Dirichlet concentration of the weights' prior.
     draws, warmup, chains, seed, progress
-        NUTS settings.
+        NUTS settings (``"laplace"``: ``draws × chains`` draws, with ``seed``).
     offsets
         The heading lattice's offset (rad) of every trial in file order, when known (a
         simulated walker's initial heading); ``None``: estimated.
@@ -332,12 +440,28 @@ def fit_sparse(
         ``method``, ``modules``, ``sigma`` and ``fits``, one per subject: ``subject``,
         ``n_steps``, ``n_intervals``, ``weights`` (``mean``, ``sd``, ``hdi_low``,
         ``hdi_high``, the 94 % HDI; the point estimate's ``mean`` only for ``"mle"``),
-        ``eta``, ``action_bias`` (or ``None``), ``diagnostics`` (NUTS; else ``None``),
-        ``step_ratio`` (profiled; else ``None``), ``trials`` (``trial``, ``n_steps``, the
-        lattice's ``offset_deg`` and the sway found), ``seconds``.
+        ``eta``, ``action_bias`` (or ``None``), ``sigma``, ``log_likelihood`` (at the
+        estimate), ``diagnostics`` (NUTS; else ``None``), ``step_ratio`` (profiled; else
+        ``None``), ``position``, ``gait_hz`` (``"hidden"``; else ``None``), ``trials``
+        (``trial``, ``n_steps``, the lattice's ``offset_deg`` and the sinusoidal sway
+        found with ``sway``), ``seconds``.
     """
-    if method not in ("nuts", "mle"):
-        raise InputError(f"method must be 'nuts' or 'mle', got {method!r}")
+    if method not in ("laplace", "nuts", "mle"):
+        raise InputError(f"method must be 'laplace', 'nuts' or 'mle', got {method!r}")
+    if position not in ("hidden", "sample"):
+        raise InputError(f"position must be 'hidden' or 'sample', got {position!r}")
+    hidden = position == "hidden"
+    if isinstance(sigma, str) and sigma != "infer":
+        raise InputError(f"sigma must be a number, two numbers, 'infer' or None, got {sigma!r}")
+    if hidden and (sway or np.ndim(sigma) != 0):
+        raise InputError(
+            "position='hidden' models the gait sway itself and takes one isotropic sigma "
+            "(the tracker noise); sway=True and (along, across) need position='sample'"
+        )
+    if sigma == "infer":
+        sigma = None
+    elif sigma is None and not hidden:
+        sigma = SIGMA
     cfg = world or WorldConfig()
     q = qtables or load_qtables(cfg)
     trials = sparse_trials(trajectories, layout, cfg)
@@ -365,11 +489,18 @@ def fit_sparse(
         "estimate_offsets": offsets is None,
         "estimate_steps": profile_steps and n_steps is None,
         "sway": sway,
+        "hidden": hidden,
     }
     fits = [
         _fit_walker([tr for tr in trials if tr.subject == s], cfg, q, **settings) for s in subjects
     ]
-    return {"method": method, "modules": list(cfg.module_names), "sigma": sigma, "fits": fits}
+    return {
+        "method": method,
+        "position": position,
+        "modules": list(cfg.module_names),
+        "sigma": sigma,
+        "fits": fits,
+    }
 
 
 def _fit_walker(
@@ -389,6 +520,7 @@ def _fit_walker(
     estimate_offsets: bool,
     estimate_steps: bool,
     sway: bool,
+    hidden: bool,
 ) -> dict[str, Any]:
     """One subject's fit (see :func:`fit_sparse`)."""
     from bayes_modirl.inference.latent import fit_latent_map
@@ -409,35 +541,23 @@ def _fit_walker(
         _profile(trials, cfg, q, est, SIGMA, offsets=True, steps=False)
         arrays = _arrays(trials, cfg, q)
         est = fit_latent_map(arrays, bias=action_bias, sigma=SIGMA, start=est)
-    ratio = None
-    # the fit: the sequences within a few spreads, the step ratio profiled there; with the
-    # sway, which depends on the count, estimated again at the new count and the offsets
-    # profiled again on the corrected samples
-    rounds = (2 if sway else 1) if estimate_steps else (1 if sway or sigma != SIGMA else 0)
-    for k in range(rounds):
-        if sway:
-            for tr in trials:
-                estimate_sway(tr, cfg, q, est)
-        _set_radius(trials, sigma if sigma is not None else est["sigma"] if k else SWAY_SIGMA)
-        arrays = _arrays(trials, cfg, q)
-        est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
-        _set_radius(trials, est["sigma"])
-        if estimate_steps:
-            ratio = _profile(
-                trials, cfg, q, est, est["sigma"], offsets=estimate_offsets and sway, steps=True
-            )
-            arrays = _arrays(trials, cfg, q)
-            est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
-    if not rounds:
-        _set_radius(trials, SIGMA)
-        arrays = _arrays(trials, cfg, q)
-        est = fit_latent_map(arrays, bias=action_bias, sigma=SIGMA, start=est)
+    ratio = gait_hz = None
+    if hidden:
+        arrays, est, ratio, gait_hz = _fit_hidden(
+            trials, cfg, q, est, sigma, action_bias, estimate_steps, progress
+        )
+    else:
+        arrays, est, ratio = _fit_sampled(
+            trials, cfg, q, est, sigma, action_bias, estimate_offsets, estimate_steps, sway
+        )
     modules = tuple(cfg.module_names)
     out: dict[str, Any] = {
         "subject": trials[0].subject,
         "n_steps": arrays.n_steps,
         "n_intervals": arrays.n_intervals,
         "step_ratio": ratio,
+        "position": "hidden" if hidden else "sample",
+        "gait_hz": gait_hz,
         "trials": [
             {
                 "trial": tr.trial,
@@ -460,17 +580,131 @@ def _fit_walker(
             "diagnostics": None,
         }
     else:
-        import arviz_base
+        out |= _posterior(
+            arrays, est, modules, method=method, sigma=sigma, action_bias=action_bias,
+            alpha=alpha, draws=draws, warmup=warmup, chains=chains, seed=seed,
+            progress=progress, subject=out["subject"],
+        )  # fmt: skip
+        out["log_likelihood"] = est["log_likelihood"]
+    out["seconds"] = time.perf_counter() - start
+    return out
 
-        from bayes_modirl.inference.diagnostics import (
-            sampler_diagnostics,
-            sampler_problems,
-            warn_sampler_problems,
+
+def _fit_sampled(
+    trials: list[SparseTrial],
+    cfg: WorldConfig,
+    q: QTables,
+    est: dict[str, Any],
+    sigma: float | tuple[float, float] | None,
+    action_bias: bool,
+    estimate_offsets: bool,
+    estimate_steps: bool,
+    sway: bool,
+) -> tuple[LatentArrays, dict[str, Any], float | None]:
+    """The fit with every interval started at its recorded sample (``position="sample"``):
+    the sequences within a few spreads, the step ratio profiled there; with the sway, which
+    depends on the count, estimated again at the new count and the offsets profiled again on
+    the corrected samples."""
+    from bayes_modirl.inference.latent import fit_latent_map
+
+    ratio = None
+    rounds = (2 if sway else 1) if estimate_steps else (1 if sway or sigma != SIGMA else 0)
+    for k in range(rounds):
+        if sway:
+            for tr in trials:
+                estimate_sway(tr, cfg, q, est)
+        _set_radius(trials, sigma if sigma is not None else est["sigma"] if k else SWAY_SIGMA)
+        arrays = _arrays(trials, cfg, q)
+        est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
+        _set_radius(trials, est["sigma"])
+        if estimate_steps:
+            ratio = _profile(
+                trials, cfg, q, est, est["sigma"], offsets=estimate_offsets and sway, steps=True
+            )
+            arrays = _arrays(trials, cfg, q)
+            est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
+    if not rounds:
+        _set_radius(trials, SIGMA)
+        arrays = _arrays(trials, cfg, q)
+        est = fit_latent_map(arrays, bias=action_bias, sigma=SIGMA, start=est)
+    return arrays, est, ratio
+
+
+def _fit_hidden(
+    trials: list[SparseTrial],
+    cfg: WorldConfig,
+    q: QTables,
+    est: dict[str, Any],
+    sigma: float | None,
+    action_bias: bool,
+    estimate_steps: bool,
+    progress: bool,
+) -> tuple[TrackingArrays, dict[str, Any], float | None, float]:
+    """The fit with the body and the gait hidden (``position="hidden"``): the gait
+    frequency, the body filtered from the recorded samples, the sequences walked between
+    its filtered positions and the estimate; the step ratio profiled there, and all of it
+    again at the new count; then the body filtered again at the estimate and the final
+    estimate."""
+    from bayes_modirl.inference.latent import fit_latent_map
+    from bayes_modirl.inference.tracking import filtered_body
+
+    est = {**est, "sigma": PILOT_NOISE_M if sigma is None else sigma}
+    ratio = None
+    # the gait and the step counts, on the sequences walked between the recorded samples
+    gait_hz, arrays = gait_frequency(trials, cfg, q, est)
+    if estimate_steps:
+        for counts in (False, True):
+            ratio = _profile(
+                trials, cfg, q, est, PILOT_NOISE_M, offsets=False, steps=not counts,
+                gait_hz=gait_hz, counts=counts,
+            ) or ratio  # fmt: skip
+            gait_hz, arrays = gait_frequency(trials, cfg, q, est)
+    if progress:
+        print(f"  gait {gait_hz:.3f} Hz; the body filtered", file=sys.stderr, flush=True)
+    # twice: the body filtered, the sequences walked between its positions, the estimate
+    for _ in range(2):
+        body = filtered_body(arrays, [tr.xy for tr in trials], est, est["sigma"])
+        for tr, xy in zip(trials, body, strict=True):
+            tr.xy, tr.radius, tr.keep = xy, BODY_RADIUS_M, BODY_KEEP
+        arrays = _arrays(trials, cfg, q, gait_hz)
+        est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
+    return arrays, est, ratio, gait_hz
+
+
+def _posterior(
+    arrays: LatentArrays | TrackingArrays,
+    est: dict[str, Any],
+    modules: tuple[str, ...],
+    *,
+    method: str,
+    sigma: float | tuple[float, float] | None,
+    action_bias: bool,
+    alpha: float,
+    draws: int,
+    warmup: int,
+    chains: int,
+    seed: int,
+    progress: bool,
+    subject: str,
+) -> dict[str, Any]:
+    """The posterior summary: NUTS, or draws from the Laplace approximation at ``est``."""
+    import arviz_base
+
+    from bayes_modirl.inference.diagnostics import (
+        sampler_diagnostics,
+        sampler_problems,
+        warn_sampler_problems,
+    )
+    from bayes_modirl.inference.latent import laplace_draws, sample_latent
+    from bayes_modirl.inference.model import ACTION_BIAS_SCALE
+    from bayes_modirl.inference.summary import _posterior_moments
+
+    if method == "laplace":
+        found = laplace_draws(
+            arrays, est, bias=action_bias, sigma=sigma, draws=draws * chains, seed=seed
         )
-        from bayes_modirl.inference.latent import sample_latent
-        from bayes_modirl.inference.model import ACTION_BIAS_SCALE
-        from bayes_modirl.inference.summary import _posterior_moments
-
+        groups = {"posterior": {k: v[None] for k, v in found.items()}}
+    else:
         mcmc = sample_latent(
             arrays,
             np.full(len(modules), alpha),
@@ -483,29 +717,32 @@ def _fit_walker(
             progress=progress,
         )
         samples = {k: np.asarray(v) for k, v in mcmc.get_samples(group_by_chain=True).items()}
-        stats = {"diverging": np.asarray(mcmc.get_extra_fields(group_by_chain=True)["diverging"])}
-        dt = arviz_base.from_dict(
-            {"posterior": samples, "sample_stats": stats},
-            dims={"w": ["module"], "action_bias": ["action"]},
-            coords={"module": list(modules)},
-        )
-
-        def scalar(name: str) -> dict[str, float | None]:
-            return {k: v[0] for k, v in _posterior_moments(dt, name, CI_PROB).items()}
-
-        diagnostics = sampler_diagnostics(dt, ["w", "eta"])
-        warn_sampler_problems(
-            [f"subject {out['subject']}: {p}" for p in sampler_problems(diagnostics, eta_free=True)]
-        )
-        out |= {
-            "weights": _posterior_moments(dt, "w", CI_PROB),
-            "eta": scalar("eta"),
-            "action_bias": _posterior_moments(dt, "action_bias", CI_PROB) if action_bias else None,
-            "sigma": scalar("sigma") if sigma is None else {"mean": sigma},
-            "diagnostics": diagnostics,
+        extra = mcmc.get_extra_fields(group_by_chain=True)
+        groups = {
+            "posterior": samples,
+            "sample_stats": {"diverging": np.asarray(extra["diverging"])},
         }
-    out["seconds"] = time.perf_counter() - start
-    return out
+    dt = arviz_base.from_dict(
+        groups,
+        dims={"w": ["module"], "action_bias": ["action"]},
+        coords={"module": list(modules)},
+    )
+
+    def scalar(name: str) -> dict[str, float | None]:
+        return {k: v[0] for k, v in _posterior_moments(dt, name, CI_PROB).items()}
+
+    diagnostics = None
+    if method == "nuts":
+        diagnostics = sampler_diagnostics(dt, ["w", "eta"])
+        problems = sampler_problems(diagnostics, eta_free=True)
+        warn_sampler_problems([f"subject {subject}: {p}" for p in problems])
+    return {
+        "weights": _posterior_moments(dt, "w", CI_PROB),
+        "eta": scalar("eta"),
+        "action_bias": _posterior_moments(dt, "action_bias", CI_PROB) if action_bias else None,
+        "sigma": scalar("sigma") if sigma is None else {"mean": sigma},
+        "diagnostics": diagnostics,
+    }
 
 
 def summary_table(result: dict[str, Any]) -> pd.DataFrame:

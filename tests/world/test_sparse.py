@@ -145,6 +145,7 @@ def test_sparse_fit_recovers_eta_where_arc_length_encoding_does_not(study, qtabl
         study.layout,
         method="mle",
         qtables=qtables,
+        position="sample",
         sigma=0.01,
         sway=False,
         action_bias=False,
@@ -172,12 +173,12 @@ def test_the_step_count_profile_finds_the_walks_count(study, qtables):
     rec = tracker_recording(study, Tracker(rate_hz=3.3, sway_m=0.0), seed=2)
     offsets = list(study.episodes.heading[:, 0])
     spline = fit_sparse(
-        rec, study.layout, method="mle", qtables=qtables, sigma=0.01, action_bias=False,
-        offsets=offsets, profile_steps=False,
+        rec, study.layout, method="mle", qtables=qtables, position="sample", sigma=0.01,
+        action_bias=False, offsets=offsets, profile_steps=False,
     )  # fmt: skip
     profiled = fit_sparse(
-        rec, study.layout, method="mle", qtables=qtables, sigma=0.01, action_bias=False,
-        offsets=offsets,
+        rec, study.layout, method="mle", qtables=qtables, position="sample", sigma=0.01,
+        action_bias=False, offsets=offsets,
     )  # fmt: skip
     before = np.array([tr["n_steps"] for tr in spline["fits"][0]["trials"]])
     after = np.array([tr["n_steps"] for tr in profiled["fits"][0]["trials"]])
@@ -189,8 +190,8 @@ def test_the_step_count_profile_finds_the_walks_count(study, qtables):
     assert after.tolist() == [round(ratio * n) for n in paths]
     assert profiled["fits"][0]["log_likelihood"] > spline["fits"][0]["log_likelihood"]
     known = fit_sparse(
-        rec, study.layout, method="mle", qtables=qtables, sigma=0.01, action_bias=False,
-        offsets=offsets, n_steps=[300, 301],
+        rec, study.layout, method="mle", qtables=qtables, position="sample", sigma=0.01,
+        action_bias=False, offsets=offsets, n_steps=[300, 301],
     )  # fmt: skip
     assert [tr["n_steps"] for tr in known["fits"][0]["trials"]] == [300, 301]
 
@@ -201,6 +202,14 @@ def test_sparse_fit_input_errors(study, qtables):
         fit_sparse(rec.drop(columns="t"), study.layout, qtables=qtables)
     with pytest.raises(InputError, match="method"):
         fit_sparse(rec, study.layout, method="gridwalk", qtables=qtables)
+    with pytest.raises(InputError, match="position"):
+        fit_sparse(rec, study.layout, position="head", qtables=qtables)
+    with pytest.raises(InputError, match="isotropic"):
+        fit_sparse(rec, study.layout, sigma=(0.01, 0.03), qtables=qtables)
+    with pytest.raises(InputError, match="position='sample'"):
+        fit_sparse(rec, study.layout, sway=True, qtables=qtables)
+    with pytest.raises(InputError, match="sigma must be"):
+        fit_sparse(rec, study.layout, sigma="big", qtables=qtables)
     with pytest.raises(InputError, match="offsets"):
         fit_sparse(rec, study.layout, method="mle", qtables=qtables, offsets=[0.0])
     with pytest.raises(InputError, match="n_steps"):
@@ -292,8 +301,8 @@ def test_fit_sparse_posterior_summary(qtables, tmp_path):
     out = tmp_path / "fit.json"
     _in_a_process(
         "-m", "bayes_modirl", "fit-sparse", str(tmp_path / "rec.csv"),
-        str(tmp_path / "layout.csv"), "--draws", "150", "--warmup", "150", "--seed", "1",
-        "--out", str(out),
+        str(tmp_path / "layout.csv"), "--method", "nuts", "--position", "sample",
+        "--draws", "150", "--warmup", "150", "--seed", "1", "--out", str(out),
     )  # fmt: skip
     result = json.loads(out.read_text())
     assert result["method"] == "nuts"
@@ -326,3 +335,49 @@ def test_fit_sparse_cli_sigma_along_and_across():
 
     assert _spread("0.01,0.035") == (0.01, 0.035)
     assert _spread("0.02") == 0.02
+
+
+HIDDEN_FIT = """
+import json, sys, warnings
+import numpy as np
+from bayes_modirl.workflow.fit import fit
+from bayes_modirl.workflow.simulate import simulate_study, tracker_recording
+from bayes_modirl.workflow.sparse import fit_sparse
+from bayes_modirl.world.qtables import load_qtables
+from bayes_modirl.world.tracker import Tracker
+
+q = load_qtables()
+study = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=2, n_steps=300, seed=2, qtables=q)
+rec = tracker_recording(study, Tracker(rate_hz=3.3), seed=2)
+known = {"offsets": list(study.episodes.heading[:, 0]), "n_steps": [300, 300]}
+warnings.simplefilter("ignore")
+out = {
+    "hidden": fit_sparse(rec, study.layout, qtables=q, **known)["fits"][0],
+    "sample": fit_sparse(rec, study.layout, method="mle", position="sample", qtables=q,
+                         **known)["fits"][0],
+    "exact": fit(study.steps, method="mle", qtables=q).fits[0].summary,
+}
+json.dump(out, sys.stdout, default=float)
+"""
+
+
+def test_the_body_and_gait_hidden(study):
+    """A 3.3 Hz recording with sway 2.5 cm at 0.9 Hz and 3 mm noise, fitted with the body
+    and the gait hidden (the default; Laplace draws; offsets and counts known, in a
+    process of its own): the gait frequency is found, the noise comes out at millimetres
+    (not the sway's centimetres), and the weights and η lie nearer the exact walk's than
+    with every interval started at its recorded sample; the summary has its intervals."""
+    fits = json.loads(_in_a_process("-c", HIDDEN_FIT).stdout)
+    hidden, sample, exact = fits["hidden"], fits["sample"], fits["exact"]
+    assert hidden["position"] == "hidden" and sample["gait_hz"] is None
+    assert hidden["gait_hz"] == pytest.approx(0.9, abs=0.03)
+    assert 0.002 < hidden["sigma"]["mean"] < 0.008
+    w_exact = np.array(exact["weights"]["mean"])
+    errors = {k: np.abs(np.array(f["weights"]["mean"]) - w_exact).max() for k, f in fits.items()}
+    assert errors["hidden"] < min(0.08, errors["sample"])
+    eta = {k: fits[k]["eta"]["mean"] / exact["eta"]["mean"] for k in ("hidden", "sample")}
+    assert abs(eta["hidden"] - 1) < min(0.2, abs(eta["sample"] - 1))
+    w = hidden["weights"]
+    assert all(lo < m < hi for lo, m, hi in zip(w["hdi_low"], w["mean"], w["hdi_high"]))
+    assert hidden["sigma"]["hdi_low"] < hidden["sigma"]["mean"] < hidden["sigma"]["hdi_high"]
+    assert hidden["diagnostics"] is None and np.isfinite(hidden["log_likelihood"])

@@ -1,0 +1,380 @@
+r"""The likelihood of a sparse recording with the walker's body and its gait as hidden states.
+
+:mod:`bayes_modirl.inference.latent` starts every interval between two samples at the
+recorded sample. But a head tracker's sample is the body's position plus the head's lateral
+gait sway plus noise, so that model must explain the sway of every sample twice, by the
+decisions before it and after it, and it reads the sway as extra turns. Here the recorded
+sample is a measurement of a hidden state instead,
+
+.. math::
+
+    y_j = p_j + g_j\, n_j + \varepsilon_j, \qquad \varepsilon_j \sim \mathcal N(0, \sigma^2 I),
+
+with ``p_j`` the walker's body position, ``n_j`` the path's normal and ``g_j`` the sway, the
+first component of an oscillator ``(g, h)`` that turns by ``2π f Δt`` from one sample to the
+next (``f``: the walker's gait frequency). Between two samples the body moves by the
+sequence's steps, ``p_{j+1} = p_j + d_r``, plus a small drift (:data:`DRIFT_M`), and the
+oscillator drifts by :data:`SWAY_DRIFT_M`. Given the sequences, the model is linear and
+Gaussian: a Kalman filter per hidden heading carries the mean and covariance of
+``(p, g, h)``. At every sample the filter's components ending at one heading are merged
+into one Gaussian by their moments (the generalised pseudo-Bayes filter of order one), and
+the forward algorithm of :mod:`~bayes_modirl.inference.latent` sums over the headings with
+each sequence's emission the filter's predictive density of the next sample.
+
+At a trial's start the oscillator is ``N(0, a² I)`` with ``a`` = :data:`SWAY_PRIOR_M`, and
+the body lies at the first sample minus the sway and the noise.
+
+The candidate sequences may be walked from corrected samples ``ŷ`` (the body path
+estimated by a first pass of this filter, :func:`filtered_body`): ``shift = y − ŷ`` at each
+sample then enters the measurement, so that the likelihood stays that of the recorded
+``y``, while the sequences kept and their module states follow the body.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from bayes_modirl.inference.latent import LatentArrays, latent_arrays
+from bayes_modirl.world.sparse import MAX_DECISIONS, Candidates
+
+__all__ = [
+    "DRIFT_M",
+    "ROW_CAP",
+    "SWAY_DRIFT_M",
+    "SWAY_PRIOR_M",
+    "TrackingArrays",
+    "filtered_body",
+    "tracking_arrays",
+    "tracking_log_likelihood",
+]
+
+#: Prior sd (m) of each component of the gait oscillator at a trial's start.
+SWAY_PRIOR_M = 0.03
+
+#: Drift (sd, m) of the body's position from one sample to the next, beyond the steps.
+DRIFT_M = 0.002
+
+#: Drift (sd, m) of each component of the gait oscillator from one sample to the next.
+SWAY_DRIFT_M = 0.002
+
+#: Sequences per interval (the nearest to the next sample; the arrays are padded to it).
+ROW_CAP = 512
+
+_NEG = -1e30
+
+
+def _bucket(n: int, size: int) -> int:
+    return max(size, -(-n // size) * size)
+
+
+@partial(
+    jax.tree_util.register_dataclass,
+    data_fields=[
+        *("latent", "rows", "normal_from", "normal_to", "dt"),
+        *("shift_from", "shift", "frequency"),
+    ],
+    meta_fields=[],
+)
+@dataclass(frozen=True)
+class TrackingArrays:
+    """The candidates of one or more trials, laid out per interval for the filter.
+
+    A JAX pytree, like :class:`~bayes_modirl.inference.latent.LatentArrays`, whose
+    compiled functions (maximum likelihood, profiles, NUTS) take it as well: its
+    :meth:`log_likelihood` is :func:`tracking_log_likelihood`.
+
+    Attributes
+    ----------
+    latent
+        The sequences, their decisions' states and ends (rows, decisions and distinct
+        states padded to a few sizes, so that profiles reuse their compiled programs).
+    rows
+        The sequences of each interval, nearest the next sample first, padded with −1,
+        shape (J, :data:`ROW_CAP`) int.
+    normal_from, normal_to
+        The path's unit normal at each interval's first and last sample, shape (J, 2).
+    dt
+        Each interval's duration (s), shape (J,).
+    shift_from, shift
+        The recorded sample minus the one the sequences were walked from and to, at each
+        interval's start and end (m), shape (J, 2) each.
+    frequency
+        The gait frequency ``f`` (Hz), shape ().
+    """
+
+    latent: LatentArrays
+    rows: np.ndarray
+    normal_from: np.ndarray
+    normal_to: np.ndarray
+    dt: np.ndarray
+    shift_from: np.ndarray
+    shift: np.ndarray
+    frequency: np.ndarray
+
+    @property
+    def F(self) -> np.ndarray:
+        """Unit Q-values of the distinct decision states, shape (U, N, A)."""
+        return self.latent.F
+
+    @property
+    def window(self) -> int:
+        """Headings considered at each sample."""
+        return self.latent.window
+
+    @property
+    def n_steps(self) -> int:
+        """Model steps of all trials."""
+        return self.latent.n_steps
+
+    @property
+    def n_intervals(self) -> int:
+        """Number of intervals J."""
+        return self.latent.n_intervals
+
+    def log_likelihood(
+        self, w: jax.Array, eta: jax.Array, bias: jax.Array | None, sigma: jax.Array
+    ) -> jax.Array:
+        """:func:`tracking_log_likelihood` (``sigma``: the tracker's noise, isotropic)."""
+        return tracking_log_likelihood(self, w, eta, bias, sigma)
+
+
+def tracking_arrays(
+    candidates: list[Candidates],
+    features: object,
+    frequency: float,
+    *,
+    shift: list[np.ndarray] | None = None,
+) -> TrackingArrays:
+    """Stack trials' candidates for :func:`tracking_log_likelihood`.
+
+    Parameters
+    ----------
+    candidates
+        One per trial, all with the same window.
+    features
+        ``states (P, N) -> unit Q-values (P, N, A)``.
+    frequency
+        The gait frequency (Hz).
+    shift
+        Per trial, the recorded samples minus those the candidates were walked between,
+        shape (K, 2) each; ``None``: none.
+
+    Returns
+    -------
+    TrackingArrays
+    """
+    latent = latent_arrays(candidates, features)
+    R, S = latent.actions.shape
+    U = len(latent.F)
+    Rp, Up = _bucket(R, 8192), _bucket(U, 1024)
+    pad_rows = ((0, Rp - R), (0, MAX_DECISIONS - S))
+    latent = LatentArrays(
+        F=np.pad(latent.F, ((0, Up - U), (0, 0), (0, 0))),
+        code=np.pad(latent.code, pad_rows),
+        actions=np.pad(latent.actions, pad_rows),
+        mask=np.pad(latent.mask, pad_rows),
+        end_offset=np.pad(latent.end_offset, ((0, Rp - R), (0, 0))),
+        end_normal=np.pad(latent.end_normal, ((0, Rp - R), (0, 0))),
+        row_interval=np.pad(latent.row_interval, (0, Rp - R), constant_values=-1),
+        segment=np.pad(latent.segment, (0, Rp - R)),
+        restart=latent.restart,
+        window=latent.window,
+        n_steps=latent.n_steps,
+    )
+    J = latent.n_intervals
+    d2 = np.sum(latent.end_offset[:R] ** 2, axis=1)
+    interval = latent.row_interval[:R]
+    counts = np.bincount(interval, minlength=J)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rows = np.full((J, ROW_CAP), -1)
+    for j in np.flatnonzero(counts):
+        r = first[j] + np.arange(counts[j])  # rows are in interval order
+        r = r[np.argsort(d2[r], kind="stable")[:ROW_CAP]]
+        rows[j, : len(r)] = r
+    if shift is None:
+        shift = [np.zeros((c.n_intervals + 1, 2)) for c in candidates]
+    return TrackingArrays(
+        latent=latent,
+        rows=rows,
+        normal_from=np.concatenate([c.normal[:-1] for c in candidates]).astype(np.float32),
+        normal_to=np.concatenate([c.normal[1:] for c in candidates]).astype(np.float32),
+        dt=np.concatenate([np.diff(c.times) for c in candidates]).astype(np.float32),
+        shift_from=np.concatenate([s[:-1] for s in shift]).astype(np.float32),
+        shift=np.concatenate([s[1:] for s in shift]).astype(np.float32),
+        frequency=np.float32(frequency),
+    )
+
+
+def _inverse_2x2(S: jax.Array) -> tuple[jax.Array, jax.Array]:
+    det = S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] * S[..., 1, 0]
+    top = jnp.stack([S[..., 1, 1], -S[..., 0, 1]], -1)
+    bottom = jnp.stack([-S[..., 1, 0], S[..., 0, 0]], -1)
+    adj = jnp.stack([top, bottom], -2)
+    return adj / det[..., None, None], det
+
+
+def tracking_log_likelihood(
+    arrays: TrackingArrays,
+    w: jax.Array,
+    eta: jax.Array,
+    bias: jax.Array | None,
+    sigma: jax.Array,
+    *,
+    means: bool = False,
+) -> jax.Array | tuple[jax.Array, jax.Array]:
+    """``log p(samples | w, η, b, σ, f)`` with the body and the gait hidden (module docstring).
+
+    Parameters
+    ----------
+    arrays
+        From :func:`tracking_arrays`.
+    w, eta, bias
+        Module weights (N,), inverse temperature (), action bias (A,) or ``None``.
+    sigma
+        The tracker's noise (m), shape ().
+    means
+        Also return the filtered body position at each interval's end, relative to the
+        sample the sequences were walked to, shape (J, 2).
+
+    Returns
+    -------
+    jax.Array
+        Shape (); with ``means``, a pair.
+    """
+    lat = arrays.latent
+    W = lat.window
+    logits = eta * jnp.einsum("una,n->ua", lat.F, w)
+    if bias is not None:
+        logits = logits + bias
+    logp = jax.nn.log_softmax(logits, axis=-1)
+    policy = (logp[lat.code, lat.actions] * lat.mask).sum(axis=1)  # (R,)
+    rows = jnp.asarray(arrays.rows)
+    valid = rows >= 0
+    r = jnp.maximum(rows, 0)
+    segment = jnp.asarray(lat.segment)[r]
+    start, end = segment // W % W, segment % W
+    I2, I4 = jnp.eye(2), jnp.eye(4)
+    a2 = SWAY_PRIOR_M**2
+    drift = jnp.diag(jnp.array([DRIFT_M, DRIFT_M, SWAY_DRIFT_M, SWAY_DRIFT_M]) ** 2)
+    uniform = jnp.full(W, -jnp.log(W))
+    noise = sigma**2 * I2
+
+    def prior(n: jax.Array) -> jax.Array:
+        # the body at the first sample minus the sway and the noise; the oscillator N(0, a²)
+        P = jnp.zeros((4, 4))
+        P = P.at[:2, :2].set(a2 * jnp.outer(n, n) + noise)
+        P = P.at[:2, 2].set(-a2 * n).at[2, :2].set(-a2 * n)
+        return jnp.broadcast_to(P.at[2, 2].set(a2).at[3, 3].set(a2), (W, 4, 4))
+
+    def step(carry: tuple, x: tuple) -> tuple:
+        alpha, mu, P = carry
+        pol, ok, e, m0, m1, n0, n1, dt, restart, c0, c = x
+        alpha = jnp.maximum(jnp.where(restart, uniform, alpha), _NEG)
+        # at a chain's start the body is at the recorded sample (minus sway and noise)
+        mu = jnp.where(restart, jnp.concatenate([c0, jnp.zeros(2)])[None], mu)
+        P = jnp.where(restart, prior(n0), P)
+        th = 2 * jnp.pi * arrays.frequency * dt
+        F = I4.at[2:, 2:].set(jnp.array([[jnp.cos(th), -jnp.sin(th)], [jnp.sin(th), jnp.cos(th)]]))
+        Pp = F @ P @ F.T + drift  # (W, 4, 4), per start heading
+        H = jnp.concatenate([I2, n1[:, None], jnp.zeros((2, 1))], axis=1)  # (2, 4)
+        Sinv, det = _inverse_2x2(H @ Pp @ H.T + noise)
+        K = Pp @ H.T @ Sinv  # (W, 4, 2)
+        Pu = (I4 - K @ H) @ Pp
+        xr = (mu @ F.T)[m0] + jnp.concatenate([e, jnp.zeros_like(e)], axis=-1)  # (Rm, 4)
+        z = xr @ H.T - c  # predicted minus recorded sample
+        ll = (
+            -0.5 * jnp.einsum("ri,rij,rj->r", z, Sinv[m0], z)
+            - 0.5 * jnp.log(det)[m0]
+            - jnp.log(2 * jnp.pi)
+        )
+        xu = xr - jnp.einsum("rij,rj->ri", K[m0], z)
+        lw = jnp.where(ok, alpha[m0] + pol + ll, _NEG)
+        top = jnp.maximum(jax.ops.segment_max(lw, m1, W), _NEG)
+        wr = jnp.exp(lw - top[m1]) * ok
+        total = jax.ops.segment_sum(wr, m1, W)
+        hit = top > _NEG / 2
+        new = jnp.where(hit, jnp.log(jnp.maximum(total, 1e-30)) + top, _NEG)
+        inv = 1.0 / jnp.maximum(total, 1e-30)
+        mu_new = jax.ops.segment_sum(wr[:, None] * xu, m1, W) * inv[:, None]
+        by_start = jax.ops.segment_sum(wr, m1 * W + m0, W * W).reshape(W, W) * inv[:, None]
+        outer = (xu[:, :, None] * xu[:, None, :]).reshape(-1, 16)
+        second = (jax.ops.segment_sum(wr[:, None] * outer, m1, W) * inv[:, None]).reshape(W, 4, 4)
+        P_new = jnp.einsum("wm,mij->wij", by_start, Pu) + second
+        P_new = P_new - mu_new[:, :, None] * mu_new[:, None, :]
+        P_new = jnp.where(hit[:, None, None], P_new, prior(n1))
+        mu_new = jnp.where(hit[:, None], mu_new, 0.0)
+        norm = jax.nn.logsumexp(new)
+        reached = norm > _NEG / 2
+        alpha_new = jnp.where(reached, new - norm, uniform)
+        out = (jnp.where(reached, norm, 0.0), jnp.exp(alpha_new) @ mu_new[:, :2])
+        return (alpha_new, mu_new, P_new), out
+
+    xs = (
+        policy[r],
+        valid,
+        jnp.asarray(lat.end_offset)[r],
+        start,
+        end,
+        jnp.asarray(arrays.normal_from),
+        jnp.asarray(arrays.normal_to),
+        jnp.asarray(arrays.dt),
+        jnp.asarray(lat.restart),
+        jnp.asarray(arrays.shift_from),
+        jnp.asarray(arrays.shift),
+    )
+    init = (uniform, jnp.zeros((W, 4)), prior(jnp.asarray(arrays.normal_from)[0]))
+    _, (norms, body) = jax.lax.scan(step, init, xs)
+    return (norms.sum(), body) if means else norms.sum()
+
+
+@jax.jit
+def _filtered(
+    arrays: TrackingArrays, w: jax.Array, eta: jax.Array, bias: jax.Array | None, sigma: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    return tracking_log_likelihood(arrays, w, eta, bias, sigma, means=True)
+
+
+def filtered_body(
+    arrays: TrackingArrays, walked: list[np.ndarray], est: dict, sigma: float
+) -> list[np.ndarray]:
+    """The body path at every sample, filtered at the estimate ``est``.
+
+    Parameters
+    ----------
+    arrays
+        From :func:`tracking_arrays`.
+    walked
+        Per trial, the samples its candidates were walked between, shape (K, 2) each.
+    est
+        ``w``, ``eta`` and ``action_bias`` (or ``None``).
+    sigma
+        The tracker's noise (m).
+
+    Returns
+    -------
+    list of numpy.ndarray
+        Per trial, shape (K, 2): the filtered body position (the sample itself at a
+        chain's start).
+    """
+    data = jax.tree_util.tree_map(jnp.asarray, arrays)
+    bias = est.get("action_bias")
+    _, body = _filtered(
+        data,
+        jnp.asarray(est["w"], jnp.float32),
+        jnp.float32(est["eta"]),
+        None if bias is None else jnp.asarray(bias, jnp.float32),
+        jnp.float32(sigma),
+    )
+    body = np.asarray(body, float)
+    out, base = [], 0
+    for y in walked:
+        corrected = np.array(y, float)
+        corrected[1:] += body[base : base + len(y) - 1]  # 0 where an interval has none
+        out.append(corrected)
+        base += len(y) - 1
+    return out
