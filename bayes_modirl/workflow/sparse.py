@@ -18,8 +18,9 @@ walked between its filtered positions, and the tracker noise is inferred. With
 Per trial, the model's steps are equal in time from the first sample to the last, as many
 as a ratio times the smoothed path's length in steps
 (:func:`~bayes_modirl.world.kinematics.path_steps`): one ratio per walker, the most likely
-of :data:`STEP_RATIOS` (``profile_steps``, the default), and with the body hidden each
-trial's count then within :data:`COUNT_SPAN` of it; or 1; or counts given (``n_steps``).
+of :data:`STEP_RATIOS` (``profile_steps``, the default), or with the body hidden, each
+trial's duration times one walking speed per walker, the most likely of
+:data:`SPEED_RATIOS` times its smoothed paths' speed; or 1; or counts given (``n_steps``).
 The heading lattice's offset is estimated by maximum likelihood (a profile over
 :data:`N_OFFSETS` offsets at a pilot estimate, twice).
 
@@ -50,9 +51,9 @@ if TYPE_CHECKING:
     from bayes_modirl.inference.tracking import TrackingArrays
 
 __all__ = [
-    "COUNT_SPAN",
     "N_OFFSETS",
     "SIGMA",
+    "SPEED_RATIOS",
     "STEP_RATIOS",
     "SparseTrial",
     "estimate_sway",
@@ -80,10 +81,12 @@ RADIUS_SIGMAS = 4.0
 #: walker's turns between samples and is short by 2-3 % for the simulated walkers.
 STEP_RATIOS = tuple(np.round(np.arange(0.98, 1.061, 0.01), 2))
 
-#: With the body hidden, each trial's step count is then profiled within ± this many
-#: steps of the walker's ratio times its smoothed path's length (the likelihood is sharp
-#: enough to tell them apart, and one ratio for all trials is a step or two off for each).
-COUNT_SPAN = 4
+#: With the body hidden: the walker's speed, one for all its trials (each trial's model
+#: steps are its duration times the speed over the step length), tried at these ratios to
+#: the speed of its smoothed paths at a pilot estimate; then the speeds that give each
+#: trial up to :data:`SPEED_STEPS` steps more or fewer, each with its estimate refitted.
+SPEED_RATIOS = tuple(np.round(np.arange(0.98, 1.0601, 0.005), 3))
+SPEED_STEPS = 2
 
 #: Frequencies (Hz) searched for the gait sway (below 0.45 × the sampling rate), the
 #: grid's step, and the largest amplitude (m) on the sine and cosine axes of its grid.
@@ -123,6 +126,12 @@ class SparseTrial:
         self.keep = 24
         self.raw_xy = xy
         self.sway: tuple[float, float] | None = None
+
+    def set_speed(self, speed: float, cfg: WorldConfig) -> None:
+        """Take the trial's duration times ``speed`` (m/s) over the step length as its
+        step count."""
+        duration = float(self.t[-1] - self.t[0])
+        self.n_steps = max(round(speed * duration / cfg.step_length), 2)
 
     def set_step_ratio(self, ratio: float) -> None:
         """Take ``ratio`` × the smoothed path's length in steps as the step count."""
@@ -206,13 +215,10 @@ def _profile(
     offsets: bool,
     steps: bool,
     gait_hz: float | None = None,
-    counts: bool = False,
 ) -> float | None:
     """Set each trial's lattice offset (to the best of :data:`N_OFFSETS`) and then the
     walker's step ratio (the best of :data:`STEP_RATIOS`, for all trials together) by
-    likelihood at ``est``; return that ratio (``None`` when not profiled). With
-    ``counts``, set each trial's step count instead, to the best within
-    ±:data:`COUNT_SPAN` of its current one."""
+    likelihood at ``est``; return that ratio (``None`` when not profiled)."""
     from bayes_modirl.inference.latent import log_likelihood_at
 
     bias = est.get("action_bias")
@@ -230,14 +236,6 @@ def _profile(
                 tr.offset = g
                 values.append(ll([tr]))
             tr.offset = grid[int(np.argmax(values))]
-    if counts:
-        for tr in trials:
-            tried = tr.n_steps + np.arange(-COUNT_SPAN, COUNT_SPAN + 1)
-            values = []
-            for n in tried:
-                tr.n_steps = int(n)
-                values.append(ll([tr]))
-            tr.n_steps = int(tried[int(np.argmax(values))])
     if not steps:
         return None
     totals = []
@@ -315,6 +313,13 @@ def estimate_sway(
     return trial.sway
 
 
+def _walk_from_samples(trials: list[SparseTrial]) -> None:
+    """Walk the trials' candidates between their recorded samples again (the first pass
+    with the body hidden: within :data:`FIRST_RADIUS_M`, at least 24 per start heading)."""
+    for tr in trials:
+        tr.xy, tr.radius, tr.keep = tr.raw_xy, FIRST_RADIUS_M, 24
+
+
 def gait_frequency(
     trials: list[SparseTrial], cfg: WorldConfig, q: QTables, est: dict[str, Any]
 ) -> tuple[float, TrackingArrays]:
@@ -336,8 +341,7 @@ def gait_frequency(
 
     from bayes_modirl.inference.latent import device_arrays, log_likelihood_at
 
-    for tr in trials:
-        tr.xy, tr.radius, tr.keep = tr.raw_xy, FIRST_RADIUS_M, 24
+    _walk_from_samples(trials)
     arrays = device_arrays(_arrays(trials, cfg, q, gait_hz=1.0))
     bias = est.get("action_bias")
 
@@ -441,8 +445,10 @@ def fit_sparse(
         ``n_steps``, ``n_intervals``, ``weights`` (``mean``, ``sd``, ``hdi_low``,
         ``hdi_high``, the 94 % HDI; the point estimate's ``mean`` only for ``"mle"``),
         ``eta``, ``action_bias`` (or ``None``), ``sigma``, ``log_likelihood`` (at the
-        estimate), ``diagnostics`` (NUTS; else ``None``), ``step_ratio`` (profiled; else
-        ``None``), ``position``, ``gait_hz`` (``"hidden"``; else ``None``), ``trials``
+        estimate), ``diagnostics`` (NUTS; else ``None``), ``step_ratio`` (the model steps
+        over the smoothed paths' length in steps, when profiled; else ``None``),
+        ``speed_m_s`` (the model steps' length over the recording's time), ``position``,
+        ``gait_hz`` (``"hidden"``; else ``None``), ``trials``
         (``trial``, ``n_steps``, the lattice's ``offset_deg`` and the sinusoidal sway
         found with ``sway``), ``seconds``.
     """
@@ -544,7 +550,7 @@ def _fit_walker(
     ratio = gait_hz = None
     if hidden:
         arrays, est, ratio, gait_hz = _fit_hidden(
-            trials, cfg, q, est, sigma, action_bias, estimate_steps, progress
+            trials, cfg, q, est, sigma, action_bias, estimate_offsets, estimate_steps, progress
         )
     else:
         arrays, est, ratio = _fit_sampled(
@@ -556,6 +562,9 @@ def _fit_walker(
         "n_steps": arrays.n_steps,
         "n_intervals": arrays.n_intervals,
         "step_ratio": ratio,
+        "speed_m_s": sum(tr.n_steps for tr in trials)
+        * cfg.step_length
+        / sum(float(tr.t[-1] - tr.t[0]) for tr in trials),
         "position": "hidden" if hidden else "sample",
         "gait_hz": gait_hz,
         "trials": [
@@ -630,6 +639,80 @@ def _fit_sampled(
     return arrays, est, ratio
 
 
+def _profile_speed(
+    trials: list[SparseTrial],
+    cfg: WorldConfig,
+    q: QTables,
+    est: dict[str, Any],
+    gait_hz: float,
+    speeds: list[float],
+) -> float:
+    """Set every trial's step count from the most likely of ``speeds`` (m/s), one for all
+    the trials, at ``est`` (the sequences walked between their current samples); return it."""
+    from bayes_modirl.inference.latent import log_likelihood_at
+
+    bias = est.get("action_bias")
+    values = []
+    for v in speeds:
+        for tr in trials:
+            tr.set_speed(v, cfg)
+        arrays = _arrays(trials, cfg, q, gait_hz)
+        values.append(log_likelihood_at(arrays, est["w"], est["eta"], bias, PILOT_NOISE_M))
+    best = float(speeds[int(np.argmax(values))])
+    for tr in trials:
+        tr.set_speed(best, cfg)
+    return best
+
+
+def _refit_speed(
+    trials: list[SparseTrial],
+    cfg: WorldConfig,
+    q: QTables,
+    est: dict[str, Any],
+    gait_hz: float,
+    speed: float | None,
+    *,
+    sigma: float | None,
+    action_bias: bool,
+) -> tuple[float | None, TrackingArrays, dict[str, Any]]:
+    """The most likely of the speeds that give each trial up to :data:`SPEED_STEPS` steps
+    more or fewer than ``speed``, each with the body filtered again from the recorded
+    samples and the estimate refitted there (a profile at fixed parameters is not sharp
+    enough: a step too few per trial moved the weights by 0.1); ``None``: the trials'
+    counts as they are. Leaves the trials' counts and body at the best; returns the speed,
+    its arrays and estimate."""
+    from bayes_modirl.inference.latent import fit_latent_map
+    from bayes_modirl.inference.tracking import filtered_body
+
+    steps = np.mean([tr.n_steps for tr in trials])
+    counts = [tr.n_steps for tr in trials]
+    best: tuple | None = None
+    for k in range(-SPEED_STEPS, SPEED_STEPS + 1) if speed is not None else [0]:
+        v = None if speed is None else speed * (1 + k / steps)
+        for tr, n in zip(trials, counts, strict=True):
+            if v is None:
+                tr.n_steps = n
+            else:
+                tr.set_speed(v, cfg)
+        _walk_from_samples(trials)
+        first = _arrays(trials, cfg, q, gait_hz)
+        body = filtered_body(first, [tr.xy for tr in trials], est, est["sigma"])
+        for tr, xy in zip(trials, body, strict=True):
+            tr.xy, tr.radius, tr.keep = xy, BODY_RADIUS_M, BODY_KEEP
+        arrays = _arrays(trials, cfg, q, gait_hz)
+        fitted = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
+        if best is None or fitted["log_likelihood"] > best[2]["log_likelihood"]:
+            best = (v, arrays, fitted, body)
+    v, arrays, fitted, body = best
+    for tr, xy, n in zip(trials, body, counts, strict=True):
+        if v is None:
+            tr.n_steps = n
+        else:
+            tr.set_speed(v, cfg)
+        tr.xy = xy
+    return v, arrays, fitted
+
+
 def _fit_hidden(
     trials: list[SparseTrial],
     cfg: WorldConfig,
@@ -637,37 +720,47 @@ def _fit_hidden(
     est: dict[str, Any],
     sigma: float | None,
     action_bias: bool,
+    estimate_offsets: bool,
     estimate_steps: bool,
     progress: bool,
 ) -> tuple[TrackingArrays, dict[str, Any], float | None, float]:
     """The fit with the body and the gait hidden (``position="hidden"``): the gait
-    frequency, the body filtered from the recorded samples, the sequences walked between
-    its filtered positions and the estimate; the step ratio profiled there, and all of it
-    again at the new count; then the body filtered again at the estimate and the final
-    estimate."""
+    frequency and the walking speed (and with it the step counts) on the sequences walked
+    between the recorded samples, the gait again at those counts; then twice, the body
+    filtered, the sequences walked between its filtered positions and the estimate; after
+    the first time, the lattice's offsets profiled again and the speed chosen again by
+    refitted estimates."""
     from bayes_modirl.inference.latent import fit_latent_map
     from bayes_modirl.inference.tracking import filtered_body
 
     est = {**est, "sigma": PILOT_NOISE_M if sigma is None else sigma}
-    ratio = None
-    # the gait and the step counts, on the sequences walked between the recorded samples
+    # the gait and the walking speed, on the sequences walked between the recorded samples
     gait_hz, arrays = gait_frequency(trials, cfg, q, est)
+    speed = None
     if estimate_steps:
-        for counts in (False, True):
-            ratio = _profile(
-                trials, cfg, q, est, PILOT_NOISE_M, offsets=False, steps=not counts,
-                gait_hz=gait_hz, counts=counts,
-            ) or ratio  # fmt: skip
-            gait_hz, arrays = gait_frequency(trials, cfg, q, est)
+        smooth = sum(tr.path_steps for tr in trials) * cfg.step_length
+        smooth /= sum(float(tr.t[-1] - tr.t[0]) for tr in trials)
+        speed = _profile_speed(trials, cfg, q, est, gait_hz, [smooth * r for r in SPEED_RATIOS])
+        gait_hz, arrays = gait_frequency(trials, cfg, q, est)
     if progress:
         print(f"  gait {gait_hz:.3f} Hz; the body filtered", file=sys.stderr, flush=True)
-    # twice: the body filtered, the sequences walked between its positions, the estimate
-    for _ in range(2):
+    # twice: the body filtered, the sequences walked between its positions, the estimate;
+    # after the first, the speed again among its neighbours, each refitted
+    for k in range(2):
         body = filtered_body(arrays, [tr.xy for tr in trials], est, est["sigma"])
         for tr, xy in zip(trials, body, strict=True):
             tr.xy, tr.radius, tr.keep = xy, BODY_RADIUS_M, BODY_KEEP
         arrays = _arrays(trials, cfg, q, gait_hz)
         est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
+        if estimate_offsets and k == 0:
+            _profile(trials, cfg, q, est, est["sigma"], offsets=True, steps=False, gait_hz=gait_hz)
+            arrays = _arrays(trials, cfg, q, gait_hz)
+            est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
+        if speed is not None and k == 0:
+            speed, arrays, est = _refit_speed(
+                trials, cfg, q, est, gait_hz, speed, sigma=sigma, action_bias=action_bias
+            )
+    ratio = None if speed is None else speed / smooth
     return arrays, est, ratio, gait_hz
 
 
