@@ -95,7 +95,8 @@ class TrackingArrays:
         states padded to a few sizes, so that profiles reuse their compiled programs).
     rows
         The sequences of each interval, nearest the next sample first, padded with −1,
-        shape (J, :data:`ROW_CAP`) int.
+        shape (J, :data:`ROW_CAP`) int. J is padded to a multiple of 64 with empty
+        intervals that restart the chain (they add nothing to the likelihood).
     normal_from, normal_to
         The path's unit normal at each interval's first and last sample, shape (J, 2).
     dt
@@ -133,7 +134,7 @@ class TrackingArrays:
 
     @property
     def n_intervals(self) -> int:
-        """Number of intervals J."""
+        """Number of intervals J (with the padding)."""
         return self.latent.n_intervals
 
     def log_likelihood(
@@ -173,6 +174,8 @@ def tracking_arrays(
     U = len(latent.F)
     Rp, Up = _bucket(R, 8192), _bucket(U, 1024)
     pad_rows = ((0, Rp - R), (0, MAX_DECISIONS - S))
+    J = latent.n_intervals
+    Jp = _bucket(J, 64)  # padded with empty intervals that restart the chain
     latent = LatentArrays(
         F=np.pad(latent.F, ((0, Up - U), (0, 0), (0, 0))),
         code=np.pad(latent.code, pad_rows),
@@ -182,30 +185,34 @@ def tracking_arrays(
         end_normal=np.pad(latent.end_normal, ((0, Rp - R), (0, 0))),
         row_interval=np.pad(latent.row_interval, (0, Rp - R), constant_values=-1),
         segment=np.pad(latent.segment, (0, Rp - R)),
-        restart=latent.restart,
+        restart=np.pad(latent.restart, (0, Jp - J), constant_values=True),
         window=latent.window,
         n_steps=latent.n_steps,
     )
-    J = latent.n_intervals
     d2 = np.sum(latent.end_offset[:R] ** 2, axis=1)
     interval = latent.row_interval[:R]
     counts = np.bincount(interval, minlength=J)
     first = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    rows = np.full((J, ROW_CAP), -1)
+    rows = np.full((Jp, ROW_CAP), -1)
     for j in np.flatnonzero(counts):
         r = first[j] + np.arange(counts[j])  # rows are in interval order
         r = r[np.argsort(d2[r], kind="stable")[:ROW_CAP]]
         rows[j, : len(r)] = r
     if shift is None:
         shift = [np.zeros((c.n_intervals + 1, 2)) for c in candidates]
+
+    def per_interval(parts: list[np.ndarray]) -> np.ndarray:
+        whole = np.concatenate(parts).astype(np.float32)
+        return np.pad(whole, ((0, Jp - J),) + ((0, 0),) * (whole.ndim - 1))
+
     return TrackingArrays(
         latent=latent,
         rows=rows,
-        normal_from=np.concatenate([c.normal[:-1] for c in candidates]).astype(np.float32),
-        normal_to=np.concatenate([c.normal[1:] for c in candidates]).astype(np.float32),
-        dt=np.concatenate([np.diff(c.times) for c in candidates]).astype(np.float32),
-        shift_from=np.concatenate([s[:-1] for s in shift]).astype(np.float32),
-        shift=np.concatenate([s[1:] for s in shift]).astype(np.float32),
+        normal_from=per_interval([c.normal[:-1] for c in candidates]),
+        normal_to=per_interval([c.normal[1:] for c in candidates]),
+        dt=per_interval([np.diff(c.times) for c in candidates]),
+        shift_from=per_interval([s[:-1] for s in shift]),
+        shift=per_interval([s[1:] for s in shift]),
         frequency=np.float32(frequency),
     )
 

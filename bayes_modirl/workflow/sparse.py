@@ -497,9 +497,14 @@ def fit_sparse(
         "sway": sway,
         "hidden": hidden,
     }
-    fits = [
-        _fit_walker([tr for tr in trials if tr.subject == s], cfg, q, **settings) for s in subjects
-    ]
+    import jax
+
+    fits = []
+    for s in subjects:
+        fits.append(_fit_walker([tr for tr in trials if tr.subject == s], cfg, q, **settings))
+        # each fit compiles dozens of programs; XLA's CPU compiler has run out of memory
+        # mappings after a few fits in one process when they were kept
+        jax.clear_caches()
     return {
         "method": method,
         "position": position,
@@ -560,7 +565,7 @@ def _fit_walker(
     out: dict[str, Any] = {
         "subject": trials[0].subject,
         "n_steps": arrays.n_steps,
-        "n_intervals": arrays.n_intervals,
+        "n_intervals": sum(len(tr.t) - 1 for tr in trials),
         "step_ratio": ratio,
         "speed_m_s": sum(tr.n_steps for tr in trials)
         * cfg.step_length

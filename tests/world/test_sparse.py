@@ -16,11 +16,7 @@ from bayes_modirl.workflow.cli import main
 from bayes_modirl.workflow.encode import encode_files
 from bayes_modirl.workflow.fit import fit
 from bayes_modirl.workflow.simulate import simulate_study, tracker_recording, write_study
-from bayes_modirl.workflow.sparse import (
-    STEP_RATIOS,
-    fit_sparse,
-    sparse_trials,
-)
+from bayes_modirl.workflow.sparse import fit_sparse, sparse_trials
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.sparse import candidate_sequences, lattice_unit
 from bayes_modirl.world.tracker import Tracker, record
@@ -246,7 +242,12 @@ def test_fit_sparse_cli_writes_the_fit_per_subject(tmp_path, qtables):
         assert np.isclose(sum(f["weights"]["mean"]), 1.0)
         assert f["eta"]["mean"] > 0
         assert 0 <= f["trials"][0]["offset_deg"] < 15
-        assert f["step_ratio"] in STEP_RATIOS  # profiled by default
+        # the body hidden (the default): the count from one walking speed, profiled
+        # within 0.98-1.06 of the smoothed path's, then up to 2 steps either side
+        assert f["position"] == "hidden" and 0.5 < f["gait_hz"] < 1.5
+        assert 0.98 * (1 - 2 / 58) < f["step_ratio"] < 1.06 * (1 + 2 / 62)
+        (trial,) = f["trials"]
+        assert f["speed_m_s"] == pytest.approx(trial["n_steps"] * 0.133 / 6.0, rel=1e-6)
     assert "walkway" in printed and str(out) in printed
 
 
@@ -378,6 +379,7 @@ def test_the_body_and_gait_hidden(study):
     eta = {k: fits[k]["eta"]["mean"] / exact["eta"]["mean"] for k in ("hidden", "sample")}
     assert abs(eta["hidden"] - 1) < min(0.2, abs(eta["sample"] - 1))
     w = hidden["weights"]
-    assert all(lo < m < hi for lo, m, hi in zip(w["hdi_low"], w["mean"], w["hdi_high"]))
+    bounds = zip(w["hdi_low"], w["mean"], w["hdi_high"], strict=True)
+    assert all(lo < m < hi for lo, m, hi in bounds)
     assert hidden["sigma"]["hdi_low"] < hidden["sigma"]["mean"] < hidden["sigma"]["hdi_high"]
     assert hidden["diagnostics"] is None and np.isfinite(hidden["log_likelihood"])
