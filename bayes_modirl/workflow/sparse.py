@@ -242,7 +242,7 @@ def _profile(
     for r in STEP_RATIOS:
         for tr in trials:
             tr.set_step_ratio(r)
-        totals.append(ll(trials) if gait_hz is not None else sum(ll([tr]) for tr in trials))
+        totals.append(sum(ll([tr]) for tr in trials))
     ratio = STEP_RATIOS[int(np.argmax(totals))]
     for tr in trials:
         tr.set_step_ratio(ratio)
