@@ -22,8 +22,11 @@ gap). The decisions' states are collapsed to distinct rows, as for encoded steps
 
 :func:`latent_model` puts the package's priors on it (Dirichlet weights, ``η ~ LogNormal``
 of :data:`~bayes_modirl.inference.model.ETA_PRIOR`, optionally the zero-sum action bias) and
-``σ ~ LogNormal(log 2 cm, 1)``; :func:`fit_latent_map` maximises the likelihood, and
-:func:`sample_latent` runs NUTS.
+``σ ~ LogNormal(log 2 cm, 1)``; :func:`fit_latent_map` maximises the likelihood,
+:func:`laplace_draws` draws from the Laplace approximation at its maximum, and
+:func:`sample_latent` runs NUTS. Each takes
+:class:`~bayes_modirl.inference.tracking.TrackingArrays` as well (the body and the gait
+hidden): they call the arrays' ``log_likelihood``.
 """
 
 from __future__ import annotations
