@@ -669,51 +669,57 @@ def _profile_speed(
     return best
 
 
+def _walk_along_body(
+    trials: list[SparseTrial],
+    cfg: WorldConfig,
+    q: QTables,
+    arrays: TrackingArrays,
+    est: dict[str, Any],
+    gait_hz: float,
+) -> TrackingArrays:
+    """Filter the body at ``est`` (``arrays`` walked between the trials' current ``xy``),
+    take its positions as the trials' ``xy`` (within :data:`BODY_RADIUS_M`, at least
+    :data:`BODY_KEEP` per start heading) and return the arrays walked between them."""
+    from bayes_modirl.inference.tracking import filtered_body
+
+    body = filtered_body(arrays, [tr.xy for tr in trials], est, est["sigma"])
+    for tr, xy in zip(trials, body, strict=True):
+        tr.xy, tr.radius, tr.keep = xy, BODY_RADIUS_M, BODY_KEEP
+    return _arrays(trials, cfg, q, gait_hz)
+
+
 def _refit_speed(
     trials: list[SparseTrial],
     cfg: WorldConfig,
     q: QTables,
     est: dict[str, Any],
     gait_hz: float,
-    speed: float | None,
+    speed: float,
     *,
     sigma: float | None,
     action_bias: bool,
-) -> tuple[float | None, TrackingArrays, dict[str, Any]]:
+) -> tuple[float, TrackingArrays, dict[str, Any]]:
     """The most likely of the speeds that give each trial up to :data:`SPEED_STEPS` steps
     more or fewer than ``speed``, each with the body filtered again from the recorded
     samples and the estimate refitted there (a profile at fixed parameters is not sharp
-    enough: a step too few per trial moved the weights by 0.1); ``None``: the trials'
-    counts as they are. Leaves the trials' counts and body at the best; returns the speed,
-    its arrays and estimate."""
+    enough: a step too few per trial moved the weights by 0.1). Leaves the trials' counts
+    and body at the best; returns the speed, its arrays and estimate."""
     from bayes_modirl.inference.latent import fit_latent_map
-    from bayes_modirl.inference.tracking import filtered_body
 
     steps = np.mean([tr.n_steps for tr in trials])
-    counts = [tr.n_steps for tr in trials]
     best: tuple | None = None
-    for k in range(-SPEED_STEPS, SPEED_STEPS + 1) if speed is not None else [0]:
-        v = None if speed is None else speed * (1 + k / steps)
-        for tr, n in zip(trials, counts, strict=True):
-            if v is None:
-                tr.n_steps = n
-            else:
-                tr.set_speed(v, cfg)
+    for k in range(-SPEED_STEPS, SPEED_STEPS + 1):
+        v = speed * (1 + k / steps)
+        for tr in trials:
+            tr.set_speed(v, cfg)
         _walk_from_samples(trials)
-        first = _arrays(trials, cfg, q, gait_hz)
-        body = filtered_body(first, [tr.xy for tr in trials], est, est["sigma"])
-        for tr, xy in zip(trials, body, strict=True):
-            tr.xy, tr.radius, tr.keep = xy, BODY_RADIUS_M, BODY_KEEP
-        arrays = _arrays(trials, cfg, q, gait_hz)
+        arrays = _walk_along_body(trials, cfg, q, _arrays(trials, cfg, q, gait_hz), est, gait_hz)
         fitted = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
         if best is None or fitted["log_likelihood"] > best[2]["log_likelihood"]:
-            best = (v, arrays, fitted, body)
+            best = (v, arrays, fitted, [tr.xy for tr in trials])
     v, arrays, fitted, body = best
-    for tr, xy, n in zip(trials, body, counts, strict=True):
-        if v is None:
-            tr.n_steps = n
-        else:
-            tr.set_speed(v, cfg)
+    for tr, xy in zip(trials, body, strict=True):
+        tr.set_speed(v, cfg)
         tr.xy = xy
     return v, arrays, fitted
 
@@ -736,7 +742,6 @@ def _fit_hidden(
     the first time, the lattice's offsets profiled again and the speed chosen again by
     refitted estimates."""
     from bayes_modirl.inference.latent import fit_latent_map
-    from bayes_modirl.inference.tracking import filtered_body
 
     est = {**est, "sigma": PILOT_NOISE_M if sigma is None else sigma}
     # the gait and the walking speed, on the sequences walked between the recorded samples
@@ -752,10 +757,7 @@ def _fit_hidden(
     # twice: the body filtered, the sequences walked between its positions, the estimate;
     # after the first, the speed again among its neighbours, each refitted
     for k in range(2):
-        body = filtered_body(arrays, [tr.xy for tr in trials], est, est["sigma"])
-        for tr, xy in zip(trials, body, strict=True):
-            tr.xy, tr.radius, tr.keep = xy, BODY_RADIUS_M, BODY_KEEP
-        arrays = _arrays(trials, cfg, q, gait_hz)
+        arrays = _walk_along_body(trials, cfg, q, arrays, est, gait_hz)
         est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
         if estimate_offsets and k == 0:
             _profile(trials, cfg, q, est, est["sigma"], offsets=True, steps=False, gait_hz=gait_hz)
