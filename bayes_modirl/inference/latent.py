@@ -58,6 +58,7 @@ __all__ = [
     "latent_model",
     "log_likelihood_at",
     "sample_latent",
+    "sequence_log_policy",
     "sway_log_likelihood",
     "sway_on_grid",
     "sway_value_and_grad",
@@ -87,7 +88,9 @@ class LatentArrays:
     F
         Unit Q-values of the distinct decision states, shape (U, N, A).
     code
-        Row of ``F`` of each decision, shape (R, S) int.
+        Row of ``F`` of each decision, shape (R, K, S) int: with K > 1, the decisions'
+        states at K positions of the sequence's start (the body's uncertainty; a
+        sequence's policy term is the mean over them, :func:`sequence_log_policy`).
     actions
         Shape (R, S) int.
     mask
@@ -149,13 +152,16 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
     LatentArrays
     """
     W = candidates[0].window
-    S = max(c.states.shape[1] for c in candidates)
+    S = max(c.actions.shape[1] for c in candidates)
+    K = max(c.states.shape[1] if c.states.ndim == 4 else 1 for c in candidates)
     base = 0
     segs, restarts, states, actions, masks, normals = [], [], [], [], [], []
     offsets, rows = [], []
     for c in candidates:
-        pad = ((0, 0), (0, S - c.states.shape[1]))
-        states.append(np.pad(c.states, (*pad, (0, 0))))
+        pad = ((0, 0), (0, S - c.actions.shape[1]))
+        st = c.states if c.states.ndim == 4 else c.states[:, None]
+        st = np.broadcast_to(st, (len(st), K, *st.shape[2:]))  # (R, K, S_c, N)
+        states.append(np.pad(st, ((0, 0), (0, 0), pad[1], (0, 0))))
         actions.append(np.pad(c.actions, pad))
         masks.append(np.pad(c.mask, pad))
         normals.append(c.normal[c.interval + 1])
@@ -164,11 +170,14 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
         segs.append(((base + c.interval) * W + c.start) * W + c.end)
         restarts.append(c.restart)
         base += c.n_intervals
-    states_all = np.concatenate(states)
+    states_all = np.concatenate(states).transpose(0, 2, 1, 3)  # (R, S, K, N)
     mask = np.concatenate(masks)
-    distinct, inverse = np.unique(states_all[mask], axis=0, return_inverse=True)
-    code = np.zeros(mask.shape, int)
-    code[mask] = inverse.reshape(-1)
+    distinct, inverse = np.unique(
+        states_all[mask].reshape(-1, states_all.shape[-1]), axis=0, return_inverse=True
+    )
+    code = np.zeros((*mask.shape, K), int)
+    code[mask] = inverse.reshape(-1, K)
+    code = code.transpose(0, 2, 1)  # (R, K, S)
     return LatentArrays(
         F=np.asarray(features(distinct), np.float32),
         code=code,
@@ -182,6 +191,28 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
         window=W,
         n_steps=int(sum(c.n_steps for c in candidates)),
     )
+
+
+def sequence_log_policy(
+    logp: jax.Array, code: jax.Array, actions: jax.Array, mask: jax.Array
+) -> jax.Array:
+    """Each sequence's log probability under the policy, its decisions' states averaged.
+
+    Parameters
+    ----------
+    logp
+        Log policy of each distinct state, shape (U, A).
+    code, actions, mask
+        As in :class:`LatentArrays`: shapes (R, K, S), (R, S), (R, S).
+
+    Returns
+    -------
+    jax.Array
+        ``log (1/K) Σ_k Π_s π(a_s | state_{k,s})``, shape (R,).
+    """
+    code, actions, mask = jnp.asarray(code), jnp.asarray(actions), jnp.asarray(mask)
+    node = (logp[code, actions[:, None, :]] * mask[:, None, :]).sum(axis=-1)  # (R, K)
+    return jax.nn.logsumexp(node, axis=1) - jnp.log(node.shape[1])
 
 
 def latent_log_likelihood(
@@ -222,7 +253,7 @@ def latent_log_likelihood(
     if bias is not None:
         logits = logits + bias
     logp = jax.nn.log_softmax(logits, axis=-1)  # (U, A)
-    node = logp[jnp.asarray(arrays.code), jnp.asarray(arrays.actions)] * jnp.asarray(arrays.mask)
+    policy = sequence_log_policy(logp, arrays.code, arrays.actions, arrays.mask)
     e = jnp.asarray(arrays.end_offset)
     if shift is not None:
         e = e + shift[jnp.asarray(arrays.row_interval)]
@@ -235,7 +266,7 @@ def latent_log_likelihood(
         - across**2 / (2 * s_across**2)
         - jnp.log(2 * jnp.pi * s_along * s_across)
     )
-    v = node.sum(axis=1) + emission
+    v = policy + emission
     seg = jnp.asarray(arrays.segment)
     n_seg = J * W * W
     top = jax.ops.segment_max(v, seg, n_seg)

@@ -28,6 +28,10 @@ The candidate sequences may be walked from corrected samples ``ŷ`` (the body pa
 estimated by a first pass of this filter, :func:`filtered_body`): ``shift = y − ŷ`` at each
 sample then enters the measurement, so that the likelihood stays that of the recorded
 ``y``, while the sequences kept and their module states follow the body.
+
+A trial may bring several candidate sets, one per lattice offset (the heading lattice's
+rotation, which the recording does not give): its likelihood is then their mean, the
+offset summed over with a uniform prior instead of fixed at one value.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bayes_modirl.inference.latent import LatentArrays, latent_arrays
+from bayes_modirl.inference.latent import LatentArrays, latent_arrays, sequence_log_policy
 from bayes_modirl.world.sparse import MAX_DECISIONS, Candidates
 
 __all__ = [
@@ -49,6 +53,7 @@ __all__ = [
     "SWAY_PRIOR_M",
     "TrackingArrays",
     "filtered_body",
+    "set_log_likelihoods",
     "tracking_arrays",
     "tracking_log_likelihood",
 ]
@@ -76,7 +81,7 @@ def _bucket(n: int, size: int) -> int:
     jax.tree_util.register_dataclass,
     data_fields=[
         *("latent", "rows", "normal_from", "normal_to", "dt"),
-        *("shift_from", "shift", "frequency"),
+        *("shift_from", "shift", "frequency", "interval_trial", "trial_group"),
     ],
     meta_fields=[],
 )
@@ -106,6 +111,13 @@ class TrackingArrays:
         interval's start and end (m), shape (J, 2) each.
     frequency
         The gait frequency ``f`` (Hz), shape ().
+    interval_trial
+        The candidate set (one trial at one lattice offset) each interval belongs to,
+        shape (J,) int (0 for the padding, which adds nothing).
+    trial_group
+        The trial of each candidate set, shape (T,) int, padded with −1 to a multiple of
+        8: the likelihood of a trial with several candidate sets is their mean
+        (:func:`tracking_log_likelihood`).
     """
 
     latent: LatentArrays
@@ -116,6 +128,8 @@ class TrackingArrays:
     shift_from: np.ndarray
     shift: np.ndarray
     frequency: np.ndarray
+    interval_trial: np.ndarray
+    trial_group: np.ndarray
 
     @property
     def F(self) -> np.ndarray:
@@ -150,13 +164,15 @@ def tracking_arrays(
     frequency: float,
     *,
     shift: list[np.ndarray] | None = None,
+    groups: list[int] | None = None,
 ) -> TrackingArrays:
     """Stack trials' candidates for :func:`tracking_log_likelihood`.
 
     Parameters
     ----------
     candidates
-        One per trial, all with the same window.
+        One per trial (or, with ``groups``, per trial and lattice offset), all with the
+        same window.
     features
         ``states (P, N) -> unit Q-values (P, N, A)``.
     frequency
@@ -164,6 +180,9 @@ def tracking_arrays(
     shift
         Per trial, the recorded samples minus those the candidates were walked between,
         shape (K, 2) each; ``None``: none.
+    groups
+        The trial of each candidate set, when a trial has several (its lattice offset
+        summed over with a uniform prior); ``None``: one set per trial.
 
     Returns
     -------
@@ -178,7 +197,7 @@ def tracking_arrays(
     Jp = _bucket(J, 64)  # padded with empty intervals that restart the chain
     latent = LatentArrays(
         F=np.pad(latent.F, ((0, Up - U), (0, 0), (0, 0))),
-        code=np.pad(latent.code, pad_rows),
+        code=np.pad(latent.code, ((0, Rp - R), (0, 0), (0, MAX_DECISIONS - S))),
         actions=np.pad(latent.actions, pad_rows),
         mask=np.pad(latent.mask, pad_rows),
         end_offset=np.pad(latent.end_offset, ((0, Rp - R), (0, 0))),
@@ -200,6 +219,11 @@ def tracking_arrays(
         rows[j, : len(r)] = r
     if shift is None:
         shift = [np.zeros((c.n_intervals + 1, 2)) for c in candidates]
+    T = len(candidates)
+    trial_group = np.full(_bucket(T, 8), -1)
+    trial_group[:T] = np.arange(T) if groups is None else groups
+    interval_trial = np.zeros(Jp, int)
+    interval_trial[:J] = np.repeat(np.arange(T), [c.n_intervals for c in candidates])
 
     def per_interval(parts: list[np.ndarray]) -> np.ndarray:
         whole = np.concatenate(parts).astype(np.float32)
@@ -214,6 +238,8 @@ def tracking_arrays(
         shift_from=per_interval([s[:-1] for s in shift]),
         shift=per_interval([s[1:] for s in shift]),
         frequency=np.float32(frequency),
+        interval_trial=interval_trial,
+        trial_group=trial_group,
     )
 
 
@@ -233,6 +259,7 @@ def tracking_log_likelihood(
     sigma: jax.Array,
     *,
     means: bool = False,
+    per_interval: bool = False,
 ) -> jax.Array | tuple[jax.Array, jax.Array]:
     """``log p(samples | w, η, b, σ, f)`` with the body and the gait hidden (module docstring).
 
@@ -246,12 +273,18 @@ def tracking_log_likelihood(
         The tracker's noise (m), shape ().
     means
         Also return the filtered body position at each interval's end, relative to the
-        sample the sequences were walked to, shape (J, 2).
+        sample the sequences were walked to, shape (J, 2), and its variance per axis
+        (the mean of the two), shape (J,).
+    per_interval
+        Return each interval's term instead, ``log p(y_{j+1} | y_0..y_j)`` within its
+        candidate set, shape (J,) (0 for the padding).
 
     Returns
     -------
     jax.Array
-        Shape (); with ``means``, a pair.
+        Shape (): the sum over the trials of the log of the mean of each trial's candidate
+        sets' likelihoods (their lattice offsets summed over with a uniform prior); with
+        ``means``, a pair (the total, and the positions and variances).
     """
     lat = arrays.latent
     W = lat.window
@@ -259,7 +292,7 @@ def tracking_log_likelihood(
     if bias is not None:
         logits = logits + bias
     logp = jax.nn.log_softmax(logits, axis=-1)
-    policy = (logp[lat.code, lat.actions] * lat.mask).sum(axis=1)  # (R,)
+    policy = sequence_log_policy(logp, lat.code, lat.actions, lat.mask)  # (R,)
     rows = jnp.asarray(arrays.rows)
     valid = rows >= 0
     r = jnp.maximum(rows, 0)
@@ -318,7 +351,11 @@ def tracking_log_likelihood(
         norm = jax.nn.logsumexp(new)
         reached = norm > _NEG / 2
         alpha_new = jnp.where(reached, new - norm, uniform)
-        out = (jnp.where(reached, norm, 0.0), jnp.exp(alpha_new) @ mu_new[:, :2])
+        prob = jnp.exp(alpha_new)
+        mean = prob @ mu_new[:, :2]
+        within = (P_new[:, 0, 0] + P_new[:, 1, 1]) / 2
+        between = jnp.sum((mu_new[:, :2] - mean) ** 2, axis=-1) / 2
+        out = (jnp.where(reached, norm, 0.0), mean, prob @ (within + between))
         return (alpha_new, mu_new, P_new), out
 
     xs = (
@@ -335,26 +372,80 @@ def tracking_log_likelihood(
         jnp.asarray(arrays.shift),
     )
     init = (uniform, jnp.zeros((W, 4)), prior(jnp.asarray(arrays.normal_from)[0]))
-    _, (norms, body) = jax.lax.scan(step, init, xs)
-    return (norms.sum(), body) if means else norms.sum()
+    _, (norms, body, var) = jax.lax.scan(step, init, xs)
+    if per_interval:
+        return norms
+    ell = jax.ops.segment_sum(norms, jnp.asarray(arrays.interval_trial), len(arrays.trial_group))
+    total = _mean_per_trial(ell, jnp.asarray(arrays.trial_group))
+    return (total, (body, var)) if means else total
+
+
+def _mean_per_trial(ell: jax.Array, group: jax.Array) -> jax.Array:
+    """``Σ_trials log mean exp(ell)`` over each trial's candidate sets (``group`` −1: none)."""
+    T = ell.shape[0]
+    used = group >= 0
+    g = jnp.maximum(group, 0)
+    top = jax.ops.segment_max(jnp.where(used, ell, -jnp.inf), g, T)
+    top = jax.lax.stop_gradient(jnp.where(jnp.isfinite(top), top, 0.0))
+    rel = jnp.where(used, ell - top[g], -jnp.inf)
+    total = jax.ops.segment_sum(jnp.exp(rel), g, T)
+    count = jax.ops.segment_sum(used.astype(ell.dtype), g, T)
+    have = count > 0
+    return jnp.sum(jnp.where(have, top + jnp.log(jnp.where(have, total / count, 1.0)), 0.0))
 
 
 @jax.jit
-def _filtered(
+def _per_interval(
     arrays: TrackingArrays, w: jax.Array, eta: jax.Array, bias: jax.Array | None, sigma: jax.Array
-) -> tuple[jax.Array, jax.Array]:
-    return tracking_log_likelihood(arrays, w, eta, bias, sigma, means=True)
+) -> jax.Array:
+    return tracking_log_likelihood(arrays, w, eta, bias, sigma, per_interval=True)
 
 
-def filtered_body(
-    arrays: TrackingArrays, walked: list[np.ndarray], est: dict, sigma: float
-) -> list[np.ndarray]:
-    """The body path at every sample, filtered at the estimate ``est``.
+def set_log_likelihoods(arrays: TrackingArrays, est: dict, sigma: float) -> np.ndarray:
+    """Each candidate set's log likelihood at the estimate ``est``.
 
     Parameters
     ----------
     arrays
         From :func:`tracking_arrays`.
+    est
+        ``w``, ``eta`` and ``action_bias`` (or ``None``).
+    sigma
+        The tracker's noise (m).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (T,), one per candidate set (trial and lattice offset) in the order given.
+    """
+    bias = est.get("action_bias")
+    norms = _per_interval(
+        jax.tree_util.tree_map(jnp.asarray, arrays),
+        jnp.asarray(est["w"], jnp.float32),
+        jnp.float32(est["eta"]),
+        None if bias is None else jnp.asarray(bias, jnp.float32),
+        jnp.float32(sigma),
+    )
+    T = int(np.sum(arrays.trial_group >= 0))
+    return np.bincount(arrays.interval_trial, np.asarray(norms, float), minlength=T)[:T]
+
+
+@jax.jit
+def _filtered(
+    arrays: TrackingArrays, w: jax.Array, eta: jax.Array, bias: jax.Array | None, sigma: jax.Array
+) -> tuple[jax.Array, tuple[jax.Array, jax.Array]]:
+    return tracking_log_likelihood(arrays, w, eta, bias, sigma, means=True)
+
+
+def filtered_body(
+    arrays: TrackingArrays, walked: list[np.ndarray], est: dict, sigma: float
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The body path at every sample, filtered at the estimate ``est``, and its uncertainty.
+
+    Parameters
+    ----------
+    arrays
+        From :func:`tracking_arrays`, one candidate set per trial.
     walked
         Per trial, the samples its candidates were walked between, shape (K, 2) each.
     est
@@ -364,24 +455,32 @@ def filtered_body(
 
     Returns
     -------
-    list of numpy.ndarray
+    body : list of numpy.ndarray
         Per trial, shape (K, 2): the filtered body position (the sample itself at a
         chain's start).
+    sd : list of numpy.ndarray
+        Per trial, shape (K,): the filter's sd of that position per axis (the mean of
+        the two axes' variances; at a chain's start, the sway's prior and the noise:
+        ``√(a²/2 + σ²)``).
     """
     data = jax.tree_util.tree_map(jnp.asarray, arrays)
     bias = est.get("action_bias")
-    _, body = _filtered(
+    _, (body, var) = _filtered(
         data,
         jnp.asarray(est["w"], jnp.float32),
         jnp.float32(est["eta"]),
         None if bias is None else jnp.asarray(bias, jnp.float32),
         jnp.float32(sigma),
     )
-    body = np.asarray(body, float)
-    out, base = [], 0
+    body, var = np.asarray(body, float), np.asarray(var, float)
+    first = np.sqrt(SWAY_PRIOR_M**2 / 2 + float(sigma) ** 2)
+    out, sds, base = [], [], 0
     for y in walked:
+        n = len(y) - 1
         corrected = np.array(y, float)
-        corrected[1:] += body[base : base + len(y) - 1]  # 0 where an interval has none
+        corrected[1:] += body[base : base + n]  # 0 where an interval has none
+        # where no sequence reached a sample, the filter restarts from the prior's spread
+        sds.append(np.concatenate([[first], np.sqrt(np.maximum(var[base : base + n], 0))]))
         out.append(corrected)
-        base += len(y) - 1
-    return out
+        base += n
+    return out, sds

@@ -22,7 +22,12 @@ of :data:`STEP_RATIOS` (``profile_steps``, the default), or with the body hidden
 trial's duration times one walking speed per walker, the most likely of
 :data:`SPEED_RATIOS` times its smoothed paths' speed; or 1; or counts given (``n_steps``).
 The heading lattice's offset is estimated by maximum likelihood (a profile over
-:data:`N_OFFSETS` offsets at a pilot estimate, twice).
+:data:`N_OFFSETS` offsets at a pilot estimate, twice); with the body hidden, the final fit
+sums each trial's likely offsets (:data:`MIX_NATS`, :data:`MIX_MAX`) with a uniform prior
+instead of fixing one, and observes every sequence's decision states at
+:data:`~bayes_modirl.world.sparse.BODY_POINTS` positions about its start, with the filter's
+uncertainty of the body there, the policy averaged over them (a few millimetres move the
+binned distances near the walkway and the objects).
 
 The posterior is summarised from draws of the Laplace approximation at the
 maximum-likelihood estimate (``method="laplace"``, the default), or sampled by NUTS.
@@ -51,6 +56,8 @@ if TYPE_CHECKING:
     from bayes_modirl.inference.tracking import TrackingArrays
 
 __all__ = [
+    "MIX_MAX",
+    "MIX_NATS",
     "N_OFFSETS",
     "SIGMA",
     "SPEED_RATIOS",
@@ -109,6 +116,13 @@ FIRST_RADIUS_M = 0.10
 BODY_RADIUS_M = 0.05
 BODY_KEEP = 4
 
+#: With the body hidden and the offsets estimated: each trial's lattice offset is summed
+#: over (a uniform prior on the grid of :data:`N_OFFSETS`) in the final fit, over the
+#: offsets within :data:`MIX_NATS` of the most likely at the estimate (at most
+#: :data:`MIX_MAX`; the others add less than e⁻⁸ each).
+MIX_NATS = 8.0
+MIX_MAX = 4
+
 CI_PROB = 0.94
 
 
@@ -122,6 +136,11 @@ class SparseTrial:
         self.path_steps = path_steps(t, xy, cfg.step_length)
         self.n_steps = max(round(self.path_steps), 2)
         self.offset = 0.0
+        self.offset_ll: dict[float, float] = {}
+        self.mixture: list[float] = []
+        self.mixture_probability: list[float] = []
+        self.filtered_sd: np.ndarray | None = None
+        self.body_sd: np.ndarray | None = None
         self.radius = 0.0
         self.keep = 24
         self.raw_xy = xy
@@ -137,11 +156,13 @@ class SparseTrial:
         """Take ``ratio`` × the smoothed path's length in steps as the step count."""
         self.n_steps = max(round(ratio * self.path_steps), 2)
 
-    def candidates(self, cfg: WorldConfig) -> Candidates:
-        """The trial's candidate sequences at its step count, lattice offset and radius."""
+    def candidates(self, cfg: WorldConfig, offset: float | None = None) -> Candidates:
+        """The trial's candidate sequences at its step count, lattice offset (or
+        ``offset``) and radius (their states averaged over ``body_sd``, when set)."""
         return candidate_sequences(
-            self.t, self.xy, self.layout, cfg, self.n_steps, self.offset,
-            keep=self.keep, radius=self.radius,
+            self.t, self.xy, self.layout, cfg, self.n_steps,
+            self.offset if offset is None else offset, keep=self.keep, radius=self.radius,
+            body_sd=self.body_sd,
         )  # fmt: skip
 
 
@@ -186,18 +207,33 @@ def sparse_trials(
 
 
 def _arrays(
-    trials: list[SparseTrial], cfg: WorldConfig, q: QTables, gait_hz: float | None = None
+    trials: list[SparseTrial],
+    cfg: WorldConfig,
+    q: QTables,
+    gait_hz: float | None = None,
+    *,
+    mixture: bool = False,
 ) -> LatentArrays | TrackingArrays:
     """The likelihood's arrays: the samples as start points, or (with ``gait_hz``) the
-    body and the gait hidden, the candidates walked between the trials' current ``xy``."""
+    body and the gait hidden, the candidates walked between the trials' current ``xy``;
+    with ``mixture``, one candidate set per offset of each trial's ``mixture``."""
     from bayes_modirl.inference.latent import latent_arrays
     from bayes_modirl.inference.tracking import tracking_arrays
 
-    candidates = [tr.candidates(cfg) for tr in trials]
     if gait_hz is None:
-        return latent_arrays(candidates, q.features)
-    shift = [tr.raw_xy - tr.xy for tr in trials]
-    return tracking_arrays(candidates, q.features, gait_hz, shift=shift)
+        return latent_arrays([tr.candidates(cfg) for tr in trials], q.features)
+    sets = [
+        (k, tr, off)
+        for k, tr in enumerate(trials)
+        for off in (tr.mixture if mixture and tr.mixture else [tr.offset])
+    ]
+    return tracking_arrays(
+        [tr.candidates(cfg, off) for _, tr, off in sets],
+        q.features,
+        gait_hz,
+        shift=[tr.raw_xy - tr.xy for _, tr, _ in sets],
+        groups=[k for k, _, _ in sets],
+    )
 
 
 def _set_radius(trials: list[SparseTrial], sigma: float | tuple[float, float]) -> None:
@@ -231,11 +267,11 @@ def _profile(
         unit, _ = lattice_unit(cfg)
         grid = [float(g) for g in np.arange(N_OFFSETS) * unit / N_OFFSETS]
         for tr in trials:
-            values = []
+            tr.offset_ll = {}
             for g in grid:
                 tr.offset = g
-                values.append(ll([tr]))
-            tr.offset = grid[int(np.argmax(values))]
+                tr.offset_ll[g] = ll([tr])
+            tr.offset = max(tr.offset_ll, key=tr.offset_ll.get)
     if not steps:
         return None
     totals = []
@@ -449,7 +485,10 @@ def fit_sparse(
         over the smoothed paths' length in steps, when profiled; else ``None``),
         ``speed_m_s`` (the model steps' length over the recording's time), ``position``,
         ``gait_hz`` (``"hidden"``; else ``None``), ``trials``
-        (``trial``, ``n_steps``, the lattice's ``offset_deg`` and the sinusoidal sway
+        (``trial``, ``n_steps``, the lattice's ``offset_deg`` (the most probable), with
+        the body hidden and the offsets estimated ``offsets_deg`` and
+        ``offset_probability`` (the offsets summed over in the final fit and their
+        posterior probabilities at the estimate; else ``None``), and the sinusoidal sway
         found with ``sway``), ``seconds``.
     """
     if method not in ("laplace", "nuts", "mle"):
@@ -564,7 +603,7 @@ def _fit_walker(
     modules = tuple(cfg.module_names)
     out: dict[str, Any] = {
         "subject": trials[0].subject,
-        "n_steps": arrays.n_steps,
+        "n_steps": sum(tr.n_steps for tr in trials),
         "n_intervals": sum(len(tr.t) - 1 for tr in trials),
         "step_ratio": ratio,
         "speed_m_s": sum(tr.n_steps for tr in trials)
@@ -577,6 +616,8 @@ def _fit_walker(
                 "trial": tr.trial,
                 "n_steps": tr.n_steps,
                 "offset_deg": float(np.rad2deg(tr.offset)),
+                "offsets_deg": [float(np.rad2deg(o)) for o in tr.mixture] or None,
+                "offset_probability": tr.mixture_probability or None,
                 "sway_m": None if tr.sway is None else tr.sway[0],
                 "sway_hz": None if tr.sway is None else tr.sway[1],
             }
@@ -679,12 +720,13 @@ def _walk_along_body(
 ) -> TrackingArrays:
     """Filter the body at ``est`` (``arrays`` walked between the trials' current ``xy``),
     take its positions as the trials' ``xy`` (within :data:`BODY_RADIUS_M`, at least
-    :data:`BODY_KEEP` per start heading) and return the arrays walked between them."""
+    :data:`BODY_KEEP` per start heading) and its sd as their ``filtered_sd``, and return
+    the arrays walked between them."""
     from bayes_modirl.inference.tracking import filtered_body
 
-    body = filtered_body(arrays, [tr.xy for tr in trials], est, est["sigma"])
-    for tr, xy in zip(trials, body, strict=True):
-        tr.xy, tr.radius, tr.keep = xy, BODY_RADIUS_M, BODY_KEEP
+    body, sd = filtered_body(arrays, [tr.xy for tr in trials], est, est["sigma"])
+    for tr, xy, s in zip(trials, body, sd, strict=True):
+        tr.xy, tr.radius, tr.keep, tr.filtered_sd = xy, BODY_RADIUS_M, BODY_KEEP, s
     return _arrays(trials, cfg, q, gait_hz)
 
 
@@ -767,8 +809,49 @@ def _fit_hidden(
             speed, arrays, est = _refit_speed(
                 trials, cfg, q, est, gait_hz, speed, sigma=sigma, action_bias=action_bias
             )
+    # the final fit: the decisions' states averaged over the body's uncertainty, and the
+    # lattice's offsets summed over
+    for tr in trials:
+        tr.body_sd = tr.filtered_sd
+    if estimate_offsets:
+        arrays, est = _fit_offset_mixture(trials, cfg, q, est, gait_hz, sigma, action_bias)
+    else:
+        arrays = _arrays(trials, cfg, q, gait_hz)
+        est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
     ratio = None if speed is None else speed / smooth
     return arrays, est, ratio, gait_hz
+
+
+def _fit_offset_mixture(
+    trials: list[SparseTrial],
+    cfg: WorldConfig,
+    q: QTables,
+    est: dict[str, Any],
+    gait_hz: float,
+    sigma: float | None,
+    action_bias: bool,
+) -> tuple[TrackingArrays, dict[str, Any]]:
+    """The lattice's offsets profiled at ``est`` along the current body, each trial's
+    likely ones (:data:`MIX_NATS`, :data:`MIX_MAX`) summed over, and the estimate refitted
+    on that mixture; sets each trial's ``mixture`` and ``mixture_probability`` (the
+    offsets' posterior probabilities at the estimate) and returns the arrays and estimate."""
+    from bayes_modirl.inference.latent import fit_latent_map
+    from bayes_modirl.inference.tracking import set_log_likelihoods
+
+    _profile(trials, cfg, q, est, est["sigma"], offsets=True, steps=False, gait_hz=gait_hz)
+    for tr in trials:
+        best = tr.offset_ll[tr.offset]
+        near = [o for o, v in tr.offset_ll.items() if v >= best - MIX_NATS]
+        tr.mixture = sorted(near, key=lambda o: -tr.offset_ll[o])[:MIX_MAX]
+    arrays = _arrays(trials, cfg, q, gait_hz, mixture=True)
+    est = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
+    ell = iter(set_log_likelihoods(arrays, est, est["sigma"]))
+    for tr in trials:
+        v = np.array([next(ell) for _ in tr.mixture])
+        p = np.exp(v - v.max())
+        tr.mixture_probability = (p / p.sum()).tolist()
+        tr.offset = tr.mixture[int(np.argmax(p))]
+    return arrays, est
 
 
 def _posterior(

@@ -44,10 +44,14 @@ from bayes_modirl.world.modules import Scene
 from bayes_modirl.world.trajectory import first_contact
 from bayes_modirl.world.walker import observe
 
-__all__ = ["Candidates", "candidate_sequences", "lattice_unit"]
+__all__ = ["BODY_POINTS", "MAX_DECISIONS", "Candidates", "candidate_sequences", "lattice_unit"]
 
 #: Most decisions between two samples; a longer gap restarts the chain after it.
 MAX_DECISIONS = 6
+
+#: Positions of a sequence's start at which its decisions' states are observed when the
+#: walker's position is uncertain (``body_sd``): half on each of two rings (even, ≥ 6).
+BODY_POINTS = 6
 
 
 @dataclass(frozen=True)
@@ -61,7 +65,8 @@ class Candidates:
     ----------
     states
         Module states at each decision, shape (R, S, N) int (S: most decisions per
-        interval; padding where ``mask`` is false).
+        interval; padding where ``mask`` is false); with a ``body_sd``, shape
+        (R, K, S, N): at K positions of the sequence's start about the one walked from.
     actions
         The sequence's actions, shape (R, S) int.
     mask
@@ -135,6 +140,21 @@ def _sequences(n: int, n_actions: int) -> np.ndarray:
     return np.array(list(itertools.product(range(n_actions), repeat=n)), int).reshape(-1, n)
 
 
+def _ring(body_sd: np.ndarray, interval: np.ndarray) -> list[np.ndarray]:
+    """The :data:`BODY_POINTS` displacements of each decision's sequence start, at its
+    interval's start sample: equally spaced in angle, alternately on rings of radius
+    ``sd`` and ``√3 · sd`` (mean 0, covariance ``sd² I``), turned by the golden angle per
+    interval; a list of (P, 2) arrays."""
+    golden = np.pi * (3.0 - np.sqrt(5.0))
+    sd = body_sd[interval]
+    out = []
+    for k in range(BODY_POINTS):
+        r = sd * (1.0 if k % 2 == 0 else np.sqrt(3.0))
+        a = golden * interval + 2 * np.pi * k / BODY_POINTS
+        out.append(np.stack([r * np.cos(a), r * np.sin(a)], axis=1))
+    return out
+
+
 def candidate_sequences(
     t: np.ndarray,
     xy: np.ndarray,
@@ -146,6 +166,7 @@ def candidate_sequences(
     half_window: int = 3,
     keep: int = 24,
     radius: float = 0.0,
+    body_sd: np.ndarray | None = None,
 ) -> Candidates:
     """Walk every action sequence between consecutive samples and keep the closest.
 
@@ -170,6 +191,11 @@ def candidate_sequences(
     radius
         Also kept: every sequence whose end lies within ``radius`` (m) of the next sample
         (a few of the emission's spreads, so that the sum over the sequences converges).
+    body_sd
+        The uncertainty (sd per axis, m) of the walker's position at each sample, shape
+        (K,): the decisions' states are then observed with each sequence's start moved
+        to :data:`BODY_POINTS` points about it with that covariance, so that the
+        likelihood averages the policy over where the walker was.
 
     Returns
     -------
@@ -268,9 +294,16 @@ def candidate_sequences(
         for k in kinds
     }
     walkways = () if layout.walkway is None else (layout.walkway,)
-    scene = Scene(pos, cat["head"][mask], objects, alive, walkways, np.zeros(P, int))
-    states = np.zeros((R, S, len(cfg.modules)), int)
-    states[mask] = observe(scene, cfg)
+    head = cat["head"][mask]
+    if body_sd is None:
+        states = np.zeros((R, S, len(cfg.modules)), int)
+        states[mask] = observe(Scene(pos, head, objects, alive, walkways, np.zeros(P, int)), cfg)
+    else:
+        interval = np.broadcast_to(cat["j"][:, None], mask.shape)[mask]  # (P,)
+        states = np.zeros((R, BODY_POINTS, S, len(cfg.modules)), int)
+        for k, d in enumerate(_ring(np.asarray(body_sd, float), interval)):
+            scene = Scene(pos + d, head, objects, alive, walkways, np.zeros(P, int))
+            states[:, k][mask] = observe(scene, cfg)
     return Candidates(
         states=states,
         actions=cat["act"],

@@ -16,6 +16,7 @@ from bayes_modirl.inference.tracking import (
     DRIFT_M,
     SWAY_DRIFT_M,
     SWAY_PRIOR_M,
+    filtered_body,
     tracking_arrays,
     tracking_log_likelihood,
 )
@@ -46,10 +47,11 @@ def _chain(y: np.ndarray, d: np.ndarray, normal: np.ndarray, times: np.ndarray) 
     )
 
 
-def _reference(y, d, normal, times, sigma, f) -> float:
-    """log p(y_1..y_J | y_0) of the linear-Gaussian model, by one dense covariance: body
-    p_{j+1} = p_j + d_j + drift, an oscillator (g, h) turning by 2πfΔt, y_j = p_j + g_j n_j
-    + noise; a vague prior on p_0 (sd 100 m) and N(0, a²) on (g_0, h_0)."""
+def _dense(y, d, normal, times, sigma, f):
+    """The linear-Gaussian model as one dense joint: body p_{j+1} = p_j + d_j + drift, an
+    oscillator (g, h) turning by 2πfΔt, y_j = p_j + g_j n_j + noise; a vague prior on p_0
+    (sd 100 m) and N(0, a²) on (g_0, h_0). Returns the states' mean and covariance (x_j =
+    (p, g, h) stacked) and the samples' mean and covariance."""
     J = len(d)
     D = 4 * (J + 1)
     mean = np.zeros(D)
@@ -79,7 +81,12 @@ def _reference(y, d, normal, times, sigma, f) -> float:
         H[2 * j : 2 * j + 2, 4 * j : 4 * j + 2] = np.eye(2)
         H[2 * j : 2 * j + 2, 4 * j + 2] = normal[j]
     cov_y = H @ cov_x @ H.T + sigma**2 * np.eye(2 * (J + 1))
-    mean_y = H @ mean
+    return mean, cov_x, H @ mean, cov_y, H
+
+
+def _reference(y, d, normal, times, sigma, f) -> float:
+    """log p(y_1..y_J | y_0) of the linear-Gaussian model (:func:`_dense`)."""
+    _, _, mean_y, cov_y, _ = _dense(y, d, normal, times, sigma, f)
     whole = multivariate_normal(mean_y, cov_y).logpdf(y.ravel())
     first = multivariate_normal(mean_y[:2], cov_y[:2, :2]).logpdf(y[0])
     return whole - first
@@ -111,6 +118,38 @@ def test_the_filter_of_one_chain_is_the_exact_gaussian_likelihood(shifted):
     other = tracking_arrays([c], lambda s: np.zeros((len(s), 3, A)), 1.4, shift=[y - walked])
     assert abs(float(tracking_log_likelihood(other, np.ones(3) / 3, 10.0, None, sigma)) - want) > 1
     assert abs(_reference(y, d, normal, times, 2 * sigma, f) + J * -np.log(A) - want) > 1
+
+
+def test_the_filtered_body_and_its_sd_are_the_gaussian_conditionals():
+    """With one candidate per interval, the filtered body at each sample and its sd per
+    axis are the mean and covariance of the body given the samples so far, conditioned in
+    the dense joint Gaussian; at the first sample, the sample itself with the prior's sd."""
+    rng = np.random.default_rng(3)
+    J = 8
+    times = np.cumsum(np.r_[0.0, rng.uniform(0.25, 0.35, J)])
+    d = rng.normal(0, 0.3, (J, 2))
+    normal = rng.normal(size=(J + 1, 2))
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    sigma, f = 0.006, 0.9
+    y = np.cumsum(np.r_[[[0.0, 0.0]], d], axis=0) + rng.normal(0, 0.02, (J + 1, 2))
+    c = _chain(y, d, normal, times)
+    arrays = tracking_arrays([c], lambda s: np.zeros((len(s), 3, A)), f)
+    est = {"w": np.ones(3) / 3, "eta": 10.0, "action_bias": None}
+    (body,), (sd,) = filtered_body(arrays, [y], est, sigma)
+    mean_x, cov_x, mean_y, cov_y, H = _dense(y, d, normal, times, sigma, f)
+    cov_xy = cov_x @ H.T
+    assert np.allclose(body[0], y[0]) and sd[0] == pytest.approx(
+        np.sqrt(SWAY_PRIOR_M**2 / 2 + sigma**2)
+    )
+    for j in range(1, J + 1):
+        seen = np.arange(2 * (j + 1))
+        p = slice(4 * j, 4 * j + 2)
+        gain = np.linalg.solve(cov_y[np.ix_(seen, seen)], cov_xy[p, seen].T).T
+        want_mean = mean_x[p] + gain @ (y[: j + 1].ravel() - mean_y[seen])
+        want_cov = cov_x[p, p] - gain @ cov_xy[p, seen].T
+        assert np.allclose(body[j], want_mean, atol=2e-4)
+        assert sd[j] == pytest.approx(np.sqrt(np.trace(want_cov) / 2), rel=0.02)
+    assert np.all(sd[1:] < sd[0])
 
 
 def test_the_laplace_draws_follow_the_inverse_hessian(qtables):
@@ -152,3 +191,51 @@ def test_the_laplace_draws_follow_the_inverse_hessian(qtables):
     assert np.allclose(z.mean(axis=0), x, atol=4 * np.sqrt(np.diag(cov) / 20000) + 1e-3)
     scale = np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
     assert np.all(np.abs(np.cov(z.T) - cov) < 0.05 * scale)
+
+
+def test_a_trial_with_several_lattice_offsets_has_their_mean_likelihood(qtables):
+    """A trial with candidate sets at two lattice offsets has the log of the mean of their
+    likelihoods (each computed from its own arrays), a trial with one set its likelihood;
+    the gradient in η is the reference's by finite differences, and each set's likelihood
+    is reported in order."""
+    import jax
+
+    from bayes_modirl.inference.tracking import set_log_likelihoods
+    from bayes_modirl.workflow.simulate import simulate_study
+    from bayes_modirl.world.config import WorldConfig
+    from bayes_modirl.world.sparse import candidate_sequences
+    from bayes_modirl.world.tracker import Tracker, record
+
+    study = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=2, n_steps=120, seed=4, qtables=qtables)
+    ep = study.episodes
+    recorded = [
+        record(ep.xy[i], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(i)) for i in range(2)
+    ]
+    unit = np.deg2rad(15.0) / 12
+
+    def cand(i: int, offset: float):
+        t, xy = recorded[i]
+        return candidate_sequences(t, xy, study.layouts[i], WorldConfig(), 120, offset)
+
+    true0, true1 = (float(ep.heading[i, 0]) for i in range(2))
+    sets = [cand(0, true0), cand(0, true0 + 2 * unit), cand(1, true1)]
+    f, sigma, w = 0.9, 0.01, np.array([0.5, 0.3, 0.2])
+    mixed = tracking_arrays(sets, qtables.features, f, groups=[0, 0, 1])
+
+    def alone(c, eta):
+        arrays = tracking_arrays([c], qtables.features, f)
+        return float(tracking_log_likelihood(arrays, w, eta, None, sigma))
+
+    def reference(eta: float) -> float:
+        a, b, c = (alone(s, eta) for s in sets)
+        return float(np.logaddexp(a, b) - np.log(2) + c)
+
+    ell = [alone(s, 30.0) for s in sets]
+    assert abs(ell[0] - ell[1]) > 0.5  # the offsets differ, so the mean is not either
+    got = float(tracking_log_likelihood(mixed, w, 30.0, None, sigma))
+    assert got == pytest.approx(reference(30.0), abs=0.05)
+    est = {"w": w, "eta": 30.0, "action_bias": None}
+    assert np.allclose(set_log_likelihoods(mixed, est, sigma), ell, atol=0.05)
+    grad = jax.grad(lambda e: tracking_log_likelihood(mixed, w, e, None, sigma))(30.0)
+    fd = (reference(31.0) - reference(29.0)) / 2
+    assert float(grad) == pytest.approx(fd, rel=0.02, abs=0.05)

@@ -64,17 +64,21 @@ def test_the_walkers_own_actions_are_the_nearest_candidate(study):
     assert found > 0.95 * c.n_intervals
 
 
-@pytest.mark.parametrize("sigma", [0.03, (0.01, 0.03)])
-def test_forward_algorithm_equals_the_sum_over_every_chain_of_sequences(study, qtables, sigma):
+@pytest.mark.parametrize(("sigma", "body_sd"), [(0.03, None), ((0.01, 0.03), None), (0.03, 0.02)])
+def test_forward_algorithm_equals_the_sum_over_every_chain_of_sequences(
+    study, qtables, sigma, body_sd
+):
     """Independent reference: sum, over every chain of candidates that join up (the end
     heading of one interval is the start of the next), of the product of their policy and
     emission terms, started uniform over the window; the emission isotropic, or with its
     own spread along and across the path (the end's offset projected on the path's
-    direction and normal at the next sample, computed here with angles)."""
+    direction and normal at the next sample, computed here with angles); with the body's
+    position uncertain, each sequence's policy term the mean over its states' draws."""
     ep = study.episodes
     t, y = record(ep.xy[1], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(3))
     keep = 6
-    c = candidate_sequences(t[:5], y[:5], study.layouts[1], CFG, 13, 0.1, keep=keep)
+    sd = None if body_sd is None else np.full(5, body_sd)
+    c = candidate_sequences(t[:5], y[:5], study.layouts[1], CFG, 13, 0.1, keep=keep, body_sd=sd)
     arr = latent_arrays([c], qtables.features)
     w, eta, b = np.array([0.6, 0.3, 0.1]), 20.0, np.array([0.2, 0.0, 0.5, -0.3, -0.4])
     got = float(latent_log_likelihood(arr, jnp.asarray(w), eta, jnp.asarray(b), sigma))
@@ -88,15 +92,21 @@ def test_forward_algorithm_equals_the_sum_over_every_chain_of_sequences(study, q
         - np.log(2 * np.pi * s_along * s_across)
     )
 
-    R, S, N = c.states.shape
-    F = qtables.features(c.states.reshape(-1, N)).reshape(R, S, N, -1)
+    states = c.states if body_sd is not None else c.states[:, None]
+    R, K, S, N = states.shape
+    if body_sd is not None:
+        assert K > 1 and any((states[:, k] != states[:, 0]).any() for k in range(K))
+    F = qtables.features(states.reshape(-1, N)).reshape(R, K, S, N, -1)
     v = np.empty(len(c.sq_dist))
     for r in range(len(v)):
-        total = 0.0
-        for i in np.flatnonzero(c.mask[r]):
-            z = eta * F[r, i].T @ w + b
-            total += z[c.actions[r, i]] - np.log(np.exp(z).sum())
-        v[r] = total + emission[r]
+        per_draw = []
+        for k in range(K):
+            total = 0.0
+            for i in np.flatnonzero(c.mask[r]):
+                z = eta * F[r, k, i].T @ w + b
+                total += z[c.actions[r, i]] - np.log(np.exp(z).sum())
+            per_draw.append(total)
+        v[r] = np.logaddexp.reduce(per_draw) - np.log(K) + emission[r]
     by_interval = [np.flatnonzero(c.interval == j) for j in range(c.n_intervals)]
     assert not c.restart[1:].any() and all(len(g) for g in by_interval)
     terms = []
@@ -129,6 +139,32 @@ def test_the_sum_over_sequences_converges_within_a_few_spreads(study, qtables, s
     nearest, within4, within6 = ll(0.0), ll(4 * sigma), ll(6 * sigma)
     assert abs(within6 - within4) < 0.05
     assert within6 - nearest > (10.0 if sigma > 0.02 else 1.0)
+
+
+def test_the_states_under_the_bodys_uncertainty(study):
+    """With ``body_sd``, each sequence's states are observed at :data:`BODY_POINTS`
+    positions of its start, whose displacements have mean 0 and covariance sd² I; with
+    sd 0 every draw is the state without it, with sd 2 cm some differ."""
+    from bayes_modirl.world.sparse import BODY_POINTS, _ring
+
+    interval = np.arange(200) % 7
+    sd = np.linspace(0.005, 0.03, 7)
+    d = np.stack(_ring(sd, interval))  # (K, P, 2)
+    assert d.shape == (BODY_POINTS, 200, 2)
+    assert np.allclose(d.mean(axis=0), 0.0, atol=1e-12)
+    cov = np.einsum("kpi,kpj->pij", d, d) / BODY_POINTS
+    assert np.allclose(cov, sd[interval, None, None] ** 2 * np.eye(2))
+    ep = study.episodes
+    t, y = record(ep.xy[0], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(0))
+    args = (t, y, study.layouts[0], CFG, 300, float(ep.heading[0, 0]))
+    plain = candidate_sequences(*args, keep=4)
+    zero = candidate_sequences(*args, keep=4, body_sd=np.zeros(len(t)))
+    assert zero.states.shape == (len(plain.states), BODY_POINTS, *plain.states.shape[1:])
+    assert all(np.array_equal(zero.states[:, k], plain.states) for k in range(BODY_POINTS))
+    moved = candidate_sequences(*args, keep=4, body_sd=np.full(len(t), 0.02))
+    changed = (moved.states != plain.states[:, None]).any(axis=-1)  # (R, K, S)
+    share = changed[np.broadcast_to(plain.mask[:, None], changed.shape)].mean()
+    assert 0.01 < share < 0.5
 
 
 def test_sparse_fit_recovers_eta_where_arc_length_encoding_does_not(study, qtables, tmp_path):
@@ -241,12 +277,16 @@ def test_fit_sparse_cli_writes_the_fit_per_subject(tmp_path, qtables):
     for f in result["fits"]:
         assert np.isclose(sum(f["weights"]["mean"]), 1.0)
         assert f["eta"]["mean"] > 0
-        assert 0 <= f["trials"][0]["offset_deg"] < 15
+        (trial,) = f["trials"]
+        assert 0 <= trial["offset_deg"] < 15
+        # the offsets summed over in the final fit, the reported one the most probable
+        mix, prob = trial["offsets_deg"], trial["offset_probability"]
+        assert 1 <= len(mix) <= 4 and len(prob) == len(mix)
+        assert np.isclose(sum(prob), 1.0) and trial["offset_deg"] == mix[int(np.argmax(prob))]
         # the body hidden (the default): the count from one walking speed, profiled
         # within 0.98-1.06 of the smoothed path's, then up to 2 steps either side
         assert f["position"] == "hidden" and 0.5 < f["gait_hz"] < 1.5
         assert 0.98 * (1 - 2 / 58) < f["step_ratio"] < 1.06 * (1 + 2 / 62)
-        (trial,) = f["trials"]
         assert f["speed_m_s"] == pytest.approx(trial["n_steps"] * 0.133 / 6.0, rel=1e-6)
     assert "walkway" in printed and str(out) in printed
 
