@@ -21,6 +21,21 @@ def _isolated_cache(tmp_path_factory):
         os.environ["BAYES_MODIRL_CACHE"] = old
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _release_compiled_programs():
+    """Drop JAX's compiled programs after every test module. Each one holds a few memory
+    mappings, and one process of the whole suite compiles thousands: past the kernel's
+    limit (``vm.max_map_count``, 65530 here) XLA fails with "Failed to materialize
+    symbols" (LLVM: "Cannot allocate memory") although memory is free."""
+    yield
+    import gc
+
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
+
+
 @pytest.fixture(scope="session")
 def qtables():
     """Unit Q-tables of the default world (computed once per test session)."""

@@ -260,7 +260,7 @@ def tracking_log_likelihood(
     *,
     means: bool = False,
     per_interval: bool = False,
-) -> jax.Array | tuple[jax.Array, jax.Array]:
+) -> jax.Array | tuple[jax.Array, tuple[jax.Array, jax.Array]]:
     """``log p(samples | w, η, b, σ, f)`` with the body and the gait hidden (module docstring).
 
     Parameters
