@@ -394,6 +394,19 @@ def _mean_per_trial(ell: jax.Array, group: jax.Array) -> jax.Array:
     return jnp.sum(jnp.where(have, top + jnp.log(jnp.where(have, total / count, 1.0)), 0.0))
 
 
+def _parameters(
+    est: dict, sigma: float
+) -> tuple[jax.Array, jax.Array, jax.Array | None, jax.Array]:
+    """``(w, η, bias, σ)`` of an estimate as the compiled functions take them."""
+    bias = est.get("action_bias")
+    return (
+        jnp.asarray(est["w"], jnp.float32),
+        jnp.float32(est["eta"]),
+        None if bias is None else jnp.asarray(bias, jnp.float32),
+        jnp.float32(sigma),
+    )
+
+
 @jax.jit
 def _per_interval(
     arrays: TrackingArrays, w: jax.Array, eta: jax.Array, bias: jax.Array | None, sigma: jax.Array
@@ -418,14 +431,7 @@ def set_log_likelihoods(arrays: TrackingArrays, est: dict, sigma: float) -> np.n
     numpy.ndarray
         Shape (T,), one per candidate set (trial and lattice offset) in the order given.
     """
-    bias = est.get("action_bias")
-    norms = _per_interval(
-        jax.tree_util.tree_map(jnp.asarray, arrays),
-        jnp.asarray(est["w"], jnp.float32),
-        jnp.float32(est["eta"]),
-        None if bias is None else jnp.asarray(bias, jnp.float32),
-        jnp.float32(sigma),
-    )
+    norms = _per_interval(jax.tree_util.tree_map(jnp.asarray, arrays), *_parameters(est, sigma))
     T = int(np.sum(arrays.trial_group >= 0))
     return np.bincount(arrays.interval_trial, np.asarray(norms, float), minlength=T)[:T]
 
@@ -464,14 +470,7 @@ def filtered_body(
         ``√(a²/2 + σ²)``).
     """
     data = jax.tree_util.tree_map(jnp.asarray, arrays)
-    bias = est.get("action_bias")
-    _, (body, var) = _filtered(
-        data,
-        jnp.asarray(est["w"], jnp.float32),
-        jnp.float32(est["eta"]),
-        None if bias is None else jnp.asarray(bias, jnp.float32),
-        jnp.float32(sigma),
-    )
+    _, (body, var) = _filtered(data, *_parameters(est, sigma))
     body, var = np.asarray(body, float), np.asarray(var, float)
     first = np.sqrt(SWAY_PRIOR_M**2 / 2 + float(sigma) ** 2)
     out, sds, base = [], [], 0

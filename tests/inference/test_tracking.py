@@ -92,6 +92,17 @@ def _reference(y, d, normal, times, sigma, f) -> float:
     return whole - first
 
 
+def _random_walk(rng: np.random.Generator, J: int):
+    """Sample times, the body's displacements, the path's normals and the recorded samples
+    of a J-interval walk."""
+    times = np.cumsum(np.r_[0.0, rng.uniform(0.25, 0.35, J)])
+    d = rng.normal(0, 0.3, (J, 2))
+    normal = rng.normal(size=(J + 1, 2))
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    y = np.cumsum(np.r_[[[0.0, 0.0]], d], axis=0) + rng.normal(0, 0.02, (J + 1, 2))
+    return times, d, normal, y
+
+
 @pytest.mark.parametrize("shifted", [False, True])
 def test_the_filter_of_one_chain_is_the_exact_gaussian_likelihood(shifted):
     """With one candidate per interval the filter is a Kalman filter: its likelihood equals
@@ -100,12 +111,8 @@ def test_the_filter_of_one_chain_is_the_exact_gaussian_likelihood(shifted):
     recorded samples (``shift``), it is still the likelihood of the recorded samples."""
     rng = np.random.default_rng(1)
     J = 12
-    times = np.cumsum(np.r_[0.0, rng.uniform(0.25, 0.35, J)])
-    d = rng.normal(0, 0.3, (J, 2))
-    normal = rng.normal(size=(J + 1, 2))
-    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    times, d, normal, y = _random_walk(rng, J)
     sigma, f = 0.006, 0.9
-    y = np.cumsum(np.r_[[[0.0, 0.0]], d], axis=0) + rng.normal(0, 0.02, (J + 1, 2))
     walked = y.copy()
     if shifted:
         walked[1:] += rng.normal(0, 0.01, (J, 2))  # the first stays: the chain starts there
@@ -124,14 +131,9 @@ def test_the_filtered_body_and_its_sd_are_the_gaussian_conditionals():
     """With one candidate per interval, the filtered body at each sample and its sd per
     axis are the mean and covariance of the body given the samples so far, conditioned in
     the dense joint Gaussian; at the first sample, the sample itself with the prior's sd."""
-    rng = np.random.default_rng(3)
     J = 8
-    times = np.cumsum(np.r_[0.0, rng.uniform(0.25, 0.35, J)])
-    d = rng.normal(0, 0.3, (J, 2))
-    normal = rng.normal(size=(J + 1, 2))
-    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    times, d, normal, y = _random_walk(np.random.default_rng(3), J)
     sigma, f = 0.006, 0.9
-    y = np.cumsum(np.r_[[[0.0, 0.0]], d], axis=0) + rng.normal(0, 0.02, (J + 1, 2))
     c = _chain(y, d, normal, times)
     arrays = tracking_arrays([c], lambda s: np.zeros((len(s), 3, A)), f)
     est = {"w": np.ones(3) / 3, "eta": 10.0, "action_bias": None}
