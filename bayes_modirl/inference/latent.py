@@ -348,16 +348,54 @@ def device_arrays(arrays: LatentArrays) -> LatentArrays:
     return jax.tree_util.tree_map(jnp.asarray, arrays)
 
 
+def _log_prior(
+    x: jax.Array,
+    N: int,
+    bias: bool,
+    sigma: float | tuple[float, ...] | None,
+    alpha: jax.Array,
+) -> jax.Array:
+    """The log density of :func:`latent_model`'s priors in the unconstrained coordinates
+    of :func:`fit_latent_map`, with their Jacobians: ``Σ αₙ log wₙ`` (a Dirichlet times the
+    softmax's Jacobian ``Π wₙ``), normals on ``log η`` and ``log σ`` (the LogNormal
+    priors), and the zero-sum bias's ``−‖b‖² / 2 s²``; up to a constant."""
+    log_w = jax.nn.log_softmax(jnp.concatenate([x[: N - 1], jnp.zeros(1)]))
+    lp = jnp.sum(alpha * log_w)
+    lp += dist.Normal(*ETA_PRIOR).log_prob(x[N - 1])
+    k = N
+    if sigma is None:
+        lp += dist.Normal(*SIGMA_PRIOR).log_prob(x[N])
+        k = N + 1
+    if bias:
+        free = x[k:]
+        b = jnp.concatenate([free, -free.sum(keepdims=True)])
+        lp += -0.5 * jnp.sum(b**2) / ACTION_BIAS_SCALE**2
+    return lp
+
+
+def _negative(
+    x: jax.Array,
+    arrays: LatentArrays,
+    bias: bool,
+    sigma: float | tuple[float, ...] | None,
+    alpha: jax.Array | None,
+) -> jax.Array:
+    """The negative log likelihood at ``x``, or with ``alpha`` the negative log posterior
+    density in those coordinates (:func:`_log_prior`)."""
+    N, A = arrays.F.shape[1:]
+    value = -arrays.log_likelihood(*_unpack(x, N, A, bias, sigma))
+    return value if alpha is None else value - _log_prior(x, N, bias, sigma, alpha)
+
+
 @partial(jax.jit, static_argnames=("bias", "sigma"))
 def _negative_value_and_grad(
-    x: jax.Array, arrays: LatentArrays, bias: bool, sigma: float | tuple[float, ...] | None
+    x: jax.Array,
+    arrays: LatentArrays,
+    bias: bool,
+    sigma: float | tuple[float, ...] | None,
+    alpha: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
-    N, A = arrays.F.shape[1:]
-
-    def negative(x: jax.Array) -> jax.Array:
-        return -arrays.log_likelihood(*_unpack(x, N, A, bias, sigma))
-
-    return jax.value_and_grad(negative)(x)
+    return jax.value_and_grad(_negative)(x, arrays, bias, sigma, alpha)
 
 
 @partial(jax.jit, static_argnames=("sigma",))
@@ -436,8 +474,10 @@ def fit_latent_map(
     bias: bool = False,
     sigma: float | tuple[float, float] | None = None,
     start: dict[str, np.ndarray] | None = None,
+    alpha: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """Maximum-likelihood ``w``, ``η``, ``σ`` (and the bias) by L-BFGS.
+    """Maximum-likelihood ``w``, ``η``, ``σ`` (and the bias) by L-BFGS; with ``alpha``,
+    the posterior mode in the unconstrained coordinates instead.
 
     Parameters
     ----------
@@ -450,12 +490,19 @@ def fit_latent_map(
         isotropic one estimated too.
     start
         A previous estimate to start from (keys ``w``, ``eta``, ``sigma``).
+    alpha
+        The Dirichlet concentration of the weights' prior, shape (N,): maximise the
+        posterior density of :func:`latent_model` in the coordinates the optimiser moves
+        in (the weights' log-ratios to the last, ``log η``, ``log σ``, the bias), priors
+        and Jacobians included. Unlike the maximum of the likelihood it lies inside the
+        simplex, where a weight with no evidence for it sits on the boundary.
 
     Returns
     -------
     dict
         ``w`` (N,), ``eta``, ``sigma`` (a float, or a list of two), ``action_bias`` (A,) or
-        ``None``, ``log_likelihood``.
+        ``None``, ``log_likelihood`` (at the estimate), ``x`` (the unconstrained
+        coordinates), ``alpha`` (as given).
     """
     N, A = arrays.F.shape[1:]
     free_sigma = sigma is None
@@ -472,29 +519,38 @@ def fit_latent_map(
 
     fixed = None if sigma is None else _hashable(sigma)
     data = device_arrays(arrays)
+    prior = None if alpha is None else jnp.asarray(alpha, jnp.float32)
 
     def objective(x: np.ndarray) -> tuple[float, np.ndarray]:
-        v, g = _negative_value_and_grad(jnp.asarray(x, jnp.float32), data, bias, fixed)
+        v, g = _negative_value_and_grad(jnp.asarray(x, jnp.float32), data, bias, fixed, prior)
         return float(v), np.asarray(g, float)
 
     res = minimize(objective, x0, jac=True, method="L-BFGS-B")
-    w, eta, b, sigma = _unpack(jnp.asarray(res.x, jnp.float32), N, A, bias, sigma)
+    x = jnp.asarray(res.x, jnp.float32)
+    w, eta, b, sigma = _unpack(x, N, A, bias, sigma)
+    ll = -float(res.fun)
+    if prior is not None:
+        ll = -float(_negative_value_and_grad(x, data, bias, fixed)[0])
     return {
         "w": np.asarray(w, float),
         "eta": float(eta),
         "sigma": float(sigma) if np.ndim(sigma) == 0 else [float(v) for v in sigma],
         "action_bias": None if b is None else np.asarray(b, float),
-        "log_likelihood": -float(res.fun),
+        "log_likelihood": ll,
         "x": np.asarray(res.x, float),
+        "alpha": None if alpha is None else np.asarray(alpha, float),
     }
 
 
 @partial(jax.jit, static_argnames=("bias", "sigma"))
 def _hessian(
-    x: jax.Array, arrays: LatentArrays, bias: bool, sigma: float | tuple[float, ...] | None
+    x: jax.Array,
+    arrays: LatentArrays,
+    bias: bool,
+    sigma: float | tuple[float, ...] | None,
+    alpha: jax.Array | None = None,
 ) -> jax.Array:
-    N, A = arrays.F.shape[1:]
-    return jax.hessian(lambda x: -arrays.log_likelihood(*_unpack(x, N, A, bias, sigma)))(x)
+    return jax.hessian(_negative)(x, arrays, bias, sigma, alpha)
 
 
 def laplace_draws(
@@ -506,19 +562,21 @@ def laplace_draws(
     draws: int = 4000,
     seed: int = 0,
 ) -> dict[str, np.ndarray]:
-    """Draws from the Laplace approximation at the maximum-likelihood estimate.
+    """Draws from the Laplace approximation at an estimate of :func:`fit_latent_map`.
 
     A normal in the unconstrained coordinates of :func:`fit_latent_map` (the weights'
     log-ratios to the last, log η, log σ, the bias's first A − 1 components) with the
-    inverse Hessian of the negative log likelihood as its covariance: the posterior under
-    a flat prior in those coordinates, to first order.
+    inverse Hessian of the negative log likelihood at the maximum-likelihood estimate as
+    its covariance: the posterior under a flat prior in those coordinates, to first order.
+    At a posterior mode (``est`` fitted with ``alpha``) the Hessian is that of the negative
+    log posterior density there, priors included.
 
     Parameters
     ----------
     arrays
         As for :func:`fit_latent_map`.
     est
-        Its result (with ``x``).
+        Its result (with ``x``, and ``alpha`` for a posterior mode).
     bias, sigma
         As for :func:`fit_latent_map`.
     draws, seed
@@ -532,24 +590,32 @@ def laplace_draws(
 
     Raises
     ------
-    InputError
-        If the Hessian is not positive definite (no maximum).
+    FitError
+        If the Hessian is not positive definite (no maximum: a flat or non-convex
+        direction, typically a weight on the simplex's boundary).
     """
-    from bayes_modirl.errors import InputError
+    from bayes_modirl.errors import FitError
 
     N, A = arrays.F.shape[1:]
     fixed = None if sigma is None else _hashable(sigma)
     x = np.asarray(est["x"], float)
-    H = np.asarray(_hessian(jnp.asarray(x, jnp.float32), device_arrays(arrays), bias, fixed))
+    alpha = est.get("alpha")
+    prior = None if alpha is None else jnp.asarray(alpha, jnp.float32)
+    H = np.asarray(
+        _hessian(jnp.asarray(x, jnp.float32), device_arrays(arrays), bias, fixed, prior), float
+    )
     H = (H + H.T) / 2
     try:
+        if not np.all(np.isfinite(H)) or np.linalg.eigvalsh(H).min() <= 0:
+            raise np.linalg.LinAlgError
         chol = np.linalg.cholesky(np.linalg.inv(H))
-        if not np.all(np.isfinite(chol)) or np.linalg.eigvalsh(H).min() <= 0:
+        if not np.all(np.isfinite(chol)):
             raise np.linalg.LinAlgError
     except np.linalg.LinAlgError:
-        raise InputError(
-            "the likelihood's Hessian at the estimate is not positive definite: no Laplace "
-            "approximation (try method='nuts')"
+        at = "maximum-likelihood estimate" if alpha is None else "posterior mode"
+        raise FitError(
+            f"the Hessian at the {at} is not positive definite (a flat or non-convex "
+            "direction): no Laplace approximation there"
         ) from None
     z = np.random.default_rng(seed).standard_normal((draws, len(x)))
     xs = jnp.asarray(x + z @ chol.T, jnp.float32)

@@ -53,6 +53,7 @@ __all__ = [
     "SWAY_PRIOR_M",
     "TrackingArrays",
     "filtered_body",
+    "interval_misses",
     "set_log_likelihoods",
     "tracking_arrays",
     "tracking_log_likelihood",
@@ -277,14 +278,18 @@ def tracking_log_likelihood(
         (the mean of the two), shape (J,).
     per_interval
         Return each interval's term instead, ``log p(y_{j+1} | y_0..y_j)`` within its
-        candidate set, shape (J,) (0 for the padding).
+        candidate set, shape (J,) (0 for the padding), and the smallest squared
+        Mahalanobis distance of any of its sequences' predicted samples from the recorded
+        one under the filter's predictive covariance, shape (J,) (∞ where no sequence
+        is kept): how far the world's actions fall short of the sample.
 
     Returns
     -------
     jax.Array
         Shape (): the sum over the trials of the log of the mean of each trial's candidate
         sets' likelihoods (their lattice offsets summed over with a uniform prior); with
-        ``means``, a pair (the total, and the positions and variances).
+        ``means``, a pair (the total, and the positions and variances); with
+        ``per_interval``, the pair above.
     """
     lat = arrays.latent
     W = lat.window
@@ -327,11 +332,8 @@ def tracking_log_likelihood(
         Pu = (I4 - K @ H) @ Pp
         xr = (mu @ F.T)[m0] + jnp.concatenate([e, jnp.zeros_like(e)], axis=-1)  # (Rm, 4)
         z = xr @ H.T - c  # predicted minus recorded sample
-        ll = (
-            -0.5 * jnp.einsum("ri,rij,rj->r", z, Sinv[m0], z)
-            - 0.5 * jnp.log(det)[m0]
-            - jnp.log(2 * jnp.pi)
-        )
+        maha = jnp.einsum("ri,rij,rj->r", z, Sinv[m0], z)
+        ll = -0.5 * maha - 0.5 * jnp.log(det)[m0] - jnp.log(2 * jnp.pi)
         xu = xr - jnp.einsum("rij,rj->ri", K[m0], z)
         lw = jnp.where(ok, alpha[m0] + pol + ll, _NEG)
         top = jnp.maximum(jax.ops.segment_max(lw, m1, W), _NEG)
@@ -355,7 +357,8 @@ def tracking_log_likelihood(
         mean = prob @ mu_new[:, :2]
         within = (P_new[:, 0, 0] + P_new[:, 1, 1]) / 2
         between = jnp.sum((mu_new[:, :2] - mean) ** 2, axis=-1) / 2
-        out = (jnp.where(reached, norm, 0.0), mean, prob @ (within + between))
+        miss = jnp.min(jnp.where(ok, maha, jnp.inf))
+        out = (jnp.where(reached, norm, 0.0), mean, prob @ (within + between), miss)
         return (alpha_new, mu_new, P_new), out
 
     xs = (
@@ -372,9 +375,9 @@ def tracking_log_likelihood(
         jnp.asarray(arrays.shift),
     )
     init = (uniform, jnp.zeros((W, 4)), prior(jnp.asarray(arrays.normal_from)[0]))
-    _, (norms, body, var) = jax.lax.scan(step, init, xs)
+    _, (norms, body, var, misses) = jax.lax.scan(step, init, xs)
     if per_interval:
-        return norms
+        return norms, misses
     ell = jax.ops.segment_sum(norms, jnp.asarray(arrays.interval_trial), len(arrays.trial_group))
     total = _mean_per_trial(ell, jnp.asarray(arrays.trial_group))
     return (total, (body, var)) if means else total
@@ -431,9 +434,33 @@ def set_log_likelihoods(arrays: TrackingArrays, est: dict, sigma: float) -> np.n
     numpy.ndarray
         Shape (T,), one per candidate set (trial and lattice offset) in the order given.
     """
-    norms = _per_interval(jax.tree_util.tree_map(jnp.asarray, arrays), *_parameters(est, sigma))
+    norms, _ = _per_interval(jax.tree_util.tree_map(jnp.asarray, arrays), *_parameters(est, sigma))
     T = int(np.sum(arrays.trial_group >= 0))
     return np.bincount(arrays.interval_trial, np.asarray(norms, float), minlength=T)[:T]
+
+
+def interval_misses(arrays: TrackingArrays, est: dict, sigma: float) -> np.ndarray:
+    """How far each interval's nearest sequence ends from the next sample, at ``est``.
+
+    Parameters
+    ----------
+    arrays
+        From :func:`tracking_arrays`.
+    est
+        ``w``, ``eta`` and ``action_bias`` (or ``None``).
+    sigma
+        The tracker's noise (m).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (J,) (the intervals of every candidate set in order, then the padding's ∞):
+        the smallest squared Mahalanobis distance of a sequence's predicted sample from
+        the recorded one under the filter's predictive covariance (χ² with 2 degrees of
+        freedom for the walker's own sequence); ∞ where no sequence was kept.
+    """
+    _, misses = _per_interval(jax.tree_util.tree_map(jnp.asarray, arrays), *_parameters(est, sigma))
+    return np.asarray(misses, float)
 
 
 @jax.jit

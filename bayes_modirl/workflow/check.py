@@ -35,10 +35,23 @@ from bayes_modirl.workflow.io import read_layout, read_trajectories
 from bayes_modirl.workflow.plots import kind_color
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.geometry import wrap_angle
-from bayes_modirl.world.kinematics import is_dense, track_steps
+from bayes_modirl.world.kinematics import (
+    MIN_SAMPLES_PER_STEP,
+    is_dense,
+    samples_per_step,
+    track_steps,
+    usable_times,
+)
 from bayes_modirl.world.trajectory import resample_by_arc_length
 
-__all__ = ["CheckReport", "check_recording", "suggest_world"]
+__all__ = [
+    "CheckReport",
+    "check_recording",
+    "recording_route",
+    "step_turns",
+    "suggest_turns",
+    "suggest_world",
+]
 
 #: An interval longer than this many times the trial's median is a gap.
 GAP_FACTOR = 3.0
@@ -73,6 +86,10 @@ class CheckReport:
     sway
         Per dense trial (steps fitted to the samples): the removed gait sway's
         root-mean-square amplitude (m) and frequency (Hz), shape (D, 2).
+    route
+        How to fit the recording (:func:`recording_route`): ``route`` (``"fit-sparse"`` or
+        ``"encode + fit"``), ``why``, ``commands`` (the command lines to run) and
+        ``alternative`` (a second option and what it changes, or ``None``).
     """
 
     trials: pd.DataFrame
@@ -84,6 +101,7 @@ class CheckReport:
     config: WorldConfig
     suggestion: dict[str, Any] = field(default_factory=dict)
     sway: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    route: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """JSON-serialisable summary (what ``check.json`` holds)."""
@@ -116,6 +134,7 @@ class CheckReport:
             "sway_rms_m": float(np.median(self.sway[:, 0])) if len(self.sway) else None,
             "sway_hz": float(np.nanmedian(self.sway[:, 1])) if len(self.sway) else None,
             "suggestion": self.suggestion,
+            "route": self.route,
         }
 
     def __str__(self) -> str:
@@ -150,14 +169,22 @@ class CheckReport:
         for k, v in j["share_near"].items():
             if v is not None:
                 lines.append(f"{k}: within {NEAR_M:g} m on {100 * v:.0f} % of steps")
-        if self.suggestion:
+        # for a sparse recording the step length is the route's second option
+        sparse = self.route.get("route") == "fit-sparse"
+        shown = {k: v for k, v in self.suggestion.items() if not (sparse and k == "step_length")}
+        if set(shown) - {"why"}:
             lines.append(
                 "suggested world: "
-                + ", ".join(f"{k} = {v}" for k, v in self.suggestion.items() if k != "why")
+                + ", ".join(f"{k} = {v}" for k, v in shown.items() if k != "why")
                 + f" ({self.suggestion['why']})"
             )
         else:
             lines.append("the data agree with the world's step length and action set")
+        if self.route:
+            lines.append(f"route: {self.route['route']} ({self.route['why']}):")
+            lines += [f"  {c}" for c in self.route["commands"]]
+            if self.route["alternative"]:
+                lines.append(f"or: {self.route['alternative']}")
         return "\n".join(lines)
 
 
@@ -208,20 +235,128 @@ def suggest_world(
             f"samples are {sample_spacing_m:.3g} m apart, more than the model's "
             f"{cfg.step_length:g} m steps: turns within a sample interval are not observed"
         )
-    if turns_deg.size:
-        q95 = float(np.quantile(np.abs(turns_deg), 0.95))
-        largest = float(np.max(np.abs(cfg.turns_deg)))
-        if q95 < 0.5 * largest or q95 > 1.5 * largest:
-            top = max(5.0, 5.0 * round(q95 / 5.0))
-            k = cfg.n_actions
-            out["turns_deg"] = [float(x) for x in np.round(np.linspace(-top, top, k), 1)]
-            why.append(
-                f"95 % of the heading changes are within ±{q95:.3g}°, the largest turn is "
-                f"{largest:g}°"
-            )
+    turns = suggest_turns(turns_deg, cfg)
+    if turns is not None:
+        out["turns_deg"], reason = turns
+        why.append(reason)
     if out:
         out["why"] = "; ".join(why)
     return out
+
+
+def suggest_turns(
+    turns_deg: np.ndarray, cfg: WorldConfig, *, factor: float = 1.5
+) -> tuple[list[float], str] | None:
+    """An action set that suits the heading changes better, or ``None`` when the world's do.
+
+    When 95 % of ``turns_deg`` lie within half the largest turn, or 5 % beyond ``factor``
+    times it, the suggestion is the same number of actions spread evenly up to the 95th
+    percentile of ``|heading change|`` (rounded to 5°).
+
+    Parameters
+    ----------
+    turns_deg
+        Heading changes per model step (degrees), shape (T,).
+    cfg
+        The world.
+    factor
+        How far beyond the largest turn the 95th percentile may lie.
+
+    Returns
+    -------
+    tuple or None
+        The suggested ``turns_deg`` and the reason, in words.
+    """
+    if not turns_deg.size:
+        return None
+    q95 = float(np.quantile(np.abs(turns_deg), 0.95))
+    largest = float(np.max(np.abs(cfg.turns_deg)))
+    if 0.5 * largest <= q95 <= factor * largest:
+        return None
+    top = max(5.0, 5.0 * round(q95 / 5.0))
+    turns = [float(x) for x in np.round(np.linspace(-top, top, cfg.n_actions), 1)]
+    reason = f"95 % of the heading changes are within ±{q95:.3g}°, the largest turn is {largest:g}°"
+    return turns, reason
+
+
+def step_turns(xy: np.ndarray, step_length: float) -> np.ndarray:
+    """Heading changes (degrees) of a path resampled every ``step_length`` of arc,
+    shape (T,), for positions ``xy`` of shape (K, 2)."""
+    p = resample_by_arc_length(np.asarray(xy, float), step_length)
+    if len(p) < 3:
+        return np.zeros(0)
+    heading = np.arctan2(*np.diff(p, axis=0).T[::-1])
+    return np.rad2deg(wrap_angle(np.diff(heading)))
+
+
+def recording_route(
+    samples_per_step: float,
+    has_times: bool,
+    names: tuple[str, str, str | None],
+    suggestion: dict[str, Any],
+    *,
+    headings: bool = False,
+) -> dict[str, Any]:
+    """How to fit a recording: dense ones are encoded and fitted, sparse ones fitted as
+    they are with the decisions between samples summed out. A recording of one sample
+    per model step with the walker's headings (a simulator's files) holds the steps
+    themselves, and is encoded.
+
+    Parameters
+    ----------
+    samples_per_step
+        Median samples per model step over the trials.
+    has_times
+        Whether every trial has usable sample times (``fit-sparse`` needs them).
+    names
+        The trajectories' and the layout's file names, and the world file's (or ``None``).
+    suggestion
+        From :func:`suggest_world`.
+    headings
+        Whether the recording has a ``heading`` column.
+
+    Returns
+    -------
+    dict
+        ``route``, ``why``, ``commands`` and ``alternative`` (see :class:`CheckReport`).
+    """
+    traj, layout, world = names
+    w = f" --world {world}" if world else ""
+    own_steps = headings and abs(samples_per_step - 1.0) < 0.1
+    sparse = samples_per_step < MIN_SAMPLES_PER_STEP and has_times and not own_steps
+    if sparse:
+        step = suggestion.get("step_length")
+        return {
+            "route": "fit-sparse",
+            "why": f"{samples_per_step:.2g} samples per model step, fewer than "
+            f"{MIN_SAMPLES_PER_STEP:g}: the decisions between two samples are not observed, "
+            "and fit-sparse sums over them",
+            "commands": [f"bayes-modirl fit-sparse {traj} {layout}{w} --out fit/"],
+            "alternative": None
+            if step is None
+            else (
+                f"encode with step_length = {step} in a world file (one model step per "
+                f"sample), then `bayes-modirl encode {traj} {layout} --world world.toml "
+                "--out steps.csv` and `bayes-modirl fit steps.csv`: each sample interval is "
+                "then one decision, the Q-tables those of the longer step, and the turns "
+                "between samples are no longer summed over"
+            ),
+        }
+    if own_steps:
+        why = "one sample per model step with the walker's headings: the samples are its steps"
+    elif has_times:
+        why = f"{samples_per_step:.2g} samples per model step: the steps are fitted to the samples"
+    else:
+        why = "no usable sample times: the path is resampled every step length"
+    return {
+        "route": "encode + fit",
+        "why": why,
+        "commands": [
+            f"bayes-modirl encode {traj} {layout}{w} --out steps.csv",
+            "bayes-modirl fit steps.csv --by-subject --out fit/",
+        ],
+        "alternative": None,
+    }
 
 
 def _trial_table(traj: pd.DataFrame) -> pd.DataFrame:
@@ -255,6 +390,19 @@ def _trial_table(traj: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _samples_per_step(traj: pd.DataFrame, cfg: WorldConfig) -> float:
+    """The median over trials of the samples per model step (0 without usable times)."""
+    if "t" not in traj.columns:
+        return 0.0
+    values = []
+    for _, g in traj.groupby(["subject", "trial"], sort=False):
+        g = g.dropna(subset=["x", "y"]).sort_values("t", kind="stable")
+        t = g["t"].to_numpy(float)
+        if usable_times(t):
+            values.append(samples_per_step(t, g[["x", "y"]].to_numpy(float), cfg.step_length))
+    return float(np.median(values)) if values else 0.0
+
+
 def _geometry(
     traj: pd.DataFrame, layout: pd.DataFrame, cfg: WorldConfig, step: float
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], np.ndarray]:
@@ -278,8 +426,7 @@ def _geometry(
             turns.append(np.rad2deg(ts.turns))
             sway.append((ts.sway, ts.sway_hz))
         else:
-            heading = np.arctan2(*np.diff(p, axis=0).T[::-1])
-            turns.append(np.rad2deg(wrap_angle(np.diff(heading))))
+            turns.append(step_turns(xy, step))
         lay = layouts.get((subject, trial) if per_subject else (trial,))
         if lay is None:
             continue
@@ -300,6 +447,7 @@ def check_recording(
     layout: Path | str,
     out: Path | str | None = None,
     config: WorldConfig | None = None,
+    world_file: Path | str | None = None,
 ) -> CheckReport:
     """Report on a recording before fitting it; optionally write the report to a folder.
 
@@ -313,6 +461,8 @@ def check_recording(
         only when all are complete).
     config
         The world (default :class:`WorldConfig()`).
+    world_file
+        The world file ``config`` came from, named in the commands of the report's route.
 
     Returns
     -------
@@ -328,6 +478,14 @@ def check_recording(
     step = first.get("step_length", cfg.step_length)
     turns, rho, near, sway = _geometry(traj, lay, cfg, step)
     share = np.bincount(steps["action"], minlength=cfg.n_actions) / max(len(steps), 1)
+    suggestion = suggest_world(spacing, turns, cfg)
+    route = recording_route(
+        _samples_per_step(traj, cfg),
+        "t" in traj.columns and bool(trials["rate_hz"].notna().all()),
+        (str(trajectories), str(layout), None if world_file is None else str(world_file)),
+        suggestion,
+        headings="heading" in traj.columns,
+    )
     report = CheckReport(
         trials,
         turns,
@@ -336,8 +494,9 @@ def check_recording(
         rho,
         near,
         cfg,
-        suggest_world(spacing, turns, cfg),
+        suggestion,
         sway,
+        route,
     )
     if out is not None:
         write_check(report, out)

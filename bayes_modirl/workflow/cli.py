@@ -526,6 +526,11 @@ def _cmd_fit_sparse(args: argparse.Namespace) -> None:
         progress=True,
     )
     print(summary_table(result).round(4).to_string(index=False))
+    for f in result["fits"]:
+        if "error" in f:
+            print(f"subject {f['subject']}: not fitted: {f['error']}")
+        for note in f.get("warnings", []):
+            print(f"subject {f['subject']}: {note}")
     if args.out is not None:
         print(write_json(args.out, result))
 
@@ -651,7 +656,9 @@ def _cmd_demo(args: argparse.Namespace) -> None:
 def _cmd_check(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.check import check_recording
 
-    report = check_recording(args.trajectories, args.layout, args.out, _world(args))
+    report = check_recording(
+        args.trajectories, args.layout, args.out, _world(args), world_file=args.world
+    )
     print(report)
     print(f"wrote {args.out}/")
 

@@ -35,19 +35,21 @@ maximum-likelihood estimate (``method="laplace"``, the default), or sampled by N
 
 from __future__ import annotations
 
+import os
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
-from bayes_modirl.errors import InputError
+from bayes_modirl.errors import FitError, InputError
 from bayes_modirl.workflow.encode import layouts_from_table
 from bayes_modirl.workflow.io import read_layout, read_trajectories
 from bayes_modirl.world.config import WorldConfig
-from bayes_modirl.world.kinematics import path_steps, usable_times
+from bayes_modirl.world.kinematics import path_steps
 from bayes_modirl.world.qtables import QTables, load_qtables
 from bayes_modirl.world.sparse import Candidates, candidate_sequences, lattice_unit
 
@@ -56,12 +58,15 @@ if TYPE_CHECKING:
     from bayes_modirl.inference.tracking import TrackingArrays
 
 __all__ = [
+    "MIN_SAMPLES",
     "MIX_MAX",
     "MIX_NATS",
     "N_OFFSETS",
+    "REACH_SD",
     "SIGMA",
     "SPEED_RATIOS",
     "STEP_RATIOS",
+    "UNREACHED_SHARE",
     "SparseTrial",
     "estimate_sway",
     "fit_sparse",
@@ -123,7 +128,19 @@ BODY_KEEP = 4
 MIX_NATS = 8.0
 MIX_MAX = 4
 
+#: With the body hidden: an interval is *unreached* when no sequence of the world's
+#: actions predicts its next sample within this many sd of the filter's predictive
+#: spread (a squared Mahalanobis distance beyond 25: the walker's own sequence lies that
+#: far with probability 4e-6); a trial with more than :data:`UNREACHED_SHARE` of its
+#: intervals unreached is one the world's actions cannot explain, and its walker is not
+#: fitted (:class:`~bayes_modirl.errors.FitError`, naming the trial and what would help).
+REACH_SD = 5.0
+UNREACHED_SHARE = 0.05
+
 CI_PROB = 0.94
+
+#: Fewest samples (with a position) per trial: two intervals.
+MIN_SAMPLES = 3
 
 
 class SparseTrial:
@@ -145,6 +162,8 @@ class SparseTrial:
         self.keep = 24
         self.raw_xy = xy
         self.sway: tuple[float, float] | None = None
+        self.skipped = np.zeros(len(t) - 1, bool)
+        self.unreached: float | None = None
 
     def set_speed(self, speed: float, cfg: WorldConfig) -> None:
         """Take the trial's duration times ``speed`` (m/s) over the step length as its
@@ -158,12 +177,15 @@ class SparseTrial:
 
     def candidates(self, cfg: WorldConfig, offset: float | None = None) -> Candidates:
         """The trial's candidate sequences at its step count, lattice offset (or
-        ``offset``) and radius (their states averaged over ``body_sd``, when set)."""
-        return candidate_sequences(
+        ``offset``) and radius (their states averaged over ``body_sd``, when set); keeps
+        their ``skipped`` intervals (which depend on the count alone)."""
+        c = candidate_sequences(
             self.t, self.xy, self.layout, cfg, self.n_steps,
             self.offset if offset is None else offset, keep=self.keep, radius=self.radius,
             body_sd=self.body_sd,
         )  # fmt: skip
+        self.skipped = c.skipped
+        return c
 
 
 def sparse_trials(
@@ -176,26 +198,42 @@ def sparse_trials(
     Raises
     ------
     InputError
-        A trial without usable sample times, or without a layout.
+        A trial without usable sample times (the first row whose time is missing or not
+        after the previous sample's is named), with fewer than :data:`MIN_SAMPLES` samples,
+        or without a layout; a layout with no object of a kind the world's modules look at.
     """
     where = str(trajectories) if not isinstance(trajectories, pd.DataFrame) else "trajectories"
     traj = (
         trajectories if isinstance(trajectories, pd.DataFrame) else read_trajectories(trajectories)
     )
-    lay = layout if isinstance(layout, pd.DataFrame) else read_layout(layout)
-    layouts = layouts_from_table(lay, "layout", cfg)
+    lay_where = str(layout) if not isinstance(layout, pd.DataFrame) else "layout"
+    lay = layout if isinstance(layout, pd.DataFrame) else read_layout(layout, cfg.object_kinds)
+    for module in cfg.modules:
+        kind = getattr(module, "objects", None)
+        if kind and not (lay["kind"] == kind).any():
+            raise InputError(
+                f"{lay_where}: no object of kind {kind!r}, which module {module.name!r} looks "
+                f"at (expected rows with kind = {kind} in some trial)"
+            )
+    layouts = layouts_from_table(lay, lay_where, cfg)
     per_subject = "subject" in lay.columns
     trials = []
     for (subject, trial), g in traj.groupby(["subject", "trial"], sort=False):
         g = g.dropna(subset=["x", "y"])
         name = f"{where}: subject {subject}, trial {trial}"
-        t = g["t"].to_numpy(float) if "t" in g.columns else None
-        if not usable_times(t):
-            raise InputError(f"{name}: sparse fitting needs a 't' column of increasing times")
+        if "t" not in g.columns:
+            raise InputError(f"{where}: sparse fitting needs a 't' column of sample times")
+        t = g["t"].to_numpy(float)
+        _check_times(t, g.index.to_numpy(), name)
+        if len(g) < MIN_SAMPLES:
+            raise InputError(
+                f"{name}: {len(g)} samples with a position; a sparse fit needs at least "
+                f"{MIN_SAMPLES} per trial"
+            )
         key = (str(subject), str(trial)) if per_subject else (str(trial),)
         match = [k for k in layouts if tuple(map(str, k)) == key]
         if not match:
-            raise InputError(f"layout: no layout for subject {subject}, trial {trial}")
+            raise InputError(f"{lay_where}: no layout for subject {subject}, trial {trial}")
         trials.append(
             SparseTrial(
                 str(subject), str(trial), t, g[["x", "y"]].to_numpy(float), layouts[match[0]], cfg
@@ -204,6 +242,22 @@ def sparse_trials(
     if not trials:
         raise InputError(f"{where}: no trials")
     return trials
+
+
+def _check_times(t: np.ndarray, rows: np.ndarray, name: str) -> None:
+    """Raise naming the first sample (its line in the file: the row index + 2) whose time is
+    missing or not after the previous one's."""
+    bad = ~np.isfinite(t)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"{name}, line {rows[i] + 2}: no time 't' for a sample with a position")
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if len(back):
+        i = int(back[0]) + 1
+        raise InputError(
+            f"{name}, line {rows[i] + 2}: time {t[i]:g} s is not after the previous sample's "
+            f"({t[i - 1]:g} s); sparse fitting needs increasing times in file order"
+        )
 
 
 def _arrays(
@@ -222,11 +276,7 @@ def _arrays(
 
     if gait_hz is None:
         return latent_arrays([tr.candidates(cfg) for tr in trials], q.features)
-    sets = [
-        (k, tr, off)
-        for k, tr in enumerate(trials)
-        for off in (tr.mixture if mixture and tr.mixture else [tr.offset])
-    ]
+    sets = _sets(trials, mixture=mixture)
     return tracking_arrays(
         [tr.candidates(cfg, off) for _, tr, off in sets],
         q.features,
@@ -234,6 +284,15 @@ def _arrays(
         shift=[tr.raw_xy - tr.xy for _, tr, _ in sets],
         groups=[k for k, _, _ in sets],
     )
+
+
+def _sets(trials: list[SparseTrial], *, mixture: bool) -> list[tuple[int, SparseTrial, float]]:
+    """The candidate sets of :func:`_arrays` in order: ``(trial index, trial, offset)``."""
+    return [
+        (k, tr, off)
+        for k, tr in enumerate(trials)
+        for off in (tr.mixture if mixture and tr.mixture else [tr.offset])
+    ]
 
 
 def _set_radius(trials: list[SparseTrial], sigma: float | tuple[float, float]) -> None:
@@ -488,8 +547,19 @@ def fit_sparse(
         (``trial``, ``n_steps``, the lattice's ``offset_deg`` (the most probable), with
         the body hidden and the offsets estimated ``offsets_deg`` and
         ``offset_probability`` (the offsets summed over in the final fit and their
-        posterior probabilities at the estimate; else ``None``), and the sinusoidal sway
-        found with ``sway``), ``seconds``.
+        posterior probabilities at the estimate; else ``None``), the sinusoidal sway
+        found with ``sway``, and with the body hidden ``unreached``, the share of its
+        intervals that no sequence of the world's actions reaches, :data:`REACH_SD`),
+        ``warnings`` (what the fit noticed: a few unreached intervals, the Laplace
+        approximation moved to the posterior mode, the sampler's problems; each also
+        issued as a Python warning), ``seconds``. A subject that could not be fitted has
+        ``subject``, ``error`` (why, and what would help) and ``seconds`` alone, and the
+        others are fitted.
+
+    Raises
+    ------
+    FitError
+        When no subject could be fitted (each one's reason in the message).
     """
     if method not in ("laplace", "nuts", "mle"):
         raise InputError(f"method must be 'laplace', 'nuts' or 'mle', got {method!r}")
@@ -540,10 +610,27 @@ def fit_sparse(
 
     fits = []
     for s in subjects:
-        fits.append(_fit_walker([tr for tr in trials if tr.subject == s], cfg, q, **settings))
+        start = time.perf_counter()
+        try:
+            fit = _fit_walker([tr for tr in trials if tr.subject == s], cfg, q, **settings)
+        except FitError as e:
+            fit = {"subject": s, "error": str(e), "seconds": time.perf_counter() - start}
+            if progress:
+                print(f"  subject {s}: not fitted: {e}", file=sys.stderr, flush=True)
+        fits.append(fit)
         # each fit compiles dozens of programs; XLA's CPU compiler has run out of memory
         # mappings after a few fits in one process when they were kept
         jax.clear_caches()
+    failed = [f for f in fits if "error" in f]
+    if len(failed) == len(fits):
+        raise FitError("no subject could be fitted: " + " | ".join(
+            f"subject {f['subject']}: {f['error']}" for f in failed
+        ))  # fmt: skip
+    for f in fits:
+        if "error" in f:
+            warnings.warn(f"subject {f['subject']} not fitted: {f['error']}", stacklevel=2)
+        for note in f.get("warnings", []):
+            warnings.warn(f"subject {f['subject']}: {note}", stacklevel=2)
     return {
         "method": method,
         "position": position,
@@ -592,10 +679,12 @@ def _fit_walker(
         arrays = _arrays(trials, cfg, q)
         est = fit_latent_map(arrays, bias=action_bias, sigma=SIGMA, start=est)
     ratio = gait_hz = None
+    notes: list[str] = []
     if hidden:
         arrays, est, ratio, gait_hz = _fit_hidden(
             trials, cfg, q, est, sigma, action_bias, estimate_offsets, estimate_steps, progress
         )
+        notes += _check_reach(trials, cfg, arrays, est, mixture=estimate_offsets)
     else:
         arrays, est, ratio = _fit_sampled(
             trials, cfg, q, est, sigma, action_bias, estimate_offsets, estimate_steps, sway
@@ -620,9 +709,11 @@ def _fit_walker(
                 "offset_probability": tr.mixture_probability or None,
                 "sway_m": None if tr.sway is None else tr.sway[0],
                 "sway_hz": None if tr.sway is None else tr.sway[1],
+                "unreached": tr.unreached,
             }
             for tr in trials
         ],
+        "warnings": notes,
     }
     if method == "mle":
         b = est["action_bias"]
@@ -638,7 +729,7 @@ def _fit_walker(
         out |= _posterior(
             arrays, est, modules, method=method, sigma=sigma, action_bias=action_bias,
             alpha=alpha, draws=draws, warmup=warmup, chains=chains, seed=seed,
-            progress=progress, subject=out["subject"],
+            progress=progress, notes=notes,
         )  # fmt: skip
         out["log_likelihood"] = est["log_likelihood"]
     out["seconds"] = time.perf_counter() - start
@@ -822,6 +913,98 @@ def _fit_hidden(
     return arrays, est, ratio, gait_hz
 
 
+def _check_reach(
+    trials: list[SparseTrial],
+    cfg: WorldConfig,
+    arrays: TrackingArrays,
+    est: dict[str, Any],
+    *,
+    mixture: bool,
+) -> list[str]:
+    """Find the intervals that no sequence of the world's actions reaches (:data:`REACH_SD`)
+    at the estimate; set each trial's ``unreached`` share (of its best-explained candidate
+    set) and return warnings for trials with a few. Raises :class:`FitError` naming the
+    trials with more than :data:`UNREACHED_SHARE`, and what would explain them."""
+    from bayes_modirl.inference.tracking import interval_misses
+
+    misses = interval_misses(arrays, est, est["sigma"])
+    share: dict[int, tuple[float, int, int, float]] = {}
+    base = 0
+    for k, tr, _ in _sets(trials, mixture=mixture):
+        n = len(tr.t) - 1
+        m = misses[base : base + n]
+        base += n
+        timed = ~tr.skipped
+        unreached = timed & ~(m <= REACH_SD**2)
+        frac = float(unreached.sum() / max(timed.sum(), 1))
+        median = float(np.sqrt(np.median(np.minimum(m[timed], 1e12)))) if timed.any() else 0.0
+        if k not in share or frac < share[k][0]:
+            share[k] = (frac, int(unreached.sum()), int(timed.sum()), median)
+    notes, bad = [], []
+    if os.environ.get("BAYES_MODIRL_DEBUG_REACH"):
+        finite = misses[np.isfinite(misses)]
+        print("misses quantiles", np.quantile(finite, [0.5, 0.9, 0.95, 0.99, 1.0]), share)
+    for k, tr in enumerate(trials):
+        frac, count, total, median = share[k]
+        tr.unreached = frac
+        if count and frac <= UNREACHED_SHARE:
+            notes.append(
+                f"trial {tr.trial}: {count} of {total} intervals end more than {REACH_SD:g} "
+                "sd from every sequence of the world's actions"
+            )
+        elif count:
+            bad.append((tr, count, total, median))
+    if bad:
+        raise FitError(_unexplained(bad, trials, cfg))
+    return notes
+
+
+def _unexplained(
+    bad: list[tuple[SparseTrial, int, int, float]], trials: list[SparseTrial], cfg: WorldConfig
+) -> str:
+    """The message of a walker whose trials the world's actions cannot explain: which
+    trials, how far off, and what would explain them (larger turns, another speed)."""
+    from bayes_modirl.workflow.check import step_turns, suggest_turns
+
+    parts = []
+    for tr, count, total, median in bad:
+        parts.append(
+            f"trial {tr.trial}: {count} of {total} intervals ({count / total:.0%}) end more "
+            f"than {REACH_SD:g} predictive sd from every sequence of the world's actions "
+            f"(median {median:.3g} sd)"
+        )
+    chords = [np.hypot(*np.diff(tr.raw_xy, axis=0).T) for tr, *_ in bad]
+    spacing = float(np.median(np.concatenate(chords)))
+    turns = np.concatenate([step_turns(tr.raw_xy, spacing) for tr, *_ in bad])
+    decisions = np.mean([tr.n_steps / max(len(tr.t) - 1, 1) for tr, *_ in bad])
+    suggestion = suggest_turns(turns, cfg, factor=1.0)
+    q95 = float(np.quantile(np.abs(turns), 0.95)) if turns.size else 0.0
+    help_ = (
+        f"the heading changes between samples reach ±{q95:.3g}° (95 %), with "
+        f"{decisions:.2g} model decisions per sample interval and the largest turn "
+        f"{max(np.abs(cfg.turns_deg)):g}°"
+    )
+    if suggestion is not None:
+        listed = ", ".join(f"{t:g}" for t in suggestion[0])
+        help_ += (
+            f": larger turns would explain them, e.g. a world file with turns_deg = "
+            f"[{listed}] (bayes-modirl world --out world.toml, edit, then --world world.toml)"
+        )
+    else:
+        speeds = ", ".join(
+            f"trial {tr.trial} {tr.path_steps * cfg.step_length / float(tr.t[-1] - tr.t[0]):.2g}"
+            for tr, *_ in bad
+        )
+        walker = sum(t.n_steps for t in trials) * cfg.step_length
+        walker /= sum(float(t.t[-1] - t.t[0]) for t in trials)
+        help_ += (
+            f"; the turns reach them, so the step count may not: the walker's speed is "
+            f"{walker:.2g} m/s, the trials' paths {speeds} m/s (another step_length, or "
+            "the trial split where the walker stops)"
+        )
+    return "; ".join(parts) + f". {help_[0].upper()}{help_[1:]}; or leave these trials out."
+
+
 def _fit_offset_mixture(
     trials: list[SparseTrial],
     cfg: WorldConfig,
@@ -868,24 +1051,24 @@ def _posterior(
     chains: int,
     seed: int,
     progress: bool,
-    subject: str,
+    notes: list[str],
 ) -> dict[str, Any]:
-    """The posterior summary: NUTS, or draws from the Laplace approximation at ``est``."""
+    """The posterior summary: NUTS, or draws from the Laplace approximation at ``est``.
+
+    Where the likelihood's Hessian at ``est`` is not positive definite (a weight on the
+    simplex's boundary, a flat nuisance), the Laplace approximation is taken at the
+    posterior mode in the unconstrained coordinates instead (priors and Jacobians
+    included, so the mode lies inside the simplex), said in ``notes``; the sampler's
+    problems are added to ``notes`` too."""
     import arviz_base
 
-    from bayes_modirl.inference.diagnostics import (
-        sampler_diagnostics,
-        sampler_problems,
-        warn_sampler_problems,
-    )
-    from bayes_modirl.inference.latent import laplace_draws, sample_latent
+    from bayes_modirl.inference.diagnostics import sampler_diagnostics, sampler_problems
+    from bayes_modirl.inference.latent import sample_latent
     from bayes_modirl.inference.model import ACTION_BIAS_SCALE
     from bayes_modirl.inference.summary import _posterior_moments
 
     if method == "laplace":
-        found = laplace_draws(
-            arrays, est, bias=action_bias, sigma=sigma, draws=draws * chains, seed=seed
-        )
+        found = _laplace(arrays, est, action_bias, sigma, alpha, draws * chains, seed, notes)
         groups = {"posterior": {k: v[None] for k, v in found.items()}}
     else:
         mcmc = sample_latent(
@@ -917,8 +1100,7 @@ def _posterior(
     diagnostics = None
     if method == "nuts":
         diagnostics = sampler_diagnostics(dt, ["w", "eta"])
-        problems = sampler_problems(diagnostics, eta_free=True)
-        warn_sampler_problems([f"subject {subject}: {p}" for p in problems])
+        notes += sampler_problems(diagnostics, eta_free=True)
     return {
         "weights": _posterior_moments(dt, "w", CI_PROB),
         "eta": scalar("eta"),
@@ -928,10 +1110,47 @@ def _posterior(
     }
 
 
+def _laplace(
+    arrays: LatentArrays | TrackingArrays,
+    est: dict[str, Any],
+    action_bias: bool,
+    sigma: float | tuple[float, float] | None,
+    alpha: float,
+    draws: int,
+    seed: int,
+    notes: list[str],
+) -> dict[str, np.ndarray]:
+    """Laplace draws at the maximum-likelihood estimate, or, where its Hessian is not
+    positive definite, at the posterior mode in unconstrained coordinates (said in
+    ``notes``); :class:`FitError` when neither exists."""
+    from bayes_modirl.inference.latent import fit_latent_map, laplace_draws
+
+    kw = {"bias": action_bias, "sigma": sigma}
+    try:
+        return laplace_draws(arrays, est, draws=draws, seed=seed, **kw)
+    except FitError as e:
+        first = str(e)
+    prior = np.full(len(est["w"]), alpha)
+    mode = fit_latent_map(arrays, start=est, alpha=prior, **kw)
+    try:
+        found = laplace_draws(arrays, mode, draws=draws, seed=seed, **kw)
+    except FitError as second:
+        raise FitError(f"{first}; {second}: try method='nuts'") from None
+    w = ", ".join(f"{v:.3g}" for v in est["w"])
+    notes.append(
+        f"{first} (weights {w}: a weight at the simplex's boundary or a flat direction); "
+        "the Laplace approximation is taken at the posterior mode in unconstrained "
+        "coordinates instead (priors included)"
+    )
+    return found
+
+
 def summary_table(result: dict[str, Any]) -> pd.DataFrame:
     """One row per subject and module: the weight's mean (sd and 94 % HDI for NUTS), η."""
     rows = []
     for f in result["fits"]:
+        if "error" in f:
+            continue
         w = f["weights"]
         for n, module in enumerate(result["modules"]):
             row = {"subject": f["subject"], "module": module, "mean": w["mean"][n]}

@@ -80,6 +80,10 @@ class Candidates:
     restart
         Whether the chain starts afresh at each interval (the trial's first, and after a
         gap longer than :data:`MAX_DECISIONS` decisions), shape (J,) bool.
+    skipped
+        The intervals left out for their timing: no decision between the two samples, or
+        more than :data:`MAX_DECISIONS` (a gap), shape (J,) bool. An interval neither
+        skipped nor with a sequence is one that no sequence reaches.
     times
         Sample times from the first (s), shape (J + 1,).
     normal
@@ -101,6 +105,7 @@ class Candidates:
     start: np.ndarray
     end: np.ndarray
     restart: np.ndarray
+    skipped: np.ndarray
     times: np.ndarray
     normal: np.ndarray
     window: int
@@ -231,6 +236,7 @@ def candidate_sequences(
     J = len(t) - 1
     restart = np.zeros(J, bool)
     restart[0] = True
+    skipped = np.zeros(J, bool)
     S = int(min(MAX_DECISIONS, max(1, np.diff(step_of).max())))
     parts: dict[str, list[np.ndarray]] = {
         k: [] for k in ("pos", "head", "step", "act", "mask", "d2", "off", "j", "m", "e")
@@ -238,6 +244,7 @@ def candidate_sequences(
     for j in range(J):
         n = int(step_of[j + 1] - step_of[j])
         if n < 1 or n > S:
+            skipped[j] = True
             if j + 1 < J:
                 restart[j + 1] = True
             continue
@@ -314,6 +321,7 @@ def candidate_sequences(
         start=cat["m"],
         end=cat["e"],
         restart=restart,
+        skipped=skipped,
         times=t,
         normal=np.stack([-np.sin(direction), np.cos(direction)], axis=1),
         window=W,

@@ -39,6 +39,7 @@ def _chain(y: np.ndarray, d: np.ndarray, normal: np.ndarray, times: np.ndarray) 
         start=np.zeros(J, int),
         end=np.zeros(J, int),
         restart=np.eye(1, J, dtype=bool)[0],
+        skipped=np.zeros(J, bool),
         times=times,
         normal=normal,
         window=1,

@@ -29,6 +29,9 @@ def test_check_on_the_bundled_example(tmp_path, capsys):
     assert j["share_between_actions"] < 0.01  # exact walks: every turn is an action
     assert np.isclose(sum(j["action_share"]), 1.0)
     assert j["suggestion"] == {}
+    # one sample per step with the headings: the simulator's own steps, encoded
+    assert j["route"]["route"] == "encode + fit"
+    assert "the samples are its steps" in j["route"]["why"]
     assert "agree" in capsys.readouterr().out
 
 
@@ -65,11 +68,27 @@ def test_check_on_a_degraded_recording(study, tmp_path, rate):
     j = rep.to_json()
     assert j["median_rate_hz"] == pytest.approx(rate, rel=0.05)
     assert j["median_speed_m_s"] == pytest.approx(1.33, rel=0.1)
+    route = j["route"]
     if rate < 10:  # samples 0.4 m apart: one model step per sample is suggested
         assert j["share_between_actions"] > 0.2  # what misassigned actions look like
         assert j["suggestion"]["step_length"] == pytest.approx(1.33 / rate, rel=0.1)
         assert j["fitted_trials"] == 0 and j["sway_rms_m"] is None
-    else:  # the steps fitted to the samples, the sway (2.5 cm at 0.9 Hz) taken out
+        # the route is fit-sparse, with the command; the step length its second option
+        assert route["route"] == "fit-sparse"
+        assert route["commands"] == [
+            f"bayes-modirl fit-sparse {tmp_path / 'trajectories.csv'} "
+            f"{tmp_path / 'layout.csv'} --out fit/"
+        ]
+        step = j["suggestion"]["step_length"]
+        assert f"step_length = {step}" in route["alternative"]
+        text = str(rep)
+        assert "route: fit-sparse" in text and "bayes-modirl fit-sparse" in text
+        assert "suggested world: step_length" not in text and "or: encode" in text
+    else:
+        assert route["route"] == "encode + fit" and route["alternative"] is None
+        assert route["commands"][0].startswith("bayes-modirl encode ")
+        assert "route: encode + fit" in str(rep)
+        # the steps fitted to the samples, the sway (2.5 cm at 0.9 Hz) taken out
         assert j["share_between_actions"] < 0.06  # 0.46 when resampled by arc length
         assert j["fitted_trials"] == 2 and "gait sway" in str(rep)
         assert j["sway_rms_m"] == pytest.approx(0.025 / np.sqrt(2), rel=0.15)

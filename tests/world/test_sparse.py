@@ -250,6 +250,38 @@ def test_sparse_fit_input_errors(study, qtables):
         fit_sparse(rec.assign(trial=rec["trial"].astype(str) + "x"), study.layout, qtables=qtables)
 
 
+def test_sparse_fit_bad_recordings_name_the_file_trial_and_line(study, qtables, tmp_path):
+    """Times that go backwards, a trial of two samples, a layout without a kind that a
+    module looks at: one error each, naming the file, the trial and the line; the fit
+    writes nothing."""
+    rec = tracker_recording(study, QUIET, seed=2)
+    layout = tmp_path / "layout.csv"
+    study.layout.to_csv(layout, index=False)
+
+    def error(table, lay=layout):
+        path = tmp_path / "rec.csv"
+        table.to_csv(path, index=False)
+        out = tmp_path / "fit.json"
+        code = main(["fit-sparse", str(path), str(lay), "--method", "mle", "--out", str(out)])
+        assert code == 2 and not out.exists()
+        with pytest.raises(InputError) as e:
+            fit_sparse(path, lay, method="mle", qtables=qtables)
+        return str(e.value)
+
+    back = rec.copy()
+    back.loc[5, "t"] = back.loc[3, "t"]  # row 5 of the table: line 7 of the file
+    msg = error(back)
+    assert "rec.csv" in msg and "trial 1" in msg and "line 7" in msg and "not after" in msg
+    first = rec["trial"] == rec["trial"].iloc[0]
+    short = rec[~first | (first & (rec.index < 2))].reset_index(drop=True)
+    msg = error(short)
+    assert "trial 1" in msg and "2 samples" in msg and "at least 3" in msg
+    no_obstacles = tmp_path / "no_obstacles.csv"
+    study.layout[study.layout["kind"] != "obstacle"].to_csv(no_obstacles, index=False)
+    msg = error(rec, no_obstacles)
+    assert "no_obstacles.csv" in msg and "'obstacle'" in msg
+
+
 def _in_a_process(*argv: str) -> subprocess.CompletedProcess:
     """Run ``python argv...`` in a process of its own. XLA's CPU compiler has failed to load
     the sparse fits' programs late in the long test process ("Failed to materialize
