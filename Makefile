@@ -16,9 +16,11 @@ $(STAMP): requirements.lock pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/bayes-modirl demo
 
+# The fast tier in one worker process per core (pytest-xdist), each test file in one worker
+# (its module fixtures built once); `pytest` alone runs it in one process.
 test: $(STAMP)
 	$(PY) -m ruff check .
-	$(PY) -m pytest
+	$(PY) -m pytest -n auto --dist loadfile
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow

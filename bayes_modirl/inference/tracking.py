@@ -53,7 +53,7 @@ __all__ = [
     "SWAY_PRIOR_M",
     "TrackingArrays",
     "filtered_body",
-    "interval_misses",
+    "interval_terms",
     "set_log_likelihoods",
     "tracking_arrays",
     "tracking_log_likelihood",
@@ -439,8 +439,11 @@ def set_log_likelihoods(arrays: TrackingArrays, est: dict, sigma: float) -> np.n
     return np.bincount(arrays.interval_trial, np.asarray(norms, float), minlength=T)[:T]
 
 
-def interval_misses(arrays: TrackingArrays, est: dict, sigma: float) -> np.ndarray:
-    """How far each interval's nearest sequence ends from the next sample, at ``est``.
+def interval_terms(
+    arrays: TrackingArrays, est: dict, sigma: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each interval's log likelihood and how far its nearest sequence ends from the next
+    sample, at ``est``.
 
     Parameters
     ----------
@@ -453,14 +456,19 @@ def interval_misses(arrays: TrackingArrays, est: dict, sigma: float) -> np.ndarr
 
     Returns
     -------
-    numpy.ndarray
-        Shape (J,) (the intervals of every candidate set in order, then the padding's ∞):
-        the smallest squared Mahalanobis distance of a sequence's predicted sample from
-        the recorded one under the filter's predictive covariance (χ² with 2 degrees of
-        freedom for the walker's own sequence); ∞ where no sequence was kept.
+    log_likelihood : numpy.ndarray
+        Shape (J,) (the intervals of every candidate set in order, then the padding's 0):
+        ``log p(y_{j+1} | y_0..y_j)`` within its candidate set.
+    misses : numpy.ndarray
+        Shape (J,) (the padding's ∞): the smallest squared Mahalanobis distance of a
+        sequence's predicted sample from the recorded one under the filter's predictive
+        covariance (χ² with 2 degrees of freedom for the walker's own sequence); ∞ where
+        no sequence was kept.
     """
-    _, misses = _per_interval(jax.tree_util.tree_map(jnp.asarray, arrays), *_parameters(est, sigma))
-    return np.asarray(misses, float)
+    norms, misses = _per_interval(
+        jax.tree_util.tree_map(jnp.asarray, arrays), *_parameters(est, sigma)
+    )
+    return np.asarray(norms, float), np.asarray(misses, float)
 
 
 @jax.jit

@@ -238,7 +238,9 @@ def simulate_study(
     return Study(traj, layout, steps, truth, ep, layouts)
 
 
-def tracker_recording(study: Study, tracker: Tracker, seed: int = 0) -> pd.DataFrame:
+def tracker_recording(
+    study: Study, tracker: Tracker, seed: int = 0, step_seconds: float = STEP_SECONDS
+) -> pd.DataFrame:
     """The study's walks as a head tracker records them.
 
     Each walk is sampled by :func:`~bayes_modirl.world.tracker.record`.
@@ -251,6 +253,10 @@ def tracker_recording(study: Study, tracker: Tracker, seed: int = 0) -> pd.DataF
         Sampling rate, gait sway, noise, timing jitter and lost samples.
     seed
         Seed of the recording's randomness (independent of the walks').
+    step_seconds
+        Duration of one model step (s): :data:`STEP_SECONDS` walks at 1.33 m/s with the
+        default step; 0.2 s at 0.67 m/s, as people walk in the VR rooms of
+        ``docs/real_recordings.md``.
 
     Returns
     -------
@@ -261,7 +267,7 @@ def tracker_recording(study: Study, tracker: Tracker, seed: int = 0) -> pd.DataF
     keys = study.trajectories.groupby(["subject", "trial"], sort=False).size().index
     frames = []
     for b, (subject, trial) in enumerate(keys):
-        t, xy = record(study.episodes.xy[b], STEP_SECONDS, tracker, rng)
+        t, xy = record(study.episodes.xy[b], step_seconds, tracker, rng)
         frames.append(
             pd.DataFrame(
                 {"subject": subject, "trial": trial, "t": t.round(6), "x": xy[:, 0], "y": xy[:, 1]}

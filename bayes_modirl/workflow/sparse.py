@@ -35,10 +35,10 @@ maximum-likelihood estimate (``method="laplace"``, the default), or sampled by N
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -62,10 +62,12 @@ __all__ = [
     "MIX_MAX",
     "MIX_NATS",
     "N_OFFSETS",
+    "REACH_NOISE_M",
     "REACH_SD",
     "SIGMA",
     "SPEED_RATIOS",
     "STEP_RATIOS",
+    "TRIAL_DEFICIT_NATS",
     "UNREACHED_SHARE",
     "SparseTrial",
     "estimate_sway",
@@ -136,6 +138,12 @@ MIX_MAX = 4
 #: fitted (:class:`~bayes_modirl.errors.FitError`, naming the trial and what would help).
 REACH_SD = 5.0
 UNREACHED_SHARE = 0.05
+#: The tracker noise (m) at most assumed when judging reach: trackers have millimetres,
+#: and a noise grown to centimetres to absorb the misses would hide them.
+REACH_NOISE_M = 0.01
+#: ... or whose log likelihood per interval lies this far below the walker's median
+#: trial's (nats; trials of one walker differ by a fraction of a nat per interval).
+TRIAL_DEFICIT_NATS = 3.0
 
 CI_PROB = 0.94
 
@@ -913,6 +921,20 @@ def _fit_hidden(
     return arrays, est, ratio, gait_hz
 
 
+@dataclass(frozen=True)
+class _Reach:
+    """How well one trial's best-explained candidate set reaches its samples."""
+
+    unreached: np.ndarray  # (J,) bool: beyond REACH_SD of every sequence
+    timed: int  # intervals not skipped for their timing
+    median_sd: float  # the nearest sequence's median distance, in predictive sd
+    per_interval: float  # log likelihood per timed interval (nats)
+
+    @property
+    def share(self) -> float:
+        return float(self.unreached.sum() / max(self.timed, 1))
+
+
 def _check_reach(
     trials: list[SparseTrial],
     cfg: WorldConfig,
@@ -921,87 +943,104 @@ def _check_reach(
     *,
     mixture: bool,
 ) -> list[str]:
-    """Find the intervals that no sequence of the world's actions reaches (:data:`REACH_SD`)
-    at the estimate; set each trial's ``unreached`` share (of its best-explained candidate
-    set) and return warnings for trials with a few. Raises :class:`FitError` naming the
-    trials with more than :data:`UNREACHED_SHARE`, and what would explain them."""
-    from bayes_modirl.inference.tracking import interval_misses
+    """Find the trials that the world's actions do not explain, at the estimate.
 
-    misses = interval_misses(arrays, est, est["sigma"])
-    share: dict[int, tuple[float, int, int, float]] = {}
+    Per trial (its best-explained candidate set): the share of its intervals that no
+    sequence reaches (:data:`REACH_SD`, with the tracker noise at most
+    :data:`REACH_NOISE_M`), set as its ``unreached``, and its log likelihood per interval.
+    A trial with more than :data:`UNREACHED_SHARE` unreached, or whose log likelihood per
+    interval lies more than :data:`TRIAL_DEFICIT_NATS` below the walker's median trial (a
+    shared tracker noise grown to absorb it), raises :class:`FitError` naming it and what
+    would explain it; a trial with a few unreached intervals is a warning, returned."""
+    from bayes_modirl.inference.tracking import interval_terms
+
+    _, misses = interval_terms(arrays, est, min(est["sigma"], REACH_NOISE_M))
+    ell, _ = interval_terms(arrays, est, est["sigma"])
+    found: dict[int, _Reach] = {}
     base = 0
     for k, tr, _ in _sets(trials, mixture=mixture):
         n = len(tr.t) - 1
-        m = misses[base : base + n]
+        m, v = misses[base : base + n], ell[base : base + n]
         base += n
         timed = ~tr.skipped
-        unreached = timed & ~(m <= REACH_SD**2)
-        frac = float(unreached.sum() / max(timed.sum(), 1))
-        median = float(np.sqrt(np.median(np.minimum(m[timed], 1e12)))) if timed.any() else 0.0
-        if k not in share or frac < share[k][0]:
-            share[k] = (frac, int(unreached.sum()), int(timed.sum()), median)
+        total = int(timed.sum())
+        reach = _Reach(
+            unreached=timed & ~(m <= REACH_SD**2),
+            timed=total,
+            median_sd=float(np.sqrt(np.median(np.minimum(m[timed], 1e12)))) if total else 0.0,
+            per_interval=float(v[timed].sum() / max(total, 1)),
+        )
+        if k not in found or reach.per_interval > found[k].per_interval:
+            found[k] = reach
+    typical = float(np.median([r.per_interval for r in found.values()]))
     notes, bad = [], []
-    if os.environ.get("BAYES_MODIRL_DEBUG_REACH"):
-        finite = misses[np.isfinite(misses)]
-        print("misses quantiles", np.quantile(finite, [0.5, 0.9, 0.95, 0.99, 1.0]), share)
     for k, tr in enumerate(trials):
-        frac, count, total, median = share[k]
-        tr.unreached = frac
-        if count and frac <= UNREACHED_SHARE:
+        r = found[k]
+        tr.unreached = r.share
+        deficit = typical - r.per_interval if len(trials) > 1 else 0.0
+        if r.share > UNREACHED_SHARE or deficit > TRIAL_DEFICIT_NATS:
+            bad.append((tr, r))
+        elif r.unreached.any():
             notes.append(
-                f"trial {tr.trial}: {count} of {total} intervals end more than {REACH_SD:g} "
-                "sd from every sequence of the world's actions"
+                f"trial {tr.trial}: {r.unreached.sum()} of {r.timed} intervals end more than "
+                f"{REACH_SD:g} sd from every sequence of the world's actions"
             )
-        elif count:
-            bad.append((tr, count, total, median))
     if bad:
-        raise FitError(_unexplained(bad, trials, cfg))
+        raise FitError(_unexplained(bad, trials, cfg, typical))
     return notes
 
 
 def _unexplained(
-    bad: list[tuple[SparseTrial, int, int, float]], trials: list[SparseTrial], cfg: WorldConfig
+    bad: list[tuple[SparseTrial, _Reach]],
+    trials: list[SparseTrial],
+    cfg: WorldConfig,
+    typical: float,
 ) -> str:
     """The message of a walker whose trials the world's actions cannot explain: which
-    trials, how far off, and what would explain them (larger turns, another speed)."""
+    trials, how far off, and what would explain them (the walker's speed changing where
+    the samples move much less or much more than the model's steps; else larger turns)."""
     from bayes_modirl.workflow.check import step_turns, suggest_turns
 
-    parts = []
-    for tr, count, total, median in bad:
-        parts.append(
-            f"trial {tr.trial}: {count} of {total} intervals ({count / total:.0%}) end more "
-            f"than {REACH_SD:g} predictive sd from every sequence of the world's actions "
-            f"(median {median:.3g} sd)"
+    parts, ratios = [], []
+    for tr, r in bad:
+        part = (
+            f"trial {tr.trial}: {r.unreached.sum()} of {r.timed} intervals "
+            f"({r.share:.0%}) end more than {REACH_SD:g} predictive sd from every sequence "
+            f"of the world's actions (median {r.median_sd:.3g} sd), "
+            f"{r.per_interval:.3g} nats per interval"
         )
-    chords = [np.hypot(*np.diff(tr.raw_xy, axis=0).T) for tr, *_ in bad]
-    spacing = float(np.median(np.concatenate(chords)))
-    turns = np.concatenate([step_turns(tr.raw_xy, spacing) for tr, *_ in bad])
-    decisions = np.mean([tr.n_steps / max(len(tr.t) - 1, 1) for tr, *_ in bad])
-    suggestion = suggest_turns(turns, cfg, factor=1.0)
-    q95 = float(np.quantile(np.abs(turns), 0.95)) if turns.size else 0.0
-    help_ = (
-        f"the heading changes between samples reach ±{q95:.3g}° (95 %), with "
-        f"{decisions:.2g} model decisions per sample interval and the largest turn "
-        f"{max(np.abs(cfg.turns_deg)):g}°"
+        if len(trials) > 1 and typical - r.per_interval > TRIAL_DEFICIT_NATS:
+            part += f" ({typical - r.per_interval:.3g} below the walker's median trial)"
+        parts.append(part)
+        ratios.append(np.hypot(*np.diff(tr.raw_xy, axis=0).T)[r.unreached])
+    typical_chord = np.median(
+        np.concatenate([np.hypot(*np.diff(t.raw_xy, axis=0).T) for t in trials])
     )
-    if suggestion is not None:
-        listed = ", ".join(f"{t:g}" for t in suggestion[0])
-        help_ += (
-            f": larger turns would explain them, e.g. a world file with turns_deg = "
-            f"[{listed}] (bayes-modirl world --out world.toml, edit, then --world world.toml)"
+    moved = np.median(np.concatenate(ratios)) / typical_chord if ratios else 1.0
+    largest = float(np.max(np.abs(cfg.turns_deg)))
+    if not 0.5 <= moved <= 1.5:
+        help_ = (
+            f"in those intervals the samples move {moved:.2g} × as far as in the walker's "
+            "typical interval: the walker stops or changes speed there, which the model's "
+            "steps (equal in time, one speed per walker) cannot follow; split the trial "
+            "where the speed changes"
         )
     else:
-        speeds = ", ".join(
-            f"trial {tr.trial} {tr.path_steps * cfg.step_length / float(tr.t[-1] - tr.t[0]):.2g}"
-            for tr, *_ in bad
+        spacing = float(np.median(np.hypot(*np.diff(bad[0][0].raw_xy, axis=0).T)))
+        turns = np.concatenate([step_turns(tr.raw_xy, spacing) for tr, _ in bad])
+        q95 = float(np.quantile(np.abs(turns), 0.95)) if turns.size else 0.0
+        help_ = (
+            f"the heading changes between samples reach ±{q95:.3g}° (95 %) against the "
+            f"largest turn of {largest:g}°"
         )
-        walker = sum(t.n_steps for t in trials) * cfg.step_length
-        walker /= sum(float(t.t[-1] - t.t[0]) for t in trials)
-        help_ += (
-            f"; the turns reach them, so the step count may not: the walker's speed is "
-            f"{walker:.2g} m/s, the trials' paths {speeds} m/s (another step_length, or "
-            "the trial split where the walker stops)"
-        )
+        suggestion = suggest_turns(turns, cfg, factor=1.0)
+        if suggestion is not None and max(suggestion[0]) > largest:
+            listed = ", ".join(f"{t:g}" for t in suggestion[0])
+            help_ += (
+                f": larger turns would explain them, e.g. a world file with turns_deg = "
+                f"[{listed}] (bayes-modirl world --out world.toml, edit, then --world "
+                "world.toml)"
+            )
     return "; ".join(parts) + f". {help_[0].upper()}{help_[1:]}; or leave these trials out."
 
 
