@@ -138,9 +138,10 @@ MIX_MAX = 4
 #: fitted (:class:`~bayes_modirl.errors.FitError`, naming the trial and what would help).
 REACH_SD = 5.0
 UNREACHED_SHARE = 0.05
-#: The tracker noise (m) at most assumed when judging reach: trackers have millimetres,
-#: and a noise grown to centimetres to absorb the misses would hide them.
-REACH_NOISE_M = 0.01
+#: The tracker noise (m) at most assumed when judging reach: a head tracker's noise and
+#: gait sway together (:data:`SIGMA`). A noise estimated larger than this absorbs misses
+#: that the world's actions leave, and is itself reported.
+REACH_NOISE_M = SIGMA
 #: ... or whose log likelihood per interval lies this far below the walker's median
 #: trial's (nats; trials of one walker differ by a fraction of a nat per interval).
 TRIAL_DEFICIT_NATS = 3.0
@@ -951,7 +952,9 @@ def _check_reach(
     A trial with more than :data:`UNREACHED_SHARE` unreached, or whose log likelihood per
     interval lies more than :data:`TRIAL_DEFICIT_NATS` below the walker's median trial (a
     shared tracker noise grown to absorb it), raises :class:`FitError` naming it and what
-    would explain it; a trial with a few unreached intervals is a warning, returned."""
+    would explain it, and so does a tracker noise estimated above :data:`REACH_NOISE_M`
+    (naming the trials that miss most); a trial with a few unreached intervals is a
+    warning, returned."""
     from bayes_modirl.inference.tracking import interval_terms
 
     _, misses = interval_terms(arrays, est, min(est["sigma"], REACH_NOISE_M))
@@ -985,6 +988,18 @@ def _check_reach(
                 f"trial {tr.trial}: {r.unreached.sum()} of {r.timed} intervals end more than "
                 f"{REACH_SD:g} sd from every sequence of the world's actions"
             )
+    noise = float(est["sigma"])
+    if noise > REACH_NOISE_M:
+        # the noise absorbed the misses: name the trials that miss most at a tracker's noise
+        ranked = sorted(found, key=lambda k: -found[k].share)
+        bad = bad or [(trials[k], found[k]) for k in ranked if found[k].unreached.any()]
+        bad = bad or [(trials[k], found[k]) for k in ranked]
+        prefix = (
+            f"the tracker noise comes out at {100 * noise:.2g} cm, more than a head tracker's "
+            f"noise and gait sway together ({100 * REACH_NOISE_M:g} cm): the samples are "
+            "explained as noise, not by the world's actions; at that noise "
+        )
+        raise FitError(prefix + _unexplained(bad, trials, cfg, typical))
     if bad:
         raise FitError(_unexplained(bad, trials, cfg, typical))
     return notes
