@@ -58,6 +58,7 @@ if TYPE_CHECKING:
     from bayes_modirl.inference.tracking import TrackingArrays
 
 __all__ = [
+    "BOUNDARY_W",
     "MIN_SAMPLES",
     "MIX_MAX",
     "MIX_NATS",
@@ -147,6 +148,10 @@ REACH_NOISE_M = SIGMA
 TRIAL_DEFICIT_NATS = 3.0
 
 CI_PROB = 0.94
+
+#: A maximum-likelihood weight below this lies at the simplex's boundary: the Laplace
+#: approximation is then taken at the posterior mode (:func:`_laplace`).
+BOUNDARY_W = 1e-3
 
 #: Fewest samples (with a position) per trial: two intervals.
 MIN_SAMPLES = 3
@@ -1056,6 +1061,15 @@ def _unexplained(
                 f"[{listed}] (bayes-modirl world --out world.toml, edit, then --world "
                 "world.toml)"
             )
+        else:
+            steps = ", ".join(f"{tr.n_steps} for trial {tr.trial}" for tr, _ in bad)
+            speed = sum(t.n_steps for t in trials) * cfg.step_length
+            speed /= sum(float(t.t[-1] - t.t[0]) for t in trials)
+            help_ += (
+                f": the turns reach them, the step count may not (the walker's speed came "
+                f"out at {speed:.2g} m/s: {steps} model steps; short recordings fix it "
+                "poorly): give the counts when known (n_steps=) or record longer trials"
+            )
     return "; ".join(parts) + f". {help_[0].upper()}{help_[1:]}; or leave these trials out."
 
 
@@ -1175,15 +1189,20 @@ def _laplace(
     notes: list[str],
 ) -> dict[str, np.ndarray]:
     """Laplace draws at the maximum-likelihood estimate, or, where its Hessian is not
-    positive definite, at the posterior mode in unconstrained coordinates (said in
-    ``notes``); :class:`FitError` when neither exists."""
+    positive definite or a weight lies at the simplex's boundary (below
+    :data:`BOUNDARY_W`, where a normal in the weights' log-ratios spreads over the whole
+    simplex), at the posterior mode in unconstrained coordinates (said in ``notes``);
+    :class:`FitError` when neither exists."""
     from bayes_modirl.inference.latent import fit_latent_map, laplace_draws
 
     kw = {"bias": action_bias, "sigma": sigma}
-    try:
-        return laplace_draws(arrays, est, draws=draws, seed=seed, **kw)
-    except FitError as e:
-        first = str(e)
+    if np.min(est["w"]) < BOUNDARY_W:
+        first = f"a weight at the simplex's boundary (below {BOUNDARY_W:g})"
+    else:
+        try:
+            return laplace_draws(arrays, est, draws=draws, seed=seed, **kw)
+        except FitError as e:
+            first = str(e)
     prior = np.full(len(est["w"]), alpha)
     mode = fit_latent_map(arrays, start=est, alpha=prior, **kw)
     try:
@@ -1192,9 +1211,9 @@ def _laplace(
         raise FitError(f"{first}; {second}: try method='nuts'") from None
     w = ", ".join(f"{v:.3g}" for v in est["w"])
     notes.append(
-        f"{first} (weights {w}: a weight at the simplex's boundary or a flat direction); "
-        "the Laplace approximation is taken at the posterior mode in unconstrained "
-        "coordinates instead (priors included)"
+        f"no Laplace approximation at the maximum-likelihood estimate (weights {w}): "
+        f"{first}; it is taken at the posterior mode in unconstrained coordinates instead "
+        "(priors included)"
     )
     return found
 

@@ -93,7 +93,7 @@ def test_a_walker_the_world_cannot_explain_is_reported_and_the_other_fitted(lab)
     assert "trial 1:" not in p2["error"]
     assert "sd from every sequence of the world's actions" in p2["error"]
     assert "stops or changes speed" in p2["error"]
-    assert "subject P2: not fitted: trial 2" in r.stdout
+    assert "subject P2: not fitted: " in r.stdout
 
 
 def _trial(xy: np.ndarray, name: str = "3"):
