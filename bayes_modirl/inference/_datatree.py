@@ -272,7 +272,7 @@ def _features_at(
     codes: np.ndarray, gamma_tables: tuple[np.ndarray, np.ndarray], gamma: np.ndarray
 ) -> np.ndarray:
     """Features (T, N, A) of state codes (T, N, A) at one γ (N,), by the NumPy spline."""
-    from bayes_modirl.world.qgamma import q_at_gamma
+    from bayes_modirl.inference.gamma_splines import q_at_gamma
 
     knots, coefficients = (np.asarray(x, float) for x in gamma_tables)
     tables = q_at_gamma(coefficients, knots, np.asarray(gamma, float), xp=np)  # (N, S, A)

@@ -18,6 +18,7 @@ import xarray as xr
 from bayes_modirl.errors import InputError
 from bayes_modirl.inference._datatree import fit_attrs, point_datatree
 from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
+from bayes_modirl.inference.gamma_splines import GammaSplines
 from bayes_modirl.inference.gridwalk import run_gridwalk
 from bayes_modirl.inference.identifiability import identifiability_problems, warn_identifiability
 from bayes_modirl.inference.mle import fit_mle
@@ -25,7 +26,6 @@ from bayes_modirl.inference.nuts import run_nuts
 from bayes_modirl.inference.paper_ml import fit_paper_ml
 from bayes_modirl.inference.point import PointEstimate
 from bayes_modirl.inference.summary import DEFAULT_CI_PROB, summarize
-from bayes_modirl.world.qgamma import GammaQTables
 
 __all__ = ["GAMMA_METHODS", "METHODS", "FitResult", "check_gamma_method", "fit_arrays"]
 
@@ -100,7 +100,7 @@ def fit_arrays(
     modules: Sequence[str] | None = None,
     ci_prob: float = DEFAULT_CI_PROB,
     action_bias: bool = False,
-    gamma_tables: GammaQTables | None = None,
+    gamma_tables: GammaSplines | None = None,
     states: np.ndarray | None = None,
     **options: Any,
 ) -> FitResult:
@@ -136,9 +136,10 @@ def fit_arrays(
         Add intrinsic action preferences, one zero-sum bias per action, to the logits
         (``eta * sum_n w_n F[t, n, a] + b_a``; see :mod:`bayes_modirl.inference.model`).
         NUTS (prior scale ``action_bias_scale``, default 1 nat) and MLE only.
-    gamma_tables : GammaQTables, optional
+    gamma_tables : GammaSplines, optional
         Infer every module's discount factor too, with these Q-tables as splines in γ
-        (:func:`~bayes_modirl.world.qgamma.gamma_qtables`; uniform prior on their range, or
+        (:class:`~bayes_modirl.inference.gamma_splines.GammaSplines`, built by the world
+        layer's ``gamma_qtables``; uniform prior on their range, or
         on ``gamma_range=(low, high)`` among the options). NUTS and MLE (Laplace standard
         errors, see :mod:`~bayes_modirl.inference.mle`); needs ``states``. ``F`` is then
         used only for the identifiability checks (e.g. at the world's γ).
@@ -270,7 +271,7 @@ def fit_arrays(
     )
 
 
-def _gamma_attrs(point: PointEstimate, tables: GammaQTables | None) -> dict[str, Any]:
+def _gamma_attrs(point: PointEstimate, tables: GammaSplines | None) -> dict[str, Any]:
     """Root attributes of a point estimate's free γ: its range and the spline grid."""
     if point.gamma is None or tables is None:
         return {}

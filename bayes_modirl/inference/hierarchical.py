@@ -43,7 +43,7 @@ steps this takes NUTS from every draw at the maximum tree depth (1,023 leapfrog 
 about 30, with R-hat ≤ 1.01 (``docs/performance.md``).
 
 Discount factors (``gamma_knots`` and ``gamma_coefficients`` given, the splines of
-:class:`~bayes_modirl.world.qgamma.GammaQTables`; ``F`` then holds module state indices):
+:class:`~bayes_modirl.inference.gamma_splines.GammaSplines`; ``F`` then holds module state indices):
 every subject has its own γ per module, around its group's on the logit scale of γ's range
 ``[low, high]``, non-centred: ``λ_g ~ Normal(0, 1.5)`` (N,), ``ω_g ~ HalfNormal(0.5)`` (N,),
 ``ε_s ~ Normal(0, 1)`` (N,), ``γ_s = low + (high − low) · sigmoid(λ_{g(s)} + ω_{g(s)} ⊙ ε_s)``.
@@ -90,8 +90,8 @@ from bayes_modirl.inference.cohort import (
     subject_parameters,
     zero_sum_basis,
 )
+from bayes_modirl.inference.gamma_splines import GammaSplines
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
-from bayes_modirl.world.qgamma import GammaQTables
 
 __all__ = [
     "POPULATIONS",
@@ -155,7 +155,8 @@ def hierarchical_model(
         likelihood, the same numbers.
     gamma_knots, gamma_coefficients : array_like, optional
         Knots (G_knots,) and spline coefficients (N, G_knots − 1, 4, S_max, A) of the
-        Q-tables as functions of γ (:meth:`~bayes_modirl.world.qgamma.GammaQTables.spline_arrays`):
+        Q-tables as functions of γ
+        (:meth:`~bayes_modirl.inference.gamma_splines.GammaSplines.spline_arrays`):
         subject γ around a population γ per group (see the module docstring).
     gamma_low, gamma_high : float
         Range of a free γ.
@@ -532,7 +533,7 @@ def run_hierarchical(
     target_accept: float = 0.95,
     workers: int | None = None,
     progress: bool = False,
-    gamma_tables: GammaQTables | None = None,
+    gamma_tables: GammaSplines | None = None,
     states: np.ndarray | None = None,
     noncentred: Sequence[str] | None = None,
     method: Literal["nuts", "vi"] = "nuts",
@@ -576,8 +577,10 @@ def run_hierarchical(
         after another in this process).
     progress : bool
         A progress bar over all chains.
-    gamma_tables : GammaQTables, optional
-        Q-tables as splines in γ (:func:`~bayes_modirl.world.qgamma.gamma_qtables`): every
+    gamma_tables : GammaSplines, optional
+        Q-tables as splines in γ
+        (:class:`~bayes_modirl.inference.gamma_splines.GammaSplines`, built by the world
+        layer's ``gamma_qtables``): every
         subject's γ per module is inferred around a population γ per group, on the grid's
         range (see the module docstring).
     states : numpy.ndarray of int, shape (S, T, N), optional
@@ -827,7 +830,7 @@ def _log_likelihood_by_trial(
     eta: float | None,
     trial: np.ndarray,
     n_trials: int,
-    gamma_tables: GammaQTables | None = None,
+    gamma_tables: GammaSplines | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Log-likelihood of each trial under each draw, and the mean action probabilities.
 
@@ -928,7 +931,7 @@ def _log_likelihood_by_trial_gamma(
     return out, np.where(mask[..., None], prob_sum / (C * D), 0.0)
 
 
-def _features_per_draw(codes: np.ndarray, tables: GammaQTables, gamma: np.ndarray) -> np.ndarray:
+def _features_per_draw(codes: np.ndarray, tables: GammaSplines, gamma: np.ndarray) -> np.ndarray:
     """Features (d, S, T, N, A) of state codes (S, T, N, A) at every draw's subject γ (d, S, N)."""
     states = np.asarray(codes)[..., 0].astype(np.int64)  # (S, T, N)
     modules = np.arange(states.shape[-1])[None, :]

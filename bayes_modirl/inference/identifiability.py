@@ -25,7 +25,7 @@ Two more situations make the data nearly uninformative:
   grows without bound as eta grows, so eta's posterior follows its prior's upper tail and no
   maximum-likelihood estimate exists. Found by a small linear programme.
 
-With free discount factors (:mod:`bayes_modirl.world.qgamma`) there is one more question:
+With free discount factors (:mod:`bayes_modirl.inference.gamma_splines`) there is one more question:
 how much the data say about each module's γ. A module's γ changes only how its Q-values
 differ along the way to (or away from) its object, so a module whose states barely change,
 or whose weight is small, leaves its γ where the prior put it. :func:`gamma_problems` flags

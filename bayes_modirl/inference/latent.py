@@ -1,9 +1,9 @@
 r"""The likelihood of a sparse recording, summed over the decisions between its samples.
 
 Between samples ``j`` and ``j + 1`` the walker decides ``n_j`` times unseen. With its heading
-at sample ``j`` on a lattice (window index ``m``), the candidate sequences ``r`` of
-:func:`~bayes_modirl.world.sparse.candidate_sequences` give a transition matrix over the
-headings,
+at sample ``j`` on a lattice (window index ``m``), the candidate sequences ``r`` (of
+:class:`~bayes_modirl.inference.candidates.Candidates`, which the world layer's
+``candidate_sequences`` walks) give a transition matrix over the headings,
 
 .. math::
 
@@ -44,8 +44,8 @@ import numpyro.distributions as dist
 from numpyro.infer import MCMC, NUTS
 from scipy.optimize import minimize
 
+from bayes_modirl.inference.candidates import Candidates
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
-from bayes_modirl.world.sparse import Candidates
 
 __all__ = [
     "SIGMA_PRIOR",
@@ -145,7 +145,7 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
         One per trial, all with the same window.
     features
         ``states (P, N) -> unit Q-values (P, N, A)``, e.g.
-        :meth:`~bayes_modirl.world.qtables.QTables.features`.
+        the ``features`` method of the world layer's ``QTables``.
 
     Returns
     -------

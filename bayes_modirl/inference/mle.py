@@ -44,7 +44,7 @@ the bias being estimated too.
 
 Free discount factors
 ---------------------
-With ``gamma_tables`` (:class:`~bayes_modirl.world.qgamma.GammaQTables`) and the module
+With ``gamma_tables`` (:class:`~bayes_modirl.inference.gamma_splines.GammaSplines`) and the module
 ``states`` (T, N), every module's γ is estimated too, on the range of NUTS's uniform prior
 (default the spline grid's, [0.5, 0.99]): the unit Q-values are the spline's at γ
 (:func:`~bayes_modirl.inference.model.gamma_features`), and γ enters the optimiser through
@@ -81,12 +81,12 @@ from bayes_modirl.inference._validate import (
     check_eta,
 )
 from bayes_modirl.inference.batch import BatchEstimate, check_batch, map_chunks
+from bayes_modirl.inference.gamma_splines import GammaSplines
 from bayes_modirl.inference.likelihood import log_likelihood
 from bayes_modirl.inference.model import gamma_features
 from bayes_modirl.inference.newton import minimise
 from bayes_modirl.inference.nuts import check_gamma_range, state_codes
 from bayes_modirl.inference.point import PointEstimate, gamma_at_end, simplex_tangent_basis
-from bayes_modirl.world.qgamma import GammaQTables
 
 GammaArgs = tuple[jax.Array, jax.Array, jax.Array, jax.Array]
 """Knots (G,), spline coefficients (N, G - 1, 4, S, A), and γ's range ``low``, ``high``."""
@@ -305,7 +305,7 @@ def fit_mle(
     mask: np.ndarray | None = None,
     factorised: bool = False,
     action_bias: bool = False,
-    gamma_tables: GammaQTables | None = None,
+    gamma_tables: GammaSplines | None = None,
     states: np.ndarray | None = None,
     gamma_range: tuple[float, float] | None = None,
     gamma_starts: Sequence[float] | None = None,
@@ -331,8 +331,10 @@ def fit_mle(
         Maximise the paper's factorised likelihood (Eq. 14) instead of the joint one.
     action_bias : bool, default False
         Estimate intrinsic action preferences too (zero-sum, see the module docstring).
-    gamma_tables : GammaQTables, optional
-        Q-tables as splines in γ (:func:`~bayes_modirl.world.qgamma.gamma_qtables`): every
+    gamma_tables : GammaSplines, optional
+        Q-tables as splines in γ
+        (:class:`~bayes_modirl.inference.gamma_splines.GammaSplines`, built by the world
+        layer's ``gamma_qtables``): every
         module's discount factor is then estimated on ``gamma_range`` (see the module
         docstring). Needs ``states``.
     states : array_like of int, shape (T, N), optional

@@ -28,11 +28,11 @@ the likelihood, not the prior, decides where eta lies. Change ``eta_prior_loc`` 
 Free discount factors
 ---------------------
 With ``gamma_tables`` given (the knots and spline coefficients of
-:class:`~bayes_modirl.world.qgamma.GammaQTables`), every module's discount factor is a
+:class:`~bayes_modirl.inference.gamma_splines.GammaSplines`), every module's discount factor is a
 latent variable, ``gamma_n ~ Uniform(low, high)`` independently (default
-:data:`~bayes_modirl.world.qgamma.GAMMA_RANGE`, [0.5, 0.99]: from a horizon of 2 steps to
+the world layer's ``GAMMA_RANGE``, [0.5, 0.99]: from a horizon of 2 steps to
 one of 100, the range the spline covers), and the unit Q-values are the spline's at those
-γ (:func:`~bayes_modirl.world.qgamma.q_at_gamma`, differentiable in γ). ``F`` then holds
+γ (:func:`~bayes_modirl.inference.gamma_splines.q_at_gamma`, differentiable in γ). ``F`` then holds
 the module *state indices* of every step (or distinct row), as numbers, in the place of the
 features (see :func:`gamma_features`); collapsing steps to distinct rows therefore
 collapses on the state indices, which stays exact whatever γ is.
@@ -115,7 +115,7 @@ def gamma_features(
         Module state indices (as numbers; constant over the action axis).
     gamma_tables : (array_like, array_like)
         Knots (G,) and spline coefficients (N, G - 1, 4, S, A)
-        (:meth:`~bayes_modirl.world.qgamma.GammaQTables.spline_arrays`).
+        (:meth:`~bayes_modirl.inference.gamma_splines.GammaSplines.spline_arrays`).
     gamma : array_like, shape (N,)
         Discount factors.
     rows_last : bool
@@ -126,7 +126,7 @@ def gamma_features(
     jax.Array
         The features, the shape of ``F``.
     """
-    from bayes_modirl.world.qgamma import q_at_gamma
+    from bayes_modirl.inference.gamma_splines import q_at_gamma
 
     knots, coefficients = gamma_tables
     tables = q_at_gamma(jnp.asarray(coefficients), jnp.asarray(knots), gamma)  # (N, S, A)

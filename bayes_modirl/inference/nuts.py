@@ -58,6 +58,7 @@ from bayes_modirl.inference._validate import (
     check_modules,
 )
 from bayes_modirl.inference.chains import available_cores
+from bayes_modirl.inference.gamma_splines import GammaSplines
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR, modirl_model
 from bayes_modirl.inference.sufficient import (
     COLLAPSE_MIN_STEPS,
@@ -69,7 +70,6 @@ from bayes_modirl.inference.sufficient import (
     pad_rows,
     rows_last,
 )
-from bayes_modirl.world.qgamma import GammaQTables
 
 __all__ = [
     "MAX_POINTWISE",
@@ -238,12 +238,12 @@ def _collapsed_if_it_pays(
     return rows
 
 
-def state_codes(tables: GammaQTables, states: np.ndarray | None) -> np.ndarray:
+def state_codes(tables: GammaSplines, states: np.ndarray | None) -> np.ndarray:
     """Module state indices coded as a feature-shaped array for a free-γ model.
 
     Parameters
     ----------
-    tables : GammaQTables
+    tables : GammaSplines
         The splines the model uses (for the number of actions and states).
     states : array_like of int, shape (T, N)
         Module state indices of every step.
@@ -266,7 +266,7 @@ def state_codes(tables: GammaQTables, states: np.ndarray | None) -> np.ndarray:
 
 
 def check_gamma_range(
-    tables: GammaQTables, gamma_range: tuple[float, float] | None
+    tables: GammaSplines, gamma_range: tuple[float, float] | None
 ) -> tuple[float, float]:
     """The prior range of a free γ: inside the spline grid (default: the grid's range)."""
     if gamma_range is None:
@@ -309,7 +309,7 @@ def run_nuts(
     factorised: bool = False,
     log_likelihood: bool | None = None,
     posterior_predictive: bool | None = None,
-    gamma_tables: GammaQTables | None = None,
+    gamma_tables: GammaSplines | None = None,
     states: np.ndarray | None = None,
     gamma_range: tuple[float, float] | None = None,
 ) -> xr.DataTree:
@@ -380,8 +380,10 @@ def run_nuts(
         Attach the pointwise log-likelihood and posterior-predictive actions (one value per
         chain, draw and step). Default: when that is at most :data:`MAX_POINTWISE` values
         (with free γ, values times modules, which the features of every draw take).
-    gamma_tables : GammaQTables, optional
-        Q-tables as splines in γ (:func:`~bayes_modirl.world.qgamma.gamma_qtables`): every
+    gamma_tables : GammaSplines, optional
+        Q-tables as splines in γ
+        (:class:`~bayes_modirl.inference.gamma_splines.GammaSplines`, built by the world
+        layer's ``gamma_qtables``): every
         module's discount factor is then inferred, with a uniform prior on ``gamma_range``
         (see :mod:`bayes_modirl.inference.model`). The data are then ``states``, not ``F``;
         long recordings are collapsed on the state indices (distinct tuples of module

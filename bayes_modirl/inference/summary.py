@@ -39,7 +39,7 @@ numbers (e.g. R-hat of constant draws) are ``None``, never NaN.
 in nats, added to the logits; see :mod:`bayes_modirl.inference.model`) like the weights, but
 a point estimate's Wald interval is not clipped; it is ``None`` for a fit without them.
 ``gamma`` summarises free discount factors (one per module, see
-:mod:`bayes_modirl.world.qgamma`) like the weights; it is ``None`` when the γ were fixed.
+:mod:`bayes_modirl.inference.gamma_splines`) like the weights; it is ``None`` when the γ were fixed.
 For a point estimate its Wald interval is clipped to γ's range. A γ whose posterior sd (a
 point estimate's standard error) is above half its prior sd is reported in ``warnings``
 (and issued as an :class:`~bayes_modirl.inference.identifiability.IdentifiabilityWarning`)

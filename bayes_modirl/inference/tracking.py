@@ -43,8 +43,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bayes_modirl.inference.candidates import MAX_DECISIONS, Candidates
 from bayes_modirl.inference.latent import LatentArrays, latent_arrays, sequence_log_policy
-from bayes_modirl.world.sparse import MAX_DECISIONS, Candidates
 
 __all__ = [
     "DRIFT_M",

@@ -46,12 +46,13 @@ import numpy as np
 import pandas as pd
 
 from bayes_modirl.errors import FitError, InputError
+from bayes_modirl.inference.candidates import Candidates
 from bayes_modirl.workflow.encode import layouts_from_table
 from bayes_modirl.workflow.io import read_layout, read_trajectories
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.kinematics import path_steps
 from bayes_modirl.world.qtables import QTables, load_qtables
-from bayes_modirl.world.sparse import Candidates, candidate_sequences, lattice_unit
+from bayes_modirl.world.sparse import candidate_sequences, lattice_unit
 
 if TYPE_CHECKING:
     from bayes_modirl.inference.latent import LatentArrays

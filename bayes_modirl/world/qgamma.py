@@ -6,9 +6,9 @@ factor alone. :func:`gamma_qtables` solves every module exactly by value iterati
 of :data:`GRID_SIZE` values of γ spanning :data:`GAMMA_RANGE` and fits a cubic spline
 (not-a-knot) to every entry ``Q⁽ⁿ⁾(s, a)`` as a function of the log-horizon
 ``u = -log(1 - γ)`` (the log of the effective horizon ``1 / (1 - γ)``), on a grid uniform
-in ``u``. :func:`q_at_gamma` evaluates the spline with JAX, so the NumPyro model can
-differentiate the Q-values with respect to γ; the spline is twice continuously
-differentiable in γ.
+in ``u``. :func:`~bayes_modirl.inference.gamma_splines.q_at_gamma` evaluates the spline
+with JAX, so the NumPyro model can differentiate the Q-values with respect to γ; the spline
+is twice continuously differentiable in γ.
 
 Why the log-horizon: a per-step reward (avoid, stay-on) makes the Q-values grow like the
 horizon ``1 / (1 - γ)``, which is steep in γ near 1; in ``u`` they are close to linear. With
@@ -29,12 +29,10 @@ import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from types import ModuleType
-from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
 
+from bayes_modirl.inference.gamma_splines import GammaSplines, log_horizon
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.mdp import value_iteration
 from bayes_modirl.world.qtables import (
@@ -50,8 +48,6 @@ __all__ = [
     "GRID_SIZE",
     "GammaQTables",
     "gamma_qtables",
-    "log_horizon",
-    "q_at_gamma",
 ]
 
 GAMMA_RANGE: tuple[float, float] = (0.5, 0.99)
@@ -61,25 +57,23 @@ GRID_SIZE: int = 24
 """Default number of spline knots (uniform in the log-horizon)."""
 
 
-def log_horizon(gamma: np.ndarray | float) -> np.ndarray:
-    """The log-horizon ``u = -log(1 - γ)``, the spline's variable (any shape)."""
-    return -np.log1p(-np.asarray(gamma, dtype=float))
-
-
 @dataclass(frozen=True)
-class GammaQTables:
+class GammaQTables(GammaSplines):
     """Unit Q-tables of every module on a γ grid, with their cubic splines.
+
+    The splines (:class:`~bayes_modirl.inference.gamma_splines.GammaSplines`: the grid and
+    the coefficients, all that inference sees) with the exact tables and the modules.
 
     Attributes
     ----------
     gammas
         The grid, shape (G,), uniform in the log-horizon ``-log(1 - γ)``.
-    values
-        Exact Q-tables on the grid, shape (N, G, S, A), zero-padded in S like
-        :class:`~bayes_modirl.world.qtables.QTables`.
     coefficients
         Spline coefficients, shape (N, G - 1, 4, S, A): on interval ``k`` the table is
         ``sum_j c[n, k, j] (u - u_k) ** (3 - j)``.
+    values
+        Exact Q-tables on the grid, shape (N, G, S, A), zero-padded in S like
+        :class:`~bayes_modirl.world.qtables.QTables`.
     names
         Module names, in order.
     sizes
@@ -88,44 +82,10 @@ class GammaQTables:
         The world configuration (its γ is irrelevant), or ``None``.
     """
 
-    gammas: np.ndarray
     values: np.ndarray
-    coefficients: np.ndarray
     names: tuple[str, ...]
     sizes: tuple[int, ...]
     config: WorldConfig | None = None
-
-    @property
-    def knots(self) -> np.ndarray:
-        """The knots in the log-horizon, shape (G,)."""
-        return log_horizon(self.gammas)
-
-    @property
-    def low(self) -> float:
-        """Smallest γ of the grid."""
-        return float(self.gammas[0])
-
-    @property
-    def high(self) -> float:
-        """Largest γ of the grid."""
-        return float(self.gammas[-1])
-
-    @property
-    def n_actions(self) -> int:
-        """Number of actions ``A``."""
-        return int(self.values.shape[3])
-
-    def interpolate(self, gamma: np.ndarray | float) -> np.ndarray:
-        """Spline Q-tables at one γ per module (NumPy), shape (N, S, A).
-
-        Parameters
-        ----------
-        gamma
-            Shape (N,) (or a scalar for all modules), inside ``[low, high]``.
-        """
-        gamma = np.broadcast_to(np.asarray(gamma, float), (len(self.names),))
-        self._check_range(gamma)
-        return np.asarray(q_at_gamma(self.coefficients, self.knots, gamma, xp=np))
 
     def qtables(self, gamma: np.ndarray | float) -> QTables:
         """:class:`~bayes_modirl.world.qtables.QTables` of the spline at γ (N,) or scalar."""
@@ -136,55 +96,6 @@ class GammaQTables:
             names=self.names,
             sizes=self.sizes,
         )
-
-    def spline_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """Knots (G,) and coefficients (N, G - 1, 4, S, A): the arguments of :func:`q_at_gamma`."""
-        return self.knots, self.coefficients
-
-    def _check_range(self, gamma: np.ndarray) -> None:
-        from bayes_modirl.errors import InputError
-
-        if np.any(gamma < self.low - 1e-12) or np.any(gamma > self.high + 1e-12):
-            raise InputError(
-                f"gamma must lie in the grid's range [{self.low}, {self.high}], got "
-                f"{np.round(gamma, 4).tolist()}"
-            )
-
-
-def q_at_gamma(
-    coefficients: ArrayLike, knots: ArrayLike, gamma: ArrayLike, *, xp: ModuleType | None = None
-) -> Any:
-    """Evaluate the splines of :class:`GammaQTables` at one γ per module.
-
-    Differentiable in ``gamma`` under JAX (the default ``xp``); ``xp=numpy`` evaluates
-    with NumPy. γ outside the grid is extrapolated with the end intervals' cubics.
-
-    Parameters
-    ----------
-    coefficients : array_like, shape (N, G - 1, 4, S, A)
-        Spline coefficients (:attr:`GammaQTables.coefficients`).
-    knots : array_like, shape (G,)
-        Knots in the log-horizon (:attr:`GammaQTables.knots`).
-    gamma : array_like, shape (N,)
-        One discount factor per module.
-    xp : module, optional
-        The array namespace (default :mod:`jax.numpy`).
-
-    Returns
-    -------
-    array, shape (N, S, A)
-        The unit Q-table of every module at its γ.
-    """
-    if xp is None:
-        import jax.numpy as xp
-    knots = xp.asarray(knots)
-    u = -xp.log1p(-xp.asarray(gamma))
-    k = xp.clip(xp.searchsorted(knots, u, side="right") - 1, 0, knots.shape[0] - 2)
-    du = u - knots[k]  # (N,)
-    coefficients = xp.asarray(coefficients)
-    c = coefficients[xp.arange(coefficients.shape[0]), k]  # (N, 4, S, A)
-    du = du[:, None, None]
-    return ((c[:, 0] * du + c[:, 1]) * du + c[:, 2]) * du + c[:, 3]
 
 
 def _grid(low: float, high: float, size: int) -> np.ndarray:
@@ -227,12 +138,12 @@ def compute_gamma_qtables(
         values.append(q)
         coefficients.append(np.moveaxis(spline.c, 0, 1))
     return GammaQTables(
-        gammas,
-        _stack_padded(values, n_states, (1,)),
-        _stack_padded(coefficients, n_states, (2,)),
-        cfg.module_names,
-        tuple(int(n) for n in cfg.module_states),
-        cfg,
+        gammas=gammas,
+        coefficients=_stack_padded(coefficients, n_states, (2,)),
+        values=_stack_padded(values, n_states, (1,)),
+        names=cfg.module_names,
+        sizes=tuple(int(n) for n in cfg.module_states),
+        config=cfg,
     )
 
 
@@ -281,12 +192,12 @@ def gamma_qtables(
         try:
             with np.load(path) as z:
                 return GammaQTables(
-                    z["gammas"],
-                    z["values"],
-                    z["coefficients"],
-                    cfg.module_names,
-                    tuple(int(n) for n in cfg.module_states),
-                    cfg,
+                    gammas=z["gammas"],
+                    coefficients=z["coefficients"],
+                    values=z["values"],
+                    names=cfg.module_names,
+                    sizes=tuple(int(n) for n in cfg.module_states),
+                    config=cfg,
                 )
         except (OSError, KeyError, ValueError):
             pass  # unreadable: compute again

@@ -32,90 +32,23 @@ the samples (within the emission's ``sigma``), the headings are not.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
 
 from bayes_modirl.errors import InputError
+from bayes_modirl.inference.candidates import MAX_DECISIONS, Candidates
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.layout import Layout
 from bayes_modirl.world.modules import Scene
 from bayes_modirl.world.trajectory import first_contact
 from bayes_modirl.world.walker import observe
 
-__all__ = ["BODY_POINTS", "MAX_DECISIONS", "Candidates", "candidate_sequences", "lattice_unit"]
-
-#: Most decisions between two samples; a longer gap restarts the chain after it.
-MAX_DECISIONS = 6
+__all__ = ["BODY_POINTS", "candidate_sequences", "lattice_unit"]
 
 #: Positions of a sequence's start at which its decisions' states are observed when the
 #: walker's position is uncertain (``body_sd``): half on each of two rings (even, ≥ 6).
 BODY_POINTS = 6
-
-
-@dataclass(frozen=True)
-class Candidates:
-    """The action sequences kept for every interval between two samples of one trial.
-
-    Row ``r`` is one sequence, from start heading ``start[r]`` at sample ``interval[r]`` to
-    end heading ``end[r]`` at the next sample (both window indices, ``0 … window − 1``).
-
-    Attributes
-    ----------
-    states
-        Module states at each decision, shape (R, S, N) int (S: most decisions per
-        interval; padding where ``mask`` is false); with a ``body_sd``, shape
-        (R, K, S, N): at K positions of the sequence's start about the one walked from.
-    actions
-        The sequence's actions, shape (R, S) int.
-    mask
-        Which decisions exist, shape (R, S) bool.
-    sq_dist
-        Squared distance (m²) from the sequence's end to the next sample, shape (R,).
-    end_offset
-        The sequence's end minus the next sample (m), shape (R, 2).
-    interval, start, end
-        Shape (R,) int each.
-    restart
-        Whether the chain starts afresh at each interval (the trial's first, and after a
-        gap longer than :data:`MAX_DECISIONS` decisions), shape (J,) bool.
-    skipped
-        The intervals left out for their timing: no decision between the two samples, or
-        more than :data:`MAX_DECISIONS` (a gap), shape (J,) bool. An interval neither
-        skipped nor with a sequence is one that no sequence reaches.
-    times
-        Sample times from the first (s), shape (J + 1,).
-    normal
-        Unit normal (to the left) of the path's direction at each sample, shape (J + 1, 2).
-    window
-        Number of headings considered at each sample.
-    n_steps
-        Model steps of the trial.
-    offset
-        The heading lattice's offset (rad).
-    """
-
-    states: np.ndarray
-    actions: np.ndarray
-    mask: np.ndarray
-    sq_dist: np.ndarray
-    end_offset: np.ndarray
-    interval: np.ndarray
-    start: np.ndarray
-    end: np.ndarray
-    restart: np.ndarray
-    skipped: np.ndarray
-    times: np.ndarray
-    normal: np.ndarray
-    window: int
-    n_steps: int
-    offset: float
-
-    @property
-    def n_intervals(self) -> int:
-        """Number of intervals J (samples − 1)."""
-        return len(self.restart)
 
 
 def lattice_unit(cfg: WorldConfig) -> tuple[float, np.ndarray]:

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
+from bayes_modirl.inference.candidates import Candidates
 from bayes_modirl.inference.latent import (
     _negative_value_and_grad,
     device_arrays,
@@ -20,7 +21,6 @@ from bayes_modirl.inference.tracking import (
     tracking_arrays,
     tracking_log_likelihood,
 )
-from bayes_modirl.world.sparse import Candidates
 
 A = 5  # actions
 

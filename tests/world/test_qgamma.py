@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from bayes_modirl.errors import InputError
+from bayes_modirl.inference.gamma_splines import q_at_gamma
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.mdp import value_iteration
-from bayes_modirl.world.qgamma import gamma_qtables, q_at_gamma
+from bayes_modirl.world.qgamma import gamma_qtables
 from bayes_modirl.world.qtables import load_qtables, module_mdps
 
 
