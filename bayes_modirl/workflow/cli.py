@@ -347,7 +347,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--out",
         type=Path,
         default=Path("example"),
-        help="folder (example/); the package's own copy is bayes_modirl/data/example",
+        help="folder (example/); the package's own copy is bayes_modirl/data/example "
+        "(data/example in the repository)",
     )
 
     ca = sub.add_parser("cache", help="show or clear the cache (Q-tables, compiled programs)")

@@ -33,7 +33,8 @@ TRUTH_DECIMALS = 10
 
 
 def _example_dir() -> Path:
-    """The bundled study's folder inside the installed package (``bayes_modirl/data/example``)."""
+    """The bundled study's folder inside the installed package (``bayes_modirl/data/example``;
+    in the repository, ``data/example``, which ``bayes_modirl/data`` links to)."""
     folder = resources.files("bayes_modirl").joinpath("data", "example")
     # pip installs the package as plain files, so the resource is a real folder
     return folder if isinstance(folder, Path) else Path(str(folder))
