@@ -1,6 +1,7 @@
 """What the wheel holds and who checks it: package data, the docs and install check in CI."""
 
 import fnmatch
+import os
 import tomllib
 from pathlib import Path
 
@@ -11,14 +12,18 @@ PACKAGE = ROOT / "bayes_modirl"
 def test_every_data_file_of_the_package_is_declared_package_data():
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())
     patterns = config["tool"]["setuptools"]["package-data"]["bayes_modirl"]
+    # bayes_modirl/data links to the repository's data/: walk through the link
     data = [
-        p.relative_to(PACKAGE).as_posix()
-        for p in PACKAGE.rglob("*")
-        if p.is_file() and p.suffix not in (".py", ".pyc") and "__pycache__" not in p.parts
+        (Path(folder) / name).relative_to(PACKAGE).as_posix()
+        for folder, _, names in os.walk(PACKAGE, followlinks=True)
+        for name in names
+        if Path(name).suffix not in (".py", ".pyc") and "__pycache__" not in Path(folder).parts
     ]
     assert data, "no package data found"
     missing = [f for f in data if not any(fnmatch.fnmatch(f, pat) for pat in patterns)]
     assert not missing, f"not in [tool.setuptools.package-data]: {missing}"
+    # the example study lives in the repository's top-level data/, which the package links
+    assert (PACKAGE / "data").is_symlink() and (ROOT / "data" / "example" / "layout.csv").is_file()
 
 
 def test_ci_builds_the_docs_and_runs_the_install_check_after_the_tests():
