@@ -10,6 +10,7 @@ from bayes_modirl.inference.api import METHODS, FitResult, fit_arrays
 from bayes_modirl.inference.compilation import enable_compilation_cache
 from bayes_modirl.inference.compiled_nuts import compile_nuts
 from bayes_modirl.inference.diagnostics import SamplerWarning, sampler_diagnostics
+from bayes_modirl.inference.estimators import ESTIMATORS, Estimator, check_estimator
 from bayes_modirl.inference.fit_quality import FitQualityWarning, fit_quality
 from bayes_modirl.inference.gridwalk import (
     GridPosterior,
@@ -63,11 +64,13 @@ from bayes_modirl.inference.vi import KHAT_WARN, sample_vi, vi_problems
 __all__ = [
     "DEFAULT_CI_PROB",
     "DEFAULT_MODULES",
+    "ESTIMATORS",
     "ETA_PRIOR",
     "KHAT_WARN",
     "METHODS",
     "PAPER_LAMBDA2",
     "Collapsed",
+    "Estimator",
     "FactorisedSoftmax",
     "FitQualityWarning",
     "FitResult",
@@ -82,6 +85,7 @@ __all__ = [
     "action_log_probs",
     "action_logits",
     "build_kernel",
+    "check_estimator",
     "collapse",
     "compile_nuts",
     "counts_log_likelihood",

@@ -18,6 +18,7 @@ import xarray as xr
 from bayes_modirl.errors import InputError
 from bayes_modirl.inference._datatree import fit_attrs, point_datatree
 from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
+from bayes_modirl.inference.estimators import ESTIMATORS, check_estimator
 from bayes_modirl.inference.gamma_splines import GammaSplines
 from bayes_modirl.inference.gridwalk import run_gridwalk
 from bayes_modirl.inference.identifiability import identifiability_problems, warn_identifiability
@@ -30,13 +31,11 @@ from bayes_modirl.inference.summary import DEFAULT_CI_PROB, summarize
 __all__ = ["GAMMA_METHODS", "METHODS", "FitResult", "check_gamma_method", "fit_arrays"]
 
 Method = Literal["nuts", "gridwalk", "mle", "paper-ml", "paper-rml"]
-METHODS: tuple[str, ...] = ("nuts", "gridwalk", "mle", "paper-ml", "paper-rml")
-"""Estimators known to :func:`fit_arrays`."""
+METHODS: tuple[str, ...] = tuple(k for k, e in ESTIMATORS.items() if e.single)
+"""Estimators known to :func:`fit_arrays` (those of :data:`ESTIMATORS` that fit one data
+set)."""
 
-BIAS_METHODS: tuple[str, ...] = ("nuts", "mle")
-"""Estimators that can fit intrinsic action preferences (``action_bias=True``)."""
-
-GAMMA_METHODS: tuple[str, ...] = ("nuts", "mle")
+GAMMA_METHODS: tuple[str, ...] = tuple(k for k, e in ESTIMATORS.items() if e.gamma_free)
 """Estimators that can infer the modules' discount factors (``gamma_tables=...``)."""
 
 
@@ -72,19 +71,14 @@ class FitResult:
 
 
 def check_gamma_method(method: str) -> None:
-    """Refuse a free γ with an estimator that cannot infer it.
+    """Refuse a free γ with an estimator that cannot infer it (:func:`check_estimator`).
 
     Raises
     ------
     InputError
         Unless ``method`` is in :data:`GAMMA_METHODS`.
     """
-    if method not in GAMMA_METHODS:
-        fixed = " (Gridwalk is a fixed-gamma method)" if method == "gridwalk" else ""
-        raise InputError(
-            f"a free gamma (--gamma free) is inferred with {' and '.join(GAMMA_METHODS)}, "
-            f"not with {method}{fixed}; fix gamma (--gamma 0.9,0.8,0.95) to use {method}"
-        )
+    check_estimator(method, gamma_free=True)
 
 
 def fit_arrays(
@@ -174,17 +168,11 @@ def fit_arrays(
         summary's ``diagnostics["warnings"]``.
     """
     start = time.perf_counter()
-    if method not in METHODS:
-        raise InputError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
-    if action_bias and method not in BIAS_METHODS:
-        raise InputError(
-            f"the action bias (--action-bias) is available with {' and '.join(BIAS_METHODS)}, "
-            f"not with {method}"
-        )
+    check_estimator(
+        method, eta_free=eta is None, action_bias=action_bias, gamma_free=gamma_tables is not None
+    )
     if action_bias:
         options["action_bias"] = True
-    if gamma_tables is not None:
-        check_gamma_method(method)
     F, actions, mask = check_data(F, actions, mask)
     modules = check_modules(modules, F.shape[1])
     alpha_vec = check_alpha(alpha, F.shape[1])

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from bayes_modirl.errors import BayesModirlError, InputError
+from bayes_modirl.inference.estimators import ESTIMATORS, SPARSE_ESTIMATORS, check_estimator
 
 PROG = "bayes-modirl"
 
@@ -204,7 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("steps", type=Path, help="steps.csv (subject, trial, step, action, s_...)")
     f.add_argument(
         "--method",
-        choices=["nuts", "gridwalk", "mle", "paper-ml", "paper-rml", "vi"],
+        choices=list(ESTIMATORS),
         default="nuts",
         help="estimator (nuts); vi: a variational approximation of a --hierarchical fit, "
         "checked by PSIS (warns when Pareto k-hat > 0.7)",
@@ -259,7 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
     fs.add_argument("layout", type=Path, help="layout.csv")
     fs.add_argument(
         "--method",
-        choices=["laplace", "nuts", "mle"],
+        choices=list(SPARSE_ESTIMATORS),
         default="laplace",
         help="estimator: draws from the Laplace approximation at the maximum-likelihood "
         "estimate (laplace, the default: minutes), the posterior by NUTS (nuts: tens of "
@@ -442,17 +443,17 @@ def _cmd_fit(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.fit import fit, parse_eta, write_json_stdout
 
     eta = parse_eta(args.eta)
-    if args.method in ("gridwalk", "paper-ml", "paper-rml") and eta is None:
-        raise InputError(f"--method {args.method} needs a fixed --eta NUMBER")
     options = {
         k: v
         for k, v in (("draws", args.draws), ("warmup", args.warmup), ("chains", args.chains))
         if v is not None
     }
-    if options and args.method not in ("nuts", "gridwalk", "vi"):
-        raise InputError(f"--draws/--warmup/--chains apply to nuts and gridwalk, not {args.method}")
-    if args.method == "vi" and not args.hierarchical:
-        raise InputError("--method vi is for hierarchical fits (--hierarchical); use nuts or mle")
+    check_estimator(
+        args.method,
+        eta_free=eta is None,
+        hierarchical=args.hierarchical,
+        sampler_options=bool(options),
+    )
     if args.hierarchical and args.by_subject:
         raise InputError("choose one of --hierarchical and --by-subject")
     if args.groups is not None and not args.hierarchical:
@@ -461,7 +462,7 @@ def _cmd_fit(args: argparse.Namespace) -> None:
         raise InputError("choose one of --qtables and --world")
     if (args.workers or args.scheduler) and not args.by_subject:
         raise InputError("--workers and --scheduler apply to --by-subject fits")
-    if args.method in ("nuts", "gridwalk"):
+    if ESTIMATORS[args.method].draws:
         from bayes_modirl.inference import enable_compilation_cache
 
         enable_compilation_cache()

@@ -36,10 +36,6 @@ from bayes_modirl.world.worldfile import read_world
 
 #: The ``subject`` of a fit that pools all rows.
 POOLED = None
-#: Methods whose η-free fits add the action bias unless told otherwise: PSIS-LOO by trial
-#: prefers it on recordings like the real ones (docs/real_recordings.md), and on walks
-#: without a preference it costs 1–3 nats and leaves the weights where they were.
-BIAS_DEFAULT = ("nuts", "mle", "vi")
 
 
 @dataclass(frozen=True)
@@ -647,7 +643,8 @@ def fit(
         ``η Σ_n w_n Q1^(n) + b_a`` (``nuts`` and ``mle``, and hierarchical fits with subject
         biases around a population bias per group; see
         :mod:`bayes_modirl.inference.model`). Reported as ``action_bias`` in the summaries.
-        ``None`` (default): on when η is free and the method has it (:data:`BIAS_DEFAULT`),
+        ``None`` (default): on when η is free and the method's ``bias_default`` says so
+        (:data:`~bayes_modirl.inference.estimators.ESTIMATORS`),
         off with a fixed η and for Gridwalk and the paper's estimators.
     client
         With ``by_subject``, fit the subjects on the workers of this Dask client
@@ -691,20 +688,24 @@ def fit(
             n_states=qtables.n_states,
             n_actions=qtables.n_actions,
         )
-    eta_value = parse_eta(eta)
-    if action_bias is None:
-        action_bias = eta_value is None and method in BIAS_DEFAULT
-    gamma_spec = parse_gamma(gamma, modules)
-    if gamma_spec == "free":
-        from bayes_modirl.inference.api import check_gamma_method
+    from bayes_modirl.inference.estimators import ESTIMATORS, check_estimator
 
-        check_gamma_method(method)
+    eta_value = parse_eta(eta)
+    gamma_spec = parse_gamma(gamma, modules)
+    known = ESTIMATORS.get(method)
+    if action_bias is None:
+        action_bias = eta_value is None and known is not None and known.bias_default
+    check_estimator(
+        method,
+        eta_free=eta_value is None,
+        action_bias=action_bias,
+        gamma_free=gamma_spec == "free",
+        hierarchical=hierarchical,
+    )
     qtables, gamma_tables = with_gamma(qtables, gamma_spec)
     if client is not None and not by_subject:
         raise InputError("a Dask client (--workers, --scheduler) applies to by_subject fits")
     if hierarchical:
-        if method not in ("nuts", "vi"):
-            raise InputError(f"hierarchical fits use nuts or vi, not {method}")
         result = fit_hierarchical(
             steps,
             qtables,
@@ -719,8 +720,6 @@ def fit(
             **options,
         )
         return _with_world(dataclasses.replace(result, seed=seed), qtables)
-    if method == "vi":
-        raise InputError("--method vi is for hierarchical fits (--hierarchical); use nuts or mle")
     common = dict(
         method=method,
         eta=eta_value,

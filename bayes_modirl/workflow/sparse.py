@@ -571,8 +571,9 @@ def fit_sparse(
     FitError
         When no subject could be fitted (each one's reason in the message).
     """
-    if method not in ("laplace", "nuts", "mle"):
-        raise InputError(f"method must be 'laplace', 'nuts' or 'mle', got {method!r}")
+    from bayes_modirl.inference.estimators import check_estimator
+
+    check_estimator(method, sparse=True, action_bias=action_bias)
     if position not in ("hidden", "sample"):
         raise InputError(f"position must be 'hidden' or 'sample', got {position!r}")
     hidden = position == "hidden"
