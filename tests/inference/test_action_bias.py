@@ -128,7 +128,7 @@ def test_nuts_with_bias_compiles_once_and_keeps_float32_and_float64():
 @pytest.mark.parametrize("method", ["gridwalk", "paper-ml", "paper-rml"])
 def test_estimators_without_a_bias_refuse_it(method):
     F, actions = walker_data(5, 100)
-    with pytest.raises(InputError, match="action bias .* nuts and mle, not with " + method):
+    with pytest.raises(InputError, match="action bias .* nuts, mle, vi, not with " + method):
         fit_arrays(F, actions, method=method, eta=20.0, action_bias=True)
 
 

@@ -55,7 +55,7 @@ def test_cli_refuses_action_bias_for_estimators_without_it(study, tmp_path, caps
     argv = ["fit", str(tmp_path / "steps.csv"), "--method", method, "--eta", "30"]
     assert main([*argv, "--action-bias"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and f"nuts and mle, not with {method}" in err
+    assert err.count("\n") == 1 and f"nuts, mle, vi, not with {method}" in err
 
 
 @pytest.mark.filterwarnings("ignore::bayes_modirl.inference.SamplerWarning")
