@@ -292,7 +292,8 @@ def _in_a_process(*argv: str) -> subprocess.CompletedProcess:
 
 
 def test_fit_sparse_cli_writes_the_fit_per_subject(tmp_path, qtables):
-    """Two subjects, one short trial each: one fit per subject, the JSON written."""
+    """Two subjects, one short trial each: one entry per subject (a fit, or why not), the
+    JSON written."""
     study = simulate_study(
         [0.5, 0.3, 0.2], 30.0, n_subjects=2, n_trials=1, n_steps=60, seed=5, qtables=qtables
     )
@@ -306,20 +307,27 @@ def test_fit_sparse_cli_writes_the_fit_per_subject(tmp_path, qtables):
     ).stdout  # fmt: skip
     result = json.loads(out.read_text())
     assert [f["subject"] for f in result["fits"]] == list(study.trajectories["subject"].unique())
-    for f in result["fits"]:
-        assert np.isclose(sum(f["weights"]["mean"]), 1.0)
-        assert f["eta"]["mean"] > 0
-        (trial,) = f["trials"]
-        assert 0 <= trial["offset_deg"] < 15
-        # the offsets summed over in the final fit, the reported one the most probable
-        mix, prob = trial["offsets_deg"], trial["offset_probability"]
-        assert 1 <= len(mix) <= 4 and len(prob) == len(mix)
-        assert np.isclose(sum(prob), 1.0) and trial["offset_deg"] == mix[int(np.argmax(prob))]
-        # the body hidden (the default): the count from one walking speed, profiled
-        # within 0.98-1.06 of the smoothed path's, then up to 2 steps either side
-        assert f["position"] == "hidden" and 0.5 < f["gait_hz"] < 1.5
-        assert 0.98 * (1 - 2 / 58) < f["step_ratio"] < 1.06 * (1 + 2 / 62)
-        assert f["speed_m_s"] == pytest.approx(trial["n_steps"] * 0.133 / 6.0, rel=1e-6)
+    # S01's one 6-second trial fixes the walker's speed poorly: the count found leaves its
+    # samples to a tracker noise of centimetres, and the fit says so instead of returning
+    # numbers (with its 60 steps known it fits, with a noise of 4 mm)
+    s01, s02 = result["fits"]
+    assert set(s01) == {"subject", "error", "seconds"} and "tracker noise" in s01["error"]
+    assert "the step count may not" in s01["error"]
+    assert "subject S01: not fitted: the tracker noise" in printed
+    f = s02
+    assert np.isclose(sum(f["weights"]["mean"]), 1.0)
+    assert f["eta"]["mean"] > 0
+    (trial,) = f["trials"]
+    assert 0 <= trial["offset_deg"] < 15
+    # the offsets summed over in the final fit, the reported one the most probable
+    mix, prob = trial["offsets_deg"], trial["offset_probability"]
+    assert 1 <= len(mix) <= 4 and len(prob) == len(mix)
+    assert np.isclose(sum(prob), 1.0) and trial["offset_deg"] == mix[int(np.argmax(prob))]
+    # the body hidden (the default): the count from one walking speed, profiled
+    # within 0.98-1.06 of the smoothed path's, then up to 2 steps either side
+    assert f["position"] == "hidden" and 0.5 < f["gait_hz"] < 1.5
+    assert 0.98 * (1 - 2 / 58) < f["step_ratio"] < 1.06 * (1 + 2 / 62)
+    assert f["speed_m_s"] == pytest.approx(trial["n_steps"] * 0.133 / 6.0, rel=1e-6)
     assert "walkway" in printed and str(out) in printed
 
 
