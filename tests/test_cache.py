@@ -120,7 +120,9 @@ def test_format_size(n, text):
 
 
 def test_example_study_is_package_data():
-    assert EXAMPLE_DIR.resolve() == PACKAGE / "data" / "example"
+    # inside the package (bayes_modirl/data links to the repository's data/ in a checkout)
+    assert EXAMPLE_DIR == PACKAGE / "data" / "example"
+    assert EXAMPLE_DIR.resolve() == (PACKAGE / "data").resolve() / "example"
     names = {p.name for p in EXAMPLE_DIR.iterdir()}
     assert names == {"README.md", "layout.csv", "subjects.csv", "trajectories.csv", "truth.json"}
     assert bayes_modirl.EXAMPLE_DIR == EXAMPLE_DIR

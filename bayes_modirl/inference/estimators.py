@@ -129,7 +129,10 @@ def check_estimator(
     if hierarchical and not est.hierarchical:
         refuse("a hierarchical fit (--hierarchical)", "hierarchical")
     if not hierarchical and not est.single:
-        refuse("a single or by-subject fit (without --hierarchical)", "single")
+        refuse(
+            f"{method} is for hierarchical fits (--hierarchical); a single or by-subject fit",
+            "single",
+        )
     if eta_free and not est.eta_free:
         raise InputError(
             f"--method {method} needs a fixed --eta NUMBER (it takes a fixed eta, as in the "

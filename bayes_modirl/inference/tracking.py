@@ -418,25 +418,17 @@ def _per_interval(
 
 
 def set_log_likelihoods(arrays: TrackingArrays, est: dict, sigma: float) -> np.ndarray:
-    """Each candidate set's log likelihood at the estimate ``est``.
-
-    Parameters
-    ----------
-    arrays
-        From :func:`tracking_arrays`.
-    est
-        ``w``, ``eta`` and ``action_bias`` (or ``None``).
-    sigma
-        The tracker's noise (m).
+    """Each candidate set's log likelihood at the estimate ``est`` (``arrays``, ``est`` and
+    ``sigma`` as for :func:`interval_terms`: the sum of its intervals' terms).
 
     Returns
     -------
     numpy.ndarray
         Shape (T,), one per candidate set (trial and lattice offset) in the order given.
     """
-    norms, _ = _per_interval(jax.tree_util.tree_map(jnp.asarray, arrays), *_parameters(est, sigma))
+    norms, _ = interval_terms(arrays, est, sigma)
     T = int(np.sum(arrays.trial_group >= 0))
-    return np.bincount(arrays.interval_trial, np.asarray(norms, float), minlength=T)[:T]
+    return np.bincount(arrays.interval_trial, norms, minlength=T)[:T]
 
 
 def interval_terms(

@@ -66,11 +66,9 @@ class GammaQTables(GammaSplines):
 
     Attributes
     ----------
-    gammas
-        The grid, shape (G,), uniform in the log-horizon ``-log(1 - γ)``.
-    coefficients
-        Spline coefficients, shape (N, G - 1, 4, S, A): on interval ``k`` the table is
-        ``sum_j c[n, k, j] (u - u_k) ** (3 - j)``.
+    gammas, coefficients
+        The grid (G,) and the spline coefficients (N, G - 1, 4, S, A), as in
+        :class:`~bayes_modirl.inference.gamma_splines.GammaSplines`.
     values
         Exact Q-tables on the grid, shape (N, G, S, A), zero-padded in S like
         :class:`~bayes_modirl.world.qtables.QTables`.

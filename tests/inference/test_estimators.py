@@ -28,8 +28,8 @@ def test_the_method_lists_come_from_the_table():
          "the action bias (--action-bias) is available with nuts, mle, vi, not with paper-ml"),
         ("mle", {"hierarchical": True},
          "a hierarchical fit (--hierarchical) is available with nuts, vi, not with mle"),
-        ("vi", {}, "a single or by-subject fit (without --hierarchical) is available with "
-         "nuts, gridwalk, mle, paper-ml, paper-rml, not with vi"),
+        ("vi", {}, "vi is for hierarchical fits (--hierarchical); a single or by-subject fit "
+         "is available with nuts, gridwalk, mle, paper-ml, paper-rml, not with vi"),
         ("gridwalk", {"gamma_free": True}, "Gridwalk is a fixed-gamma method"),
         ("mle", {"sampler_options": True},
          "--draws/--warmup/--chains apply to nuts, gridwalk, vi, not mle"),
