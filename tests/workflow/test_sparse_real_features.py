@@ -71,10 +71,14 @@ def test_the_recordings_have_the_real_ones_features(lab):
         assert np.median(step) == pytest.approx(0.2, rel=0.15)  # 0.67 m/s
 
 
+@pytest.mark.slow
 def test_a_walker_the_world_cannot_explain_is_reported_and_the_other_fitted(lab):
     """`fit-sparse` (Laplace, the default) in a process of its own: P1 is fitted, with its
     weights on the simplex; P2's standing still is found and named (its trial, what
-    would explain it), no numbers are returned for P2, and the run goes on."""
+    would explain it), no numbers are returned for P2, and the run goes on. About 4
+    minutes on 2 cores, so in the slow tier (`make test-slow`); the fast tier has the
+    same reporting through the CLI (tests/world/test_sparse.py, a short walker) and the
+    messages' diagnoses below."""
     out = lab / "fit.json"
     r = subprocess.run(
         [sys.executable, "-m", "bayes_modirl", "fit-sparse", str(lab / "trajectories.csv"),
