@@ -44,3 +44,14 @@ def test_readme_world_file_is_a_valid_world():
     block = re.search(r"## Your own experiment\n.*?```toml\n(.*?)```", README, re.S).group(1)
     cfg = parse_world(tomllib.loads(block), "README.md")
     assert cfg.module_names == ("target", "coin", "obstacle", "walkway")
+
+
+def test_the_layout_section_names_every_module_of_each_layer():
+    """ "How the code is laid out" matches the tree: each layer's paragraph names every
+    module in its folder, and no module that is not there."""
+    section = README.split("## How the code is laid out", 1)[1].split("\n## ", 1)[0]
+    for layer in ("world", "inference", "workflow"):
+        paragraph = section.split(f"**`{layer}/`**", 1)[1].split("\n- **", 1)[0]
+        named = set(re.findall(r"`(\w+\.py)`", paragraph))
+        files = {p.name for p in (ROOT / "bayes_modirl" / layer).glob("*.py")}
+        assert named == files - {"__init__.py"}, (layer, named ^ (files - {"__init__.py"}))
