@@ -379,7 +379,7 @@ def subject_laplace(
     Laplace
         ``loc`` (S, K), ``cov`` (S, K, K), in float64.
     """
-    from scipy.optimize import minimize
+    from bayes_modirl.inference.optimise import lbfgs
 
     N, A, S, _ = F.shape
     K = subject_dims(N, A, eta_free=eta is None, action_bias=action_bias)
@@ -394,7 +394,7 @@ def subject_laplace(
             return float(v), np.asarray(g, np.float64).ravel()
 
         start = np.broadcast_to(_laplace_centre(N, K, eta is None), (S, K)).ravel()
-        res = minimize(objective, start, jac=True, method="L-BFGS-B", options={"maxiter": 2000})
+        res = lbfgs(objective, start, maxiter=2000)
         loc = res.x.reshape(S, K)
         H = np.asarray(hessian(jnp.asarray(loc), F64, C64, eta64))
     H = 0.5 * (H + np.swapaxes(H, 1, 2))

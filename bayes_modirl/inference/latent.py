@@ -42,10 +42,10 @@ import numpy as np
 import numpyro
 import numpyro.distributions as dist
 from numpyro.infer import MCMC, NUTS
-from scipy.optimize import minimize
 
 from bayes_modirl.inference.candidates import Candidates
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
+from bayes_modirl.inference.optimise import lbfgs
 
 __all__ = [
     "SIGMA_PRIOR",
@@ -525,8 +525,7 @@ def fit_latent_map(
         v, g = _negative_value_and_grad(jnp.asarray(x, jnp.float32), data, bias, fixed, prior)
         return float(v), np.asarray(g, float)
 
-    res = minimize(objective, x0, jac=True, method="L-BFGS-B")
-    _check_moved(res, x0)
+    res = lbfgs(objective, x0, must_move=True)
     x = jnp.asarray(res.x, jnp.float32)
     w, eta, b, sigma = _unpack(x, N, A, bias, sigma)
     ll = -float(res.fun)
@@ -541,21 +540,6 @@ def fit_latent_map(
         "x": np.asarray(res.x, float),
         "alpha": None if alpha is None else np.asarray(alpha, float),
     }
-
-
-def _check_moved(res: Any, x0: np.ndarray) -> None:
-    """Raise :class:`~bayes_modirl.errors.FitError` where the optimiser stopped at its start
-    with a gradient that says it should not have (a value or gradient that is not finite,
-    or a line search that failed at the first step): the estimate would be the start."""
-    from bayes_modirl.errors import FitError
-
-    g = np.asarray(res.jac, float)
-    stuck = np.allclose(res.x, x0, rtol=0, atol=1e-9) and not np.all(np.abs(g) < 1e-3)
-    if not np.isfinite(res.fun) or not np.all(np.isfinite(g)) or stuck:
-        raise FitError(
-            f"the maximum-likelihood search did not leave its start ({res.message}; "
-            f"log likelihood {-float(res.fun):.6g}, largest gradient {np.max(np.abs(g)):.3g})"
-        )
 
 
 @partial(jax.jit, static_argnames=("bias", "sigma"))

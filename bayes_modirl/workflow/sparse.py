@@ -378,7 +378,6 @@ def estimate_sway(
         ``f`` (Hz).
     """
     import jax.numpy as jnp
-    from scipy.optimize import minimize
 
     from bayes_modirl.inference.latent import (
         device_arrays,
@@ -386,6 +385,7 @@ def estimate_sway(
         sway_on_grid,
         sway_value_and_grad,
     )
+    from bayes_modirl.inference.optimise import lbfgs
 
     trial.xy = trial.raw_xy
     _set_radius([trial], SWAY_SIGMA)
@@ -415,7 +415,7 @@ def estimate_sway(
         v, g = sway_value_and_grad(jnp.asarray(x, jnp.float32), *args, sigma=SWAY_SIGMA)
         return float(v), np.asarray(g, float)
 
-    res = minimize(objective, x_best, jac=True, method="L-BFGS-B")
+    res = lbfgs(objective, x_best)
     a, b, f = res.x if np.isfinite(res.fun) and -res.fun >= best else x_best
     phase = 2 * np.pi * f * c.times
     trial.xy = trial.raw_xy - (a * np.sin(phase) + b * np.cos(phase))[:, None] * c.normal

@@ -1,0 +1,60 @@
+"""One helper for the package's quasi-Newton searches: SciPy's L-BFGS-B on a value and its
+gradient.
+
+The sparse likelihood's maximum (:func:`~bayes_modirl.inference.latent.fit_latent_map`),
+the cohort's per-subject Laplace centres (:func:`~bayes_modirl.inference.cohort.subject_laplace`)
+and the gait sway's search (``fit_sparse``'s ``estimate_sway``) all call :func:`lbfgs`,
+with one rule for a search that cannot leave its start.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from scipy.optimize import OptimizeResult, minimize
+
+from bayes_modirl.errors import FitError
+
+__all__ = ["lbfgs"]
+
+
+def lbfgs(
+    objective: Callable[[np.ndarray], tuple[float, np.ndarray]],
+    x0: np.ndarray,
+    *,
+    maxiter: int | None = None,
+    must_move: bool = False,
+) -> OptimizeResult:
+    """Minimise ``objective`` by L-BFGS-B from ``x0``.
+
+    Parameters
+    ----------
+    objective
+        ``x (K,) -> (value, gradient (K,))``.
+    x0
+        The start, shape (K,).
+    maxiter
+        Most iterations (SciPy's default when ``None``).
+    must_move
+        Raise :class:`~bayes_modirl.errors.FitError` where the search stopped at its start
+        with a gradient that says it should not have (a value or gradient that is not
+        finite, or a line search that failed at the first step): the estimate would be
+        the start.
+
+    Returns
+    -------
+    scipy.optimize.OptimizeResult
+    """
+    options = {} if maxiter is None else {"maxiter": maxiter}
+    res = minimize(objective, x0, jac=True, method="L-BFGS-B", options=options)
+    if must_move:
+        g = np.asarray(res.jac, float)
+        stuck = np.allclose(res.x, x0, rtol=0, atol=1e-9) and not np.all(np.abs(g) < 1e-3)
+        if not np.isfinite(res.fun) or not np.all(np.isfinite(g)) or stuck:
+            raise FitError(
+                f"the maximum-likelihood search did not leave its start ({res.message}; "
+                f"log likelihood {-float(res.fun):.6g}, largest gradient "
+                f"{np.max(np.abs(g)):.3g})"
+            )
+    return res
