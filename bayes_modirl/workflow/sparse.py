@@ -964,8 +964,10 @@ def _check_reach(
     warning, returned."""
     from bayes_modirl.inference.tracking import interval_terms
 
-    _, misses = interval_terms(arrays, est, min(est["sigma"], REACH_NOISE_M))
-    ell, _ = interval_terms(arrays, est, est["sigma"])
+    noise = float(est["sigma"])
+    ell, misses = interval_terms(arrays, est, noise)
+    if noise > REACH_NOISE_M:  # the misses at a tracker's noise: one more filter pass
+        _, misses = interval_terms(arrays, est, REACH_NOISE_M)
     found: dict[int, _Reach] = {}
     base = 0
     for k, tr, _ in _sets(trials, mixture=mixture):
@@ -995,7 +997,6 @@ def _check_reach(
                 f"trial {tr.trial}: {r.unreached.sum()} of {r.timed} intervals end more than "
                 f"{REACH_SD:g} sd from every sequence of the world's actions"
             )
-    noise = float(est["sigma"])
     if noise > REACH_NOISE_M:
         # the noise absorbed the misses: name the trials that miss most at a tracker's noise
         ranked = sorted(found, key=lambda k: -found[k].share)
@@ -1010,6 +1011,11 @@ def _check_reach(
     if bad:
         raise FitError(_unexplained(bad, trials, cfg, typical))
     return notes
+
+
+def _chords(tr: SparseTrial) -> np.ndarray:
+    """The distance (m) between the trial's consecutive recorded samples, shape (J,)."""
+    return np.hypot(*np.diff(tr.raw_xy, axis=0).T)
 
 
 def _unexplained(
@@ -1034,10 +1040,8 @@ def _unexplained(
         if len(trials) > 1 and typical - r.per_interval > TRIAL_DEFICIT_NATS:
             part += f" ({typical - r.per_interval:.3g} below the walker's median trial)"
         parts.append(part)
-        ratios.append(np.hypot(*np.diff(tr.raw_xy, axis=0).T)[r.unreached])
-    typical_chord = np.median(
-        np.concatenate([np.hypot(*np.diff(t.raw_xy, axis=0).T) for t in trials])
-    )
+        ratios.append(_chords(tr)[r.unreached])
+    typical_chord = np.median(np.concatenate([_chords(t) for t in trials]))
     moved = np.median(np.concatenate(ratios)) / typical_chord if ratios else 1.0
     largest = float(np.max(np.abs(cfg.turns_deg)))
     if not 0.5 <= moved <= 1.5:
@@ -1048,7 +1052,7 @@ def _unexplained(
             "where the speed changes"
         )
     else:
-        spacing = float(np.median(np.hypot(*np.diff(bad[0][0].raw_xy, axis=0).T)))
+        spacing = float(np.median(_chords(bad[0][0])))
         turns = np.concatenate([step_turns(tr.raw_xy, spacing) for tr, _ in bad])
         q95 = float(np.quantile(np.abs(turns), 0.95)) if turns.size else 0.0
         help_ = (
@@ -1125,11 +1129,9 @@ def _posterior(
 ) -> dict[str, Any]:
     """The posterior summary: NUTS, or draws from the Laplace approximation at ``est``.
 
-    Where the likelihood's Hessian at ``est`` is not positive definite (a weight on the
-    simplex's boundary, a flat nuisance), the Laplace approximation is taken at the
-    posterior mode in the unconstrained coordinates instead (priors and Jacobians
-    included, so the mode lies inside the simplex), said in ``notes``; the sampler's
-    problems are added to ``notes`` too."""
+    Where the Laplace approximation at ``est`` does not exist or would mislead (see
+    :func:`_laplace`), it is taken at the posterior mode in the unconstrained coordinates
+    instead, said in ``notes``; the sampler's problems are added to ``notes`` too."""
     import arviz_base
 
     from bayes_modirl.inference.diagnostics import sampler_diagnostics, sampler_problems
