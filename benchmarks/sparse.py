@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
                     n_steps=None if counts in ("spline", "profiled") else known,
                     profile_steps=counts == "profiled",
                 )
-                fit0 = r["fits"][0]
+                fit0 = r.fits[0].summary
                 name = f"sparse, offsets {kind}, steps {counts}"
                 rows.append(_row(name, seed, fit0["eta"]["mean"], fit0["weights"]))
                 print(f"  steps per trial {[t['n_steps'] for t in fit0['trials']]}", flush=True)

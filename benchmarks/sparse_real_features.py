@@ -58,7 +58,7 @@ def run(case: str, method: str, seed: int) -> dict:
                                 world=WorldConfig(turns_deg=TURNS[fitted]))  # fmt: skip
     except FitError as e:
         return row | {"fitted": False, "error": str(e), "seconds": time.perf_counter() - start}
-    f = fit["fits"][0]
+    f = fit.fits[0].summary
     return row | {
         "fitted": True,
         "weights": [round(v, 3) for v in f["weights"]["mean"]],
@@ -66,7 +66,7 @@ def run(case: str, method: str, seed: int) -> dict:
         "sigma_m": round(float(f["sigma"]["mean"]), 4),
         "ll_per_interval": round(f["log_likelihood"] / f["n_intervals"], 2),
         "unreached": [round(t["unreached"], 3) for t in f["trials"]],
-        "warnings": f["warnings"],
+        "warnings": f["diagnostics"]["warnings"],
         "seconds": round(time.perf_counter() - start, 1),
     }
 

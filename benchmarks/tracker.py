@@ -54,7 +54,7 @@ def run(rate: str, seed: int, q: bm.QTables, nuts: dict, sparse: dict | None = N
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             fits = bm.fit_sparse(rec, study.layout, qtables=q, seed=seed, **nuts, **sparse)
-        res = fits["fits"][0]
+        res = fits.fits[0].summary
         return _row(rate, seed, res, n_steps=res["n_steps"], straight=float("nan"))
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)

@@ -7,6 +7,7 @@ schema's per-fit shape.
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -96,6 +97,7 @@ def fit_arrays(
     action_bias: bool = False,
     gamma_tables: GammaSplines | None = None,
     states: np.ndarray | None = None,
+    trials: np.ndarray | None = None,
     **options: Any,
 ) -> FitResult:
     """Fit the module weights of one data set with the chosen estimator.
@@ -139,6 +141,11 @@ def fit_arrays(
         used only for the identifiability checks (e.g. at the world's γ).
     states : array_like of int, shape (T, N), optional
         Module state indices of every step, for ``gamma_tables``.
+    trials : array_like of int, shape (T,), optional
+        The trial of every step: the fit's held-out quality by trial
+        (:func:`~bayes_modirl.inference.heldout.heldout_by_trial`) is then stored in its
+        DataTree (root attribute ``heldout``) and summarised as ``fit_quality.heldout``
+        (not with free γ).
     **options
         Passed to the estimator (e.g. ``draws``, ``chains``, ``warmup``, ``proposal``,
         ``factorised``, ``eta_prior``, ``lambda2``). NUTS collapses long recordings to
@@ -248,6 +255,11 @@ def fit_arrays(
             attrs=attrs,
             states=None if point.gamma is None else np.asarray(states),
         )
+    if trials is not None and gamma_tables is None:
+        from bayes_modirl.inference.heldout import heldout_by_trial
+
+        held = heldout_by_trial(F, actions, trials, mask=mask, eta=eta, action_bias=action_bias)
+        dt.attrs["heldout"] = json.dumps(held)
     summary = summarize(dt, ci_prob=ci_prob, data_problems=unidentified)
     return FitResult(
         method=method,

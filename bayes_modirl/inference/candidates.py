@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MAX_DECISIONS", "Candidates"]
+__all__ = ["MAX_DECISIONS", "Candidates", "sample_steps", "skipped_intervals"]
 
 #: Most decisions between two samples; a longer gap restarts the chain after it.
 MAX_DECISIONS = 6
@@ -82,3 +82,19 @@ class Candidates:
     def n_intervals(self) -> int:
         """Number of intervals J (samples − 1)."""
         return len(self.restart)
+
+
+def sample_steps(t: np.ndarray, n_steps: int) -> np.ndarray:
+    """The model step under way at each sample, shape (K,), for ``n_steps`` equal steps in
+    equal time from the first sample (``t``, shape (K,), s) to the last."""
+    t = np.asarray(t, float) - float(t[0])
+    dt = t[-1] / n_steps
+    return np.clip(t / dt, 0.0, n_steps - 1e-9).astype(int)
+
+
+def skipped_intervals(t: np.ndarray, n_steps: int) -> np.ndarray:
+    """The intervals between samples that no sequence is walked over, shape (K − 1,) bool:
+    no decision in them, or more than :data:`MAX_DECISIONS` (a gap); they depend on the
+    timing alone."""
+    n = np.diff(sample_steps(t, n_steps))
+    return (n < 1) | (n > MAX_DECISIONS)

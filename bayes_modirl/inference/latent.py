@@ -542,6 +542,41 @@ def fit_latent_map(
     }
 
 
+@partial(jax.jit, static_argnames=("sigma",))
+def _bias_only_value_and_grad(
+    free: jax.Array, arrays: LatentArrays, sigma: float | tuple[float, ...]
+) -> tuple[jax.Array, jax.Array]:
+    def negative(free: jax.Array) -> jax.Array:
+        b = jnp.concatenate([free, -free.sum(keepdims=True)])
+        w = jnp.full(arrays.F.shape[1], 1.0 / arrays.F.shape[1])
+        return -arrays.log_likelihood(w, jnp.float32(0.0), b, sigma)
+
+    return jax.value_and_grad(negative)(free)
+
+
+def fit_bias_only(
+    arrays: LatentArrays, sigma: float | tuple[float, float] | list[float]
+) -> tuple[np.ndarray, float]:
+    """The maximum-likelihood action bias with every module weight removed (η = 0), at a
+    fixed noise: a person's own action preferences alone, the baseline the modules must beat.
+
+    Returns
+    -------
+    tuple
+        The bias (A,), zero-sum, and the log likelihood there.
+    """
+    A = arrays.F.shape[-1]
+    data, fixed = device_arrays(arrays), _hashable(sigma)
+
+    def objective(x: np.ndarray) -> tuple[float, np.ndarray]:
+        v, g = _bias_only_value_and_grad(jnp.asarray(x, jnp.float32), data, fixed)
+        return float(v), np.asarray(g, float)
+
+    res = lbfgs(objective, np.zeros(A - 1))
+    free = np.asarray(res.x, float)
+    return np.concatenate([free, [-free.sum()]]), -float(res.fun)
+
+
 @partial(jax.jit, static_argnames=("bias", "sigma"))
 def _hessian(
     x: jax.Array,

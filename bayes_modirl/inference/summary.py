@@ -52,7 +52,10 @@ from the posterior-mean predictive probabilities of every real step (the plug-in
 probabilities of a point estimate), or ``None`` when the DataTree does not hold the data (a
 hierarchical population, a bare :class:`PointEstimate`). When the model does no better than
 the frequencies, ``warnings`` ends with that problem and its remedies, issued as a
-:class:`~bayes_modirl.inference.fit_quality.FitQualityWarning`.
+:class:`~bayes_modirl.inference.fit_quality.FitQualityWarning`. A fit made with its steps'
+trials (``fit_arrays(trials=...)``, as every ``fit`` does) adds ``fit_quality.heldout``,
+the same scores on held-out trials (:mod:`~bayes_modirl.inference.heldout`), and warns
+likewise when the modules do no better there than the action preferences alone.
 
 :func:`summarize_contrasts` summarises a hierarchical fit's group contrasts (``w_diff``,
 each group's population weights minus the first group's) the same way, one entry per
@@ -60,11 +63,14 @@ contrast and module with ``p_greater_than_zero`` added; the top-level ``contrast
 study fit's JSON (:class:`~bayes_modirl.workflow.fit.StudyFit`).
 
 A saved fit summarises to the same numbers: :func:`summarize` accepts the DataTree of a
-point estimate (group ``point_estimate``) as well as a posterior.
+point estimate (group ``point_estimate``) as well as a posterior, and that of a sparse
+recording's fit (root attribute ``likelihood = "sparse"``;
+:func:`~bayes_modirl.inference.sparse_result.summarize_sparse`).
 """
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
@@ -84,6 +90,7 @@ from bayes_modirl.inference.fit_quality import (
     mean_action_probs,
     warn_fit_quality,
 )
+from bayes_modirl.inference.heldout import heldout_problems
 from bayes_modirl.inference.identifiability import (
     gamma_problems,
     identifiability_problems,
@@ -391,12 +398,18 @@ def summarize(
     """
     if not 0 < ci_prob < 1:
         raise ValueError(f"ci_prob must lie in (0, 1), got {ci_prob}")
+    if isinstance(fit, xr.DataTree) and fit.attrs.get("likelihood") == "sparse":
+        from bayes_modirl.inference.sparse_result import summarize_sparse
+
+        return summarize_sparse(fit, ci_prob=ci_prob, warn=warn)
     quality = None
     if isinstance(fit, xr.DataTree):
         if data_problems is None:
             data_problems = _data_problems(fit)
         predictive = _predictive_probs(fit)
         quality = None if predictive is None else fit_quality(*predictive)
+        if quality is not None and "heldout" in fit.attrs:
+            quality["heldout"] = json.loads(fit.attrs["heldout"])
     data_problems = data_problems or []
     tree = fit if isinstance(fit, xr.DataTree) else None
     if tree is not None and "point_estimate" in tree.children:
@@ -419,6 +432,7 @@ def summarize(
         data_problems = list(data_problems) + weak
     problems = summary["diagnostics"]["warnings"]
     poor_fit = fit_quality_problems(quality, action_bias=summary.get("action_bias") is not None)
+    poor_fit += heldout_problems((quality or {}).get("heldout"))
     if warn:
         warn_sampler_problems(problems, stacklevel=2)
         warn_fit_quality(poor_fit, stacklevel=2)

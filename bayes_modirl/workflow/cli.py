@@ -10,11 +10,15 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from bayes_modirl.errors import BayesModirlError, InputError
 from bayes_modirl.inference.estimators import ESTIMATORS, SPARSE_ESTIMATORS, check_estimator
+
+if TYPE_CHECKING:
+    from bayes_modirl.workflow.fit import StudyFit
 
 PROG = "bayes-modirl"
 
@@ -116,11 +120,8 @@ def _client(args: argparse.Namespace):
     return open_client(args.workers, args.scheduler)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser (all subcommands)."""
-    p = _Parser(prog=PROG, description="Bayesian modular inverse reinforcement learning.")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-
+def _add_demo_and_world(sub: Any) -> None:
+    """The subcommands the demo and the world file."""
     d = sub.add_parser("demo", help="encode and fit the bundled example study, write a report")
     d.add_argument("--out", type=Path, default=Path("report"), help="report folder (report/)")
     d.add_argument("--seed", type=int, default=0, help="random seed (0)")
@@ -135,6 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--out", type=Path, required=True, help="world.toml to write")
     _add_world(w, "; rewrite this one instead, with comments")
 
+
+def _add_simulate(sub: Any) -> None:
+    """The subcommands simulate."""
     s = sub.add_parser("simulate", help="simulate walkers and write the study's CSV files")
     s.add_argument(
         "--weights",
@@ -171,6 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="random seed (0)")
     s.add_argument("--out", type=Path, required=True, help="output folder")
 
+
+def _add_encode_and_check(sub: Any) -> None:
+    """The subcommands encode and check."""
     e = sub.add_parser("encode", help="encode raw trajectories into steps.csv")
     e.add_argument("trajectories", type=Path, help="trajectories.csv (subject, trial, x, y, ...)")
     e.add_argument("layout", type=Path, help="layout.csv (trial, kind, x, y, ...)")
@@ -201,6 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--out", type=Path, required=True, help="folder for the report")
     _add_world(k)
 
+
+def _add_fit(sub: Any) -> None:
+    """The subcommands fit."""
     f = sub.add_parser("fit", help="fit module weights to steps.csv")
     f.add_argument("steps", type=Path, help="steps.csv (subject, trial, step, action, s_...)")
     f.add_argument(
@@ -252,6 +262,9 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--out", type=Path, default=None, help="folder for NetCDF + summary.csv")
     _add_cluster(f, "subjects of --by-subject")
 
+
+def _add_fit_sparse(sub: Any) -> None:
+    """The subcommands fit-sparse."""
     fs = sub.add_parser(
         "fit-sparse",
         help="fit sparse recordings (fewer samples than model steps) without encoding them",
@@ -308,8 +321,19 @@ def build_parser() -> argparse.ArgumentParser:
     fs.add_argument("--chains", type=_positive_int, default=2, help="chains (2)")
     fs.add_argument("--seed", type=int, default=0, help="random seed (0)")
     _add_world(fs)
-    fs.add_argument("--out", type=Path, default=None, help="fit.json to write")
+    fs.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    fs.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="folder for NetCDF + summary.csv + fit.json (walkers fitted so far are kept "
+        "there and not fitted again)",
+    )
+    _add_cluster(fs, "walkers")
 
+
+def _add_reproduce_and_calibrate(sub: Any) -> None:
+    """The subcommands reproduce and calibrate."""
     r = sub.add_parser("reproduce", help="reproduce the paper's figures (PNG + CSV)")
     r.add_argument(
         "figure",
@@ -343,6 +367,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0, help="random seed (0)")
     _add_cluster(c, "simulations")
 
+
+def _add_tools(sub: Any) -> None:
+    """The subcommands example, cache, qtables and plot."""
     x = sub.add_parser("example", help="rebuild the bundled synthetic example study")
     x.add_argument(
         "--out",
@@ -378,6 +405,19 @@ def build_parser() -> argparse.ArgumentParser:
     pt.add_argument("--trials", help="comma-separated trials (default: up to 6)")
     pt.add_argument("--out", type=Path, required=True, help="PNG file")
     _add_world(pt, "; its object kinds are drawn")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser (all subcommands)."""
+    p = _Parser(prog=PROG, description="Bayesian modular inverse reinforcement learning.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _add_demo_and_world(sub)
+    _add_simulate(sub)
+    _add_encode_and_check(sub)
+    _add_fit(sub)
+    _add_fit_sparse(sub)
+    _add_reproduce_and_calibrate(sub)
+    _add_tools(sub)
     return p
 
 
@@ -440,7 +480,7 @@ def _cmd_encode(args: argparse.Namespace) -> None:
 
 
 def _cmd_fit(args: argparse.Namespace) -> None:
-    from bayes_modirl.workflow.fit import fit, parse_eta, write_json_stdout
+    from bayes_modirl.workflow.fit import fit, parse_eta
 
     eta = parse_eta(args.eta)
     options = {
@@ -487,54 +527,70 @@ def _cmd_fit(args: argparse.Namespace) -> None:
             checkpoint=args.out if args.by_subject else None,
             **options,
         )
-    if args.out is not None:
-        from bayes_modirl.workflow.fit import clear_checkpoint
+    if _save_or_print_json(result, args):
+        return
+    print(result.summary().round(4).to_string(index=False))
+    if result.contrasts:  # a hierarchical fit with several groups: as the demo prints them
+        from bayes_modirl.workflow.demo import difference_table
 
+        print("\nDifference of population weights between groups:")
+        print(difference_table(result.datatree))
+    if args.out is not None:
+        print(f"wrote {args.out}/")
+
+
+def _save_or_print_json(result: StudyFit, args: argparse.Namespace) -> bool:
+    """Save a study fit to ``--out`` (its checkpoints then removed) and with ``--json``
+    print it; return whether the JSON was printed (then nothing else is)."""
+    from bayes_modirl.workflow.fit import clear_checkpoint, write_json_stdout
+
+    if args.out is not None:
         result.save(args.out)
         clear_checkpoint(args.out)
     if args.json:
         write_json_stdout(result.to_json())
-    else:
-        print(result.summary().round(4).to_string(index=False))
-        if result.contrasts:  # a hierarchical fit with several groups: as the demo prints them
-            from bayes_modirl.workflow.demo import difference_table
-
-            print("\nDifference of population weights between groups:")
-            print(difference_table(result.datatree))
-        if args.out is not None:
-            print(f"wrote {args.out}/")
+    return bool(args.json)
 
 
 def _cmd_fit_sparse(args: argparse.Namespace) -> None:
-    from bayes_modirl.workflow.files import write_json
-    from bayes_modirl.workflow.sparse import fit_sparse, summary_table
+    from bayes_modirl.workflow.sparse import fit_sparse
 
+    if args.out is not None and args.out.suffix == ".json":
+        raise InputError(
+            f"--out {args.out}: expected a folder (for fit_<subject>.nc, summary.csv and "
+            "fit.json); --json prints the JSON"
+        )
     cfg = _world(args)
-    result = fit_sparse(
-        args.trajectories,
-        args.layout,
-        method=args.method,
-        position=args.position,
-        world=cfg,
-        sigma="infer" if args.sigma is None and args.sway else args.sigma,
-        sway=args.sway,
-        profile_steps=args.profile_steps,
-        action_bias=args.action_bias,
-        alpha=args.alpha,
-        draws=args.draws,
-        warmup=args.warmup,
-        chains=args.chains,
-        seed=args.seed,
-        progress=True,
-    )
-    print(summary_table(result).round(4).to_string(index=False))
-    for f in result["fits"]:
-        if "error" in f:
-            print(f"subject {f['subject']}: not fitted: {f['error']}")
-        for note in f.get("warnings", []):
-            print(f"subject {f['subject']}: {note}")
+    with _client(args) as client:
+        result = fit_sparse(
+            args.trajectories,
+            args.layout,
+            method=args.method,
+            position=args.position,
+            world=cfg,
+            sigma="infer" if args.sigma is None and args.sway else args.sigma,
+            sway=args.sway,
+            profile_steps=args.profile_steps,
+            action_bias=args.action_bias,
+            alpha=args.alpha,
+            draws=args.draws,
+            warmup=args.warmup,
+            chains=args.chains,
+            seed=args.seed,
+            progress=True,
+            checkpoint=args.out,
+            client=client,
+        )
+    if _save_or_print_json(result, args):
+        return
+    print(result.summary().drop(columns="warnings").round(4).to_string(index=False))
+    for f in result.not_fitted:
+        print(f"subject {f['subject']}: not fitted: {f['error']}")
+    for f in result.fits:
+        for note in f.summary["diagnostics"]["warnings"]:
+            print(f"subject {f.subject}: {note}")
     if args.out is not None:
-        print(write_json(args.out, result))
+        print(f"wrote {args.out}/")
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> None:

@@ -94,6 +94,10 @@ class StudyFit:
         The group contrasts of a hierarchical fit with several groups
         (:func:`~bayes_modirl.inference.summary.summarize_contrasts`: each group's
         population weights minus the first group's, per module); empty otherwise.
+    not_fitted
+        The subjects of a sparse fit that could not be fitted
+        (:func:`~bayes_modirl.workflow.sparse.fit_sparse`): ``{"subject", "error",
+        "seconds"}`` each, the error saying why and what would help; empty otherwise.
     """
 
     method: str
@@ -105,6 +109,7 @@ class StudyFit:
     world: dict[str, Any] | None = None
     qtables_source: str | None = None
     contrasts: list[dict[str, Any]] = field(default_factory=list)
+    not_fitted: list[dict[str, Any]] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` object.
@@ -116,9 +121,11 @@ class StudyFit:
         fit, ``{"contrast": "B - A", "module", "mean", "sd", "hdi_low", "hdi_high",
         "p_greater_than_zero"}`` per later group and module (each group against the first,
         with the weights' interval probability); it is ``[]`` for a fit with one group and
-        for fits that are not hierarchical.
+        for fits that are not hierarchical. A sparse fit (``method`` ``"sparse-laplace"``,
+        ``"sparse-nuts"`` or ``"sparse-mle"``) adds ``not_fitted``, the subjects it could not
+        fit (its ``not_fitted``).
         """
-        return {
+        out = {
             "method": self.method,
             "modules": list(self.modules),
             "seed": self.seed,
@@ -128,6 +135,9 @@ class StudyFit:
             "fits": [f.to_json() for f in self.fits],
             "contrasts": [dict(c) for c in self.contrasts],
         }
+        if self.method.startswith("sparse-"):
+            out["not_fitted"] = [dict(f) for f in self.not_fitted]
+        return out
 
     def summary(self, *, contrasts: bool = False) -> pd.DataFrame:
         """One row per fit and module: mean, sd, interval of the weights; η; diagnostics.
@@ -144,10 +154,19 @@ class StudyFit:
         ``mean``, ``sd``, ``hdi_low``, ``hdi_high`` of the difference of the population
         weights, with a column ``p_greater_than_zero`` (empty on the other rows); their
         other columns are empty.
+
+        A sparse fit's rows have, instead of the ``fit_quality`` and ``gamma`` columns, its
+        walker's ``n_intervals``, ``sigma_mean`` (the tracker
+        noise, m), ``gait_hz``, ``speed_m_s``, ``step_ratio``, its in-sample scores per
+        sample interval (:data:`~bayes_modirl.inference.sparse_result.SPARSE_QUALITY_KEYS`)
+        and its held-out ones, ``heldout_<key>`` for each of
+        :data:`~bayes_modirl.inference.heldout.HELDOUT_KEYS` (empty for a walker
+        of one trial).
         """
         from bayes_modirl.inference.fit_quality import QUALITY_KEYS
 
         n_actions = max((len(f.summary["action_bias"]["mean"]) for f in self._biased()), default=0)
+        sparse = self.method.startswith("sparse-")
         rows = []
         for f in self.fits:
             s = f.summary
@@ -170,9 +189,11 @@ class StudyFit:
                         "ess_tail_min": s["diagnostics"].get("ess_tail_min"),
                         "divergences": s["diagnostics"]["divergences"],
                         "n_steps": s["n_steps"],
-                        **{k: quality.get(k) for k in QUALITY_KEYS},
+                        **({} if sparse else {k: quality.get(k) for k in QUALITY_KEYS}),
                         **{f"action_bias_{a}": b for a, b in enumerate(bias)},
-                        **_gamma_columns(s.get("gamma"), n),
+                        **({} if sparse else _gamma_columns(s.get("gamma"), n)),
+                        **(_sparse_columns(s) if sparse else {}),
+                        **_heldout_columns(quality),
                         "warnings": " | ".join(s["diagnostics"].get("warnings", [])),
                     }
                 )
@@ -235,6 +256,30 @@ class StudyFit:
                 written.append(out / "horizon.png")
             (stage / "fit.json").write_text(json.dumps(self.to_json(), indent=2) + "\n")
         return [*written, out / "summary.csv", out / "fit.json"]
+
+
+def _sparse_columns(s: Mapping[str, Any]) -> dict[str, Any]:
+    """A sparse fit's own columns of :meth:`StudyFit.summary`."""
+    from bayes_modirl.inference.sparse_result import SPARSE_QUALITY_KEYS
+
+    quality = s.get("fit_quality") or {}
+    sigma = (s.get("sigma") or {}).get("mean")
+    return {
+        "n_intervals": s.get("n_intervals"),
+        "sigma_mean": sigma if np.ndim(sigma) == 0 else ",".join(f"{v:g}" for v in sigma),
+        "gait_hz": s.get("gait_hz"),
+        "speed_m_s": s.get("speed_m_s"),
+        "step_ratio": s.get("step_ratio"),
+        **{k: quality.get(k) for k in SPARSE_QUALITY_KEYS},
+    }
+
+
+def _heldout_columns(quality: Mapping[str, Any]) -> dict[str, Any]:
+    """``heldout_<key>`` for each number of the fit's held-out quality (empty without)."""
+    from bayes_modirl.inference.heldout import HELDOUT_KEYS
+
+    held = quality.get("heldout") or {}
+    return {f"heldout_{k}": held.get(k) for k in HELDOUT_KEYS}
 
 
 def _gamma_columns(gamma: Mapping[str, Any] | None, n: int) -> dict[str, Any]:
@@ -371,6 +416,27 @@ def subject_states(
     for i, s in enumerate(subjects):
         g = groups[s]
         out[i, : len(g)] = g[cols].to_numpy()
+    return out
+
+
+def trial_codes(steps: pd.DataFrame) -> np.ndarray:
+    """A code per subject and trial for every step, shape (T,) int, in the table's order."""
+    key = steps["subject"].astype(str) + "\x1f" + steps["trial"].astype(str)
+    return pd.factorize(key)[0].astype(np.int64)
+
+
+def subject_trials(
+    steps: pd.DataFrame, subjects: Sequence[str], pad_to: int | None = None
+) -> np.ndarray:
+    """The trial of every step of several subjects, shape (S, T) int (a code per subject
+    and trial; -1 on padding), laid out like :func:`subject_arrays`: the folds of the
+    held-out fit quality."""
+    codes = pd.Series(trial_codes(steps), index=steps.index)
+    groups = {s: g for s, g in steps.groupby("subject", sort=False)}
+    T = pad_to or max(len(groups[s]) for s in subjects)
+    out = np.full((len(subjects), T), -1, np.int64)
+    for i, s in enumerate(subjects):
+        out[i, : len(groups[s])] = codes[groups[s].index].to_numpy()
     return out
 
 
@@ -674,83 +740,166 @@ def fit(
     -------
     StudyFit
     """
-    from bayes_modirl.inference import fit_arrays
-
     qtables = resolve_qtables(steps, qtables=qtables, world=world)
-    modules = qtables.modules
-    if isinstance(steps, str | Path):
-        steps = read_steps(steps, qtables)
-    else:
-        steps = validate_steps(
-            steps,
-            "steps",
-            modules=modules,
-            n_states=qtables.n_states,
-            n_actions=qtables.n_actions,
-        )
-    from bayes_modirl.inference.estimators import ESTIMATORS, check_estimator
-
+    steps = _read_steps(steps, qtables)
     eta_value = parse_eta(eta)
-    gamma_spec = parse_gamma(gamma, modules)
-    known = ESTIMATORS.get(method)
-    if action_bias is None:
-        action_bias = eta_value is None and known is not None and known.bias_default
-    check_estimator(
-        method,
-        eta_free=eta_value is None,
-        action_bias=action_bias,
-        gamma_free=gamma_spec == "free",
-        hierarchical=hierarchical,
-    )
+    gamma_spec = parse_gamma(gamma, qtables.modules)
+    action_bias = _checked_bias(method, eta_value, action_bias, gamma_spec, hierarchical)
     qtables, gamma_tables = with_gamma(qtables, gamma_spec)
     if client is not None and not by_subject:
         raise InputError("a Dask client (--workers, --scheduler) applies to by_subject fits")
     if hierarchical:
+        groups = None if groups is None else read_groups(groups)
         result = fit_hierarchical(
-            steps,
-            qtables,
-            groups=None if groups is None else read_groups(groups),
-            eta=eta_value,
-            population=population,
-            action_bias=action_bias,
-            seed=seed,
-            progress=bool(progress),
-            gamma_tables=gamma_tables,
-            method=method,
-            **options,
-        )
+            steps, qtables, groups=groups, eta=eta_value, population=population,
+            action_bias=action_bias, seed=seed, progress=bool(progress),
+            gamma_tables=gamma_tables, method=method, **options,
+        )  # fmt: skip
         return _with_world(dataclasses.replace(result, seed=seed), qtables)
     common = dict(
         method=method,
         eta=eta_value,
         alpha=alpha,
         delta=delta,
-        modules=modules,
+        modules=qtables.modules,
         action_bias=action_bias,
+        **options,
     )
     if not by_subject:
-        F, actions, _ = subject_arrays(steps.assign(subject="all"), qtables, ["all"])
-        if gamma_tables is not None:
-            states = subject_states(steps.assign(subject="all"), modules, ["all"])[0]
-            options = {**options, "gamma_tables": gamma_tables, "states": states}
-        res = fit_arrays(F[0], actions[0], seed=seed, **common, **options)
-        return _with_world(StudyFit(method, modules, [_entry(POOLED, res)], seed=seed), qtables)
+        return _fit_pooled(steps, qtables, gamma_tables, seed, common)
+    return _fit_by_subject(
+        steps, qtables, gamma_tables, seed, common, checkpoint=checkpoint, client=client,
+        progress=progress,
+    )  # fmt: skip
 
-    from bayes_modirl.workflow.cluster import map_units
 
+def _checked_bias(
+    method: str, eta: float | None, action_bias: bool | None, gamma: Any, hierarchical: bool
+) -> bool:
+    """Whether the fit has the action bias (``None``: the estimator's default with a free
+    η), the combination checked against the estimator table."""
+    from bayes_modirl.inference.estimators import ESTIMATORS, check_estimator
+
+    known = ESTIMATORS.get(method)
+    if action_bias is None:
+        action_bias = eta is None and known is not None and known.bias_default
+    check_estimator(
+        method,
+        eta_free=eta is None,
+        action_bias=action_bias,
+        gamma_free=gamma == "free",
+        hierarchical=hierarchical,
+    )
+    return bool(action_bias)
+
+
+def _read_steps(steps: pd.DataFrame | str | Path, qtables: QTables) -> pd.DataFrame:
+    """The steps table, read from its file or validated against the Q-tables."""
+    if isinstance(steps, str | Path):
+        return read_steps(steps, qtables)
+    return validate_steps(
+        steps,
+        "steps",
+        modules=qtables.modules,
+        n_states=qtables.n_states,
+        n_actions=qtables.n_actions,
+    )
+
+
+def _fit_pooled(
+    steps: pd.DataFrame,
+    qtables: QTables,
+    gamma_tables: Any,
+    seed: int,
+    settings: dict[str, Any],
+) -> StudyFit:
+    """One fit of all the steps (``fit`` without ``by_subject``)."""
+    from bayes_modirl.inference import fit_arrays
+
+    everyone = steps.assign(subject="all")
+    F, actions, _ = subject_arrays(everyone, qtables, ["all"])
+    if gamma_tables is not None:
+        states = subject_states(everyone, qtables.modules, ["all"])[0]
+        settings = {**settings, "gamma_tables": gamma_tables, "states": states}
+    res = fit_arrays(F[0], actions[0], seed=seed, trials=trial_codes(steps), **settings)
+    method = settings["method"]
+    return _with_world(StudyFit(method, qtables.modules, [_entry(POOLED, res)], seed=seed), qtables)
+
+
+def _fit_by_subject(
+    steps: pd.DataFrame,
+    qtables: QTables,
+    gamma_tables: Any,
+    seed: int,
+    settings: dict[str, Any],
+    *,
+    checkpoint: Path | str | None,
+    client: Any,
+    progress: bool | None,
+) -> StudyFit:
+    """One fit per subject, subject ``i`` with seed ``seed + i`` (``fit(by_subject=True)``)."""
     subjects = list(dict.fromkeys(steps["subject"]))
     F, actions, mask = subject_arrays(steps, qtables, subjects)
+    trials = subject_trials(steps, subjects)
     states = [None] * len(subjects)
     if gamma_tables is not None:
-        states = list(subject_states(steps, modules, subjects))
-        options = {**options, "gamma_tables": gamma_tables}
+        states = list(subject_states(steps, qtables.modules, subjects))
+        settings = {**settings, "gamma_tables": gamma_tables}
     show = progress if progress is not None else len(subjects) > 1
-    settings = {**common, **options}
-    units = {i: (F[i], actions[i], mask[i], seed + i, states[i]) for i in range(len(subjects))}
+    units = {
+        i: (F[i], actions[i], mask[i], seed + i, states[i], trials[i]) for i in range(len(subjects))
+    }
+    results = map_subjects(
+        _fit_subject,
+        units,
+        subjects,
+        settings,
+        shared=(settings,),
+        checkpoint=checkpoint,
+        client=client,
+        desc=f"fitting ({settings['method']})",
+        progress=show,
+    )
+    fits = [
+        r if isinstance(r, SubjectFit) else _entry(s, r)
+        for s, r in zip(subjects, results, strict=True)
+    ]
+    return _with_world(StudyFit(settings["method"], qtables.modules, fits, seed=seed), qtables)
+
+
+def map_subjects(
+    fn: Any,
+    units: dict[int, tuple],
+    subjects: Sequence[str],
+    settings: dict[str, Any],
+    *,
+    shared: tuple = (),
+    checkpoint: Path | str | None = None,
+    client: Any = None,
+    desc: str = "fitting",
+    progress: bool = True,
+    arrays: Any = None,
+) -> list[Any]:
+    """Fit every subject (``fn(*shared, *units[i])``), here or on a cluster, with checkpoints.
+
+    With ``checkpoint``, each subject's fit that has a DataTree is written to
+    ``checkpoint/.partial/`` as it finishes, named by a hash of the subject, ``settings``
+    and its unit's arrays (``arrays(unit)``; default the unit's parts themselves), and the
+    subjects found there are read back instead of fitted.
+
+    Returns
+    -------
+    list
+        One result per subject in order: a :class:`SubjectFit` for one read back, else what
+        ``fn`` returned.
+    """
+    from bayes_modirl.workflow.cluster import map_units
+
     saved: dict[int, SubjectFit] = {}
     on_result = None
     if checkpoint is not None:
-        names = {i: _checkpoint_name(subjects[i], settings, units[i]) for i in units}
+        data = arrays or (lambda unit: unit)
+        names = {i: _checkpoint_name(subjects[i], settings, data(units[i])) for i in units}
         folder = Path(checkpoint) / PARTIAL
         for i, name in names.items():
             entry = _read_checkpoint(folder / name, subjects[i])
@@ -759,22 +908,22 @@ def fit(
         units = {i: u for i, u in units.items() if i not in saved}
 
         def on_result(i: int, res: Any) -> None:
-            _write_checkpoint(folder / names[i], res)
+            if getattr(res, "datatree", None) is not None:
+                _write_checkpoint(folder / names[i], res)
 
     results = map_units(
-        _fit_subject,
+        fn,
         units,
-        shared=(settings,),
+        shared=shared,
         client=client,
         on_result=on_result,
-        desc=f"fitting ({method})",
+        desc=desc,
         unit="subject",
-        progress=show,
+        progress=progress,
         initial=len(saved),
         total=len(subjects),
     )
-    fits = [saved[i] if i in saved else _entry(s, results[i]) for i, s in enumerate(subjects)]
-    return _with_world(StudyFit(method, modules, fits, seed=seed), qtables)
+    return [saved[i] if i in saved else results[i] for i in range(len(subjects))]
 
 
 #: The folder, inside a by-subject fit's checkpoint folder, of the subjects fitted so far.
@@ -830,13 +979,14 @@ def _fit_subject(
     mask: np.ndarray,
     seed: int,
     states: np.ndarray | None = None,
+    trials: np.ndarray | None = None,
 ) -> Any:
-    """One subject of a ``by_subject`` fit: F (T, N, A), actions (T,), mask (T,) bool, and
-    for a free γ the module states (T, N)."""
+    """One subject of a ``by_subject`` fit: F (T, N, A), actions (T,), mask (T,) bool, for
+    a free γ the module states (T, N), and the trial of each step (T,)."""
     from bayes_modirl.inference import fit_arrays
 
     extra = {} if states is None else {"states": states}
-    return fit_arrays(F, actions, mask=mask, seed=seed, **settings, **extra)
+    return fit_arrays(F, actions, mask=mask, seed=seed, trials=trials, **settings, **extra)
 
 
 def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
@@ -909,6 +1059,7 @@ def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
         world=meta.get("world"),
         qtables_source=meta.get("qtables"),
         contrasts=contrasts,
+        not_fitted=meta.get("not_fitted") or [],
     )
 
 

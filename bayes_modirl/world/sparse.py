@@ -32,7 +32,9 @@ the samples (within the emission's ``sigma``), the headings are not.
 from __future__ import annotations
 
 import itertools
+from dataclasses import dataclass
 from functools import cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -44,7 +46,11 @@ from bayes_modirl.world.modules import Scene
 from bayes_modirl.world.trajectory import first_contact
 from bayes_modirl.world.walker import observe
 
-__all__ = ["BODY_POINTS", "candidate_sequences", "lattice_unit"]
+if TYPE_CHECKING:
+    from bayes_modirl.inference.sparse_trial import SparseTrial
+    from bayes_modirl.world.qtables import QTables
+
+__all__ = ["BODY_POINTS", "WorldCandidates", "candidate_sequences", "lattice_unit"]
 
 #: Positions of a sequence's start at which its decisions' states are observed when the
 #: walker's position is uncertain (``body_sd``): half on each of two rings (even, ≥ 6).
@@ -221,7 +227,41 @@ def candidate_sequences(
     if not parts["j"]:
         raise InputError("no action sequence of the model reaches the recorded samples")
     cat = {k: np.concatenate(v) for k, v in parts.items()}
-    R = len(cat["j"])
+    mask = cat["mask"]
+    return Candidates(
+        states=_decision_states(cat, layout, cfg, touched, kinds, body_sd),
+        actions=cat["act"],
+        mask=mask,
+        sq_dist=cat["d2"],
+        end_offset=cat["off"],
+        interval=cat["j"],
+        start=cat["m"],
+        end=cat["e"],
+        restart=restart,
+        skipped=skipped,
+        times=t,
+        normal=np.stack([-np.sin(direction), np.cos(direction)], axis=1),
+        window=W,
+        n_steps=int(n_steps),
+        offset=float(offset),
+    )
+
+
+def _decision_states(
+    cat: dict[str, np.ndarray],
+    layout: Layout,
+    cfg: WorldConfig,
+    touched: dict[str, np.ndarray],
+    kinds: list[str],
+    body_sd: np.ndarray | None,
+) -> np.ndarray:
+    """The module states at every kept sequence's decisions: (R, S, N), or with
+    ``body_sd`` (R, BODY_POINTS, S, N), observed at each point about the sequence's start.
+
+    ``cat`` holds the sequences' ``pos`` (R, S, 2), ``head`` (R, S), ``step`` (R, S),
+    ``mask`` (R, S) and ``j`` (R,); ``touched`` the step at which each consumed object of a
+    kind is first touched along the samples' path."""
+    R, S = cat["mask"].shape
     mask = cat["mask"]
     pos = cat["pos"][mask]  # (P, 2): every real decision
     step_index = cat["step"][mask]
@@ -238,26 +278,56 @@ def candidate_sequences(
     if body_sd is None:
         states = np.zeros((R, S, len(cfg.modules)), int)
         states[mask] = observe(Scene(pos, head, objects, alive, walkways, np.zeros(P, int)), cfg)
-    else:
-        interval = np.broadcast_to(cat["j"][:, None], mask.shape)[mask]  # (P,)
-        states = np.zeros((R, BODY_POINTS, S, len(cfg.modules)), int)
-        for k, d in enumerate(_ring(np.asarray(body_sd, float), interval)):
-            scene = Scene(pos + d, head, objects, alive, walkways, np.zeros(P, int))
-            states[:, k][mask] = observe(scene, cfg)
-    return Candidates(
-        states=states,
-        actions=cat["act"],
-        mask=mask,
-        sq_dist=cat["d2"],
-        end_offset=cat["off"],
-        interval=cat["j"],
-        start=cat["m"],
-        end=cat["e"],
-        restart=restart,
-        skipped=skipped,
-        times=t,
-        normal=np.stack([-np.sin(direction), np.cos(direction)], axis=1),
-        window=W,
-        n_steps=int(n_steps),
-        offset=float(offset),
-    )
+        return states
+    interval = np.broadcast_to(cat["j"][:, None], mask.shape)[mask]  # (P,)
+    states = np.zeros((R, BODY_POINTS, S, len(cfg.modules)), int)
+    for k, d in enumerate(_ring(np.asarray(body_sd, float), interval)):
+        scene = Scene(pos + d, head, objects, alive, walkways, np.zeros(P, int))
+        states[:, k][mask] = observe(scene, cfg)
+    return states
+
+
+@dataclass(frozen=True)
+class WorldCandidates:
+    """A world as the sparse estimator sees it
+    (:class:`~bayes_modirl.inference.sparse_trial.SparseWorld`): the candidate sequences of
+    a trial (whose ``layout`` is a :class:`~bayes_modirl.world.layout.Layout`) walked by
+    :func:`candidate_sequences`, and the unit Q-tables' features.
+
+    Raises
+    ------
+    InputError
+        On construction, when the turns are not multiples of the smallest
+        (:func:`lattice_unit`).
+    """
+
+    cfg: WorldConfig
+    qtables: QTables
+
+    def __post_init__(self) -> None:
+        lattice_unit(self.cfg)
+
+    @property
+    def modules(self) -> tuple[str, ...]:
+        return tuple(self.cfg.module_names)
+
+    @property
+    def step_length(self) -> float:
+        return float(self.cfg.step_length)
+
+    @property
+    def lattice_unit(self) -> float:
+        return lattice_unit(self.cfg)[0]
+
+    def candidates(self, trial: SparseTrial, offset: float | None = None) -> Candidates:
+        """The trial's candidate sequences at its count, offset (or ``offset``), radius and
+        ``keep``, walked between its ``xy``, their states averaged over its ``body_sd``."""
+        return candidate_sequences(
+            trial.t, trial.xy, trial.layout, self.cfg, trial.n_steps,
+            trial.offset if offset is None else offset, keep=trial.keep,
+            radius=trial.radius, body_sd=trial.body_sd,
+        )  # fmt: skip
+
+    def features(self, states: np.ndarray) -> np.ndarray:
+        """The unit Q-tables' features (..., N, A) of module states (..., N)."""
+        return self.qtables.features(states)

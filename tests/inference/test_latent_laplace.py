@@ -1,6 +1,8 @@
 """The Laplace approximation of the sparse likelihood where the maximum-likelihood estimate
 has none: the posterior mode in unconstrained coordinates (inference/latent.py)."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -18,6 +20,7 @@ from bayes_modirl.inference.latent import (
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
 from bayes_modirl.workflow.simulate import simulate_study, tracker_recording
 from bayes_modirl.workflow.sparse import sparse_trials
+from bayes_modirl.world.sparse import WorldCandidates
 from bayes_modirl.world.tracker import Tracker
 
 
@@ -64,14 +67,14 @@ def flat_module(qtables):
     study = simulate_study([0.3, 0.4, 0.3], 20.0, n_trials=1, n_steps=120, seed=3, qtables=qtables)
     rec = tracker_recording(study, Tracker(rate_hz=3.3), seed=3)
     (trial,) = sparse_trials(rec, study.layout, qtables.config)
-    trial.radius = 0.14
+    trial = dataclasses.replace(trial, radius=0.14)
 
     def features(states):
         F = np.asarray(qtables.features(states)).copy()
         F[:, 0, :] = 1.0
         return F
 
-    return latent_arrays([trial.candidates(qtables.config)], features)
+    return latent_arrays([WorldCandidates(qtables.config, qtables).candidates(trial)], features)
 
 
 def test_no_laplace_at_a_flat_maximum_but_at_the_posterior_mode(flat_module):

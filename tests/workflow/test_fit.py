@@ -66,8 +66,12 @@ def test_json_schema_pooled_mle(study_dir, capsys):
         "pseudo_r2",
         "accuracy",
         "baseline_accuracy",
+        "heldout",
     }
     assert f["fit_quality"]["pseudo_r2"] > 0.1  # the simulated walker is well explained
+    held = f["fit_quality"]["heldout"]  # 2 subjects x 2 trials: each by the other three
+    assert held["n_folds"] == 4 and "fixed at 30" in held["method"]
+    assert held["difference"] > 4 * held["difference_se"]
     assert set(f["diagnostics"]) == {
         "r_hat_max",
         "ess_bulk_min",

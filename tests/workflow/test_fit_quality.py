@@ -2,6 +2,7 @@
 hierarchical fit (on that subject's steps), and a reloaded fit."""
 
 import json
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -76,3 +77,25 @@ def test_hierarchical_fit_quality_per_subject(study, qtables, tmp_path):
     res.save(tmp_path / "fit")
     reloaded = load_fit(tmp_path / "fit").to_json()["fits"]
     assert [f["fit_quality"] for f in reloaded] == [f["fit_quality"] for f in out]
+
+
+@pytest.mark.parametrize("by_subject", [False, True])
+def test_every_fit_reports_its_heldout_quality(qtables, by_subject, tmp_path):
+    """``fit`` (pooled and by subject) carries ``fit_quality.heldout``, its summary table
+    the ``heldout_*`` columns, and a saved fit gives them back; the walker who keeps to its
+    preferences gets the warning."""
+    own = simulate_study(
+        [0.5, 0.3, 0.2], 0.3, n_trials=3, n_steps=200, seed=1, qtables=qtables,
+        action_bias=[1.0, 0.0, 1.5, 0.0, -2.5],
+    )  # fmt: skip
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = fit(own.steps, method="mle", qtables=qtables, by_subject=by_subject)
+    held = result.fits[0].summary["fit_quality"]["heldout"]
+    assert held["n_folds"] == 3
+    assert any("held-out trials" in str(w.message) for w in caught)
+    assert any("held-out" in w for w in result.fits[0].summary["diagnostics"]["warnings"])
+    table = result.summary()
+    assert table["heldout_difference"].iloc[0] == pytest.approx(held["difference"])
+    result.save(tmp_path)
+    assert load_fit(tmp_path).fits[0].summary["fit_quality"]["heldout"] == held

@@ -77,17 +77,18 @@ def test_a_walker_the_world_cannot_explain_is_reported_and_the_other_fitted(lab)
     weights on the simplex; P2's standing still is found and named (its trial, what
     would explain it), no numbers are returned for P2, and the run goes on. About 4
     minutes on 2 cores, so in the slow tier (`make test-slow`); the fast tier has the
-    same reporting through the CLI (tests/world/test_sparse.py, a short walker) and the
+    same reporting through the CLI (tests/workflow/test_fit_sparse.py, a short walker) and the
     messages' diagnoses below."""
-    out = lab / "fit.json"
+    out = lab / "fit"
     r = subprocess.run(
         [sys.executable, "-m", "bayes_modirl", "fit-sparse", str(lab / "trajectories.csv"),
          str(lab / "layout.csv"), "--out", str(out)],
         capture_output=True, text=True, check=False,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
-    fits = {f["subject"]: f for f in json.loads(out.read_text())["fits"]}
-    p1, p2 = fits["P1"], fits["P2"]
+    result = json.loads((out / "fit.json").read_text())
+    (p1,), (p2,) = result["fits"], result["not_fitted"]
+    assert p1["subject"] == "P1" and p2["subject"] == "P2"
     w = p1["weights"]
     assert np.isclose(sum(w["mean"]), 1.0, atol=1e-5)
     bounds = zip(w["hdi_low"], w["mean"], w["hdi_high"], strict=True)
@@ -101,33 +102,41 @@ def test_a_walker_the_world_cannot_explain_is_reported_and_the_other_fitted(lab)
 
 
 def _trial(xy: np.ndarray, name: str = "3"):
-    from bayes_modirl.workflow.sparse import SparseTrial
+    from bayes_modirl.inference.sparse_trial import SparseTrial
+    from bayes_modirl.world.kinematics import path_steps
 
     t = 0.3 * np.arange(len(xy))
-    return SparseTrial("P9", name, t, xy, None, WorldConfig())
+    return SparseTrial.new("P9", name, t, xy, None, path_steps(t, xy, 0.133))
+
+
+def _message(tr, reach, typical: float) -> str:
+    from bayes_modirl.inference.sparse_reach import UnexplainedTrials
+    from bayes_modirl.workflow.sparse import _advice
+
+    return _advice(UnexplainedTrials([(tr, reach)], [tr], typical, None), WorldConfig())
 
 
 def test_the_message_names_a_stop_when_the_samples_stand_still():
-    from bayes_modirl.workflow.sparse import _Reach, _unexplained
+    from bayes_modirl.inference.sparse_reach import Reach
 
     x = np.concatenate([0.2 * np.arange(20), np.full(10, 3.8), 3.8 + 0.2 * np.arange(1, 21)])
     tr = _trial(np.stack([x, np.zeros_like(x)], axis=1))
     still = np.zeros(len(x) - 1, bool)
     still[19:29] = True
-    msg = _unexplained([(tr, _Reach(still, len(still), 7.0, -40.0))], [tr], WorldConfig(), -40.0)
+    msg = _message(tr, Reach(still, len(still), 7.0, -40.0), -40.0)
     assert msg.startswith("trial 3: 10 of 49 intervals (20%)")
     assert "stops or changes speed" in msg and "turns_deg" not in msg
 
 
 def test_the_message_suggests_larger_turns_when_the_path_turns_beyond_them():
-    from bayes_modirl.workflow.sparse import _Reach, _unexplained
+    from bayes_modirl.inference.sparse_reach import Reach
 
     heading = np.deg2rad(np.where(np.arange(60) % 2, 30.0, -30.0))  # ±60° each sample
     xy = np.concatenate([[[0.0, 0.0]], np.cumsum(0.2 * np.stack([np.cos(heading),
                          np.sin(heading)], axis=1), axis=0)])  # fmt: skip
     tr = _trial(xy)
     miss = np.ones(len(xy) - 1, bool)
-    msg = _unexplained([(tr, _Reach(miss, len(miss), 9.0, -30.0))], [tr], WorldConfig(), -30.0)
+    msg = _message(tr, Reach(miss, len(miss), 9.0, -30.0), -30.0)
     assert "larger turns would explain them" in msg
     suggested = [float(v) for v in msg.split("turns_deg = [")[1].split("]")[0].split(",")]
     assert max(suggested) == pytest.approx(60.0) and len(suggested) == 5

@@ -1,0 +1,162 @@
+"""Held-out fit quality of encoded steps: exact k-fold cross-validation by trial.
+
+A fit's ``fit_quality`` is in-sample. Whether the modules explain a person's steps better
+than the person's own action preferences can only be judged on steps the fit did not see:
+:func:`heldout_by_trial` leaves out each trial in turn, fits on the others and scores the
+trial left out, per step, for three models:
+
+- the model, refitted by maximum likelihood
+  (:func:`~bayes_modirl.inference.mle.fit_mle`, with the fit's η fixed or free and its
+  action bias on or off, the joint softmax);
+- the action bias alone, every module weight removed: the action frequencies of the other
+  trials, with half a count added to each action (the maximum of the bias-only
+  likelihood, kept off zero for an action the other trials never took);
+- uniformly random actions, ``-log A``.
+
+``difference`` is model − bias alone per step; ``difference_se`` its standard error from
+the folds' spread, ``√(K var(d_k)) / T`` for the folds' summed differences ``d_k`` over
+``T`` steps. The steps are padded to a few shapes (:func:`~bayes_modirl.inference.
+sufficient.bucket_size`), so fits of similar size share the optimiser's compiled programs.
+:func:`heldout_problems` says, in plain words, when the difference lies within 2 standard
+errors of 0 (the modules explain nothing the preferences do not).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["HELDOUT_KEYS", "heldout_by_trial", "heldout_problems"]
+
+HELDOUT_KEYS: tuple[str, ...] = (
+    "log_score_per_step",
+    "bias_only_log_score_per_step",
+    "uniform_log_score",
+    "difference",
+    "difference_se",
+)
+"""The numbers of ``fit_quality.heldout`` (with ``n_folds`` and ``method``)."""
+
+
+def fold_summary(per_fold: np.ndarray, n: int, method: str) -> dict[str, Any]:
+    """``fit_quality.heldout`` from each fold's summed log scores.
+
+    Parameters
+    ----------
+    per_fold : numpy.ndarray, shape (K, 3)
+        Per fold, the left-out part's summed log score under the model, the action bias
+        alone and uniform actions.
+    n : int
+        The steps (or intervals) scored in all.
+    method : str
+        How they were scored.
+    """
+    per_fold = np.asarray(per_fold, float)
+    K = len(per_fold)
+    d = per_fold[:, 0] - per_fold[:, 1]
+    model, alone, uniform = per_fold.sum(axis=0) / n
+    return {
+        "log_score_per_step": float(model),
+        "bias_only_log_score_per_step": float(alone),
+        "uniform_log_score": float(uniform),
+        "difference": float(d.sum() / n),
+        "difference_se": float(np.sqrt(K * d.var(ddof=1)) / n),
+        "n_folds": K,
+        "method": method,
+    }
+
+
+def heldout_by_trial(
+    F: np.ndarray,
+    actions: np.ndarray,
+    trials: np.ndarray,
+    *,
+    mask: np.ndarray | None = None,
+    eta: float | None = None,
+    action_bias: bool = False,
+) -> dict[str, Any] | None:
+    """Exact k-fold cross-validation by trial of encoded steps (see the module docstring).
+
+    Parameters
+    ----------
+    F : numpy.ndarray, shape (T, N, A)
+        Unit Q-values.
+    actions : numpy.ndarray of int, shape (T,)
+        Observed actions.
+    trials : numpy.ndarray of int, shape (T,)
+        The trial of each step (any labels; padding steps are left out by ``mask``).
+    mask : numpy.ndarray of bool, shape (T,), optional
+        ``False`` for padding steps.
+    eta : float, optional
+        A fixed inverse temperature (``None``: free, refitted in each fold).
+    action_bias : bool, default False
+        Whether the model has the action bias.
+
+    Returns
+    -------
+    dict or None
+        :data:`HELDOUT_KEYS`, ``n_folds`` and ``method``; ``None`` with fewer than two
+        trials.
+    """
+    from bayes_modirl.inference.likelihood import pointwise_log_likelihood
+    from bayes_modirl.inference.mle import fit_mle
+    from bayes_modirl.inference.sufficient import bucket_size, pad_rows
+
+    F, actions, trials = np.asarray(F), np.asarray(actions), np.asarray(trials)
+    real = np.ones(len(actions), bool) if mask is None else np.asarray(mask, bool)
+    labels = list(dict.fromkeys(trials[real].tolist()))
+    if len(labels) < 2:
+        return None
+    A = F.shape[-1]
+    size = bucket_size(len(actions))
+    Fp, ap, realp, tp = pad_rows(size, F, actions, real, trials)
+    per_fold = []
+    for label in labels:
+        test = realp & (tp == label)
+        train = realp & ~test
+        est = fit_mle(Fp, ap, eta=eta, mask=train, action_bias=action_bias)
+        model = float(
+            np.sum(
+                pointwise_log_likelihood(Fp, ap, est.w, est.eta, mask=test, bias=est.action_bias)
+            )
+        )
+        counts = np.bincount(ap[train], minlength=A) + 0.5
+        alone = float(np.sum(np.log(counts / counts.sum())[ap[test]]))
+        per_fold.append((model, alone, -math.log(A) * int(test.sum())))
+    return fold_summary(
+        np.array(per_fold),
+        int(real.sum()),
+        f"exact {len(labels)}-fold cross-validation by trial, per step (nats): each trial "
+        "scored by the maximum-likelihood estimate of the others (η "
+        + ("free" if eta is None else f"fixed at {eta:g}")
+        + (", with the action bias" if action_bias else "")
+        + "); the preferences alone by the other trials' action frequencies",
+    )
+
+
+def heldout_problems(held: dict[str, Any] | None, unit: str = "step") -> list[str]:
+    """A plain-language problem when, on held-out trials, the modules do no better than
+    the action preferences alone (a difference within 2 standard errors of 0, or below).
+
+    Parameters
+    ----------
+    held : dict or None
+        ``fit_quality.heldout`` (``None``: nothing to judge).
+    unit : str, default "step"
+        What the scores are per (``"sample interval"`` for a sparse fit).
+    """
+    if not held:
+        return []
+    d, se = held["difference"], held["difference_se"]
+    if d > 2 * se:
+        return []
+    return [
+        f"on held-out trials the modules predict no better than the person's own action "
+        f"preferences: {d:+.3f} ± {se:.3f} nats per {unit} (model "
+        f"{held['log_score_per_step']:.3f}, preferences alone "
+        f"{held['bias_only_log_score_per_step']:.3f}, uniform "
+        f"{held['uniform_log_score']:.3f}), within 2 standard errors of 0: the module "
+        "values add nothing to which action is taken"
+    ]

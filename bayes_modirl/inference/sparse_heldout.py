@@ -1,0 +1,155 @@
+"""Held-out fit quality of a sparse fit: exact k-fold cross-validation by trial.
+
+Whether the modules explain where a person walks better than the person's own action
+preferences can only be judged on samples the fit did not see. :func:`heldout_by_trial`
+leaves out each of a walker's trials in turn, refits the maximum-likelihood estimate on the
+others (:func:`~bayes_modirl.inference.latent.fit_latent_map`, from the full fit's
+estimate) and scores the trial left out, for three models at the fold's tracker noise:
+
+- the model (module weights, η and the action bias if fitted);
+- the action bias alone, every module weight removed (η = 0), its bias fitted on the same
+  trials (:func:`~bayes_modirl.inference.latent.fit_bias_only`): a person's own
+  preferences;
+- uniformly random actions.
+
+The nuisance choices of the full fit (each trial's step count, lattice offsets, the
+walking speed, the gait, the filtered body) are kept, so the folds cost one optimisation
+each, not a whole fit. Scores are per sample interval that the likelihood counts, in
+nats; they are log densities of positions (the noise's scale is in them), so only their
+differences mean something. ``difference`` is model − bias alone, and ``difference_se``
+its standard error from the folds' spread (``√(K var(d_k)) / N`` for the folds' summed
+differences ``d_k`` and ``N`` intervals).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bayes_modirl.inference.candidates import Candidates
+from bayes_modirl.inference.heldout import fold_summary
+from bayes_modirl.inference.sparse_trial import SparseTrial, SparseWorld, walker_arrays
+
+__all__ = ["heldout_by_trial"]
+
+
+@dataclass
+class _Cached:
+    """A :class:`SparseWorld` that walks each trial's candidates once per offset."""
+
+    world: SparseWorld
+    found: dict[tuple[int, float], Candidates] = field(default_factory=dict)
+
+    @property
+    def modules(self) -> tuple[str, ...]:
+        return self.world.modules
+
+    @property
+    def step_length(self) -> float:
+        return self.world.step_length
+
+    @property
+    def lattice_unit(self) -> float:
+        return self.world.lattice_unit
+
+    def candidates(self, trial: SparseTrial, offset: float | None = None) -> Candidates:
+        key = (id(trial), trial.offset if offset is None else offset)
+        if key not in self.found:
+            self.found[key] = self.world.candidates(trial, offset)
+        return self.found[key]
+
+    def features(self, states: np.ndarray) -> np.ndarray:
+        return self.world.features(states)
+
+
+def _fold(
+    train: list[SparseTrial],
+    test: SparseTrial,
+    world: SparseWorld,
+    est: dict[str, Any],
+    *,
+    gait_hz: float | None,
+    mixture: bool,
+    action_bias: bool,
+    sigma: Any,
+) -> np.ndarray:
+    """The left-out trial's log likelihood under the model, the bias alone and uniform
+    actions, each fitted on ``train``: shape (3,)."""
+    from bayes_modirl.inference.latent import fit_bias_only, fit_latent_map, log_likelihood_at
+
+    fitted = walker_arrays(train, world, gait_hz, mixture=mixture)
+    held = walker_arrays([test], world, gait_hz, mixture=mixture)
+    fold = fit_latent_map(fitted, bias=action_bias, sigma=sigma, start=est)
+    noise = fold["sigma"]
+    bias, _ = fit_bias_only(fitted, noise)
+    w = fold["w"]
+    return np.array(
+        [
+            log_likelihood_at(held, w, fold["eta"], fold["action_bias"], noise),
+            log_likelihood_at(held, w, 0.0, bias, noise),
+            log_likelihood_at(held, w, 0.0, None, noise),
+        ]
+    )
+
+
+def heldout_by_trial(
+    trials: list[SparseTrial],
+    world: SparseWorld,
+    est: dict[str, Any],
+    *,
+    gait_hz: float | None,
+    mixture: bool,
+    action_bias: bool,
+    sigma: Any,
+) -> dict[str, Any] | None:
+    """Exact k-fold cross-validation by trial of a walker's sparse fit (module docstring).
+
+    Parameters
+    ----------
+    trials
+        The walker's trials as the full fit chose them (counts, offsets, body).
+    world
+        The world as the estimator sees it.
+    est
+        The full fit's estimate (each fold starts from it).
+    gait_hz, mixture
+        The fit's gait (``None``: every interval started at its sample) and whether each
+        trial's offsets are summed over.
+    action_bias, sigma
+        As fitted: whether the model has the action bias; a fixed noise or ``None``.
+
+    Returns
+    -------
+    dict or None
+        :data:`~bayes_modirl.inference.heldout.HELDOUT_KEYS`, ``n_folds`` and ``method``
+        (:func:`~bayes_modirl.inference.heldout.fold_summary`); ``None`` for a walker of
+        one trial (nothing to hold out).
+    """
+    if len(trials) < 2:
+        return None
+    cached = _Cached(world)
+    per_trial = np.array(
+        [
+            _fold(
+                trials[:k] + trials[k + 1 :],
+                tr,
+                cached,
+                est,
+                gait_hz=gait_hz,
+                mixture=mixture,
+                action_bias=action_bias,
+                sigma=sigma,
+            )
+            for k, tr in enumerate(trials)
+        ]
+    )  # (K, 3)
+    n = sum(int((~tr.skipped).sum()) for tr in trials)
+    return fold_summary(
+        per_trial,
+        n,
+        f"exact {len(trials)}-fold cross-validation by trial, per sample interval (nats): "
+        "each trial scored by the maximum-likelihood estimate of the others, the step "
+        "counts, lattice offsets, speed, gait and body kept from the full fit",
+    )

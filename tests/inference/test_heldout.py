@@ -1,0 +1,81 @@
+"""Held-out fit quality by trial (inference/heldout.py); every fit's is tested in
+tests/workflow/test_fit_quality.py."""
+
+import numpy as np
+import pytest
+
+from bayes_modirl.inference.heldout import heldout_by_trial, heldout_problems
+from bayes_modirl.inference.mle import fit_mle
+from bayes_modirl.workflow.fit import subject_arrays, trial_codes
+from bayes_modirl.workflow.simulate import simulate_study
+
+
+@pytest.fixture(scope="module")
+def walkers(qtables):
+    """Two walkers of three 200-step trials: one led by the modules (η = 30), one that
+    keeps to its own action preferences (η = 0.3, a bias of up to 2.5 nats)."""
+    led = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=3, n_steps=200, seed=1, qtables=qtables)
+    own = simulate_study(
+        [0.5, 0.3, 0.2], 0.3, n_trials=3, n_steps=200, seed=1, qtables=qtables,
+        action_bias=[1.0, 0.0, 1.5, 0.0, -2.5],
+    )  # fmt: skip
+    return {"led": led, "own": own}
+
+
+def _arrays(study, qtables):
+    F, actions, _ = subject_arrays(study.steps.assign(subject="all"), qtables, ["all"])
+    return F[0], actions[0], trial_codes(study.steps)
+
+
+def _log_softmax(z):
+    return (
+        z
+        - np.log(np.exp(z - z.max(-1, keepdims=True)).sum(-1, keepdims=True))
+        - z.max(-1, keepdims=True)
+    )
+
+
+def test_each_trial_is_scored_by_a_fit_of_the_others(walkers, qtables):
+    """Independent reference: per trial, the MLE of the other trials' steps alone (no mask,
+    no padding), its log softmax in NumPy on the trial's steps, and the other trials'
+    action frequencies with half a count added."""
+    F, actions, trials = _arrays(walkers["led"], qtables)
+    held = heldout_by_trial(F, actions, trials, eta=None, action_bias=True)
+    model = alone = 0.0
+    d = []
+    for k in np.unique(trials):
+        train, test = trials != k, trials == k
+        est = fit_mle(F[train], actions[train], action_bias=True)
+        logits = est.eta * np.einsum("tna,n->ta", F[test], est.w) + est.action_bias
+        m = _log_softmax(logits)[np.arange(test.sum()), actions[test]].sum()
+        counts = np.bincount(actions[train], minlength=5) + 0.5
+        b = np.log(counts / counts.sum())[actions[test]].sum()
+        model, alone = model + m, alone + b
+        d.append(m - b)
+    T = len(actions)
+    assert held["n_folds"] == 3 and "3-fold" in held["method"]
+    assert held["log_score_per_step"] == pytest.approx(model / T, abs=2e-4)
+    assert held["bias_only_log_score_per_step"] == pytest.approx(alone / T, rel=1e-9)
+    assert held["uniform_log_score"] == pytest.approx(-np.log(5))
+    assert held["difference"] == pytest.approx((model - alone) / T, abs=2e-4)
+    assert held["difference_se"] == pytest.approx(np.sqrt(3 * np.var(d, ddof=1)) / T, rel=1e-2)
+
+
+def test_the_modules_beat_the_preferences_only_where_they_lead(walkers, qtables):
+    led = heldout_by_trial(*_arrays(walkers["led"], qtables), action_bias=True)
+    own = heldout_by_trial(*_arrays(walkers["own"], qtables), action_bias=True)
+    assert led["difference"] > 4 * led["difference_se"]
+    assert abs(own["difference"]) < 2 * own["difference_se"]
+    assert own["bias_only_log_score_per_step"] > own["uniform_log_score"] + 0.1
+    assert heldout_problems(led) == []
+    (problem,) = heldout_problems(own)
+    assert "within 2 standard errors" in problem and "per step" in problem
+
+
+def test_one_trial_has_nothing_to_hold_out(walkers, qtables):
+    F, actions, trials = _arrays(walkers["led"], qtables)
+    one = trials == trials[0]
+    assert heldout_by_trial(F[one], actions[one], trials[one]) is None
+    # padding steps are not a trial
+    mask = one.copy()
+    assert heldout_by_trial(F, actions, trials, mask=mask) is None
