@@ -5,9 +5,11 @@ One walker of ``--trials`` × ``--steps`` model steps recorded at 3.3 Hz, fitted
 defaults (the body and gait hidden, Laplace draws), under :mod:`cProfile` and with JAX's
 compilation events counted (``jax.monitoring``). Prints each stage's cumulative wall time
 (stages nest: the profiles call the candidates and the arrays) and the share of the whole
-fit spent compiling. Figures in docs/performance.md ("Where a sparse fit's time goes").
+fit spent compiling; then ``fit`` (NUTS, η free) on the walker's exact steps, timed in the
+same process, for the ratio. Figures in docs/performance.md ("Where a sparse fit's time
+goes").
 
-    python -m benchmarks.sparse_profile [--trials 4] [--steps 300] [--seed 0]
+    python -m benchmarks.sparse_profile [--trials 4] [--steps 300] [--seed 0] [--unpadded]
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import time
 import warnings
 
 import bayes_modirl as bm
+from bayes_modirl.errors import FitError
 from bayes_modirl.workflow.simulate import tracker_recording
 from benchmarks.measure import CompileCounter
 
@@ -45,7 +48,17 @@ def main() -> None:
     p.add_argument("--trials", type=int, default=4)
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--unpadded",
+        action="store_true",
+        help="leave the arrays of every interval started at its sample unpadded (as "
+        "before latent.padded), to measure what the padding saves",
+    )
     args = p.parse_args()
+    if args.unpadded:
+        import bayes_modirl.inference.latent as latent
+
+        latent.padded = lambda arrays: arrays
     q = bm.load_qtables()
     study = bm.simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=args.trials, n_steps=args.steps,
                               seed=args.seed, qtables=q)  # fmt: skip
@@ -55,18 +68,29 @@ def main() -> None:
     with warnings.catch_warnings(), CompileCounter() as compiles:
         warnings.simplefilter("ignore")
         profiler.enable()
-        fit = bm.fit_sparse(rec, study.layout, qtables=q, seed=args.seed)
+        try:
+            fitted = len(bm.fit_sparse(rec, study.layout, qtables=q, seed=args.seed).fits)
+        except FitError as e:  # the time until the walker is reported counts as well
+            fitted, reason = 0, str(e)
         profiler.disable()
     total = time.perf_counter() - start
     stats = pstats.Stats(profiler).stats
-    print(f"one walker, {args.trials} trials x {args.steps} steps at 3.3 Hz: {total:.1f} s "
-          f"({len(fit.fits)} fitted)\n")  # fmt: skip
+    start = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        bm.fit(study.steps, qtables=q, seed=args.seed)  # NUTS, η free, the exact steps
+    dense = time.perf_counter() - start
+    print(f"one walker, {args.trials} trials x {args.steps} steps at 3.3 Hz: fit_sparse "
+          f"{total:.1f} s ({fitted} fitted); fit (NUTS, eta free) on the exact steps "
+          f"{dense:.1f} s, in this process after it: {total / dense:.1f} x\n")  # fmt: skip
     print("| stage | calls | seconds (cumulative) | share |\n|---|---|---|---|")
     for label, path, name in STAGES:
         found = [v for k, v in stats.items() if k[0].endswith(path) and k[2] == name]
         calls = sum(v[1] for v in found)
         seconds = sum(v[3] for v in found)
         print(f"| {label} | {calls} | {seconds:.1f} | {seconds / total:.0%} |")
+    if not fitted:
+        print(f"\nnot fitted: {reason}")
     name, count = compiles.heaviest()
     print(
         f"| compiling (XLA): {compiles.total} programs; heaviest {name}, {count} times | "

@@ -43,6 +43,7 @@ import numpyro
 import numpyro.distributions as dist
 from numpyro.infer import MCMC, NUTS
 
+from bayes_modirl.errors import FitError
 from bayes_modirl.inference.candidates import Candidates
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
 from bayes_modirl.inference.optimise import lbfgs
@@ -51,12 +52,14 @@ __all__ = [
     "SIGMA_PRIOR",
     "LatentArrays",
     "device_arrays",
+    "fit_bias_only",
     "fit_latent_map",
     "laplace_draws",
     "latent_arrays",
     "latent_log_likelihood",
     "latent_model",
     "log_likelihood_at",
+    "padded",
     "sample_latent",
     "sequence_log_policy",
     "sway_log_likelihood",
@@ -74,7 +77,7 @@ SIGMA_PRIOR: tuple[float, float] = (math.log(0.02), 1.0)
         *("F", "code", "actions", "mask", "end_offset", "end_normal"),
         *("row_interval", "segment", "restart"),
     ],
-    meta_fields=["window", "n_steps"],
+    meta_fields=["window"],
 )
 @dataclass(frozen=True)
 class LatentArrays:
@@ -106,9 +109,8 @@ class LatentArrays:
     restart
         Shape (J,) bool.
     window
-        W.
-    n_steps
-        Model steps of all trials.
+        W (static: compiled functions specialise on it). The trials' step counts are not
+        among the fields, so that the profiles over counts share compiled programs.
     """
 
     F: np.ndarray
@@ -121,7 +123,6 @@ class LatentArrays:
     segment: np.ndarray
     restart: np.ndarray
     window: int
-    n_steps: int
 
     @property
     def n_intervals(self) -> int:
@@ -189,7 +190,38 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
         segment=np.concatenate(segs),
         restart=np.concatenate(restarts),
         window=W,
-        n_steps=int(sum(c.n_steps for c in candidates)),
+    )
+
+
+def padded(arrays: LatentArrays) -> LatentArrays:
+    """``arrays`` padded to a few shapes (:func:`~bayes_modirl.inference.sufficient.
+    bucket_size` of its sequences, distinct states and intervals), so that the
+    likelihood's compiled programs serve the many candidate sets of one fit's profiles.
+
+    The padding changes no likelihood: padded sequences fall in the one segment after the
+    intervals' (``segment`` = J · W · W), which the likelihood drops, and padded intervals
+    have no sequence and restart the chain, adding nothing (see
+    :func:`latent_log_likelihood`).
+    """
+    from bayes_modirl.inference.sufficient import bucket_size
+
+    R, U, J, W = len(arrays.actions), len(arrays.F), arrays.n_intervals, arrays.window
+    Rp, Up, Jp = bucket_size(R, 1024), bucket_size(U, 256), bucket_size(J, 64)
+
+    def rows(a: np.ndarray, value: float = 0) -> np.ndarray:
+        return np.pad(a, ((0, Rp - R),) + ((0, 0),) * (a.ndim - 1), constant_values=value)
+
+    return LatentArrays(
+        F=np.pad(arrays.F, ((0, Up - U), (0, 0), (0, 0))),
+        code=rows(arrays.code),
+        actions=rows(arrays.actions),
+        mask=rows(arrays.mask),
+        end_offset=rows(arrays.end_offset),
+        end_normal=rows(arrays.end_normal),
+        row_interval=rows(arrays.row_interval),
+        segment=rows(arrays.segment, Jp * W * W),
+        restart=np.pad(arrays.restart, (0, Jp - J), constant_values=True),
+        window=W,
     )
 
 
@@ -269,11 +301,13 @@ def latent_log_likelihood(
     v = policy + emission
     seg = jnp.asarray(arrays.segment)
     n_seg = J * W * W
-    top = jax.ops.segment_max(v, seg, n_seg)
+    # one segment more than the intervals have: padded sequences (:func:`padded`) fall in
+    # it and are dropped with it, in range, so that no index is out of bounds
+    top = jax.ops.segment_max(v, seg, n_seg + 1)
     top = jnp.where(jnp.isfinite(top), top, 0.0)
-    total = jax.ops.segment_sum(jnp.exp(v - top[seg]), seg, n_seg)
+    total = jax.ops.segment_sum(jnp.exp(v - top[seg]), seg, n_seg + 1)
     log_t = jnp.where(total > 0, jnp.log(jnp.maximum(total, 1e-30)) + top, -1e30)
-    log_t = log_t.reshape(J, W, W)
+    log_t = log_t[:n_seg].reshape(J, W, W)
     uniform = jnp.full(W, -jnp.log(W))
 
     def step(alpha: jax.Array, x: tuple[jax.Array, jax.Array]) -> tuple[jax.Array, jax.Array]:
@@ -339,8 +373,11 @@ def _unpack(
     return w, eta, b, sigma
 
 
-def _hashable(sigma: float | tuple[float, float] | list[float]) -> float | tuple[float, ...]:
-    return float(sigma) if np.ndim(sigma) == 0 else tuple(float(v) for v in sigma)
+def _noise(sigma: float | tuple[float, float] | list[float] | None) -> jax.Array | None:
+    """A fixed noise as a traced argument of the compiled functions, shape () or (2,)
+    (isotropic, or along and across the path), so that a new value does not compile them
+    again; ``None`` (inferred) stays ``None``."""
+    return None if sigma is None else jnp.asarray(sigma, jnp.float32)
 
 
 def device_arrays(arrays: LatentArrays) -> LatentArrays:
@@ -387,24 +424,24 @@ def _negative(
     return value if alpha is None else value - _log_prior(x, N, bias, sigma, alpha)
 
 
-@partial(jax.jit, static_argnames=("bias", "sigma"))
+@partial(jax.jit, static_argnames=("bias",))
 def _negative_value_and_grad(
     x: jax.Array,
     arrays: LatentArrays,
     bias: bool,
-    sigma: float | tuple[float, ...] | None,
+    sigma: jax.Array | None,
     alpha: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     return jax.value_and_grad(_negative)(x, arrays, bias, sigma, alpha)
 
 
-@partial(jax.jit, static_argnames=("sigma",))
+@jax.jit
 def _log_likelihood_at(
     arrays: LatentArrays,
     w: jax.Array,
     eta: jax.Array,
     bias: jax.Array | None,
-    sigma: float | tuple[float, ...],
+    sigma: jax.Array,
 ) -> jax.Array:
     return arrays.log_likelihood(w, eta, bias, sigma)
 
@@ -420,7 +457,7 @@ def log_likelihood_at(
     b = None if bias is None else jnp.asarray(bias, jnp.float32)
     w = jnp.asarray(w, jnp.float32)
     data = device_arrays(arrays)
-    return float(_log_likelihood_at(data, w, jnp.float32(eta), b, _hashable(sigma)))
+    return float(_log_likelihood_at(data, w, jnp.float32(eta), b, _noise(sigma)))
 
 
 def sway_log_likelihood(
@@ -517,7 +554,7 @@ def fit_latent_map(
         if free_sigma:
             x0[N] = float(np.mean(np.log(start["sigma"])))
 
-    fixed = None if sigma is None else _hashable(sigma)
+    fixed = _noise(sigma)
     data = device_arrays(arrays)
     prior = None if alpha is None else jnp.asarray(alpha, jnp.float32)
 
@@ -525,7 +562,18 @@ def fit_latent_map(
         v, g = _negative_value_and_grad(jnp.asarray(x, jnp.float32), data, bias, fixed, prior)
         return float(v), np.asarray(g, float)
 
-    res = lbfgs(objective, x0, must_move=True)
+    try:
+        res = lbfgs(objective, x0, must_move=True)
+    except FitError as e:
+        if "log likelihood 0," not in str(e):
+            raise
+        # a likelihood of exactly 0: no interval reached by any sequence (each adds 0)
+        raise FitError(
+            "no interval between the samples is reached by a sequence of the world's "
+            f"actions where the search went ({e}): the step count may not fit the "
+            "recording, or the turns may not reach its heading changes; give the counts "
+            "when known (n_steps=), record longer trials, or widen the turns"
+        ) from None
     x = jnp.asarray(res.x, jnp.float32)
     w, eta, b, sigma = _unpack(x, N, A, bias, sigma)
     ll = -float(res.fun)
@@ -542,9 +590,9 @@ def fit_latent_map(
     }
 
 
-@partial(jax.jit, static_argnames=("sigma",))
+@jax.jit
 def _bias_only_value_and_grad(
-    free: jax.Array, arrays: LatentArrays, sigma: float | tuple[float, ...]
+    free: jax.Array, arrays: LatentArrays, sigma: jax.Array
 ) -> tuple[jax.Array, jax.Array]:
     def negative(free: jax.Array) -> jax.Array:
         b = jnp.concatenate([free, -free.sum(keepdims=True)])
@@ -566,7 +614,7 @@ def fit_bias_only(
         The bias (A,), zero-sum, and the log likelihood there.
     """
     A = arrays.F.shape[-1]
-    data, fixed = device_arrays(arrays), _hashable(sigma)
+    data, fixed = device_arrays(arrays), _noise(sigma)
 
     def objective(x: np.ndarray) -> tuple[float, np.ndarray]:
         v, g = _bias_only_value_and_grad(jnp.asarray(x, jnp.float32), data, fixed)
@@ -577,12 +625,12 @@ def fit_bias_only(
     return np.concatenate([free, [-free.sum()]]), -float(res.fun)
 
 
-@partial(jax.jit, static_argnames=("bias", "sigma"))
+@partial(jax.jit, static_argnames=("bias",))
 def _hessian(
     x: jax.Array,
     arrays: LatentArrays,
     bias: bool,
-    sigma: float | tuple[float, ...] | None,
+    sigma: jax.Array | None,
     alpha: jax.Array | None = None,
 ) -> jax.Array:
     return jax.hessian(_negative)(x, arrays, bias, sigma, alpha)
@@ -629,10 +677,9 @@ def laplace_draws(
         If the Hessian is not positive definite (no maximum: a flat or non-convex
         direction, typically a weight on the simplex's boundary).
     """
-    from bayes_modirl.errors import FitError
 
     N, A = arrays.F.shape[1:]
-    fixed = None if sigma is None else _hashable(sigma)
+    fixed = _noise(sigma)
     x = np.asarray(est["x"], float)
     alpha = est.get("alpha")
     prior = None if alpha is None else jnp.asarray(alpha, jnp.float32)

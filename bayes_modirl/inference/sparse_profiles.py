@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bayes_modirl.errors import InputError
+from bayes_modirl.errors import FitError, InputError
 from bayes_modirl.inference.sparse_trial import (
     RADIUS_SIGMAS,
     SparseTrial,
@@ -314,7 +314,9 @@ def refit_speed(
     """The most likely of the speeds that give each trial up to :data:`SPEED_STEPS` steps
     more or fewer than ``speed``, each with the body filtered again from the recorded
     samples and the estimate refitted there (a profile at fixed parameters is not sharp
-    enough: a step too few per trial moved the weights by 0.1).
+    enough: a step too few per trial moved the weights by 0.1). A speed at which the
+    optimiser cannot leave its start (no interval reached, say) is passed over; when every
+    one is, its :class:`~bayes_modirl.errors.FitError` is raised.
 
     Returns
     -------
@@ -328,15 +330,22 @@ def refit_speed(
 
     steps = np.mean([tr.n_steps for tr in trials])
     best: tuple | None = None
+    failed: FitError | None = None
     for k in range(-SPEED_STEPS, SPEED_STEPS + 1):
         v = speed * (1 + k / steps)
         walked = walk_from_samples([tr.with_speed(v, world.step_length) for tr in trials])
         arrays, walked = walk_along_body(
             walked, world, walker_arrays(walked, world, gait_hz), est, gait_hz
         )
-        fitted = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
+        try:
+            fitted = fit_latent_map(arrays, bias=action_bias, sigma=sigma, start=est)
+        except FitError as e:  # no estimate at this speed (say, no interval reached)
+            failed = e
+            continue
         if best is None or fitted["log_likelihood"] > best[2]["log_likelihood"]:
             best = (v, arrays, fitted, walked)
+    if best is None:
+        raise failed
     return best
 
 

@@ -183,13 +183,14 @@ def walker_arrays(
     (:mod:`~bayes_modirl.inference.latent`), or with ``gait_hz`` the body and the gait
     hidden (:mod:`~bayes_modirl.inference.tracking`), the candidates walked between the
     trials' ``xy``; with ``mixture``, one candidate set per offset of each trial's
-    ``mixture``."""
-    from bayes_modirl.inference.latent import latent_arrays
+    ``mixture``. Both are padded to a few shapes, so that the profiles' many candidate
+    sets share compiled programs."""
+    from bayes_modirl.inference.latent import latent_arrays, padded
     from bayes_modirl.inference.tracking import tracking_arrays
 
     features: Callable[[np.ndarray], np.ndarray] = world.features
     if gait_hz is None:
-        return latent_arrays([world.candidates(tr) for tr in trials], features)
+        return padded(latent_arrays([world.candidates(tr) for tr in trials], features))
     sets = candidate_sets(trials, mixture=mixture)
     return tracking_arrays(
         [world.candidates(tr, off) for _, tr, off in sets],

@@ -143,11 +143,6 @@ class TrackingArrays:
         return self.latent.window
 
     @property
-    def n_steps(self) -> int:
-        """Model steps of all trials."""
-        return self.latent.n_steps
-
-    @property
     def n_intervals(self) -> int:
         """Number of intervals J (with the padding)."""
         return self.latent.n_intervals
@@ -207,7 +202,6 @@ def tracking_arrays(
         segment=np.pad(latent.segment, (0, Rp - R)),
         restart=np.pad(latent.restart, (0, Jp - J), constant_values=True),
         window=latent.window,
-        n_steps=latent.n_steps,
     )
     d2 = np.sum(latent.end_offset[:R] ** 2, axis=1)
     interval = latent.row_interval[:R]

@@ -75,7 +75,7 @@ def test_the_heldout_check_warns_when_the_modules_explain_nothing(qtables):
     """A walker who hardly looks at the modules (η = 0.3) and keeps to its own action
     preferences: on held-out trials the model is within 2 standard errors of the
     preferences alone, and the fit says so (maximum likelihood, every interval started at
-    its sample)."""
+    its sample, the offsets and counts known)."""
     study = simulate_study(
         [0.5, 0.3, 0.2], 0.3, n_trials=3, n_steps=100, seed=4, qtables=qtables,
         action_bias=[1.0, 0.0, 1.5, 0.0, -2.5],
@@ -84,7 +84,7 @@ def test_the_heldout_check_warns_when_the_modules_explain_nothing(qtables):
     with pytest.warns(UserWarning, match="no better than the person's own action preferences"):
         result = fit_sparse(
             rec, study.layout, method="mle", qtables=qtables, position="sample", sigma=0.01,
-            offsets=list(study.episodes.heading[:, 0]),
+            offsets=list(study.episodes.heading[:, 0]), n_steps=[100, 100, 100],
         )  # fmt: skip
     f = result.fits[0].summary
     held = f["fit_quality"]["heldout"]
@@ -211,8 +211,11 @@ def test_fit_sparse_cli_writes_the_fit_per_subject(tmp_path, qtables):
     # numbers (with its 60 steps known it fits, with a noise of 4 mm)
     (s01,) = result["not_fitted"]
     assert set(s01) == {"subject", "error", "seconds"} and s01["subject"] == "S01"
-    assert "tracker noise" in s01["error"] and "the step count may not" in s01["error"]
-    assert "subject S01: not fitted: the tracker noise" in run.stderr
+    # (found by the reach check at a noise of centimetres, or earlier, when no interval is
+    # reached at all along the filtered body)
+    assert "tracker noise" in s01["error"] or "no interval" in s01["error"]
+    assert "the step count may not" in s01["error"]
+    assert "subject S01: not fitted: " in run.stderr
     (f,) = result["fits"]
     assert f["subject"] == "S02"
     assert np.isclose(sum(f["weights"]["mean"]), 1.0)

@@ -4,12 +4,13 @@ tests/workflow/test_fit_sparse.py."""
 
 import itertools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from bayes_modirl.errors import InputError
-from bayes_modirl.inference.latent import latent_arrays, latent_log_likelihood
+from bayes_modirl.inference.latent import latent_arrays, latent_log_likelihood, padded
 from bayes_modirl.workflow.simulate import simulate_study
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.sparse import candidate_sequences, lattice_unit
@@ -110,6 +111,26 @@ def test_forward_algorithm_equals_the_sum_over_every_chain_of_sequences(
     assert len(terms) > 10
     want = float(np.logaddexp.reduce(terms))
     assert got == pytest.approx(want, rel=1e-4, abs=1e-3)
+
+
+@pytest.mark.parametrize("sigma", [0.035, (0.01, 0.03)])
+def test_padding_the_arrays_changes_no_likelihood(study, qtables, sigma):
+    """The arrays padded to a bucketed shape (as the fit's profiles use them) give the same
+    log likelihood as the arrays themselves, and the shapes differ."""
+    ep = study.episodes
+    t, y = record(ep.xy[1], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(3))
+    c = candidate_sequences(t, y, study.layouts[1], CFG, 300, 0.1, radius=0.1)
+    arr = latent_arrays([c], qtables.features)
+    pad = padded(arr)
+    assert len(pad.actions) > len(arr.actions) and pad.n_intervals > arr.n_intervals
+    w, b = jnp.asarray([0.6, 0.3, 0.1]), jnp.asarray([0.2, 0.0, 0.5, -0.3, -0.4])
+    want = float(latent_log_likelihood(arr, w, 20.0, b, sigma))
+    assert float(latent_log_likelihood(pad, w, 20.0, b, sigma)) == pytest.approx(want, abs=1e-3)
+    # and the same gradient, finite (padded sequences once made it NaN)
+    grad = jax.grad(lambda w, a: latent_log_likelihood(a, w, 20.0, b, sigma))
+    want = np.asarray(grad(w, arr))
+    assert np.all(np.isfinite(want))
+    np.testing.assert_allclose(np.asarray(grad(w, pad)), want, rtol=1e-4, atol=1e-3)
 
 
 @pytest.mark.parametrize("sigma", [0.035, 0.01])
