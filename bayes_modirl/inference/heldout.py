@@ -15,8 +15,9 @@ trial left out, per step, for three models:
 
 ``difference`` is model − bias alone per step; ``difference_se`` its standard error from
 the folds' spread, ``√(K var(d_k)) / T`` for the folds' summed differences ``d_k`` over
-``T`` steps. The steps are padded to a few shapes (:func:`~bayes_modirl.inference.
-sufficient.bucket_size`), so fits of similar size share the optimiser's compiled programs.
+``T`` steps. The steps are padded to a few shapes
+(:func:`~bayes_modirl.inference.sufficient.bucket_size`), so that fits of similar size
+share the optimiser's compiled programs.
 :func:`heldout_problems` says, in plain words, when the difference lies within 2 standard
 errors of 0 (the modules explain nothing the preferences do not).
 """

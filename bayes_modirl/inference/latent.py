@@ -194,8 +194,9 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
 
 
 def padded(arrays: LatentArrays) -> LatentArrays:
-    """``arrays`` padded to a few shapes (:func:`~bayes_modirl.inference.sufficient.
-    bucket_size` of its sequences, distinct states and intervals), so that the
+    """``arrays`` padded to a few shapes
+    (:func:`~bayes_modirl.inference.sufficient.bucket_size` of its sequences, distinct
+    states and intervals), so that the
     likelihood's compiled programs serve the many candidate sets of one fit's profiles.
 
     The padding changes no likelihood: padded sequences fall in the one segment after the

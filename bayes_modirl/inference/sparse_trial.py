@@ -1,8 +1,8 @@
 """One trial of a sparse recording as the sparse estimator sees it, and what it needs of a world.
 
 The estimator (:mod:`~bayes_modirl.inference.sparse_fit`) never sees a world: the world
-layer hands it a :class:`SparseWorld` (:class:`~bayes_modirl.world.sparse.WorldCandidates`
-for the package's worlds), which walks a trial's candidate sequences
+layer hands it a :class:`SparseWorld` (for the package's worlds, ``WorldCandidates`` of the
+world layer's ``sparse`` module), which walks a trial's candidate sequences
 (:class:`~bayes_modirl.inference.candidates.Candidates`) and turns their states into
 features. A :class:`SparseTrial` is immutable: every step of the estimator that chooses
 something about a trial (its lattice offset, its step count, the positions its sequences
