@@ -46,7 +46,7 @@ from numpyro.infer import MCMC, NUTS
 from bayes_modirl.errors import FitError
 from bayes_modirl.inference.candidates import Candidates
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
-from bayes_modirl.inference.optimise import lbfgs
+from bayes_modirl.inference.optimise import StuckSearch, lbfgs
 
 __all__ = [
     "SIGMA_PRIOR",
@@ -565,8 +565,8 @@ def fit_latent_map(
 
     try:
         res = lbfgs(objective, x0, must_move=True)
-    except FitError as e:
-        if "log likelihood 0," not in str(e):
+    except StuckSearch as e:
+        if e.value != 0.0:
             raise
         # a likelihood of exactly 0: no interval reached by any sequence (each adds 0)
         raise FitError(

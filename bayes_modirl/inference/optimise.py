@@ -16,7 +16,16 @@ from scipy.optimize import OptimizeResult, minimize
 
 from bayes_modirl.errors import FitError
 
-__all__ = ["lbfgs"]
+__all__ = ["StuckSearch", "lbfgs"]
+
+
+class StuckSearch(FitError):
+    """A search that stopped at its start, or where its value or gradient is not finite
+    (:func:`lbfgs` with ``must_move``); ``value`` is the objective where it stopped."""
+
+    def __init__(self, message: str, value: float) -> None:
+        super().__init__(message)
+        self.value = value
 
 
 def lbfgs(
@@ -37,10 +46,10 @@ def lbfgs(
     maxiter
         Most iterations (SciPy's default when ``None``).
     must_move
-        Raise :class:`~bayes_modirl.errors.FitError` where the search stopped at its start
-        with a gradient that says it should not have (a value or gradient that is not
-        finite, or a line search that failed at the first step): the estimate would be
-        the start.
+        Raise :class:`StuckSearch` (a :class:`~bayes_modirl.errors.FitError`) where the
+        search stopped at its start with a gradient that says it should not have (a value
+        or gradient that is not finite, or a line search that failed at the first step):
+        the estimate would be the start.
 
     Returns
     -------
@@ -52,9 +61,10 @@ def lbfgs(
         g = np.asarray(res.jac, float)
         stuck = np.allclose(res.x, x0, rtol=0, atol=1e-9) and not np.all(np.abs(g) < 1e-3)
         if not np.isfinite(res.fun) or not np.all(np.isfinite(g)) or stuck:
-            raise FitError(
+            raise StuckSearch(
                 f"the maximum-likelihood search did not leave its start ({res.message}; "
                 f"log likelihood {-float(res.fun):.6g}, largest gradient "
-                f"{np.max(np.abs(g)):.3g})"
+                f"{np.max(np.abs(g)):.3g})",
+                float(res.fun),
             )
     return res

@@ -27,7 +27,7 @@ sees only as a :class:`~bayes_modirl.inference.sparse_trial.SparseWorld`:
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -189,8 +189,6 @@ def fit_hidden(
             )
     # the final fit: the decisions' states averaged over the body's uncertainty, and the
     # lattice's offsets summed over
-    from dataclasses import replace
-
     trials = [replace(tr, body_sd=tr.filtered_sd) for tr in trials]
     if settings.estimate_offsets:
         arrays, est, trials = offset_mixture(

@@ -64,36 +64,6 @@ class _Cached:
         return self.world.features(states)
 
 
-def _fold(
-    train: list[SparseTrial],
-    test: SparseTrial,
-    world: SparseWorld,
-    est: dict[str, Any],
-    *,
-    gait_hz: float | None,
-    mixture: bool,
-    action_bias: bool,
-    sigma: Any,
-) -> np.ndarray:
-    """The left-out trial's log likelihood under the model, the bias alone and uniform
-    actions, each fitted on ``train``: shape (3,)."""
-    from bayes_modirl.inference.latent import fit_bias_only, fit_latent_map, log_likelihood_at
-
-    fitted = walker_arrays(train, world, gait_hz, mixture=mixture)
-    held = walker_arrays([test], world, gait_hz, mixture=mixture)
-    fold = fit_latent_map(fitted, bias=action_bias, sigma=sigma, start=est)
-    noise = fold["sigma"]
-    bias, _ = fit_bias_only(fitted, noise)
-    w = fold["w"]
-    return np.array(
-        [
-            log_likelihood_at(held, w, fold["eta"], fold["action_bias"], noise),
-            log_likelihood_at(held, w, 0.0, bias, noise),
-            log_likelihood_at(held, w, 0.0, None, noise),
-        ]
-    )
-
-
 def heldout_by_trial(
     trials: list[SparseTrial],
     world: SparseWorld,
@@ -127,24 +97,27 @@ def heldout_by_trial(
         (:func:`~bayes_modirl.inference.heldout.fold_summary`); ``None`` for a walker of
         one trial (nothing to hold out).
     """
+    from bayes_modirl.inference.latent import fit_bias_only, fit_latent_map, log_likelihood_at
+
     if len(trials) < 2:
         return None
     cached = _Cached(world)
-    per_trial = np.array(
-        [
-            _fold(
-                trials[:k] + trials[k + 1 :],
-                tr,
-                cached,
-                est,
-                gait_hz=gait_hz,
-                mixture=mixture,
-                action_bias=action_bias,
-                sigma=sigma,
-            )
-            for k, tr in enumerate(trials)
+
+    def fold(k: int) -> list[float]:
+        """Trial ``k``'s log likelihood under the model, the bias alone and uniform
+        actions, each fitted on the other trials."""
+        others = walker_arrays(trials[:k] + trials[k + 1 :], cached, gait_hz, mixture=mixture)
+        held = walker_arrays([trials[k]], cached, gait_hz, mixture=mixture)
+        fit = fit_latent_map(others, bias=action_bias, sigma=sigma, start=est)
+        noise, w = fit["sigma"], fit["w"]
+        bias, _ = fit_bias_only(others, noise)
+        return [
+            log_likelihood_at(held, w, fit["eta"], fit["action_bias"], noise),
+            log_likelihood_at(held, w, 0.0, bias, noise),
+            log_likelihood_at(held, w, 0.0, None, noise),
         ]
-    )  # (K, 3)
+
+    per_trial = np.array([fold(k) for k in range(len(trials))])  # (K, 3)
     n = sum(int((~tr.skipped).sum()) for tr in trials)
     return fold_summary(
         per_trial,

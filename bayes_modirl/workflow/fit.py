@@ -528,11 +528,8 @@ def fit_hierarchical(
         states = subject_states(steps, qtables.modules, subjects, pad_to=mask.shape[1])
         options = {**options, "gamma_tables": gamma_tables, "states": states}
         F = None
-    keys = steps["subject"] + ":" + steps["trial"]
-    trial_labels = list(dict.fromkeys(keys))
-    trial = np.zeros(mask.shape, int)
-    for i, (_, g) in enumerate(steps.assign(_k=keys).groupby("subject", sort=False)):
-        trial[i, : len(g)] = [trial_labels.index(k) for k in g["_k"]]
+    trial_labels = list(dict.fromkeys(steps["subject"] + ":" + steps["trial"]))
+    trial = np.maximum(subject_trials(steps, subjects, pad_to=mask.shape[1]), 0)  # 0 on padding
     dt = run_hierarchical(
         F,
         actions,
