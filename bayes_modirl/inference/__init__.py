@@ -8,7 +8,6 @@ Pure functions over arrays: a feature tensor ``F`` of shape (T, N, A) with
 from bayes_modirl.inference._validate import DEFAULT_MODULES
 from bayes_modirl.inference.api import METHODS, FitResult, fit_arrays
 from bayes_modirl.inference.compilation import enable_compilation_cache
-from bayes_modirl.inference.compiled_nuts import compile_nuts
 from bayes_modirl.inference.diagnostics import SamplerWarning, sampler_diagnostics
 from bayes_modirl.inference.estimators import ESTIMATORS, Estimator, check_estimator
 from bayes_modirl.inference.fit_quality import FitQualityWarning, fit_quality
@@ -50,6 +49,7 @@ from bayes_modirl.inference.likelihood import (
 from bayes_modirl.inference.mle import fit_mle
 from bayes_modirl.inference.model import ETA_PRIOR, FactorisedSoftmax, modirl_model
 from bayes_modirl.inference.nuts import run_nuts
+from bayes_modirl.inference.nuts_core import compile_nuts
 from bayes_modirl.inference.paper_ml import PAPER_LAMBDA2, fit_paper_ml
 from bayes_modirl.inference.point import PointEstimate
 from bayes_modirl.inference.sufficient import Collapsed, collapse

@@ -4,7 +4,9 @@ On CPU, XLA runs one NUTS chain on one core, so a 4-chain fit on 2 cores takes t
 sequentially as it has to. NumPyro's own parallel chains need several host "devices", set
 before JAX starts, and after them later compilations in the same process can take gigabytes
 of memory. Here each worker is a fresh process (``spawn``) that runs whole chains and sends
-back the draws, so the calling process is left as it was.
+back the draws, so the calling process is left as it was. The chains are the program of
+:func:`~bayes_modirl.inference.nuts_core.chains_program`, each worker's progress sent back
+through its progress calls.
 
 Chain ``c`` always starts from the key ``fold_in(key(seed), c)`` and is run by the same
 compiled code, so the draws do not depend on how many workers there are (or whether there
@@ -23,12 +25,12 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["available_cores", "sample_chains"]
+from bayes_modirl.inference.nuts_core import NutsSettings, chain_keys, chains_program, reporting
 
-EXTRA_FIELDS: tuple[str, ...] = ("diverging", "num_steps", "accept_prob", "energy")
-_REPORT_EVERY = 10  # iterations between progress messages from a chain
+__all__ = ["available_cores", "sample_chains"]
 
 
 def available_cores() -> int:
@@ -45,53 +47,33 @@ def _run_chains(
     model_kwargs: dict[str, Any],
     chain_ids: Sequence[int],
     seed: int,
-    warmup: int,
-    draws: int,
-    target_accept: float,
+    settings: NutsSettings,
     inverse_mass_matrix: dict[tuple[str, ...], np.ndarray] | None = None,
     init_values: dict[str, np.ndarray] | None = None,
     report: Callable[[int, int], None] | None = None,
 ) -> dict[int, tuple[dict[str, np.ndarray], dict[str, np.ndarray]]]:
-    """Run the chains ``chain_ids`` one after another; one compiled NUTS step serves all.
+    """Run the chains ``chain_ids`` one after another in the core's compiled program.
 
     Returns, per chain, the draws of every site (``draws``, ...) — sampled and deterministic,
-    on the constrained scale — and the extra fields (``draws``,).
+    on the constrained scale — and the sampler statistics (``draws``,).
     """
-    from numpyro.infer import NUTS, init_to_uniform, init_to_value
-
-    options: dict[str, Any] = {"target_accept_prob": target_accept}
-    if inverse_mass_matrix is not None:  # a diagonal metric in blocks per site
-        options["dense_mass"] = []
-        options["inverse_mass_matrix"] = {
-            k: jax.numpy.asarray(v) for k, v in inverse_mass_matrix.items()
-        }
-    options["init_strategy"] = (
-        init_to_uniform
-        if init_values is None  # numpyro's default
-        else init_to_value(values={k: jax.numpy.asarray(v) for k, v in init_values.items()})
+    program = jax.jit(chains_program(model, settings, model_kwargs=model_kwargs, report=True))
+    args = tuple(jnp.asarray(a) if isinstance(a, np.ndarray) else a for a in model_args)
+    start = None if init_values is None else {k: jnp.asarray(v) for k, v in init_values.items()}
+    metric = (
+        None
+        if inverse_mass_matrix is None
+        else {k: jnp.asarray(v) for k, v in inverse_mass_matrix.items()}
     )
-    kernel = NUTS(model, **options)
-    args = tuple(jax.numpy.asarray(a) if isinstance(a, np.ndarray) else a for a in model_args)
-    step = jax.jit(lambda state, a: kernel.sample(state, a, model_kwargs))
+    key = jax.random.key(seed)
     out = {}
-    for c in chain_ids:
-        key = jax.random.fold_in(jax.random.key(seed), c)
-        state = kernel.init(key, warmup, None, args, model_kwargs)
-        zs, extra = [], {k: [] for k in EXTRA_FIELDS}
-        for i in range(warmup + draws):
-            state = step(state, args)
-            if i >= warmup:
-                zs.append(state.z)
-                for k in EXTRA_FIELDS:
-                    extra[k].append(getattr(state, k))
-            if report is not None and ((i + 1) % _REPORT_EVERY == 0 or i + 1 == warmup + draws):
-                report(c, i + 1)
-        z = jax.tree.map(lambda *xs: jax.numpy.stack(xs), *zs)
-        post = jax.vmap(kernel.postprocess_fn(args, model_kwargs))(z)
-        out[c] = (
-            {k: np.asarray(v) for k, v in post.items()},
-            {k: np.asarray(jax.numpy.stack(v)) for k, v in extra.items()},
-        )
+    with reporting(report or (lambda c, i: None)) as token:
+        for c in chain_ids:
+            values, stats = program(
+                chain_keys(key, 1, first=c), token, start, metric, jnp.array([c]), *args
+            )
+            out[c] = jax.tree.map(lambda x: np.asarray(x)[0], (values, stats))
+        jax.effects_barrier()
     return out
 
 
@@ -159,7 +141,8 @@ def sample_chains(
     samples : dict of numpy.ndarray
         Every site, shape (chains, draws, ...).
     extra : dict of numpy.ndarray
-        ``diverging``, ``num_steps``, ``accept_prob``, ``energy``, shape (chains, draws).
+        The sampler statistics (:data:`~bayes_modirl.inference.nuts_core.STATS`), shape
+        (chains, draws).
     workers : int
         The number of worker processes used (0: in-process).
     """
@@ -180,32 +163,30 @@ def sample_chains(
         done[c] = i
 
     try:
+        settings = NutsSettings(
+            warmup=warmup, draws=draws, chains=chains, target_accept=target_accept
+        )
+        job = (seed, settings, inverse_mass_matrix, init_values)
         if workers == 0:
             results = _run_chains(
-                model, model_args, model_kwargs, range(chains), seed, warmup, draws,
-                target_accept, inverse_mass_matrix, init_values, report=advance,
-            )  # fmt: skip
+                model, model_args, model_kwargs, range(chains), *job, report=advance
+            )
         else:
             results = _run_in_workers(
-                model, model_args, model_kwargs, chains, workers, seed, warmup, draws,
-                target_accept, inverse_mass_matrix, init_values, advance,
-            )  # fmt: skip
+                model, model_args, model_kwargs, chains, workers, job, advance
+            )
     finally:
         bar.close()
     per_chain = [results[c] for c in range(chains)]
     samples = {k: np.stack([p[0][k] for p in per_chain]) for k in per_chain[0][0]}
-    extra = {k: np.stack([p[1][k] for p in per_chain]) for k in EXTRA_FIELDS}
+    extra = {k: np.stack([p[1][k] for p in per_chain]) for k in per_chain[0][1]}
     return samples, extra, workers
 
 
-def _run_in_workers(
-    model, model_args, model_kwargs, chains, workers, seed, warmup, draws, target_accept,
-    inverse_mass_matrix, init_values, advance,
-):  # fmt: skip
+def _run_in_workers(model, model_args, model_kwargs, chains, workers, job, advance):
     """Start ``workers`` processes, each running every ``workers``-th chain; gather results."""
     cache = jax.config.jax_compilation_cache_dir  # the workers share the caller's cache
     host_args = tuple(np.asarray(a) if isinstance(a, jax.Array) else a for a in model_args)
-    job = (seed, warmup, draws, target_accept, inverse_mass_matrix, init_values)
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
     procs = [

@@ -608,7 +608,7 @@ def run_hierarchical(
         ``action_bias_sigma`` (group), with ``gamma_tables`` ``gamma`` (subject, module),
         ``pop_gamma`` (group, module) and ``gamma_spread`` (group, module), and the
         population parameters;
-        ``sample_stats``: ``diverging``, ``n_steps``, ``acceptance_rate``, ``energy``;
+        ``sample_stats``: :data:`~bayes_modirl.inference.nuts_core.STATS`;
         ``log_likelihood``: ``action_by_trial`` (the log-likelihood of each trial's actions,
         for leave-one-trial-out LOO);
         ``observed_data``: ``action`` (subject, step); ``constant_data``: ``mask``,
@@ -764,12 +764,7 @@ def run_hierarchical(
     if contrasts:
         coords["contrast"] = contrasts
     if vi_info is None:
-        stats = {
-            "diverging": np.asarray(extra["diverging"]),
-            "n_steps": np.asarray(extra["num_steps"]),
-            "acceptance_rate": np.asarray(extra["accept_prob"]),
-            "energy": np.asarray(extra["energy"]),
-        }
+        stats = {k: np.asarray(v) for k, v in extra.items()}
         method_attrs = {"target_accept": target_accept}
     else:  # the PSIS weights of the draws against the exact posterior
         stats = {"log_weight": np.asarray(vi_info["log_weights"])[None]}

@@ -41,11 +41,11 @@ import jax.numpy as jnp
 import numpy as np
 import numpyro
 import numpyro.distributions as dist
-from numpyro.infer import MCMC, NUTS
 
 from bayes_modirl.errors import FitError
 from bayes_modirl.inference.candidates import Candidates
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
+from bayes_modirl.inference.nuts_core import NutsSettings, chain_keys, chains_program, progress_bar
 from bayes_modirl.inference.optimise import StuckSearch, lbfgs
 
 __all__ = [
@@ -715,33 +715,44 @@ def sample_latent(
     arrays: LatentArrays,
     alpha: np.ndarray,
     *,
-    draws: int = 500,
-    warmup: int = 500,
-    chains: int = 2,
+    settings: NutsSettings | None = None,
     seed: int = 0,
     bias_scale: float | None = ACTION_BIAS_SCALE,
     sigma: float | tuple[float, float] | None = None,
     progress: bool = False,
-    target_accept: float = 0.8,
-) -> MCMC:
-    """NUTS on :func:`latent_model` (chains one after another).
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """NUTS on :func:`latent_model`, the chains one after another.
+
+    Parameters
+    ----------
+    arrays, alpha, bias_scale, sigma
+        As for :func:`latent_model`.
+    settings : NutsSettings, optional
+        Warm-up, draws and chains (default: 500 + 500, 2 chains).
+    seed : int
+        Chain ``c`` starts from ``fold_in(key(seed), c)``.
+    progress : bool
+        A progress bar over every chain's iterations.
 
     Returns
     -------
-    numpyro.infer.MCMC
-        After ``run``; ``get_samples(group_by_chain=True)`` gives (C, D, ...) draws.
+    values : dict of numpy.ndarray
+        Every site's draws, (C, D, ...).
+    stats : dict of numpy.ndarray
+        The sampler statistics (:data:`~bayes_modirl.inference.nuts_core.STATS`), (C, D).
     """
-    kernel = NUTS(latent_model, target_accept_prob=target_accept)
-    mcmc = MCMC(
-        kernel,
-        num_warmup=warmup,
-        num_samples=draws,
-        num_chains=chains,
-        chain_method="sequential",
-        progress_bar=progress,
-        jit_model_args=True,
-    )
-    mcmc.run(
-        jax.random.PRNGKey(seed), arrays, np.asarray(alpha), bias_scale=bias_scale, sigma=sigma
-    )
-    return mcmc
+    s = settings or NutsSettings(warmup=500, draws=500, chains=2)
+    model = partial(latent_model, bias_scale=bias_scale, sigma=sigma)
+    program = jax.jit(chains_program(model, s, report=progress))
+    with progress_bar(s, progress, "NUTS, sparse likelihood") as token:
+        out = program(
+            chain_keys(jax.random.key(seed), s.chains),
+            token,
+            None,
+            None,
+            jnp.arange(s.chains),
+            arrays,
+            jnp.asarray(alpha, jnp.float32),
+        )
+        values, stats = jax.tree.map(np.asarray, out)
+    return values, stats

@@ -4,22 +4,21 @@
 with NumPyro's NUTS kernel and returns an ArviZ DataTree (see
 :mod:`bayes_modirl.inference._datatree` for its layout).
 
-Warm-up, sampling and all chains run inside one :func:`jax.jit`-compiled function whose data
-(``F`` and the action counts of its rows, alpha, a fixed eta, the eta prior) are traced
-arguments; steps that are not collapsed are rows of their own with a single count, and the
-rows are put on the last axis, where the likelihood vectorises best
-(:func:`~bayes_modirl.inference.likelihood.counts_log_likelihood`). A second fit with arrays
-of the same shape and the same sampler settings therefore reuses the compiled program and
-costs only the sampling arithmetic. The rows are padded (with zero counts) to a shape bucket
-(:func:`~bayes_modirl.inference.sufficient.bucket_size`, four sizes per doubling), so data
-sets of similar length share one compilation as well; pad subjects to a common number of
-steps to share it exactly. (``numpyro.infer.MCMC`` with ``jit_model_args=True`` retraces its
-collection loop on every call, which is what this avoids.) By default (``"parallel"``) the
-chains are shared out over the CPU cores this process may use, one thread per group, each
-group running its chains one after another (:func:`jax.lax.map`); ``"sequential"`` runs all
-chains in the calling thread and ``"vectorized"`` in lockstep (:func:`jax.vmap`). Chain c
-always starts from the c-th of ``jax.random.split(key, chains)``, so the draws are the same
-whichever way the chains are run, and no device count is set here.
+The chains are the program of :func:`~bayes_modirl.inference.nuts_core.chains_program`,
+compiled once per data shape: its data (``F`` and the action counts of its rows, alpha, a
+fixed eta, the eta prior) are traced arguments; steps that are not collapsed are rows of their
+own with a single count, and the rows are put on the last axis, where the likelihood
+vectorises best (:func:`~bayes_modirl.inference.likelihood.counts_log_likelihood`). A second
+fit with arrays of the same shape and the same sampler settings therefore reuses the compiled
+program and costs only the sampling arithmetic. The rows are padded (with zero counts) to a
+shape bucket (:func:`~bayes_modirl.inference.sufficient.bucket_size`, four sizes per
+doubling), so data sets of similar length share one compilation as well; pad subjects to a
+common number of steps to share it exactly. By default (``"parallel"``) the chains are shared
+out over the CPU cores this process may use, one thread per group, each group running its
+chains one after another; ``"sequential"`` runs all chains in the calling thread and
+``"vectorized"`` in lockstep (:func:`jax.vmap`). Chain c always starts from
+``fold_in(key, c)`` (:func:`~bayes_modirl.inference.nuts_core.chain_keys`), so the draws are
+the same whichever way the chains are run, and no device count is set here.
 
 Long recordings
 ---------------
@@ -44,8 +43,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import xarray as xr
-from numpyro.infer.hmc import hmc
-from numpyro.infer.util import initialize_model
 
 from bayes_modirl.errors import InputError
 from bayes_modirl.inference import sufficient
@@ -60,6 +57,7 @@ from bayes_modirl.inference._validate import (
 from bayes_modirl.inference.chains import available_cores
 from bayes_modirl.inference.gamma_splines import GammaSplines
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR, modirl_model
+from bayes_modirl.inference.nuts_core import NutsSettings, chain_keys, chains_program
 from bayes_modirl.inference.sufficient import (
     COLLAPSE_MIN_STEPS,
     Collapsed,
@@ -98,20 +96,10 @@ over a fit of 10^6 steps), while in one thread they are returned to the system.
 ChainMethod = Literal["parallel", "sequential", "vectorized"]
 
 
-@partial(
-    jax.jit,
-    static_argnames=(
-        "warmup",
-        "draws",
-        "vectorized",
-        "target_accept",
-        "max_tree_depth",
-        "dense_mass",
-        "factorised",
-    ),
-)
+@partial(jax.jit, static_argnames=("settings", "factorised"))
 def _sample(
     keys: jax.Array,
+    chain_ids: jax.Array,
     F: jax.Array,
     counts: jax.Array,
     alpha: jax.Array,
@@ -123,12 +111,7 @@ def _sample(
     gamma_low: jax.Array,
     gamma_high: jax.Array,
     *,
-    warmup: int,
-    draws: int,
-    vectorized: bool,
-    target_accept: float,
-    max_tree_depth: int,
-    dense_mass: bool,
+    settings: NutsSettings,
     factorised: bool,
 ) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
     """NUTS chains, one per key in ``keys`` (C,): constrained draws and statistics (C, D, ...).
@@ -136,57 +119,14 @@ def _sample(
     The data are rows last: ``F`` (N, A, U) and action counts (A, U); with
     ``gamma_tables``, ``F`` holds state indices (see :func:`modirl_model`).
     """
-    model = partial(modirl_model, factorised=factorised)
-    model_args = (
-        F,
-        None,
-        None,
-        alpha,
-        eta,
-        eta_prior_loc,
-        eta_prior_scale,
-        counts,
-        bias_scale,
-        gamma_tables,
-        gamma_low,
-        gamma_high,
+    program = chains_program(
+        partial(modirl_model, factorised=factorised),
+        settings,
+        sites=("w", "eta", "action_bias", "gamma"),
     )
-
-    def one_chain(chain_key: jax.Array) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
-        init_key, run_key = jax.random.split(chain_key)
-        info = initialize_model(init_key, model, model_args=model_args)
-        init_kernel, sample_kernel = hmc(info.potential_fn, algo="NUTS")
-        state = init_kernel(
-            info.param_info,
-            warmup,
-            target_accept_prob=target_accept,
-            max_tree_depth=max_tree_depth,
-            dense_mass=dense_mass,
-            rng_key=run_key,
-        )
-
-        def step(s, _):
-            s = sample_kernel(s)
-            stats = {
-                "diverging": s.diverging,
-                "n_steps": s.num_steps,
-                "acceptance_rate": s.accept_prob,
-                "energy": s.energy,
-                "lp": -s.potential_energy,
-                "step_size": s.adapt_state.step_size,
-            }
-            return s, (s.z, stats)
-
-        # One scan over warm-up and draws: the NUTS kernel is compiled once, not twice.
-        _, (z, stats) = jax.lax.scan(step, state, None, length=warmup + draws)
-        z, stats = jax.tree.map(lambda x: x[warmup:], (z, stats))
-        constrained = jax.vmap(info.postprocess_fn)(z)
-        sites = ("w", "eta", "action_bias", "gamma")
-        return {k: constrained[k] for k in sites if k in constrained}, stats
-
-    if vectorized:
-        return jax.vmap(one_chain)(keys)
-    return jax.lax.map(one_chain, keys)
+    model_args = (F, None, None, alpha, eta, eta_prior_loc, eta_prior_scale, counts)
+    model_args = (*model_args, bias_scale, gamma_tables, gamma_low, gamma_high)
+    return program(keys, 0, None, None, chain_ids, *model_args)
 
 
 _TRACE_LOCK = threading.Lock()
@@ -200,7 +140,7 @@ def _n_threads(chain_method: ChainMethod, chains: int, row_bytes: int) -> int:
 
 
 def _sample_chains(
-    keys: jax.Array, args: tuple, wide: bool, n_groups: int, vectorized: bool, **settings
+    keys: jax.Array, args: tuple, wide: bool, n_groups: int, **settings
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """:func:`_sample` for all chains, shared out over ``n_groups`` threads.
 
@@ -215,7 +155,7 @@ def _sample_chains(
             # at once: trace, compile and dispatch under a lock, then compute unlocked
             # (JAX dispatches asynchronously)
             with _TRACE_LOCK:
-                out = _sample(keys[group], *args, vectorized=vectorized, **settings)
+                out = _sample(keys[group], jnp.asarray(group), *args, **settings)
             return jax.tree.map(np.asarray, out)
 
     groups = np.array_split(np.arange(len(keys)), n_groups)
@@ -445,8 +385,15 @@ def run_nuts(
         raise ValueError(
             f"chain_method must be 'parallel', 'sequential' or 'vectorized', got {chain_method!r}"
         )
-    if min(draws, chains) < 1 or warmup < 0:
-        raise ValueError("draws and chains must be positive and warmup non-negative")
+    settings = NutsSettings(
+        warmup=int(warmup),
+        draws=int(draws),
+        chains=int(chains),
+        target_accept=float(target_accept),
+        max_tree_depth=int(max_tree_depth),
+        dense_mass=bool(dense_mass),
+        vectorized=chain_method == "vectorized",
+    )
 
     # one form for the sampler: rows (distinct, or one per step) with action counts, padded
     # to a shape bucket and transposed to rows last
@@ -470,16 +417,11 @@ def run_nuts(
         )
     n_threads = _n_threads(chain_method, int(chains), args[1].nbytes)
     draws_out, stats = _sample_chains(
-        jax.random.split(key_sample, int(chains)),
+        chain_keys(key_sample, int(chains)),
         args,
         wide,
         n_threads,
-        chain_method == "vectorized",
-        warmup=int(warmup),
-        draws=int(draws),
-        target_accept=float(target_accept),
-        max_tree_depth=int(max_tree_depth),
-        dense_mass=bool(dense_mass),
+        settings=settings,
         factorised=bool(factorised),
     )
     del F_in, counts_in, F_rows, counts_rows

@@ -1,7 +1,7 @@
 """NUTS on many data sets at once, summarised by posterior means (recovery sweeps).
 
 :func:`run_nuts_batch` compiles NUTS on :func:`~bayes_modirl.inference.model.modirl_model`
-once (:func:`~bayes_modirl.inference.compiled_nuts.compile_nuts`) and runs the whole sampler
+once (:func:`~bayes_modirl.inference.nuts_core.compile_nuts`) and runs the whole sampler
 -- warm-up, draws, every chain -- for a chunk of data sets inside one compiled program. Each
 data set keeps its own step-size and mass-matrix adaptation. Data sets sampled in lockstep
 (``lanes``, :func:`jax.vmap`) cost, at every iteration, as much as the longest trajectory
@@ -24,8 +24,8 @@ import numpy as np
 
 from bayes_modirl.inference._validate import check_alpha, check_eta
 from bayes_modirl.inference.batch import BatchEstimate, batch_seeds, check_batch, map_chunks
-from bayes_modirl.inference.compiled_nuts import compile_nuts
 from bayes_modirl.inference.model import ETA_PRIOR, modirl_model
+from bayes_modirl.inference.nuts_core import compile_nuts
 
 __all__ = ["run_nuts_batch"]
 

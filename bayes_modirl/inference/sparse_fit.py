@@ -302,29 +302,23 @@ def posterior(
     instead, said in ``notes``."""
     from bayes_modirl.inference.latent import sample_latent
     from bayes_modirl.inference.model import ACTION_BIAS_SCALE
+    from bayes_modirl.inference.nuts_core import NutsSettings
 
     s = settings
     names = ("w", "eta", "action_bias", "sigma")
     if s.method == "laplace":
         found = laplace(arrays, est, s, notes)
         return {k: np.asarray(v)[None] for k, v in found.items() if k in names}, None
-    mcmc = sample_latent(
+    values, stats = sample_latent(
         arrays,
         np.full(n_modules, s.alpha),
-        draws=s.draws,
-        warmup=s.warmup,
-        chains=s.chains,
+        settings=NutsSettings(warmup=s.warmup, draws=s.draws, chains=s.chains),
         seed=s.seed,
         bias_scale=ACTION_BIAS_SCALE if s.action_bias else None,
         sigma=s.sigma,
         progress=s.progress,
     )
-    samples = mcmc.get_samples(group_by_chain=True)
-    extra = mcmc.get_extra_fields(group_by_chain=True)
-    return (
-        {k: np.asarray(v) for k, v in samples.items() if k in names},
-        np.asarray(extra["diverging"]),
-    )
+    return {k: v for k, v in values.items() if k in names}, stats["diverging"]
 
 
 def laplace(

@@ -411,8 +411,8 @@ def _hierarchical(
         subject_blocks,
         subject_laplace,
     )
-    from bayes_modirl.inference.compiled_nuts import compile_nuts
     from bayes_modirl.inference.hierarchical import hierarchical_model
+    from bayes_modirl.inference.nuts_core import compile_nuts
 
     S, T, N, A = F.shape
     population = "logistic-normal"
