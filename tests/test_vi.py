@@ -135,7 +135,7 @@ def test_runs_on_the_hierarchical_model(qtables):
     """The cohort model exactly as ``run_hierarchical`` calls it (arguments taken from that
     call, so the test follows the model's signature as it changes)."""
     import bayes_modirl.inference.chains as chains
-    from bayes_modirl.inference.hierarchical import run_hierarchical
+    from bayes_modirl.inference.hierarchical import CohortDesign, run_hierarchical
     from bayes_modirl.workflow.fit import subject_arrays
     from bayes_modirl.workflow.simulate import simulate_study
 
@@ -158,7 +158,8 @@ def test_runs_on_the_hierarchical_model(qtables):
     mp.setattr(chains, "sample_chains", capture)
     try:
         with pytest.raises(Captured):
-            run_hierarchical(F, actions, mask, group=np.array([0, 0, 1, 1]), groups=["A", "B"])
+            design = CohortDesign(group=np.array([0, 0, 1, 1]), groups=["A", "B"])
+            run_hierarchical(F, actions, mask, design=design)
     finally:
         mp.undo()
     draws = 100

@@ -60,6 +60,7 @@ group against the first) when G > 1.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from functools import partial
@@ -92,9 +93,14 @@ from bayes_modirl.inference.cohort import (
 )
 from bayes_modirl.inference.gamma_splines import GammaSplines
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
+from bayes_modirl.inference.nuts_core import NutsSettings
+from bayes_modirl.inference.vi import ViSettings
 
 __all__ = [
+    "COHORT_NUTS",
     "POPULATIONS",
+    "CohortDesign",
+    "CohortModel",
     "hierarchical_model",
     "initial_inverse_mass",
     "initial_subject_values",
@@ -512,92 +518,120 @@ def subject_gamma_features(
 # sampling and output
 
 
-def run_hierarchical(
-    F: np.ndarray,
-    actions: np.ndarray,
-    mask: np.ndarray,
-    *,
-    group: np.ndarray | None = None,
-    trial: np.ndarray | None = None,
-    eta: float | None = None,
-    population: Population = "logistic-normal",
-    action_bias: bool = False,
-    subjects: Sequence[str] | None = None,
-    groups: Sequence[str] | None = None,
-    trials: Sequence[str] | None = None,
-    modules: Sequence[str] | None = None,
-    draws: int = 1000,
-    warmup: int = 1000,
-    chains: int = 4,
-    seed: int = 0,
-    target_accept: float = 0.95,
-    workers: int | None = None,
-    progress: bool = False,
-    gamma_tables: GammaSplines | None = None,
-    states: np.ndarray | None = None,
-    noncentred: Sequence[str] | None = None,
-    method: Literal["nuts", "vi"] = "nuts",
-    vi_steps: int = 5000,
-    vi_guide: str = "lowrank",
-) -> xr.DataTree:
-    """Sample a hierarchical model with NUTS and return an ArviZ DataTree.
+@dataclasses.dataclass(frozen=True)
+class CohortDesign:
+    """Who is who in a cohort: groups, trials and the labels of the coordinates.
 
-    On a multi-core CPU the chains run in parallel worker processes
-    (:func:`~bayes_modirl.inference.chains.sample_chains`); the draws are the same for any
-    number of workers.
-
-    Parameters
+    Attributes
     ----------
-    F : numpy.ndarray, shape (S, T, N, A), or None
-        Padded unit Q-values per subject; ``None`` with ``gamma_tables`` (then ``states``
-        give the data).
-    actions : numpy.ndarray of int, shape (S, T)
-    mask : numpy.ndarray of bool, shape (S, T)
-        False on padding.
     group : numpy.ndarray of int, shape (S,), optional
         Group index of each subject (default: one group).
     trial : numpy.ndarray of int, shape (S, T), optional
         Index of each step's trial in ``trials`` (for the log-likelihood grouped by trial);
         default: one trial per subject.
+    subjects, groups, trials, modules : sequences of str, optional
+        Labels of the coordinates (default: ``S01``…, ``G1``…, the subjects, ``m0``…).
+    """
+
+    group: np.ndarray | None = None
+    trial: np.ndarray | None = None
+    subjects: Sequence[str] | None = None
+    groups: Sequence[str] | None = None
+    trials: Sequence[str] | None = None
+    modules: Sequence[str] | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class CohortModel:
+    """The hierarchical model's options.
+
+    Attributes
+    ----------
     eta : float, optional
         Fixed inverse temperature (default: subject values are inferred).
     population : {"logistic-normal", "dirichlet"}
         Population model of the weights.
-    action_bias : bool, default False
+    action_bias : bool
         Subject action biases around a population bias per group (see the module docstring).
-    subjects, groups, trials, modules : sequences of str, optional
-        Labels of the coordinates.
-    draws, warmup, chains, seed, target_accept
-        NUTS settings. The target acceptance is higher than NumPyro's default 0.8: on the
-        bundled example study 0.8 and 0.9 left a divergent transition after warm-up and 0.95
-        none, at 10 % more leapfrog steps.
+    noncentred : sequence of str, optional
+        Blocks of the subjects' coordinates to sample non-centred (``"weights"``, ``"eta"``,
+        ``"bias"``); default: chosen from the data by
+        :func:`~bayes_modirl.inference.cohort.choose_centring` (recorded in the attribute
+        ``noncentred``).
+    """
+
+    eta: float | None = None
+    population: Population = "logistic-normal"
+    action_bias: bool = False
+    noncentred: Sequence[str] | None = None
+
+    def __post_init__(self) -> None:
+        if self.population not in POPULATIONS:
+            raise ValueError(f"population must be one of {POPULATIONS}, got {self.population!r}")
+
+
+COHORT_NUTS = NutsSettings(warmup=1000, draws=1000, chains=4, target_accept=0.95)
+"""The hierarchical fit's default sampler settings. The target acceptance is higher than
+NumPyro's default 0.8: on the bundled example study 0.8 and 0.9 left a divergent transition
+after warm-up and 0.95 none, at 10 % more leapfrog steps."""
+
+
+def run_hierarchical(
+    F: np.ndarray | None,
+    actions: np.ndarray,
+    mask: np.ndarray,
+    *,
+    design: CohortDesign | None = None,
+    model: CohortModel | None = None,
+    sampler: NutsSettings = COHORT_NUTS,
+    vi: ViSettings | None = None,
+    seed: int = 0,
+    workers: int | None = None,
+    progress: bool = False,
+    gamma: tuple[GammaSplines, np.ndarray] | None = None,
+) -> xr.DataTree:
+    """Sample a hierarchical model with NUTS (or VI) and return an ArviZ DataTree.
+
+    On a multi-core CPU the chains run in parallel worker processes
+    (:func:`~bayes_modirl.inference.chains.sample_chains`); the draws are the same for any
+    number of workers. The fit runs in stages: the cohort's arrays
+    (:func:`_cohort_inputs`), the sampler's start from each subject's Laplace approximation
+    (:func:`_sampler_start`), the draws (:func:`_cohort_draws`), and the DataTree
+    (:func:`_cohort_datatree`).
+
+    Parameters
+    ----------
+    F : numpy.ndarray, shape (S, T, N, A), or None
+        Padded unit Q-values per subject; ``None`` with ``gamma`` (then its states give the
+        data).
+    actions : numpy.ndarray of int, shape (S, T)
+    mask : numpy.ndarray of bool, shape (S, T)
+        False on padding.
+    design : CohortDesign, optional
+        Groups, trials and labels (default: one group, one trial per subject).
+    model : CohortModel, optional
+        η fixed or free, the population model, the action bias, the centring.
+    sampler : NutsSettings, default :data:`COHORT_NUTS`
+        Warm-up, draws, chains and target acceptance of NUTS.
+    vi : ViSettings, optional
+        Fit by variational inference instead (:func:`~bayes_modirl.inference.vi.sample_vi`
+        on the same whitened coordinates, ``chains × draws`` independent draws of
+        ``sampler``), checked against the exact posterior by PSIS (attribute ``psis_khat``;
+        above 0.7 the draws are not to be trusted). Fast for screening very large cohorts;
+        NUTS is the reference.
+    seed : int
     workers : int, optional
         Worker processes for the chains (default: one per chain up to the CPU cores, for
         fits of at least ``PARALLEL_MIN_WORK`` steps × chains × iterations; 0 runs them one
         after another in this process).
     progress : bool
         A progress bar over all chains.
-    gamma_tables : GammaSplines, optional
+    gamma : (GammaSplines, numpy.ndarray of int, shape (S, T, N)), optional
         Q-tables as splines in γ
         (:class:`~bayes_modirl.inference.gamma_splines.GammaSplines`, built by the world
-        layer's ``gamma_qtables``): every
-        subject's γ per module is inferred around a population γ per group, on the grid's
-        range (see the module docstring).
-    states : numpy.ndarray of int, shape (S, T, N), optional
-        Module state indices of every subject and (padded) step, with ``gamma_tables``.
-    noncentred : sequence of str, optional
-        Blocks of the subjects' coordinates to sample non-centred (``"weights"``, ``"eta"``,
-        ``"bias"``); default: chosen from the data by
-        :func:`~bayes_modirl.inference.cohort.choose_centring` (recorded in the attribute
-        ``noncentred``).
-    method : {"nuts", "vi"}
-        ``"vi"``: a variational approximation (:func:`~bayes_modirl.inference.vi.sample_vi`,
-        ``vi_steps`` optimisation steps of a ``vi_guide`` guide on the same whitened
-        coordinates) with ``chains × draws`` independent draws, checked against the exact
-        posterior by PSIS (attribute ``psis_khat``; above 0.7 the draws are not to be
-        trusted). Fast for screening very large cohorts; NUTS is the reference.
-    vi_steps, vi_guide
-        Settings of ``"vi"``.
+        layer's ``gamma_qtables``) and the module state indices of every subject and
+        (padded) step: every subject's γ per module is inferred around a population γ per
+        group, on the grid's range (see the module docstring).
 
     Returns
     -------
@@ -605,7 +639,7 @@ def run_hierarchical(
         ``posterior``: ``w`` (subject, module), ``eta`` (subject), ``pop_w`` (group, module),
         ``pop_eta`` (group), ``w_diff`` (contrast, module), with ``action_bias`` also
         ``action_bias`` (subject, action), ``pop_action_bias`` (group, action) and
-        ``action_bias_sigma`` (group), with ``gamma_tables`` ``gamma`` (subject, module),
+        ``action_bias_sigma`` (group), with ``gamma`` ``gamma`` (subject, module),
         ``pop_gamma`` (group, module) and ``gamma_spread`` (group, module), and the
         population parameters;
         ``sample_stats``: :data:`~bayes_modirl.inference.nuts_core.STATS`;
@@ -617,9 +651,46 @@ def run_hierarchical(
         :mod:`~bayes_modirl.inference.fit_quality`); the configuration in the root
         attributes.
     """
-    from bayes_modirl.inference._datatree import fit_attrs
-    from bayes_modirl.inference.chains import sample_chains
+    model = model or CohortModel()
+    cohort = _cohort_inputs(F, actions, mask, design or CohortDesign(), gamma)
+    start = _sampler_start(cohort, model)
+    if (
+        workers is None
+        and int(np.sum(mask)) * sampler.chains * (sampler.warmup + sampler.draws)
+        < PARALLEL_MIN_WORK
+    ):
+        workers = 0  # starting worker processes (seconds each) would cost more than it saves
+    samples, stats, run_attrs = _cohort_draws(start, sampler, vi, seed, workers, progress)
+    return _cohort_datatree(cohort, model, start, samples, stats, {"seed": seed, **run_attrs})
 
+
+@dataclasses.dataclass(frozen=True)
+class _Cohort:
+    """A cohort's arrays and labels, checked (the first stage of :func:`run_hierarchical`)."""
+
+    F: np.ndarray  # (S, T, N, A); with gamma, the state indices repeated over actions
+    actions: np.ndarray  # (S, T), 0 on padding
+    mask: np.ndarray  # (S, T)
+    group: np.ndarray  # (S,)
+    trial: np.ndarray  # (S, T)
+    subjects: list[str]
+    groups: list[str]
+    trials: list[str]
+    modules: list[str]
+    gamma_tables: GammaSplines | None
+    states: np.ndarray | None  # (S, T, N)
+    gamma_args: tuple  # knots, coefficients, low, high (None, None, 0.5, 0.99 without γ)
+
+
+def _cohort_inputs(
+    F: np.ndarray | None,
+    actions: np.ndarray,
+    mask: np.ndarray,
+    design: CohortDesign,
+    gamma: tuple[GammaSplines, np.ndarray] | None,
+) -> _Cohort:
+    """Check the cohort's arrays and fill in the design's defaults."""
+    gamma_tables, states = (None, None) if gamma is None else gamma
     gamma_args: tuple = (None, None, 0.5, 0.99)
     if gamma_tables is not None:
         if F is not None or states is None:
@@ -635,180 +706,246 @@ def run_hierarchical(
             gamma_tables.low,
             gamma_tables.high,
         )
-    elif states is not None:
-        raise InputError("states are the data of a free-gamma fit; give gamma_tables as well")
     F = np.asarray(F, dtype=np.float32)
     S, T, N, _ = F.shape
-    actions = np.where(mask, actions, 0).astype(np.int32)
-    group = np.zeros(S, int) if group is None else np.asarray(group, int)
+    d = design
+    group = np.zeros(S, int) if d.group is None else np.asarray(d.group, int)
     G = int(group.max()) + 1
-    subjects = list(subjects) if subjects is not None else [f"S{i + 1:02d}" for i in range(S)]
-    groups = list(groups) if groups is not None else [f"G{g + 1}" for g in range(G)]
-    modules = list(modules) if modules is not None else [f"m{n}" for n in range(N)]
+    subjects = list(d.subjects) if d.subjects is not None else [f"S{i + 1:02d}" for i in range(S)]
+    trial, trials = d.trial, d.trials
     if trial is None:
         trial = np.repeat(np.arange(S)[:, None], T, axis=1)
         trials = subjects
-    trials = list(trials) if trials is not None else [str(i) for i in range(trial.max() + 1)]
-    if population not in POPULATIONS:
-        raise ValueError(f"population must be one of {POPULATIONS}, got {population!r}")
+    return _Cohort(
+        F=F,
+        actions=np.where(mask, actions, 0).astype(np.int32),
+        mask=np.asarray(mask),
+        group=group,
+        trial=np.asarray(trial),
+        subjects=subjects,
+        groups=list(d.groups) if d.groups is not None else [f"G{g + 1}" for g in range(G)],
+        trials=list(trials) if trials is not None else [str(i) for i in range(trial.max() + 1)],
+        modules=list(d.modules) if d.modules is not None else [f"m{n}" for n in range(N)],
+        gamma_tables=gamma_tables,
+        states=states,
+        gamma_args=gamma_args,
+    )
 
-    data = cohort_arrays(F, actions, mask)
+
+@dataclasses.dataclass(frozen=True)
+class _Start:
+    """The sampler's model, arguments and starting point (the second stage)."""
+
+    args: tuple  # the traced arguments of hierarchical_model
+    kwargs: dict  # its static options
+    noncentred: tuple[str, ...]
+    rows_per_subject: int
+    init_values: dict[str, np.ndarray]
+    subject_init_values: dict[str, np.ndarray]
+    inverse_mass: dict[tuple[str, ...], np.ndarray]
+
+
+def _sampler_start(c: _Cohort, model: CohortModel) -> _Start:
+    """Each subject's Laplace approximation: the whitening, centring and starting values."""
+    N = c.F.shape[2]
+    data = cohort_arrays(c.F, c.actions, c.mask)
     F_laplace = data.F
-    if gamma_tables is not None:  # whitening from the features at the middle of the range
-        mid = np.full(N, 0.5 * (gamma_tables.low + gamma_tables.high))
-        table = np.asarray(gamma_tables.interpolate(mid))  # (N, S_max, A)
+    if c.gamma_tables is not None:  # whitening from the features at the middle of the range
+        mid = np.full(N, 0.5 * (c.gamma_tables.low + c.gamma_tables.high))
+        table = np.asarray(c.gamma_tables.interpolate(mid))  # (N, S_max, A)
         codes = data.F[:, 0].astype(np.int64)  # (N, S, R)
         F_laplace = np.moveaxis(table[np.arange(N)[:, None, None], codes], -1, 1)
-    laplace = subject_laplace(F_laplace, data.counts, eta=eta, action_bias=bool(action_bias))
-    blocks = subject_blocks(N, data.F.shape[1], eta_free=eta is None, action_bias=action_bias)
+    eta, bias = model.eta, bool(model.action_bias)
+    laplace = subject_laplace(F_laplace, data.counts, eta=eta, action_bias=bias)
+    blocks = subject_blocks(N, data.F.shape[1], eta_free=eta is None, action_bias=bias)
+    noncentred = model.noncentred
     if noncentred is None:
-        noncentred = choose_centring(laplace, group, blocks)
-    noncentred, cen, nonc = split_coordinates(blocks, tuple(noncentred), population)
+        noncentred = choose_centring(laplace, c.group, blocks)
+    noncentred, cen, nonc = split_coordinates(blocks, tuple(noncentred), model.population)
     whitening = conditional_whitening(laplace, np.asarray(cen, int), np.asarray(nonc, int))
     args = (
         data.F,
         data.counts,
-        group,
+        c.group,
         eta,
         *(np.asarray(x, np.float32) for x in whitening),
-        None if gamma_tables is not None else chosen_features(data.F, data.counts),
-        *gamma_args,
+        None if c.gamma_tables is not None else chosen_features(data.F, data.counts),
+        *c.gamma_args,
     )
     kwargs = {
-        "n_groups": G,
-        "population": population,
-        "action_bias": bool(action_bias),
+        "n_groups": len(c.groups),
+        "population": model.population,
+        "action_bias": bias,
         "noncentred": tuple(noncentred),
     }
-    if workers is None and int(np.sum(mask)) * chains * (warmup + draws) < PARALLEL_MIN_WORK:
-        workers = 0  # starting worker processes (seconds each) would cost more than it saves
-    vi_info: dict | None = None
-    if method == "vi":
+    return _Start(
+        args=args,
+        kwargs=kwargs,
+        noncentred=tuple(noncentred),
+        rows_per_subject=data.n_rows,
+        init_values=initial_values(laplace, c.group, blocks, model.population),
+        subject_init_values=initial_subject_values(
+            laplace, c.group, blocks, noncentred, model.population
+        ),
+        inverse_mass=initial_inverse_mass(laplace, c.group, blocks, noncentred, model.population),
+    )
+
+
+def _cohort_draws(
+    start: _Start,
+    sampler: NutsSettings,
+    vi: ViSettings | None,
+    seed: int,
+    workers: int | None,
+    progress: bool,
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], dict]:
+    """The draws (each (chains, draws, ...)), their statistics and the run's attributes."""
+    from bayes_modirl.inference.chains import sample_chains
+
+    S = len(start.args[2])
+    if vi is not None:
         from bayes_modirl.inference.vi import sample_vi
 
-        samples, vi_info = sample_vi(
+        samples, info = sample_vi(
             hierarchical_model,
-            args,
-            kwargs,
-            draws=draws * chains,
-            steps=vi_steps,
+            start.args,
+            start.kwargs,
+            draws=sampler.draws * sampler.chains,
+            steps=vi.steps,
             seed=seed,
-            guide=vi_guide,
+            guide=vi.guide,
             progress=progress,
-            init_values={
-                **initial_values(laplace, group, blocks, population),
-                **initial_subject_values(laplace, group, blocks, noncentred, population),
-            },
+            init_values={**start.init_values, **start.subject_init_values},
         )
-        n_workers, chains, warmup, draws = 0, 1, 0, draws * chains
-    elif method == "nuts":
-        samples, extra, n_workers = sample_chains(
-            hierarchical_model,
-            args,
-            kwargs,
-            chains=chains,
-            warmup=warmup,
-            draws=draws,
-            seed=seed,
-            target_accept=target_accept,
-            workers=workers,
-            progress=progress,
-            desc=f"NUTS, {S} subjects",
-            inverse_mass_matrix=initial_inverse_mass(
-                laplace, group, blocks, noncentred, population
-            ),
-            init_values=initial_values(laplace, group, blocks, population),
-        )
-    else:
-        raise InputError(f"hierarchical fits use nuts or vi, not {method!r}")
+        # the PSIS weights of the draws against the exact posterior
+        stats = {"log_weight": np.asarray(info["log_weights"])[None]}
+        attrs = {
+            "method": "vi-hierarchical",
+            "draws": sampler.draws * sampler.chains,
+            "warmup": 0,
+            "chains": 1,
+            "chain_method": "sequential",
+            "psis_khat": float(info["khat"]),
+            "vi_guide": info["guide"],
+            "vi_steps": int(info["steps"]),
+            "vi_final_loss": float(np.asarray(info["elbo"])[-1]),
+        }
+        return samples, stats, attrs
+    samples, extra, n_workers = sample_chains(
+        hierarchical_model,
+        start.args,
+        start.kwargs,
+        chains=sampler.chains,
+        warmup=sampler.warmup,
+        draws=sampler.draws,
+        seed=seed,
+        target_accept=sampler.target_accept,
+        workers=workers,
+        progress=progress,
+        desc=f"NUTS, {S} subjects",
+        inverse_mass_matrix=start.inverse_mass,
+        init_values=start.init_values,
+    )
+    attrs = {
+        "method": "nuts-hierarchical",
+        "draws": sampler.draws,
+        "warmup": sampler.warmup,
+        "chains": sampler.chains,
+        "chain_method": f"{n_workers} worker processes" if n_workers else "sequential",
+        "target_accept": sampler.target_accept,
+    }
+    return samples, {k: np.asarray(v) for k, v in extra.items()}, attrs
+
+
+_KEEP_SITES: dict[str, list[str]] = {
+    "w": ["subject", "module"],
+    "eta": ["subject"],
+    "pop_w": ["group", "module"],
+    "pop_eta": ["group"],
+    "w_diff": ["contrast", "module"],
+    "mu": ["group", "module"],
+    "sigma": ["group", "module"],
+    "m": ["group", "module"],
+    "kappa": ["group"],
+    "eta_tau": [],
+    "action_bias": ["subject", "action"],
+    "pop_action_bias": ["group", "action"],
+    "action_bias_sigma": ["group"],
+    "gamma": ["subject", "module"],
+    "pop_gamma": ["group", "module"],
+    "gamma_spread": ["group", "module"],
+}
+"""The posterior's sites and their dimensions (after chain and draw)."""
+
+
+def _cohort_datatree(
+    c: _Cohort,
+    model: CohortModel,
+    start: _Start,
+    samples: dict[str, np.ndarray],
+    stats: dict[str, np.ndarray],
+    run_attrs: dict,
+) -> xr.DataTree:
+    """The fit's DataTree (the last stage; see :func:`run_hierarchical`)."""
+    from bayes_modirl.inference._datatree import fit_attrs
+
+    T, A = c.F.shape[1], c.F.shape[3]
     per_trial, action_prob = _log_likelihood_by_trial(
-        samples, F, actions, mask, eta, trial, len(trials), gamma_tables=gamma_tables
-    )
-    keep_sites = (
-        *("w", "eta", "pop_w", "pop_eta", "w_diff", "mu", "sigma", "m", "kappa", "eta_tau"),
-        *("action_bias", "pop_action_bias", "action_bias_sigma"),
-        *("gamma", "pop_gamma", "gamma_spread"),
-    )
-    post = {k: np.asarray(v) for k, v in samples.items() if k in keep_sites}
-    contrasts = [f"{g} - {groups[0]}" for g in groups[1:]]
-    dims = {
-        "w": ["subject", "module"],
-        "eta": ["subject"],
-        "pop_w": ["group", "module"],
-        "pop_eta": ["group"],
-        "w_diff": ["contrast", "module"],
-        "mu": ["group", "module"],
-        "sigma": ["group", "module"],
-        "m": ["group", "module"],
-        "kappa": ["group"],
-        "action_bias": ["subject", "action"],
-        "pop_action_bias": ["group", "action"],
-        "action_bias_sigma": ["group"],
-        "gamma": ["subject", "module"],
-        "pop_gamma": ["group", "module"],
-        "gamma_spread": ["group", "module"],
+        samples, c.F, c.actions, c.mask, model.eta, c.trial, len(c.trials),
+        gamma_tables=c.gamma_tables,
+    )  # fmt: skip
+    post = {k: np.asarray(v) for k, v in samples.items() if k in _KEEP_SITES}
+    contrasts = [f"{g} - {c.groups[0]}" for g in c.groups[1:]]
+    dims = {k: v for k, v in _KEEP_SITES.items() if v}
+    dims |= {
         "action_by_trial": ["trial"],
         "action": ["subject", "step"],
         "mask": ["subject", "step"],
         "group": ["subject"],
     }
     coords = {
-        "subject": subjects,
-        "module": modules,
-        "group": groups,
-        "trial": trials,
+        "subject": c.subjects,
+        "module": c.modules,
+        "group": c.groups,
+        "trial": c.trials,
         "step": np.arange(T),
     }
-    if action_bias:
-        coords["action"] = np.arange(F.shape[3])
+    if model.action_bias:
+        coords["action"] = np.arange(A)
     if contrasts:
         coords["contrast"] = contrasts
-    if vi_info is None:
-        stats = {k: np.asarray(v) for k, v in extra.items()}
-        method_attrs = {"target_accept": target_accept}
-    else:  # the PSIS weights of the draws against the exact posterior
-        stats = {"log_weight": np.asarray(vi_info["log_weights"])[None]}
-        method_attrs = {
-            "psis_khat": float(vi_info["khat"]),
-            "vi_guide": vi_info["guide"],
-            "vi_steps": int(vi_info["steps"]),
-            "vi_final_loss": float(np.asarray(vi_info["elbo"])[-1]),
+    gamma_attrs = (
+        {}
+        if c.gamma_tables is None
+        else {
+            "gamma": "free",
+            "gamma_low": c.gamma_tables.low,
+            "gamma_high": c.gamma_tables.high,
+            "gamma_grid": c.gamma_tables.gammas,
         }
+    )
+    run_attrs = dict(run_attrs)
     attrs = fit_attrs(
-        f"{method}-hierarchical",
-        tuple(modules),
-        population=population,
-        eta=eta,
-        action_bias=bool(action_bias),
-        seed=seed,
-        draws=draws,
-        warmup=warmup,
-        chains=chains,
-        chain_method=f"{n_workers} worker processes" if n_workers else "sequential",
-        noncentred=",".join(noncentred) or "none",
-        rows_per_subject=data.n_rows,
-        **method_attrs,
-        **(
-            {}
-            if gamma_tables is None
-            else {
-                "gamma": "free",
-                "gamma_low": gamma_tables.low,
-                "gamma_high": gamma_tables.high,
-                "gamma_grid": gamma_tables.gammas,
-            }
-        ),
+        run_attrs.pop("method"),
+        tuple(c.modules),
+        population=model.population,
+        eta=model.eta,
+        action_bias=bool(model.action_bias),
+        noncentred=",".join(start.noncentred) or "none",
+        rows_per_subject=start.rows_per_subject,
+        **run_attrs,
+        **gamma_attrs,
     )
     data = {
         "posterior": post,
         "sample_stats": stats,
         "log_likelihood": {"action_by_trial": per_trial},
-        "observed_data": {"action": np.where(mask, actions, -1)},
-        "constant_data": {"mask": np.asarray(mask), "group": group},
+        "observed_data": {"action": np.where(c.mask, c.actions, -1)},
+        "constant_data": {"mask": c.mask, "group": c.group},
     }
-    if gamma_tables is not None:
+    if c.gamma_tables is not None:
         dims["states"] = ["subject", "step", "module"]
-        data["constant_data"]["states"] = states
+        data["constant_data"]["states"] = c.states
     tree = from_dict(data, coords=coords, dims=dims, attrs={"/": attrs})
     tree["predictive_mean"] = xr.Dataset(
         {"action_prob": (("subject", "step", "action"), action_prob)},

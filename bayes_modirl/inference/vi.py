@@ -24,6 +24,7 @@ space, ``−U(z) − log q(z)`` with ``U`` NumPyro's potential energy (a test ch
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -34,7 +35,15 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.special
 
-__all__ = ["GUIDES", "KHAT_NOTE", "KHAT_WARN", "MIN_DRAWS", "sample_vi", "vi_problems"]
+__all__ = [
+    "GUIDES",
+    "KHAT_NOTE",
+    "KHAT_WARN",
+    "MIN_DRAWS",
+    "ViSettings",
+    "sample_vi",
+    "vi_problems",
+]
 
 #: Guides of :func:`sample_vi`.
 GUIDES: tuple[str, ...] = ("lowrank", "meanfield", "flow")
@@ -48,6 +57,26 @@ MIN_DRAWS: int = 25
 FINAL_RATE: float = 0.1
 #: Draws whose densities are evaluated at once (bounds the memory of a large model).
 _BATCH = 100
+
+
+@dataclasses.dataclass(frozen=True)
+class ViSettings:
+    """A variational fit's settings (see :func:`sample_vi`).
+
+    Attributes
+    ----------
+    steps : int
+        Optimisation steps.
+    guide : str
+        One of :data:`GUIDES`.
+    """
+
+    steps: int = 5000
+    guide: str = "lowrank"
+
+    def __post_init__(self) -> None:
+        if self.steps < 1:
+            raise ValueError(f"VI needs at least one optimisation step, got {self.steps}")
 
 
 def _guide(

@@ -486,6 +486,27 @@ def read_groups(groups: pd.DataFrame | Mapping[str, str] | str | Path) -> dict[s
     return dict(zip(subj, grp, strict=True))
 
 
+def _cohort_run_options(options: dict[str, Any]) -> dict[str, Any]:
+    """The flat options of a hierarchical :func:`fit` (``draws``, ``warmup``, ``chains``,
+    ``target_accept``, ``method``, ``vi_steps``, ``vi_guide``, ``workers``, ``progress``) as
+    :func:`~bayes_modirl.inference.hierarchical.run_hierarchical`'s settings."""
+    from bayes_modirl.inference.hierarchical import COHORT_NUTS
+    from bayes_modirl.inference.vi import ViSettings
+
+    options = dict(options)
+    names = ("draws", "warmup", "chains", "target_accept")
+    sampler = dataclasses.replace(COHORT_NUTS, **{k: options.pop(k) for k in names if k in options})
+    method = options.pop("method", "nuts")
+    vi_options = {k: options.pop(f"vi_{k}") for k in ("steps", "guide") if f"vi_{k}" in options}
+    if method not in ("nuts", "vi"):
+        raise InputError(f"hierarchical fits use nuts or vi, not {method!r}")
+    run = {"workers": options.pop("workers", None), "progress": bool(options.pop("progress", 0))}
+    if options:
+        raise InputError(f"a hierarchical fit has no option {sorted(options)[0]!r}")
+    vi = ViSettings(**vi_options) if method == "vi" else None
+    return {"sampler": sampler, "vi": vi, **run}
+
+
 def fit_hierarchical(
     steps: pd.DataFrame,
     qtables: QTables,
@@ -506,6 +527,8 @@ def fit_hierarchical(
     from bayes_modirl.inference.diagnostics import warn_sampler_problems
     from bayes_modirl.inference.fit_quality import fit_quality_problems, warn_fit_quality
     from bayes_modirl.inference.hierarchical import (
+        CohortDesign,
+        CohortModel,
         population_view,
         run_hierarchical,
         subject_view,
@@ -524,28 +547,30 @@ def fit_hierarchical(
     else:
         labels, group = ["all"], np.zeros(len(subjects), int)
     F, actions, mask = subject_arrays(steps, qtables, subjects)
+    gamma = None
     if gamma_tables is not None:
         states = subject_states(steps, qtables.modules, subjects, pad_to=mask.shape[1])
-        options = {**options, "gamma_tables": gamma_tables, "states": states}
-        F = None
+        gamma, F = (gamma_tables, states), None
     trial_labels = list(dict.fromkeys(steps["subject"] + ":" + steps["trial"]))
     trial = np.maximum(subject_trials(steps, subjects, pad_to=mask.shape[1]), 0)  # 0 on padding
-    dt = run_hierarchical(
-        F,
-        actions,
-        mask,
+    design = CohortDesign(
         group=group,
         trial=trial,
-        eta=eta,
-        population=population,
-        action_bias=action_bias,
         subjects=subjects,
         groups=labels,
         trials=trial_labels,
         modules=qtables.modules,
-        seed=seed,
-        **options,
     )
+    model = CohortModel(
+        eta=eta,
+        population=population,
+        action_bias=action_bias,
+        noncentred=options.pop("noncentred", None),
+    )
+    dt = run_hierarchical(
+        F, actions, mask, design=design, model=model, seed=seed, gamma=gamma,
+        **_cohort_run_options(options),
+    )  # fmt: skip
     seconds = time.perf_counter() - start
     prob = ci_prob or DEFAULT_CI_PROB
     views = {s: subject_view(dt, s) for s in subjects}

@@ -197,7 +197,8 @@ def test_centring_is_only_a_reparametrisation(cohort, qtables):
     population weights and η agree within a few Monte Carlo standard errors."""
     import arviz_stats as azs
 
-    from bayes_modirl.inference.hierarchical import run_hierarchical
+    from bayes_modirl.inference.hierarchical import CohortModel, run_hierarchical
+    from bayes_modirl.inference.nuts_core import NutsSettings
     from bayes_modirl.workflow.fit import subject_arrays
 
     steps, _, _ = cohort
@@ -205,7 +206,13 @@ def test_centring_is_only_a_reparametrisation(cohort, qtables):
     F, actions, mask = subject_arrays(steps, qtables, subjects)
     fits = [
         run_hierarchical(
-            F, actions, mask, noncentred=nc, draws=400, warmup=400, chains=2, seed=3, workers=0
+            F,
+            actions,
+            mask,
+            model=CohortModel(noncentred=nc),
+            seed=3,
+            workers=0,
+            sampler=NutsSettings(warmup=400, draws=400, chains=2, target_accept=0.95),
         )
         for nc in ((), ("weights", "eta"))
     ]
