@@ -92,12 +92,12 @@ def gradient_costs(tables: bm.GammaQTables, states: np.ndarray, actions: np.ndar
     F, c = rows_last(qt.features(states), counts)
     codes, _ = rows_last(state_codes(tables, states), counts)
     f32 = partial(jnp.asarray, dtype=jnp.float32)
-    base = (None, None, 1.0, 30.0, 0.0, 1.0, f32(c))
+    base = (None, None, 1.0, 30.0, (0.0, 1.0), f32(c))
     splines = tuple(f32(x) for x in tables.spline_arrays())
     return {
         "fixed": _gradient_seconds(modirl_model, (f32(F), *base)),
         "spline": _gradient_seconds(
-            partial(modirl_model, gamma_tables=splines), (f32(codes), *base)
+            partial(modirl_model, gamma=(*splines, 0.5, 0.99)), (f32(codes), *base)
         ),
         "value iteration": _gradient_seconds(
             partial(_value_iteration_model, mdps=module_mdps(tables.config), sweeps=460),

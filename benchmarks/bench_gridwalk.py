@@ -59,15 +59,17 @@ def _fit(
         return bi.run_gridwalk(
             F,
             actions,
-            eta=data.ETA,
-            delta=delta,
-            chains=chains,
-            draws=draws,
-            warmup=warmup,
-            seed=seed,
-            cache=cache,
-            log_likelihood=False,
-            posterior_predictive=False,
+            **bi.gridwalk_arguments(
+                eta=data.ETA,
+                delta=delta,
+                chains=chains,
+                draws=draws,
+                warmup=warmup,
+                seed=seed,
+                cache=cache,
+                log_likelihood=False,
+                posterior_predictive=False,
+            ),
         )
 
 

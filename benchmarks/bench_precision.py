@@ -110,7 +110,7 @@ def run(ctx: Context) -> list[Result]:
     }
 
     def fit(_: int) -> dict:
-        dt = bi.run_nuts(F, actions, seed=5, **opts)
+        dt = bi.run_nuts(F, actions, **bi.nuts_arguments(seed=5, **opts))
         post = dt["posterior"].dataset
         return summarize_draws(w=post["w"].values, eta=post["eta"].values)
 

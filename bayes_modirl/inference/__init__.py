@@ -21,6 +21,7 @@ from bayes_modirl.inference.gridwalk import (
     grid_log_prior,
     grid_posterior,
     grid_units,
+    gridwalk_arguments,
     init,
     run_gridwalk,
     simplex_grid,
@@ -48,7 +49,7 @@ from bayes_modirl.inference.likelihood import (
 )
 from bayes_modirl.inference.mle import fit_mle
 from bayes_modirl.inference.model import ETA_PRIOR, FactorisedSoftmax, modirl_model
-from bayes_modirl.inference.nuts import run_nuts
+from bayes_modirl.inference.nuts import nuts_arguments, run_nuts
 from bayes_modirl.inference.nuts_core import compile_nuts
 from bayes_modirl.inference.paper_ml import PAPER_LAMBDA2, fit_paper_ml
 from bayes_modirl.inference.point import PointEstimate
@@ -100,6 +101,7 @@ __all__ = [
     "grid_log_prior",
     "grid_posterior",
     "grid_units",
+    "gridwalk_arguments",
     "identifiability_problems",
     "init",
     "laplace_draws",
@@ -108,6 +110,7 @@ __all__ = [
     "latent_model",
     "log_likelihood",
     "modirl_model",
+    "nuts_arguments",
     "pointwise_log_likelihood",
     "run_gridwalk",
     "run_nuts",

@@ -38,7 +38,7 @@ from arviz_base import from_dict
 from numpyro.infer import Predictive
 from numpyro.infer import log_likelihood as numpyro_log_likelihood
 
-from bayes_modirl.inference.model import modirl_model
+from bayes_modirl.inference.model import ModelOptions, modirl_model
 from bayes_modirl.inference.point import PointEstimate
 
 _VERSIONED = ("bayes_modirl", "jax", "numpyro", "arviz")
@@ -95,7 +95,7 @@ def fit_attrs(method: str, modules: tuple[str, ...], **config: Any) -> dict[str,
     return attrs
 
 
-@partial(jax.jit, static_argnames=("factorised", "log_lik", "predictive"))
+@partial(jax.jit, static_argnames=("factorised",))
 def _pointwise_and_predictive(
     key: jax.Array,
     samples: Mapping[str, jax.Array],
@@ -109,27 +109,18 @@ def _pointwise_and_predictive(
     gamma_range: tuple[jax.Array, jax.Array],
     *,
     factorised: bool,
-    log_lik: bool,
-    predictive: bool,
-) -> tuple[jax.Array | None, jax.Array | None]:
+) -> tuple[jax.Array, jax.Array]:
     model = partial(
         modirl_model,
         factorised=factorised,
         bias_scale=bias_scale,
-        gamma_tables=gamma_tables,
-        gamma_low=gamma_range[0],
-        gamma_high=gamma_range[1],
+        gamma=None if gamma_tables is None else (*gamma_tables, *gamma_range),
     )
-    ll = pred = None
-    if log_lik:
-        ll = numpyro_log_likelihood(model, samples, F, actions, mask, alpha, eta, batch_ndims=2)[
-            "action"
-        ]
-    if predictive:
-        pred = Predictive(model, posterior_samples=samples, return_sites=["action"], batch_ndims=2)(
-            key, F, None, mask, alpha, eta
-        )["action"]
-    return ll, pred
+    ll = numpyro_log_likelihood(model, samples, F, actions, mask, alpha, eta, batch_ndims=2)
+    predictive = Predictive(
+        model, posterior_samples=samples, return_sites=["action"], batch_ndims=2
+    )
+    return ll["action"], predictive(key, F, None, mask, alpha, eta)["action"]
 
 
 def build_datatree(
@@ -139,59 +130,54 @@ def build_datatree(
     F: np.ndarray,
     actions: np.ndarray,
     mask: np.ndarray,
-    alpha: np.ndarray,
-    eta: float | None,
     modules: tuple[str, ...],
-    factorised: bool,
+    model: ModelOptions,
     key: jax.Array,
     attrs: Mapping[str, Any],
-    log_likelihood: bool = True,
-    posterior_predictive: bool = True,
+    pointwise: bool = True,
     step_row: np.ndarray | None = None,
-    bias_scale: float | None = None,
-    gamma_tables: tuple[np.ndarray, np.ndarray] | None = None,
-    gamma_range: tuple[float, float] = (0.5, 0.99),
+    gamma: tuple[np.ndarray, np.ndarray, float, float] | None = None,
 ) -> xr.DataTree:
     """Build the fit's DataTree from posterior draws.
 
     Parameters
     ----------
     posterior : mapping
-        ``w`` of shape (C, D, N), when eta was inferred ``eta`` of shape (C, D), and with
-        ``bias_scale`` the intrinsic action preferences ``action_bias`` (C, D, A).
+        ``w`` of shape (C, D, N), when eta was inferred ``eta`` of shape (C, D), and with an
+        action bias the intrinsic action preferences ``action_bias`` (C, D, A).
     sample_stats : mapping
         Sampler statistics of shape (C, D).
     F : numpy.ndarray, shape (T, N, A), or (U, N, A) with ``step_row``
     actions : numpy.ndarray of int, shape (T,)
     mask : numpy.ndarray of bool, shape (T,)
-    alpha : numpy.ndarray, shape (N,)
-    eta : float or None
-        The fixed eta, or ``None`` when ``posterior`` holds eta draws.
     modules : tuple of str, length N
-    factorised : bool
-        Whether the fit used the paper's factorised likelihood.
+    model : ModelOptions
+        The fit's model, checked: ``alpha`` of shape (N,), the fixed ``eta`` (or ``None``
+        when ``posterior`` holds eta draws), the action bias and its prior scale, the
+        factorised likelihood or not.
     key : jax.Array
         PRNG key for the posterior-predictive draws.
     attrs : mapping
         Root attributes (from :func:`fit_attrs`).
-    log_likelihood, posterior_predictive : bool, default True
-        Whether to compute and attach these groups.
+    pointwise : bool, default True
+        Whether to compute and attach the pointwise log-likelihood and the
+        posterior-predictive actions.
     step_row : numpy.ndarray of int, shape (T,), optional
         For collapsed data: ``F`` holds distinct rows and step ``t`` has row
         ``F[step_row[t]]`` (``-1`` on masked steps).
-    bias_scale : float, optional
-        Prior scale of the action bias when the model had one (``None``: no bias).
-    gamma_tables : (numpy.ndarray, numpy.ndarray), optional
-        Knots (G,) and spline coefficients (N, G - 1, 4, S, A) of a free-γ fit, whose
-        ``posterior`` then holds ``gamma`` (C, D, N) and whose ``F`` holds state indices
-        (see :func:`~bayes_modirl.inference.model.modirl_model`).
-    gamma_range : (float, float)
-        Range of the uniform prior of a free γ.
+    gamma : (numpy.ndarray, numpy.ndarray, float, float), optional
+        Knots (G,) and spline coefficients (N, G - 1, 4, S, A) of a free-γ fit, and the
+        range of its uniform prior; ``posterior`` then holds ``gamma`` (C, D, N) and ``F``
+        state indices (see :func:`~bayes_modirl.inference.model.modirl_model`).
 
     Returns
     -------
     xarray.DataTree
     """
+    eta, factorised = model.eta, model.factorised
+    bias_scale = model.action_bias_scale if model.action_bias else None
+    gamma_tables = None if gamma is None else gamma[:2]
+    gamma_range = (0.5, 0.99) if gamma is None else gamma[2:]
     w = np.asarray(posterior["w"])
     eta_draws = None if eta is not None else np.asarray(posterior["eta"])
     beta = w * (eta if eta is not None else eta_draws[..., None])
@@ -203,7 +189,7 @@ def build_datatree(
     if gamma_tables is not None:
         samples["gamma"] = jnp.asarray(posterior["gamma"])
     ll = pred = None
-    if log_likelihood or posterior_predictive:
+    if pointwise:
         F_steps = F if step_row is None else F[np.maximum(step_row, 0)]
         ll, pred = _pointwise_and_predictive(
             key,
@@ -211,14 +197,12 @@ def build_datatree(
             jnp.asarray(F_steps),
             jnp.asarray(actions),
             jnp.asarray(mask),
-            jnp.asarray(alpha),
+            jnp.asarray(model.alpha),
             None if eta is None else jnp.asarray(eta),
             None if bias_scale is None else jnp.asarray(bias_scale),
             None if gamma_tables is None else tuple(jnp.asarray(x) for x in gamma_tables),
             tuple(jnp.asarray(b) for b in gamma_range),
             factorised=factorised,
-            log_lik=log_likelihood,
-            predictive=posterior_predictive,
         )
 
     post = {"w": w, "beta": beta}

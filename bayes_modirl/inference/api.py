@@ -20,11 +20,12 @@ from bayes_modirl.errors import InputError
 from bayes_modirl.inference._datatree import fit_attrs, point_datatree
 from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
 from bayes_modirl.inference.estimators import ESTIMATORS, check_estimator
-from bayes_modirl.inference.gamma_splines import GammaSplines
-from bayes_modirl.inference.gridwalk import run_gridwalk
+from bayes_modirl.inference.gamma_splines import FreeGamma, GammaSplines
+from bayes_modirl.inference.gridwalk import gridwalk_arguments, run_gridwalk
+from bayes_modirl.inference.heldout import heldout_by_trial
 from bayes_modirl.inference.identifiability import identifiability_problems, warn_identifiability
 from bayes_modirl.inference.mle import fit_mle
-from bayes_modirl.inference.nuts import run_nuts
+from bayes_modirl.inference.nuts import nuts_arguments, run_nuts
 from bayes_modirl.inference.paper_ml import fit_paper_ml
 from bayes_modirl.inference.point import PointEstimate
 from bayes_modirl.inference.summary import DEFAULT_CI_PROB, summarize
@@ -132,15 +133,11 @@ def fit_arrays(
         Add intrinsic action preferences, one zero-sum bias per action, to the logits
         (``eta * sum_n w_n F[t, n, a] + b_a``; see :mod:`bayes_modirl.inference.model`).
         NUTS (prior scale ``action_bias_scale``, default 1 nat) and MLE only.
-    gamma_tables : GammaSplines, optional
-        Infer every module's discount factor too, with these Q-tables as splines in γ
-        (:class:`~bayes_modirl.inference.gamma_splines.GammaSplines`, built by the world
-        layer's ``gamma_qtables``; uniform prior on their range, or
-        on ``gamma_range=(low, high)`` among the options). NUTS and MLE (Laplace standard
-        errors, see :mod:`~bayes_modirl.inference.mle`); needs ``states``. ``F`` is then
-        used only for the identifiability checks (e.g. at the world's γ).
-    states : array_like of int, shape (T, N), optional
-        Module state indices of every step, for ``gamma_tables``.
+    gamma_tables, states : GammaSplines, array_like of int, shape (T, N), optional
+        Infer every module's discount factor too, from the module states of every step,
+        with the Q-tables as splines in γ (NUTS and MLE; ``gamma_range`` among the options;
+        :class:`~bayes_modirl.inference.gamma_splines.FreeGamma`). ``F`` is then used
+        only for the identifiability checks (e.g. at the world's γ).
     trials : array_like of int, shape (T,), optional
         The trial of every step: the fit's held-out quality by trial
         (:func:`~bayes_modirl.inference.heldout.heldout_by_trial`) is then stored in its
@@ -148,10 +145,9 @@ def fit_arrays(
         (not with free γ).
     **options
         Passed to the estimator (e.g. ``draws``, ``chains``, ``warmup``, ``proposal``,
-        ``factorised``, ``eta_prior``, ``lambda2``). NUTS collapses long recordings to
-        their distinct feature rows automatically (an exact sufficient statistic, the same
-        posterior; ``collapse=True``/``False`` forces the choice, see
-        :func:`~bayes_modirl.inference.nuts.run_nuts`).
+        ``factorised``, ``eta_prior``, ``lambda2``, ``collapse``; the samplers' settings
+        by :func:`~bayes_modirl.inference.nuts.nuts_arguments` and
+        :func:`~bayes_modirl.inference.gridwalk.gridwalk_arguments`).
 
     Returns
     -------
@@ -166,13 +162,10 @@ def fit_arrays(
 
     Warns
     -----
-    IdentifiabilityWarning
-        When the data cannot identify the weights (see
-        :mod:`~bayes_modirl.inference.identifiability`).
-    SamplerWarning
-        When the draws show divergences, R-hat above 1.01 or a low ESS (see
-        :mod:`~bayes_modirl.inference.diagnostics`). Both lists also appear in the
-        summary's ``diagnostics["warnings"]``.
+    IdentifiabilityWarning, SamplerWarning
+        When the data cannot identify the weights, or the draws show divergences, R-hat
+        above 1.01 or a low ESS (:mod:`~bayes_modirl.inference.identifiability`,
+        :mod:`~bayes_modirl.inference.diagnostics`; also in ``diagnostics["warnings"]``).
     """
     start = time.perf_counter()
     check_estimator(
@@ -189,86 +182,87 @@ def fit_arrays(
 
     point = None
     common = {"mask": mask, "factorised": options.pop("factorised", False)}
-    gamma_options = {} if gamma_tables is None else {"gamma_tables": gamma_tables, "states": states}
+    gamma = _free_gamma(gamma_tables, states, options.pop("gamma_range", None))
+    given = {"eta": eta, "alpha": alpha_vec, "seed": seed, "modules": modules, **common}
     if method == "nuts":
-        dt = run_nuts(
-            None if gamma_tables is not None else F,
-            actions,
-            eta=eta,
-            alpha=alpha_vec,
-            seed=seed,
-            modules=modules,
-            **common,
-            **gamma_options,
-            **options,
-        )
+        data = None if gamma is not None else F
+        dt = run_nuts(data, actions, **nuts_arguments(gamma=gamma, **given, **options))
     elif method == "gridwalk":
-        dt = run_gridwalk(
-            F,
+        dt = run_gridwalk(F, actions, **given, **gridwalk_arguments(delta=delta, **options))
+    else:
+        point, dt = _point_fit(method, F, actions, eta, alpha_vec, gamma, seed, modules, common,
+                               options)  # fmt: skip
+    if trials is not None and gamma_tables is None:
+        dt.attrs["heldout"] = json.dumps(
+            heldout_by_trial(F, actions, trials, mask=mask, eta=eta, action_bias=action_bias)
+        )
+    summary = summarize(dt, ci_prob=ci_prob, data_problems=unidentified)
+    seconds = time.perf_counter() - start
+    return FitResult(method, modules, summary, seconds, datatree=dt, point=point)
+
+
+def _free_gamma(
+    tables: GammaSplines | None, states: np.ndarray | None, gamma_range: tuple | None
+) -> FreeGamma | None:
+    if tables is None:
+        if states is not None:
+            raise InputError("states are the data of a free-gamma fit; give gamma_tables as well")
+        return None
+    return FreeGamma(tables, states, gamma_range)
+
+
+def _point_fit(
+    method: str,
+    F: np.ndarray,
+    actions: np.ndarray,
+    eta: float | None,
+    alpha: np.ndarray,
+    gamma: FreeGamma | None,
+    seed: int,
+    modules: tuple[str, ...],
+    common: dict[str, Any],
+    options: dict[str, Any],
+) -> tuple[PointEstimate, Any]:
+    """A maximum-likelihood (or MAP) estimate, by ``fit_mle`` or the paper's Eq. 20/24,
+    and its DataTree (the features at the estimated γ with a free γ)."""
+    if method == "mle":
+        point = fit_mle(
+            None if gamma is not None else F,
             actions,
             eta=eta,
-            alpha=alpha_vec,
-            delta=delta,
-            seed=seed,
-            modules=modules,
+            alpha=alpha,
+            gamma=gamma,
             **common,
             **options,
         )
     else:
-        if method == "mle":
-            point = fit_mle(
-                None if gamma_tables is not None else F,
-                actions,
-                eta=eta,
-                alpha=alpha_vec,
-                **common,
-                **gamma_options,
-                **options,
+        if np.any(alpha != 1.0):
+            raise InputError(
+                f"{method} is a maximum-likelihood estimator and takes no prior; "
+                f"alpha must be 1, got {alpha.tolist()}"
             )
-        else:
-            if np.any(alpha_vec != 1.0):
-                raise InputError(
-                    f"{method} is a maximum-likelihood estimator and takes no prior; "
-                    f"alpha must be 1, got {alpha_vec.tolist()}"
-                )
-            point = fit_paper_ml(
-                F, actions, eta=eta, regularised=method == "paper-rml", **common, **options
-            )
-        attrs = fit_attrs(
-            method,
-            modules,
-            alpha=alpha_vec,
-            eta=eta,
-            seed=seed,
-            factorised=common["factorised"],
-            **_gamma_attrs(point, gamma_tables),
-            **options,
+        point = fit_paper_ml(
+            F, actions, eta=eta, regularised=method == "paper-rml", **common, **options
         )
-        if point.gamma is not None:  # the features at the estimated γ, and the states
-            F = gamma_tables.interpolate(point.gamma)[np.arange(F.shape[1])[None], states]
-        dt = point_datatree(
-            point,
-            F=F,
-            actions=actions,
-            mask=mask,
-            modules=modules,
-            attrs=attrs,
-            states=None if point.gamma is None else np.asarray(states),
-        )
-    if trials is not None and gamma_tables is None:
-        from bayes_modirl.inference.heldout import heldout_by_trial
-
-        held = heldout_by_trial(F, actions, trials, mask=mask, eta=eta, action_bias=action_bias)
-        dt.attrs["heldout"] = json.dumps(held)
-    summary = summarize(dt, ci_prob=ci_prob, data_problems=unidentified)
-    return FitResult(
-        method=method,
-        modules=modules,
-        summary=summary,
-        seconds=time.perf_counter() - start,
-        datatree=dt,
-        point=point,
+    attrs = fit_attrs(
+        method,
+        modules,
+        alpha=alpha,
+        eta=eta,
+        seed=seed,
+        factorised=common["factorised"],
+        **_gamma_attrs(point, None if gamma is None else gamma.tables),
+        **options,
     )
+    states = None
+    if point.gamma is not None:  # the features at the estimated γ, and the states
+        states = np.asarray(gamma.states)
+        F = gamma.tables.interpolate(point.gamma)[np.arange(F.shape[1])[None], states]
+    dt = point_datatree(
+        point, F=F, actions=actions, mask=common["mask"], modules=modules, attrs=attrs,
+        states=states,
+    )  # fmt: skip
+    return point, dt
 
 
 def _gamma_attrs(point: PointEstimate, tables: GammaSplines | None) -> dict[str, Any]:

@@ -96,11 +96,8 @@ def sample_chains(
     model_args: tuple,
     model_kwargs: dict[str, Any] | None = None,
     *,
-    chains: int = 4,
-    warmup: int = 1000,
-    draws: int = 1000,
+    settings: NutsSettings,
     seed: int = 0,
-    target_accept: float = 0.9,
     workers: int | None = None,
     progress: bool = False,
     desc: str = "NUTS",
@@ -116,8 +113,11 @@ def sample_chains(
     model_args, model_kwargs
         Its arguments: arrays and ``None`` in ``model_args`` (traced), static options in
         ``model_kwargs``.
-    chains, warmup, draws, seed, target_accept
-        NUTS settings; chain ``c`` uses the key ``fold_in(key(seed), c)``.
+    settings : NutsSettings
+        Warm-up, draws, chains and target acceptance (the chains run one after another in
+        each worker).
+    seed : int
+        Chain ``c`` uses the key ``fold_in(key(seed), c)``.
     workers
         Worker processes; default: one per chain up to the CPU cores available, and none
         (in-process) on one core or when JAX's backend is not the CPU (an accelerator runs
@@ -149,6 +149,7 @@ def sample_chains(
     from tqdm.auto import tqdm
 
     model_kwargs = dict(model_kwargs or {})
+    chains, warmup, draws = settings.chains, settings.warmup, settings.draws
     if workers is None:
         on_cpu = jax.default_backend() == "cpu"
         workers = min(chains, available_cores()) if on_cpu else 0
@@ -163,9 +164,6 @@ def sample_chains(
         done[c] = i
 
     try:
-        settings = NutsSettings(
-            warmup=warmup, draws=draws, chains=chains, target_accept=target_accept
-        )
         job = (seed, settings, inverse_mass_matrix, init_values)
         if workers == 0:
             results = _run_chains(

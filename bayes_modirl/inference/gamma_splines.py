@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["GammaSplines", "log_horizon", "q_at_gamma"]
+__all__ = ["FreeGamma", "GammaSplines", "log_horizon", "q_at_gamma"]
 
 
 def log_horizon(gamma: np.ndarray | float) -> np.ndarray:
@@ -120,3 +120,22 @@ class GammaSplines:
                 f"gamma must lie in the grid's range [{self.low}, {self.high}], got "
                 f"{np.round(gamma, 4).tolist()}"
             )
+
+
+@dataclass(frozen=True)
+class FreeGamma:
+    """The data and prior of a fit that infers every module's discount factor.
+
+    Attributes
+    ----------
+    tables : GammaSplines
+        The Q-tables as splines in γ (built by the world layer's ``gamma_qtables``).
+    states : numpy.ndarray of int, shape (T, N)
+        Module state indices of every step (the data, instead of features).
+    range : (float, float), optional
+        Range of the uniform prior of γ; default the spline grid's range.
+    """
+
+    tables: GammaSplines
+    states: Any
+    range: tuple[float, float] | None = None

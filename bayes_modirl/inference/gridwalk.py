@@ -48,12 +48,13 @@ posterior for reference.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import time
 from collections.abc import Callable, Sequence
 from functools import partial
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -67,10 +68,12 @@ from bayes_modirl.inference._datatree import build_datatree, fit_attrs
 from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
 from bayes_modirl.inference.batch import BatchEstimate, batch_seeds, check_batch, map_chunks
 from bayes_modirl.inference.likelihood import log_likelihood
+from bayes_modirl.inference.model import ModelOptions
 
 __all__ = [
     "GridPosterior",
     "GridwalkInfo",
+    "GridwalkSettings",
     "GridwalkState",
     "build_kernel",
     "grid_counts",
@@ -78,6 +81,7 @@ __all__ = [
     "grid_log_prior",
     "grid_posterior",
     "grid_units",
+    "gridwalk_arguments",
     "init",
     "run_gridwalk",
     "run_gridwalk_batch",
@@ -86,6 +90,51 @@ __all__ = [
 
 Proposal = Literal["uniform", "neighbour"]
 LogDensityFn = Callable[[jax.Array], jax.Array]
+
+
+@dataclasses.dataclass(frozen=True)
+class GridwalkSettings:
+    """How Gridwalk runs (see :func:`run_gridwalk`).
+
+    Attributes
+    ----------
+    delta : float
+        Grid step; ``1/delta`` must be an integer.
+    proposal : {"neighbour", "uniform"}
+        Neighbour moves (PolicyWalk) or the printed independence proposal.
+    draws, warmup, chains : int
+        Kept draws and discarded burn-in steps per chain, and number of chains (run in
+        parallel with :func:`jax.vmap`).
+    cache : bool, optional
+        Tabulate the log posterior of every grid point once and let the chains index it.
+        Default: when the grid has no more points than the chains make proposals (and at
+        most four million).
+    """
+
+    delta: float = 0.05
+    proposal: Proposal = "neighbour"
+    draws: int = 5000
+    warmup: int = 1000
+    chains: int = 4
+    cache: bool | None = None
+
+    def __post_init__(self) -> None:
+        if min(self.draws, self.chains) < 1 or self.warmup < 0:
+            raise ValueError("draws and chains must be positive and warmup non-negative")
+
+
+def gridwalk_arguments(**options: Any) -> dict[str, Any]:
+    """The arguments of :func:`run_gridwalk` from flat keyword options, as ``fit`` takes
+    them: ``delta``, ``proposal``, ``draws``, ``warmup``, ``chains`` and ``cache`` go into
+    ``sampler``, ``log_likelihood`` / ``posterior_predictive`` into ``pointwise``; the rest
+    stay as they are."""
+    names = [f.name for f in dataclasses.fields(GridwalkSettings)]
+    sampler = GridwalkSettings(**{k: options.pop(k) for k in names if k in options})
+    flags = [options.pop(k) for k in ("log_likelihood", "posterior_predictive") if k in options]
+    if flags:  # both groups or neither: either one asked for gives both
+        options["pointwise"] = any(flags)
+    return {"sampler": sampler, **options}
+
 
 _MAX_CACHED_POINTS = 4_000_000
 """Largest grid whose log posterior is tabulated (4 bytes a point)."""
@@ -561,19 +610,13 @@ def run_gridwalk(
     actions: np.ndarray,
     *,
     eta: float,
-    delta: float = 0.05,
     alpha: float | Sequence[float] = 1.0,
-    proposal: Proposal = "neighbour",
+    sampler: GridwalkSettings | None = None,
+    seed: int = 0,
     mask: np.ndarray | None = None,
     modules: Sequence[str] | None = None,
-    draws: int = 5000,
-    warmup: int = 1000,
-    chains: int = 4,
-    seed: int = 0,
     factorised: bool = False,
-    cache: bool | None = None,
-    log_likelihood: bool = True,
-    posterior_predictive: bool = True,
+    pointwise: bool = True,
 ) -> xr.DataTree:
     """Sample the grid posterior of the module weights with Gridwalk (Algorithm 1).
 
@@ -585,30 +628,21 @@ def run_gridwalk(
         Observed actions.
     eta : float
         Fixed inverse temperature (Algorithm 1 treats it as known).
-    delta : float, default 0.05
-        Grid step; ``1/delta`` must be an integer.
     alpha : float or sequence of float, default 1.0
         Dirichlet concentration of the grid prior (see the module docstring).
-    proposal : {"neighbour", "uniform"}, default "neighbour"
-        Neighbour moves (PolicyWalk) or the printed independence proposal.
+    sampler : GridwalkSettings
+        Grid step, proposal, draws, burn-in, chains, tabulation (:class:`GridwalkSettings`).
+    seed : int
+        Seed of the PRNG key.
     mask : array_like of bool, shape (T,), optional
         ``False`` for padding steps.
     modules : sequence of str, optional
         Module names.
-    draws, warmup, chains : int
-        Kept draws and discarded burn-in steps per chain, and number of chains (run in
-        parallel with :func:`jax.vmap`).
-    seed : int
-        Seed of the PRNG key.
     factorised : bool, default False
         Use the paper's factorised likelihood (Eq. 14), as the paper did. The
         ``log_likelihood`` group then holds Eq. 14's per-step factors, which are not
         normalised over actions.
-    cache : bool, optional
-        Tabulate the log posterior of every grid point once and let the chains index it.
-        Default: when the grid has no more points than the chains make proposals (and at
-        most four million).
-    log_likelihood, posterior_predictive : bool, default True
+    pointwise : bool, default True
         Attach the pointwise log-likelihood and posterior-predictive actions.
 
     Returns
@@ -622,9 +656,10 @@ def run_gridwalk(
     modules = check_modules(modules, n_modules)
     alpha_vec = check_alpha(alpha, n_modules)
     eta = _require_eta(eta)
+    delta, proposal, draws, warmup, chains, cache = dataclasses.astuple(
+        sampler or GridwalkSettings()
+    )
     n_units = grid_units(delta)
-    if min(draws, chains) < 1 or warmup < 0:
-        raise ValueError("draws and chains must be positive and warmup non-negative")
     cache = _tabulates(cache, n_modules, n_units, chains * (draws + warmup))
     table = None
     if cache:
@@ -668,14 +703,11 @@ def run_gridwalk(
         F=F,
         actions=actions,
         mask=mask,
-        alpha=alpha_vec,
-        eta=eta,
         modules=modules,
-        factorised=factorised,
+        model=ModelOptions(eta=eta, alpha=alpha_vec, factorised=bool(factorised)),
         key=key_predict,
         attrs=attrs,
-        log_likelihood=log_likelihood,
-        posterior_predictive=posterior_predictive,
+        pointwise=pointwise,
     )
 
 
@@ -730,16 +762,11 @@ def run_gridwalk_batch(
     actions: np.ndarray,
     *,
     eta: float,
-    delta: float = 0.05,
     alpha: float | Sequence[float] = 1.0,
-    proposal: Proposal = "neighbour",
-    mask: np.ndarray | None = None,
-    draws: int = 5000,
-    warmup: int = 1000,
-    chains: int = 4,
+    sampler: GridwalkSettings | None = None,
     seed: int | Sequence[int] = 0,
+    mask: np.ndarray | None = None,
     factorised: bool = False,
-    cache: bool | None = None,
     chunk: int = 256,
     progress: bool | None = None,
 ) -> BatchEstimate:
@@ -753,11 +780,10 @@ def run_gridwalk_batch(
 
     Parameters
     ----------
-    F : array_like, shape (B, T, N, A)
-        Unit Q-values of each data set.
-    actions : array_like of int, shape (B, T)
-        Observed actions.
-    eta, delta, alpha, proposal, draws, warmup, chains, factorised, cache
+    F, actions : array_like, shapes (B, T, N, A) and (B, T)
+        Unit Q-values and observed actions of every data set (as
+        :func:`~bayes_modirl.inference.batch.check_batch` takes them).
+    eta, alpha, sampler, factorised
         As for :func:`run_gridwalk` (the same for every data set; ``cache`` is decided
         once for the batch by the same rule).
     mask : array_like of bool, shape (B, T), optional
@@ -767,7 +793,7 @@ def run_gridwalk_batch(
     chunk : int, default 256
         Data sets per compiled call.
     progress : bool, optional
-        Progress bar over data sets (default: when there is more than one chunk).
+        As for :func:`~bayes_modirl.inference.batch.map_chunks`.
 
     Returns
     -------
@@ -780,9 +806,10 @@ def run_gridwalk_batch(
     n_data, _, n_modules, _ = F.shape
     alpha_vec = check_alpha(alpha, n_modules)
     eta = _require_eta(eta)
+    delta, proposal, draws, warmup, chains, cache = dataclasses.astuple(
+        sampler or GridwalkSettings()
+    )
     n_units = grid_units(delta)
-    if min(draws, chains) < 1 or warmup < 0:
-        raise ValueError("draws and chains must be positive and warmup non-negative")
     seeds = batch_seeds(seed, n_data)
     cache = _tabulates(cache, n_modules, n_units, chains * (draws + warmup))
     static = {

@@ -64,7 +64,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from functools import partial
-from typing import Literal
+from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
@@ -78,6 +78,7 @@ from jax.typing import ArrayLike
 from bayes_modirl.errors import InputError
 from bayes_modirl.inference.cohort import (
     Laplace,
+    Whitening,
     choose_centring,
     chosen_features,
     cohort_arrays,
@@ -86,7 +87,6 @@ from bayes_modirl.inference.cohort import (
     logistic_normal_scale,
     split_coordinates,
     subject_blocks,
-    subject_dims,
     subject_laplace,
     subject_parameters,
     zero_sum_basis,
@@ -122,14 +122,9 @@ def hierarchical_model(
     counts: ArrayLike | None,
     group: ArrayLike,
     eta: ArrayLike | None = None,
-    loc: ArrayLike | None = None,
-    regression: ArrayLike | None = None,
-    scale_tril: ArrayLike | None = None,
+    whitening: Whitening | None = None,
     chosen: ArrayLike | None = None,
-    gamma_knots: ArrayLike | None = None,
-    gamma_coefficients: ArrayLike | None = None,
-    gamma_low: ArrayLike = 0.5,
-    gamma_high: ArrayLike = 0.99,
+    gamma: tuple[ArrayLike, ArrayLike, ArrayLike, ArrayLike] | None = None,
     *,
     n_groups: int = 1,
     population: Population = "logistic-normal",
@@ -151,21 +146,20 @@ def hierarchical_model(
         Group index of each subject, in ``[0, n_groups)``.
     eta : float, optional
         Fixed inverse temperature of every subject; ``None`` infers subject values.
-    loc, regression, scale_tril : array_like, optional
-        The subjects' whitening (:class:`~bayes_modirl.inference.cohort.Whitening`, shapes
-        (S, K), (S, |I|, |J|), (S, |I|, |I|)): the centred coordinates ``ψ_I = loc_I +
-        regression @ (ψ_J − loc_J) + scale_tril @ v``. Default: ``ψ_I = v``.
+    whitening : Whitening, optional
+        The subjects' whitening (:class:`~bayes_modirl.inference.cohort.Whitening`, arrays
+        of shapes (S, K), (S, |I|, |J|), (S, |I|, |I|)): the centred coordinates ``ψ_I =
+        loc_I + regression @ (ψ_J − loc_J) + scale_tril @ v``. Default: ``ψ_I = v``.
     chosen : array_like, shape (N, S, R), optional
         The summed features of the actions taken in each row
         (:func:`~bayes_modirl.inference.cohort.chosen_features`; not with free γ): a faster
         likelihood, the same numbers.
-    gamma_knots, gamma_coefficients : array_like, optional
+    gamma : (array_like, array_like, float, float), optional
         Knots (G_knots,) and spline coefficients (N, G_knots − 1, 4, S_max, A) of the
         Q-tables as functions of γ
-        (:meth:`~bayes_modirl.inference.gamma_splines.GammaSplines.spline_arrays`):
-        subject γ around a population γ per group (see the module docstring).
-    gamma_low, gamma_high : float
-        Range of a free γ.
+        (:meth:`~bayes_modirl.inference.gamma_splines.GammaSplines.spline_arrays`) and the
+        range ``(low, high)`` of γ: subject γ around a population γ per group (see the
+        module docstring).
     n_groups : int
         Number of groups G (static: it shapes the model).
     population : {"logistic-normal", "dirichlet"}
@@ -194,128 +188,27 @@ def hierarchical_model(
     F = jnp.asarray(F)
     N, A, S, _ = F.shape
     group = jnp.asarray(group)
-    V = jnp.asarray(zero_sum_basis(N), F.dtype)
-    with numpyro.plate("group", n_groups, dim=-1):
-        if population == "logistic-normal":
-            mu = numpyro.sample("mu", dist.ZeroSumNormal(1.0, event_shape=(N,)))
-            sigma = numpyro.sample("sigma", dist.HalfNormal(1.0).expand([N]).to_event(1))
-            pop_w = jax.nn.softmax(mu, axis=-1)
-        elif population == "dirichlet":
-            m = numpyro.sample("m", dist.Dirichlet(jnp.ones(N)))
-            kappa = numpyro.sample("kappa", dist.LogNormal(math.log(20.0), 1.0))
-            pop_w = m
-        else:
-            raise ValueError(f"population must be one of {POPULATIONS}, got {population!r}")
-        if eta is None:
-            nu = numpyro.sample("eta_nu", dist.Normal(ETA_PRIOR[0], ETA_PRIOR[1]))
-        if action_bias:
-            pop_b = numpyro.sample(
-                "pop_action_bias", dist.ZeroSumNormal(ACTION_BIAS_SCALE, event_shape=(A,))
-            )
-            b_sigma = numpyro.sample("action_bias_sigma", dist.HalfNormal(0.5))
-        if gamma_knots is not None:
-            g_loc = numpyro.sample("gamma_loc", dist.Normal(0.0, 1.5).expand([N]).to_event(1))
-            g_spread = numpyro.sample("gamma_spread", dist.HalfNormal(0.5).expand([N]).to_event(1))
-    numpyro.deterministic("pop_w", pop_w)
-    if n_groups > 1:
-        numpyro.deterministic("w_diff", pop_w[1:] - pop_w[:1])
-    if eta is None:
-        tau = numpyro.sample("eta_tau", dist.HalfNormal(0.5))
-        numpyro.deterministic("pop_eta", jnp.exp(nu))
-
-    # the population's distribution of each block of a subject's coordinates ψ
-    # (see bayes_modirl.inference.cohort): location, scale (a Cholesky factor or a spread)
+    pop = _Population(N, A, group, n_groups, population, eta is None, action_bias, gamma, F.dtype)
     blocks = subject_blocks(N, A, eta_free=eta is None, action_bias=action_bias)
-    K = subject_dims(N, A, eta_free=eta is None, action_bias=action_bias)
-    if population == "logistic-normal":
-        pop = {"weights": ((mu @ V)[group], logistic_normal_scale(sigma)[group])}
-    else:
-        pop = {}
-    if eta is None:
-        pop["eta"] = (nu[group, None], jnp.broadcast_to(tau, (S, 1)))
-    if action_bias:
-        V_A = jnp.asarray(zero_sum_basis(A), F.dtype)
-        pop["bias"] = ((pop_b @ V_A)[group], jnp.broadcast_to(b_sigma[group, None], (S, A - 1)))
-
-    def pop_dist(name: str) -> dist.Distribution:
-        if name == "weights" and population == "dirichlet":
-            return dist.Dirichlet(kappa[group, None] * m[group])
-        location, scale = pop[name]
-        if scale.ndim == 3:
-            return dist.MultivariateNormal(location, scale_tril=scale)
-        return dist.Normal(location, scale).to_event(1)
-
-    def from_standard(name: str, xi: jax.Array) -> jax.Array:
-        location, scale = pop[name]
-        if scale.ndim == 3:
-            return location + jnp.einsum("skj,sj->sk", scale, xi)
-        return location + scale * xi
-
     if counts is None:  # prior predictive: subjects drawn from their populations
         parts = []
         with numpyro.plate("subject", S, dim=-1):
             for name in blocks:
                 if name == "weights" and population == "dirichlet":
-                    parts.append(jnp.log(numpyro.sample("subject_w", pop_dist(name))) @ V)
+                    parts.append(jnp.log(numpyro.sample("subject_w", pop.dist(name))) @ pop.V)
                 else:
-                    parts.append(numpyro.sample(f"subject_{name}", pop_dist(name)))
+                    parts.append(numpyro.sample(f"subject_{name}", pop.dist(name)))
         theta = numpyro.deterministic("subject_theta", jnp.concatenate(parts, axis=-1))
     else:
-        noncentred, cen, nonc = split_coordinates(blocks, noncentred, population)
-        theta = jnp.zeros((S, K), F.dtype)
-        loc = jnp.zeros((S, K), F.dtype) if loc is None else jnp.asarray(loc, F.dtype)
-        if nonc:
-            with numpyro.plate("subject", S, dim=-1):
-                values = []
-                for name in noncentred:
-                    d = blocks[name][1] - blocks[name][0]
-                    xi = numpyro.sample(f"{name}_xi", dist.Normal(0.0, 1.0).expand([d]).to_event(1))
-                    values.append(from_standard(name, xi))
-            theta = theta.at[:, jnp.asarray(nonc)].set(jnp.concatenate(values, axis=-1))
-        log_pop = jnp.zeros(S, F.dtype)
-        if cen:
-            v = numpyro.sample(
-                "subject_v", dist.ImproperUniform(dist.constraints.real_vector, (S,), (len(cen),))
-            )
-            theta_c = loc[:, jnp.asarray(cen)]
-            if scale_tril is None:
-                theta_c = theta_c + v
-            else:
-                theta_c = theta_c + jnp.einsum("skj,sj->sk", jnp.asarray(scale_tril, F.dtype), v)
-                if nonc:
-                    theta_c = theta_c + jnp.einsum(
-                        "skj,sj->sk",
-                        jnp.asarray(regression, F.dtype),
-                        theta[:, jnp.asarray(nonc)] - loc[:, jnp.asarray(nonc)],
-                    )
-            theta = theta.at[:, jnp.asarray(cen)].set(theta_c)
-            for name, (a, b) in blocks.items():
-                if name in noncentred:
-                    continue
-                x = theta[:, a:b]
-                if name == "weights" and population == "dirichlet":
-                    # density of the clr coordinates: Dirichlet of w times the Jacobian ∏ w
-                    log_w = jax.nn.log_softmax(x @ V.T, axis=-1)
-                    log_pop = log_pop + pop_dist(name).log_prob(jnp.exp(log_w)) + log_w.sum(-1)
-                else:
-                    log_pop = log_pop + pop_dist(name).log_prob(x)
-        numpyro.factor("subject_population", jnp.sum(log_pop))
-
+        theta = _subject_coordinates(pop, blocks, whitening, noncentred, S, F.dtype)
     log_beta, b_s = subject_parameters(theta, N, A, eta, action_bias)
     numpyro.deterministic("w", jax.nn.softmax(log_beta, axis=-1))
     if eta is None:
         numpyro.deterministic("eta", jnp.exp(jax.nn.logsumexp(log_beta, axis=-1)))
     if action_bias:
         numpyro.deterministic("action_bias", b_s)
-    if gamma_knots is not None:
-        with numpyro.plate("subject_gamma", S, dim=-1):
-            gz = numpyro.sample("gamma_z", dist.Normal(0.0, 1.0).expand([N]).to_event(1))
-        width = jnp.asarray(gamma_high, F.dtype) - jnp.asarray(gamma_low, F.dtype)
-        numpyro.deterministic("pop_gamma", gamma_low + width * jax.nn.sigmoid(g_loc))
-        gamma_s = numpyro.deterministic(
-            "gamma", gamma_low + width * jax.nn.sigmoid(g_loc[group] + g_spread[group] * gz)
-        )
-        F = subject_gamma_features(F, gamma_knots, gamma_coefficients, gamma_s)
+    if gamma is not None:
+        F = subject_gamma_features(F, gamma[0], gamma[1], pop.subject_gamma(S, F.dtype))
     if counts is None:
         z = jnp.einsum("nasr,sn->sra", F, jnp.exp(log_beta))
         if action_bias:
@@ -325,6 +218,155 @@ def hierarchical_model(
         numpyro.factor(
             "action", jnp.sum(cohort_log_likelihood(F, counts, log_beta, b_s, chosen=chosen))
         )
+
+
+class _Population:
+    """The group populations' sample sites, and each subject's population distributions.
+
+    Sampling the sites is a side effect of construction (inside the model's trace):
+    the weights' population, η's, the action bias's and γ's, with their deterministic
+    summaries ``pop_w``, ``w_diff``, ``pop_eta``.
+    """
+
+    def __init__(
+        self,
+        N: int,
+        A: int,
+        group: jax.Array,
+        n_groups: int,
+        population: Population,
+        eta_free: bool,
+        action_bias: bool,
+        gamma: tuple | None,
+        dtype: Any,
+    ) -> None:
+        self.population, self.group, self.gamma = population, group, gamma
+        self.V = V = jnp.asarray(zero_sum_basis(N), dtype)
+        with numpyro.plate("group", n_groups, dim=-1):
+            if population == "logistic-normal":
+                mu = numpyro.sample("mu", dist.ZeroSumNormal(1.0, event_shape=(N,)))
+                sigma = numpyro.sample("sigma", dist.HalfNormal(1.0).expand([N]).to_event(1))
+                pop_w = jax.nn.softmax(mu, axis=-1)
+            elif population == "dirichlet":
+                self.m = numpyro.sample("m", dist.Dirichlet(jnp.ones(N)))
+                self.kappa = numpyro.sample("kappa", dist.LogNormal(math.log(20.0), 1.0))
+                pop_w = self.m
+            else:
+                raise ValueError(f"population must be one of {POPULATIONS}, got {population!r}")
+            if eta_free:
+                nu = numpyro.sample("eta_nu", dist.Normal(ETA_PRIOR[0], ETA_PRIOR[1]))
+            if action_bias:
+                pop_b = numpyro.sample(
+                    "pop_action_bias", dist.ZeroSumNormal(ACTION_BIAS_SCALE, event_shape=(A,))
+                )
+                b_sigma = numpyro.sample("action_bias_sigma", dist.HalfNormal(0.5))
+            if gamma is not None:
+                normal = dist.Normal(0.0, 1.5).expand([N]).to_event(1)
+                self.g_loc = numpyro.sample("gamma_loc", normal)
+                spread = dist.HalfNormal(0.5).expand([N]).to_event(1)
+                self.g_spread = numpyro.sample("gamma_spread", spread)
+        numpyro.deterministic("pop_w", pop_w)
+        if n_groups > 1:
+            numpyro.deterministic("w_diff", pop_w[1:] - pop_w[:1])
+        # the population's distribution of each block of a subject's coordinates ψ
+        # (see bayes_modirl.inference.cohort): location, scale (a Cholesky factor or a spread)
+        S = group.shape[0]
+        self.blocks: dict[str, tuple[jax.Array, jax.Array]] = {}
+        if population == "logistic-normal":
+            self.blocks["weights"] = ((mu @ V)[group], logistic_normal_scale(sigma)[group])
+        if eta_free:
+            tau = numpyro.sample("eta_tau", dist.HalfNormal(0.5))
+            numpyro.deterministic("pop_eta", jnp.exp(nu))
+            self.blocks["eta"] = (nu[group, None], jnp.broadcast_to(tau, (S, 1)))
+        if action_bias:
+            V_A = jnp.asarray(zero_sum_basis(A), dtype)
+            scale = jnp.broadcast_to(b_sigma[group, None], (S, A - 1))
+            self.blocks["bias"] = ((pop_b @ V_A)[group], scale)
+
+    def dist(self, name: str) -> dist.Distribution:
+        """The population distribution of each subject's block ``name``."""
+        if name == "weights" and self.population == "dirichlet":
+            return dist.Dirichlet(self.kappa[self.group, None] * self.m[self.group])
+        location, scale = self.blocks[name]
+        if scale.ndim == 3:
+            return dist.MultivariateNormal(location, scale_tril=scale)
+        return dist.Normal(location, scale).to_event(1)
+
+    def from_standard(self, name: str, xi: jax.Array) -> jax.Array:
+        """A block's coordinates from standard normal ``xi`` (the non-centred form)."""
+        location, scale = self.blocks[name]
+        if scale.ndim == 3:
+            return location + jnp.einsum("skj,sj->sk", scale, xi)
+        return location + scale * xi
+
+    def subject_gamma(self, S: int, dtype: Any) -> jax.Array:
+        """Every subject's γ (S, N) about its group's, with the sites ``gamma_z``,
+        ``pop_gamma`` and ``gamma``."""
+        low, high = (jnp.asarray(x, dtype) for x in self.gamma[2:])
+        N = self.g_loc.shape[-1]
+        with numpyro.plate("subject_gamma", S, dim=-1):
+            gz = numpyro.sample("gamma_z", dist.Normal(0.0, 1.0).expand([N]).to_event(1))
+        width = high - low
+        numpyro.deterministic("pop_gamma", low + width * jax.nn.sigmoid(self.g_loc))
+        g = self.group
+        return numpyro.deterministic(
+            "gamma", low + width * jax.nn.sigmoid(self.g_loc[g] + self.g_spread[g] * gz)
+        )
+
+
+def _subject_coordinates(
+    pop: _Population,
+    blocks: dict[str, tuple[int, int]],
+    whitening: Whitening | None,
+    noncentred: tuple[str, ...],
+    S: int,
+    dtype: Any,
+) -> jax.Array:
+    """The subjects' coordinates ψ (S, K): non-centred blocks from standard normals, the
+    centred ones through the whitening, with the population's density as a factor."""
+    noncentred, cen, nonc = split_coordinates(blocks, noncentred, pop.population)
+    K = max(b for _, b in blocks.values())  # subject_dims
+    theta = jnp.zeros((S, K), dtype)
+    loc = jnp.zeros((S, K), dtype) if whitening is None else jnp.asarray(whitening.loc, dtype)
+    if nonc:
+        with numpyro.plate("subject", S, dim=-1):
+            values = []
+            for name in noncentred:
+                d = blocks[name][1] - blocks[name][0]
+                xi = numpyro.sample(f"{name}_xi", dist.Normal(0.0, 1.0).expand([d]).to_event(1))
+                values.append(pop.from_standard(name, xi))
+        theta = theta.at[:, jnp.asarray(nonc)].set(jnp.concatenate(values, axis=-1))
+    log_pop = jnp.zeros(S, dtype)
+    if cen:
+        v = numpyro.sample(
+            "subject_v", dist.ImproperUniform(dist.constraints.real_vector, (S,), (len(cen),))
+        )
+        theta_c = loc[:, jnp.asarray(cen)]
+        if whitening is None:
+            theta_c = theta_c + v
+        else:
+            theta_c = theta_c + jnp.einsum(
+                "skj,sj->sk", jnp.asarray(whitening.scale_tril, dtype), v
+            )
+            if nonc:
+                theta_c = theta_c + jnp.einsum(
+                    "skj,sj->sk",
+                    jnp.asarray(whitening.regression, dtype),
+                    theta[:, jnp.asarray(nonc)] - loc[:, jnp.asarray(nonc)],
+                )
+        theta = theta.at[:, jnp.asarray(cen)].set(theta_c)
+        for name, (a, b) in blocks.items():
+            if name in noncentred:
+                continue
+            x = theta[:, a:b]
+            if name == "weights" and pop.population == "dirichlet":
+                # density of the clr coordinates: Dirichlet of w times the Jacobian ∏ w
+                log_w = jax.nn.log_softmax(x @ pop.V.T, axis=-1)
+                log_pop = log_pop + pop.dist(name).log_prob(jnp.exp(log_w)) + log_w.sum(-1)
+            else:
+                log_pop = log_pop + pop.dist(name).log_prob(x)
+    numpyro.factor("subject_population", jnp.sum(log_pop))
+    return theta
 
 
 def initial_inverse_mass(
@@ -679,7 +721,7 @@ class _Cohort:
     modules: list[str]
     gamma_tables: GammaSplines | None
     states: np.ndarray | None  # (S, T, N)
-    gamma_args: tuple  # knots, coefficients, low, high (None, None, 0.5, 0.99 without γ)
+    gamma_args: tuple | None  # knots, coefficients, low, high (None without γ)
 
 
 def _cohort_inputs(
@@ -691,7 +733,7 @@ def _cohort_inputs(
 ) -> _Cohort:
     """Check the cohort's arrays and fill in the design's defaults."""
     gamma_tables, states = (None, None) if gamma is None else gamma
-    gamma_args: tuple = (None, None, 0.5, 0.99)
+    gamma_args = None
     if gamma_tables is not None:
         if F is not None or states is None:
             raise InputError("with free gamma give the module states (states=), not F")
@@ -768,9 +810,9 @@ def _sampler_start(c: _Cohort, model: CohortModel) -> _Start:
         data.counts,
         c.group,
         eta,
-        *(np.asarray(x, np.float32) for x in whitening),
+        Whitening(*(np.asarray(x, np.float32) for x in whitening)),
         None if c.gamma_tables is not None else chosen_features(data.F, data.counts),
-        *c.gamma_args,
+        c.gamma_args,
     )
     kwargs = {
         "n_groups": len(c.groups),
@@ -835,11 +877,8 @@ def _cohort_draws(
         hierarchical_model,
         start.args,
         start.kwargs,
-        chains=sampler.chains,
-        warmup=sampler.warmup,
-        draws=sampler.draws,
+        settings=sampler,
         seed=seed,
-        target_accept=sampler.target_accept,
         workers=workers,
         progress=progress,
         desc=f"NUTS, {S} subjects",

@@ -44,8 +44,8 @@ the bias being estimated too.
 
 Free discount factors
 ---------------------
-With ``gamma_tables`` (:class:`~bayes_modirl.inference.gamma_splines.GammaSplines`) and the module
-``states`` (T, N), every module's γ is estimated too, on the range of NUTS's uniform prior
+With ``gamma`` (:class:`~bayes_modirl.inference.gamma_splines.FreeGamma`: the splines and
+the module states (T, N)), every module's γ is estimated too, on the range of NUTS's uniform prior
 (default the spline grid's, [0.5, 0.99]): the unit Q-values are the spline's at γ
 (:func:`~bayes_modirl.inference.model.gamma_features`), and γ enters the optimiser through
 the bijection ``γ = low + (high - low) * sigmoid(v)``, ``v`` in ``R^N``, appended to the
@@ -66,6 +66,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from functools import partial
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -81,7 +82,7 @@ from bayes_modirl.inference._validate import (
     check_eta,
 )
 from bayes_modirl.inference.batch import BatchEstimate, check_batch, map_chunks
-from bayes_modirl.inference.gamma_splines import GammaSplines
+from bayes_modirl.inference.gamma_splines import FreeGamma
 from bayes_modirl.inference.likelihood import log_likelihood
 from bayes_modirl.inference.model import gamma_features
 from bayes_modirl.inference.newton import minimise
@@ -305,9 +306,7 @@ def fit_mle(
     mask: np.ndarray | None = None,
     factorised: bool = False,
     action_bias: bool = False,
-    gamma_tables: GammaSplines | None = None,
-    states: np.ndarray | None = None,
-    gamma_range: tuple[float, float] | None = None,
+    gamma: FreeGamma | None = None,
     gamma_starts: Sequence[float] | None = None,
     gtol: float = 1e-9,
     max_iter: int = 1000,
@@ -317,7 +316,7 @@ def fit_mle(
     Parameters
     ----------
     F : array_like, shape (T, N, A), or None
-        Unit Q-values; ``None`` with ``gamma_tables`` (then ``states`` give the data).
+        Unit Q-values; ``None`` with ``gamma`` (then its states give the data).
     actions : array_like of int, shape (T,)
         Observed actions.
     eta : float, optional
@@ -331,19 +330,14 @@ def fit_mle(
         Maximise the paper's factorised likelihood (Eq. 14) instead of the joint one.
     action_bias : bool, default False
         Estimate intrinsic action preferences too (zero-sum, see the module docstring).
-    gamma_tables : GammaSplines, optional
-        Q-tables as splines in γ
-        (:class:`~bayes_modirl.inference.gamma_splines.GammaSplines`, built by the world
-        layer's ``gamma_qtables``): every
-        module's discount factor is then estimated on ``gamma_range`` (see the module
-        docstring). Needs ``states``.
-    states : array_like of int, shape (T, N), optional
-        Module state indices of every step, with ``gamma_tables``.
-    gamma_range : (float, float), optional
-        Range of a free γ; default the spline grid's (NUTS's prior range).
+    gamma : FreeGamma, optional
+        Estimate every module's discount factor too, on the range of ``gamma`` (default the
+        spline grid's, NUTS's prior range), with the Q-tables as splines in γ and the module
+        states of every step (:class:`~bayes_modirl.inference.gamma_splines.FreeGamma`; see
+        the module docstring).
     gamma_starts : sequence of float, optional
         Starting γ of the optimiser (each the same for every module; the best optimum is
-        kept). Default: the points 1/6, 1/2 and 5/6 of the way through ``gamma_range``.
+        kept). Default: the points 1/6, 1/2 and 5/6 of the way through the range.
     gtol : float, default 1e-9
         Gradient tolerance of the optimiser, relative to the number of real steps.
     max_iter : int, default 1000
@@ -354,26 +348,22 @@ def fit_mle(
     PointEstimate
         ``method`` is ``"mle"`` or ``"map"``; ``details`` holds ``kkt_residual``;
         ``action_bias`` and ``action_bias_sd`` (A,) are set with ``action_bias``, ``gamma``
-        and ``gamma_sd`` (N,) with ``gamma_tables`` (``gamma_sd`` NaN for a γ at an end of
+        and ``gamma_sd`` (N,) with ``gamma`` (``gamma_sd`` NaN for a γ at an end of
         its range), and then ``details`` also holds ``gamma_low`` and ``gamma_high``.
 
     Raises
     ------
     InputError
         If some ``alpha < 1`` (no posterior mode exists), for an action bias with the
-        factorised likelihood, for ``gamma_tables`` without ``states`` (or with ``F``), or
-        for a γ range or start outside the spline grid.
+        factorised likelihood, for ``gamma`` with ``F``, or for a γ range or start outside
+        the spline grid.
     """
     gamma_bounds = None
-    if gamma_tables is not None:
+    if gamma is not None:
         if F is not None:
             raise InputError("with free gamma give the module states (states=), not F")
-        F, gamma_bounds = (
-            state_codes(gamma_tables, states),
-            check_gamma_range(gamma_tables, gamma_range),
-        )
-    elif states is not None:
-        raise InputError("states are the data of a free-gamma fit; give gamma_tables as well")
+        F = state_codes(gamma.tables, gamma.states)
+        gamma_bounds = check_gamma_range(gamma.tables, gamma.range)
     F, actions, mask = check_data(F, actions, mask)
     n = F.shape[1]
     alpha_vec, eta = _check_prior(alpha, eta, n)
@@ -388,58 +378,57 @@ def fit_mle(
         v_starts = [np.full(n, v) for v in _gamma_start_coordinates(gamma_bounds, gamma_starts)]
 
     with jax.enable_x64(True):
+        gamma_arrays = None
+        if gamma_bounds is not None:
+            gamma_arrays = (*gamma.tables.spline_arrays(), *gamma_bounds)
+
+        def f64(x: Any) -> jax.Array | None:
+            return None if x is None else jnp.asarray(x, jnp.float64)
+
         args = (
-            jnp.asarray(F, jnp.float64),
+            f64(F),
             jnp.asarray(actions),
             jnp.asarray(mask),
-            jnp.asarray(1.0 if eta_free else eta, jnp.float64),
-            jnp.asarray(alpha_vec, jnp.float64),
-            None if bias_basis is None else jnp.asarray(bias_basis, jnp.float64),
-            None
-            if gamma_bounds is None
-            else tuple(
-                jnp.asarray(x, jnp.float64) for x in (*gamma_tables.spline_arrays(), *gamma_bounds)
-            ),
+            f64(1.0 if eta_free else eta),
+            f64(alpha_vec),
+            f64(bias_basis),
+            None if gamma_arrays is None else tuple(f64(x) for x in gamma_arrays),
         )
-
-        def fun(u: np.ndarray) -> tuple[float, np.ndarray]:
-            value, grad = _value_and_grad(jnp.asarray(u), *args, **static)
-            return float(value), np.asarray(grad)
-
-        def hess(u: np.ndarray) -> np.ndarray:
-            return np.asarray(_hessian(jnp.asarray(u), *args, **static))
-
         u_w = np.full(n, -np.log(n)) if eta_free else np.zeros(n - 1)
-        res = None
-        for v0 in v_starts:
-            u0 = np.concatenate([u_w, np.zeros(n_bias), v0])
-            if u0.size == 0:  # one module, eta fixed: nothing to estimate
-                found = scipy.optimize.OptimizeResult(
-                    x=u0, success=True, message="nothing to fit", nit=0
-                )
-                found.fun = fun(u0)[0]
-            else:
-                found = scipy.optimize.minimize(
-                    fun,
-                    u0,
-                    jac=True,
-                    hess=hess,
-                    method="trust-exact",
-                    options={"gtol": gtol * max(n_real, 1), "maxiter": max_iter},
-                )
-            if res is None or found.fun < res.fun:
-                res = found
+        starts = [np.concatenate([u_w, np.zeros(n_bias), v0]) for v0 in v_starts]
+        res = _best_of(starts, args, static, gtol * max(n_real, 1), max_iter)
         theta_j = _from_unconstrained(jnp.asarray(res.x), eta_free, n)
-        theta = np.asarray(theta_j)
         hess_nat, ll, kkt = (np.asarray(x) for x in _optimality_jit(theta_j, *args, **static))
         gamma_hat = None if gamma_bounds is None else np.asarray(_gamma_of(theta_j[-n:], args[-1]))
-    w, eta_hat, beta = _natural_estimates(theta[:n], eta)
-    ll, kkt = float(ll), float(kkt)
+    return _estimate(
+        res, np.asarray(theta_j), hess_nat, float(ll), float(kkt), gamma_hat, gamma_bounds,
+        eta=eta, alpha=alpha_vec, bias_basis=bias_basis, n_real=n_real,
+    )  # fmt: skip
 
+
+def _estimate(
+    res: scipy.optimize.OptimizeResult,
+    theta: np.ndarray,
+    hess_nat: np.ndarray,
+    ll: float,
+    kkt: float,
+    gamma_hat: np.ndarray | None,
+    gamma_bounds: tuple[float, float] | None,
+    *,
+    eta: float | None,
+    alpha: np.ndarray,
+    bias_basis: np.ndarray | None,
+    n_real: int,
+) -> PointEstimate:
+    """The :class:`PointEstimate` at the optimum ``theta`` (natural coordinates) with its
+    Laplace standard errors from the Hessian there; converged by the KKT residual."""
+    n = len(alpha)
+    eta_free = eta is None
+    n_bias = 0 if bias_basis is None else bias_basis.shape[1]
+    w, eta_hat, beta = _natural_estimates(theta[:n], eta)
     # The KKT conditions decide: near the optimum trust-exact may stop with a "cannot
     # improve" status because the objective no longer changes in float64.
     kkt_tol = 1e-6 * max(n_real, 1)
-    converged = bool(kkt <= kkt_tol)
     message = f"{res.message}; KKT residual {kkt:.3g} (tolerance {kkt_tol:.3g})"
     w_sd, eta_sd, bias_sd, gamma_sd = _laplace_sd(
         hess_nat, theta, eta_free, bias_basis, gamma_bounds
@@ -451,14 +440,14 @@ def fit_mle(
         if gamma_sd is not None:  # no Laplace approximation at an end of the range
             gamma_sd = np.where(gamma_at_end(gamma_hat, low, high), np.nan, gamma_sd)
     return PointEstimate(
-        method="mle" if np.all(alpha_vec == 1) else "map",
+        method="mle" if np.all(alpha == 1) else "map",
         w=w,
         eta=float(eta_hat),
         beta=beta,
         eta_free=eta_free,
         n_steps=n_real,
         log_likelihood=ll,
-        converged=converged,
+        converged=bool(kkt <= kkt_tol),
         message=message,
         iterations=int(res.nit),
         objective=float(res.fun),
@@ -470,6 +459,40 @@ def fit_mle(
         gamma_sd=gamma_sd,
         details=details,
     )
+
+
+def _best_of(
+    starts: list[np.ndarray], args: tuple, static: dict, gtol: float, max_iter: int
+) -> scipy.optimize.OptimizeResult:
+    """The lowest of SciPy's trust-exact minima of the negative log posterior from each
+    start (unconstrained coordinates); with nothing to estimate, the start itself."""
+
+    def fun(u: np.ndarray) -> tuple[float, np.ndarray]:
+        value, grad = _value_and_grad(jnp.asarray(u), *args, **static)
+        return float(value), np.asarray(grad)
+
+    def hess(u: np.ndarray) -> np.ndarray:
+        return np.asarray(_hessian(jnp.asarray(u), *args, **static))
+
+    res = None
+    for u0 in starts:
+        if u0.size == 0:  # one module, eta fixed: nothing to estimate
+            found = scipy.optimize.OptimizeResult(
+                x=u0, success=True, message="nothing to fit", nit=0
+            )
+            found.fun = fun(u0)[0]
+        else:
+            found = scipy.optimize.minimize(
+                fun,
+                u0,
+                jac=True,
+                hess=hess,
+                method="trust-exact",
+                options={"gtol": gtol, "maxiter": max_iter},
+            )
+        if res is None or found.fun < res.fun:
+            res = found
+    return res
 
 
 def _gamma_start_coordinates(
@@ -544,10 +567,9 @@ def fit_mle_batch(
 
     Parameters
     ----------
-    F : array_like, shape (B, T, N, A)
-        Unit Q-values of each data set.
-    actions : array_like of int, shape (B, T)
-        Observed actions.
+    F, actions : array_like, shapes (B, T, N, A) and (B, T)
+        Unit Q-values and observed actions of every data set (as
+        :func:`~bayes_modirl.inference.batch.check_batch` takes them).
     eta, alpha, factorised, gtol
         As for :func:`fit_mle` (the same for every data set).
     mask : array_like of bool, shape (B, T), optional
@@ -557,7 +579,7 @@ def fit_mle_batch(
     chunk : int, default 1024
         Data sets per compiled call.
     progress : bool, optional
-        Progress bar over data sets (default: when there is more than one chunk).
+        As for :func:`~bayes_modirl.inference.batch.map_chunks`.
 
     Returns
     -------

@@ -22,8 +22,8 @@ constraint alone. The default prior is ``eta ~ LogNormal(log 10, 1.5)``: it is p
 agent prefers higher values), scale-free on the log scale, and its central 95% interval
 (about 0.5 to 190) runs from nearly random choice to nearly deterministic choice for unit
 Q-values whose spread across actions is of order 0.1 to 1 (the default world's modules), so
-the likelihood, not the prior, decides where eta lies. Change ``eta_prior_loc`` and
-``eta_prior_scale`` when the Q-values are on another scale.
+the likelihood, not the prior, decides where eta lies. Change ``eta_prior`` (its ``(loc, scale)``)
+when the Q-values are on another scale.
 
 Free discount factors
 ---------------------
@@ -54,7 +54,9 @@ actions finite.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
@@ -72,6 +74,7 @@ __all__ = [
     "ACTION_BIAS_SCALE",
     "ETA_PRIOR",
     "FactorisedSoftmax",
+    "ModelOptions",
     "gamma_features",
     "modirl_model",
 ]
@@ -81,6 +84,38 @@ ETA_PRIOR: tuple[float, float] = (math.log(10.0), 1.5)
 
 ACTION_BIAS_SCALE: float = 1.0
 """Default scale (nats) of the zero-sum normal prior on the intrinsic action preferences."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelOptions:
+    """The options of the model of one data set (see :func:`modirl_model`).
+
+    Attributes
+    ----------
+    eta : float, optional
+        Fixed inverse temperature; ``None`` infers it under the LogNormal prior
+        ``eta_prior``.
+    alpha : float or sequence of float
+        Dirichlet concentration of the weights (scalar or one per module).
+    eta_prior : (float, float)
+        ``(loc, scale)`` of the LogNormal prior of a free eta.
+    action_bias : bool
+        Add intrinsic action preferences ``action_bias`` (A,), zero-sum, to the logits. A
+        bias is the same at every step, so collapsed data stay exact.
+    action_bias_scale : float
+        Scale (nats) of their zero-sum normal prior.
+    factorised : bool
+        Use the paper's factorised likelihood (Eq. 14) instead of the joint softmax. The
+        pointwise log-likelihood then holds Eq. 14's per-step factors, which are not
+        normalised over actions (so PSIS-LOO on them is not meaningful).
+    """
+
+    eta: float | None = None
+    alpha: float | Sequence[float] = 1.0
+    eta_prior: tuple[float, float] = ETA_PRIOR
+    action_bias: bool = False
+    action_bias_scale: float = ACTION_BIAS_SCALE
+    factorised: bool = False
 
 
 class FactorisedSoftmax(dist.CategoricalLogits):
@@ -145,13 +180,10 @@ def modirl_model(
     mask: ArrayLike | None = None,
     alpha: ArrayLike = 1.0,
     eta: ArrayLike | None = None,
-    eta_prior_loc: ArrayLike = ETA_PRIOR[0],
-    eta_prior_scale: ArrayLike = ETA_PRIOR[1],
+    eta_prior: tuple[ArrayLike, ArrayLike] = ETA_PRIOR,
     counts: ArrayLike | None = None,
     bias_scale: ArrayLike | None = None,
-    gamma_tables: tuple[ArrayLike, ArrayLike] | None = None,
-    gamma_low: ArrayLike = 0.5,
-    gamma_high: ArrayLike = 0.99,
+    gamma: tuple[ArrayLike, ArrayLike, ArrayLike, ArrayLike] | None = None,
     *,
     factorised: bool = False,
 ) -> None:
@@ -173,9 +205,9 @@ def modirl_model(
         Dirichlet concentration of the weights.
     eta : float, optional
         Fixed inverse temperature; ``None`` makes it a latent variable with a
-        ``LogNormal(eta_prior_loc, eta_prior_scale)`` prior (see the module docstring).
-    eta_prior_loc, eta_prior_scale : float
-        Parameters of the LogNormal prior of a free eta.
+        ``LogNormal(*eta_prior)`` prior (see the module docstring).
+    eta_prior : (float, float)
+        ``(loc, scale)`` of the LogNormal prior of a free eta.
     counts : array_like, shape (A, U), optional
         Collapsed data, rows last (see :mod:`bayes_modirl.inference.sufficient`): ``F`` then
         has shape (N, A, U) and holds distinct rows, and ``counts[a, u]`` is the number of
@@ -187,13 +219,11 @@ def modirl_model(
         Scale of the zero-sum normal prior of intrinsic action preferences added to the
         logits (see the module docstring); ``None`` (default) leaves them out, which, like
         ``eta=None``, changes the model's structure.
-    gamma_tables : (array_like, array_like), optional
+    gamma : (array_like, array_like, float, float), optional
         Knots (G,) and spline coefficients (N, G - 1, 4, S, A) of the Q-tables as functions
-        of γ: each module's γ is then free with a ``Uniform(gamma_low, gamma_high)`` prior,
-        and ``F`` holds module state indices instead of features (see the module
-        docstring and :func:`gamma_features`).
-    gamma_low, gamma_high : float
-        Range of the uniform prior of a free γ (inside the spline's grid).
+        of γ, and the range ``(low, high)`` (inside the spline's grid) of γ's uniform prior:
+        each module's γ is then free, and ``F`` holds module state indices instead of
+        features (see the module docstring and :func:`gamma_features`).
     factorised : bool, default False
         Observe actions through the paper's factorised Eq. 14 (:class:`FactorisedSoftmax`)
         instead of the joint softmax. For replication of the paper only.
@@ -201,20 +231,21 @@ def modirl_model(
     Notes
     -----
     Sample sites: ``w`` (N,), ``eta`` () when free, ``action_bias`` (A,) with
-    ``bias_scale``, ``gamma`` (N,) with ``gamma_tables``, deterministic ``beta`` (N,),
+    ``bias_scale``, ``gamma`` (N,) with ``gamma``, deterministic ``beta`` (N,),
     and the observed ``action`` (T,) (or the factor ``action_counts`` () for collapsed data).
     """
     F = jnp.asarray(F)
     N, A = F.shape[1:] if counts is None else F.shape[:2]
     concentration = jnp.broadcast_to(jnp.asarray(alpha, dtype=F.dtype), (N,))
     w = numpyro.sample("w", dist.Dirichlet(concentration))
-    if gamma_tables is not None:
-        low = jnp.broadcast_to(jnp.asarray(gamma_low, F.dtype), (N,))
-        high = jnp.broadcast_to(jnp.asarray(gamma_high, F.dtype), (N,))
-        gamma = numpyro.sample("gamma", dist.Uniform(low, high).to_event(1))
-        F = gamma_features(F, gamma_tables, gamma, rows_last=counts is not None)
+    if gamma is not None:
+        *tables, low, high = gamma
+        low = jnp.broadcast_to(jnp.asarray(low, F.dtype), (N,))
+        high = jnp.broadcast_to(jnp.asarray(high, F.dtype), (N,))
+        g = numpyro.sample("gamma", dist.Uniform(low, high).to_event(1))
+        F = gamma_features(F, tuple(tables), g, rows_last=counts is not None)
     if eta is None:
-        eta = numpyro.sample("eta", dist.LogNormal(eta_prior_loc, eta_prior_scale))
+        eta = numpyro.sample("eta", dist.LogNormal(*eta_prior))
     numpyro.deterministic("beta", eta * w)
     bias = None
     if bias_scale is not None:

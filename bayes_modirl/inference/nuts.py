@@ -29,15 +29,21 @@ sampled arrays smaller; each gradient then costs by distinct rows, not by steps,
 posterior is the same. Collapsed data can also be given directly (``counts``). The pointwise
 log-likelihood and posterior-predictive groups hold one value per step and draw; by default
 they are attached only while that is at most :data:`MAX_POINTWISE` values.
+
+``constant_data`` holds ``F`` per step, or for collapsed data ``F`` per distinct row (dim
+``row``) and ``step_row`` (the row of each step). With free γ, ``constant_data`` ``F`` holds
+the features at the posterior mean of γ and ``states`` (step, module) the state indices; the
+pointwise log-likelihood and the predictive draws use each draw's own γ.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from functools import partial
-from typing import Literal
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -55,9 +61,9 @@ from bayes_modirl.inference._validate import (
     check_modules,
 )
 from bayes_modirl.inference.chains import available_cores
-from bayes_modirl.inference.gamma_splines import GammaSplines
-from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR, modirl_model
-from bayes_modirl.inference.nuts_core import NutsSettings, chain_keys, chains_program
+from bayes_modirl.inference.gamma_splines import FreeGamma, GammaSplines
+from bayes_modirl.inference.model import ModelOptions, modirl_model
+from bayes_modirl.inference.nuts_core import ChainMethod, NutsSettings, chain_keys, chains_program
 from bayes_modirl.inference.sufficient import (
     COLLAPSE_MIN_STEPS,
     Collapsed,
@@ -71,9 +77,11 @@ from bayes_modirl.inference.sufficient import (
 
 __all__ = [
     "MAX_POINTWISE",
+    "NUTS_SETTINGS",
     "THREADS_MAX_BYTES",
     "X64_MIN_STEPS",
     "check_gamma_range",
+    "nuts_arguments",
     "run_nuts",
     "state_codes",
 ]
@@ -82,7 +90,12 @@ MAX_POINTWISE: int = 100_000_000
 """Most values (chains x draws x steps) of a default pointwise group (0.4 GB in float32)."""
 
 X64_MIN_STEPS: int = 65_536
-"""Fewest steps for which NUTS samples in float64 by default (see ``x64`` of run_nuts)."""
+"""Fewest steps for which NUTS samples in float64 by default (``x64`` of :func:`run_nuts`).
+
+The log density of T steps is of order T nats, and float32 resolves it only to about
+``T * 6e-8`` nats: from some 10^5 steps on, that rounding is as large as the energy changes
+NUTS must see, and the step size collapses. On a CPU float64 costs about as much as float32.
+"""
 
 THREADS_MAX_BYTES: int = 128 * 1024
 """Largest per-row array (actions x rows) for which ``"parallel"`` runs chains in threads.
@@ -92,8 +105,6 @@ temporaries of that size; above glibc's mmap threshold (128 KiB) those made in o
 land in per-thread malloc arenas, which fragment and hold on to freed memory (several GB
 over a fit of 10^6 steps), while in one thread they are returned to the system.
 """
-
-ChainMethod = Literal["parallel", "sequential", "vectorized"]
 
 
 @partial(jax.jit, static_argnames=("settings", "factorised"))
@@ -124,8 +135,9 @@ def _sample(
         settings,
         sites=("w", "eta", "action_bias", "gamma"),
     )
-    model_args = (F, None, None, alpha, eta, eta_prior_loc, eta_prior_scale, counts)
-    model_args = (*model_args, bias_scale, gamma_tables, gamma_low, gamma_high)
+    gamma = None if gamma_tables is None else (*gamma_tables, gamma_low, gamma_high)
+    eta_prior = (eta_prior_loc, eta_prior_scale)
+    model_args = (F, None, None, alpha, eta, eta_prior, counts, bias_scale, gamma)
     return program(keys, 0, None, None, chain_ids, *model_args)
 
 
@@ -224,34 +236,26 @@ def _pointwise(flag: bool | None, n_values: int) -> bool:
     return n_values <= MAX_POINTWISE if flag is None else bool(flag)
 
 
+NUTS_SETTINGS = NutsSettings(warmup=500, draws=1000, chains=4, dense_mass=True)
+"""The default sampler settings of :func:`run_nuts`. The dense mass matrix: with a free eta
+the posterior is a ridge (only ``beta = eta * w`` is well identified), which a dense metric
+crosses in far fewer leapfrog steps; it costs nothing with N + 1 parameters."""
+
+
 def run_nuts(
-    F: np.ndarray,
+    F: np.ndarray | None,
     actions: np.ndarray | None,
     *,
-    eta: float | None = None,
-    alpha: float | Sequence[float] = 1.0,
+    model: ModelOptions | None = None,
+    sampler: NutsSettings = NUTS_SETTINGS,
+    seed: int = 0,
     mask: np.ndarray | None = None,
     counts: np.ndarray | None = None,
     collapse: bool | None = None,
     modules: Sequence[str] | None = None,
-    draws: int = 1000,
-    warmup: int = 500,
-    chains: int = 4,
-    seed: int = 0,
-    chain_method: ChainMethod = "parallel",
-    target_accept: float = 0.8,
-    max_tree_depth: int = 10,
-    dense_mass: bool = True,
     x64: bool | None = None,
-    eta_prior: tuple[float, float] = ETA_PRIOR,
-    action_bias: bool = False,
-    action_bias_scale: float = ACTION_BIAS_SCALE,
-    factorised: bool = False,
-    log_likelihood: bool | None = None,
-    posterior_predictive: bool | None = None,
-    gamma_tables: GammaSplines | None = None,
-    states: np.ndarray | None = None,
-    gamma_range: tuple[float, float] | None = None,
+    pointwise: bool | None = None,
+    gamma: FreeGamma | None = None,
 ) -> xr.DataTree:
     """Sample the posterior of the module weights (and eta, and the γ) with NUTS.
 
@@ -259,14 +263,18 @@ def run_nuts(
     ----------
     F : array_like, shape (T, N, A), or None
         Unit Q-values ``F[t, n, a]``; with ``counts``, the distinct rows (U, N, A);
-        ``None`` with ``gamma_tables`` (then ``states`` give the data).
+        ``None`` with ``gamma`` (then its states give the data).
     actions : array_like of int, shape (T,), or None
         Observed actions; ``None`` when ``counts`` are given.
-    eta : float, optional
-        Fixed inverse temperature; ``None`` (default) infers it under the LogNormal prior
-        ``eta_prior`` (see :mod:`bayes_modirl.inference.model`).
-    alpha : float or sequence of float, default 1.0
-        Dirichlet concentration of the weights (scalar or one per module).
+    model : ModelOptions, optional
+        η fixed or free and its prior, the weights' prior, the action bias, the factorised
+        likelihood (:class:`~bayes_modirl.inference.model.ModelOptions`).
+    sampler : NutsSettings, default :data:`NUTS_SETTINGS`
+        :class:`~bayes_modirl.inference.nuts_core.NutsSettings`; ``"parallel"`` chains run
+        in threads for data of at most :data:`THREADS_MAX_BYTES` per row array (else as
+        ``"sequential"``; the root attribute ``threads`` says how many ran).
+    seed : int
+        Seed of the PRNG key; the same seed and data give the same draws.
     mask : array_like of bool, shape (T,), optional
         ``False`` for padding steps.
     counts : array_like of int, shape (U, A), optional
@@ -275,210 +283,231 @@ def run_nuts(
         describes the ``counts.sum()`` steps ordered by row and action.
     collapse : bool, optional
         Sample on the data collapsed to distinct rows (``True``), step by step (``False``),
-        or (``None``, default) collapse from
-        :data:`~bayes_modirl.inference.sufficient.COLLAPSE_MIN_STEPS` steps on when that
-        makes the sampled arrays smaller. The posterior is the same either way.
+        or (``None``, default) as the module docstring says. The posterior is the same.
     modules : sequence of str, optional
         Module names for the ``module`` coordinate.
-    draws, warmup, chains : int
-        Kept draws and warm-up (adaptation) iterations per chain, and number of chains.
-    seed : int
-        Seed of the PRNG key; the same seed and data give the same draws.
-    chain_method : {"parallel", "sequential", "vectorized"}, default "parallel"
-        Share the chains out over the CPU cores in threads (each thread running its chains
-        one after another; for data of at most :data:`THREADS_MAX_BYTES` per row array,
-        else as ``"sequential"``), run them all one after another in the calling thread, or
-        vectorise them with :func:`jax.vmap` (for accelerators). The draws do not depend
-        on it; the root attribute ``threads`` says how many threads ran.
-    target_accept : float, default 0.8
-        Target acceptance probability of the step-size adaptation.
-    max_tree_depth : int, default 10
-        Maximum NUTS tree depth.
-    dense_mass : bool, default True
-        Adapt a dense mass matrix (``False``: a diagonal one). With a free eta the posterior
-        is a ridge (only ``beta = eta * w`` is well identified), which a dense metric
-        crosses in far fewer leapfrog steps; it costs nothing with N + 1 parameters.
     x64 : bool, optional
         Sample in float64 (``True``) or float32 (``False``). Default: float64 from
-        :data:`X64_MIN_STEPS` steps on. The log density of T steps is of order T nats, and
-        float32 resolves it only to about ``T * 6e-8`` nats: from some 10^5 steps on, that
-        rounding is as large as the energy changes NUTS must see, and the step size
-        collapses. On a CPU float64 costs about as much as float32.
-    eta_prior : (float, float)
-        ``(loc, scale)`` of the LogNormal prior of a free eta.
-    action_bias : bool, default False
-        Add intrinsic action preferences ``action_bias`` (A,), zero-sum, to the logits
-        (see :mod:`bayes_modirl.inference.model`). A bias is the same at every step, so
-        collapsed data stay exact.
-    action_bias_scale : float, default 1.0
-        Scale (nats) of their zero-sum normal prior.
-    factorised : bool, default False
-        Use the paper's factorised likelihood (Eq. 14) instead of the joint softmax. The
-        ``log_likelihood`` group then holds Eq. 14's per-step factors, which are not
-        normalised over actions (so PSIS-LOO on them is not meaningful).
-    log_likelihood, posterior_predictive : bool, optional
+        :data:`X64_MIN_STEPS` steps on (why: see there).
+    pointwise : bool, optional
         Attach the pointwise log-likelihood and posterior-predictive actions (one value per
         chain, draw and step). Default: when that is at most :data:`MAX_POINTWISE` values
         (with free γ, values times modules, which the features of every draw take).
-    gamma_tables : GammaSplines, optional
-        Q-tables as splines in γ
-        (:class:`~bayes_modirl.inference.gamma_splines.GammaSplines`, built by the world
-        layer's ``gamma_qtables``): every
-        module's discount factor is then inferred, with a uniform prior on ``gamma_range``
-        (see :mod:`bayes_modirl.inference.model`). The data are then ``states``, not ``F``;
-        long recordings are collapsed on the state indices (distinct tuples of module
+    gamma : FreeGamma, optional
+        Infer every module's discount factor, with the Q-tables as splines in γ
+        (:class:`~bayes_modirl.inference.gamma_splines.FreeGamma`: the splines, the module
+        states of every step, the prior's range; see :mod:`bayes_modirl.inference.model`).
+        Long recordings are then collapsed on the state indices (distinct tuples of module
         states, exact for every γ).
-    states : array_like of int, shape (T, N), optional
-        Module state indices of every step, with ``gamma_tables``.
-    gamma_range : (float, float), optional
-        Range of the uniform prior of a free γ; default the spline grid's range.
 
     Returns
     -------
     xarray.DataTree
-        Groups ``posterior`` (``w``, ``beta``, ``eta`` when free, ``action_bias``
-        (chain, draw, action) with ``action_bias``), ``sample_stats``
-        (``diverging``, ``n_steps``, ``tree_depth``, ``reached_max_tree_depth``,
-        ``acceptance_rate``, ``energy``, ``lp``, ``step_size``), ``log_likelihood``,
-        ``posterior_predictive``, ``observed_data``, ``constant_data``, and ``gamma``
-        (chain, draw, module) with ``gamma_tables``; the configuration in
-        the root attributes (``n_rows``: the rows sampled on, ``collapsed``: whether they
-        were distinct rows). ``constant_data`` holds ``F`` per step, or for collapsed data
-        ``F`` per distinct row (dim ``row``) and ``step_row`` (the row of each step). With
-        free γ, ``constant_data`` ``F`` holds the features at the posterior mean of γ and
-        ``states`` (step, module) the state indices; the pointwise log-likelihood and the
-        predictive draws use each draw's own γ.
+        ``posterior`` (``w``, ``beta``, ``eta`` when free, ``action_bias``, ``gamma``),
+        ``sample_stats`` (:data:`~bayes_modirl.inference.nuts_core.STATS`, ``tree_depth``,
+        ``reached_max_tree_depth``), ``log_likelihood``, ``posterior_predictive``,
+        ``observed_data``, ``constant_data`` (see the module docstring) and the
+        configuration in the root attributes (``n_rows``: the rows sampled on,
+        ``collapsed``: whether they were distinct rows).
 
     Raises
     ------
     InputError
         For bad arrays or arguments, or an action bias with the factorised likelihood.
     """
-    bias_scale = check_action_bias(action_bias, action_bias_scale, factorised)
-    gamma_args, gamma_bounds = (None, (0.5, 0.99))
-    if gamma_tables is not None:
-        if counts is not None or F is not None:
-            raise InputError("with free gamma give the module states (states=), not F or counts")
-        F, gamma_bounds = (
-            state_codes(gamma_tables, states),
-            check_gamma_range(gamma_tables, gamma_range),
-        )
-        gamma_args = gamma_tables.spline_arrays()
-    elif states is not None:
-        raise InputError("states are the data of a free-gamma fit; give gamma_tables as well")
-    if counts is not None:
-        if actions is not None or mask is not None:
-            raise InputError("give either actions (and a mask) or counts, not both")
-        F, counts = check_counts(F, counts)
-        actions, step_row = expand_counts(counts)
-        mask = np.ones(len(actions), bool)
-        rows = Collapsed(F, counts, step_row)
-    else:
-        if actions is None:
-            raise InputError("actions are missing (give actions, or counts for collapsed data)")
-        F, actions, mask = check_data(F, actions, mask)
-        rows = _collapsed_if_it_pays(F, actions, mask, collapse)
+    m, settings = model or ModelOptions(), sampler
+    bias_scale = check_action_bias(m.action_bias, m.action_bias_scale, m.factorised)
+    F, gamma_args, gamma_bounds = _free_gamma(gamma, F, counts)
+    F, actions, mask, rows = _nuts_data(F, actions, mask, counts, collapse)
     modules = check_modules(modules, F.shape[1])
-    alpha_vec = check_alpha(alpha, F.shape[1])
-    eta = check_eta(eta)
-    if chain_method not in ("parallel", "sequential", "vectorized"):
-        raise ValueError(
-            f"chain_method must be 'parallel', 'sequential' or 'vectorized', got {chain_method!r}"
-        )
-    settings = NutsSettings(
-        warmup=int(warmup),
-        draws=int(draws),
-        chains=int(chains),
-        target_accept=float(target_accept),
-        max_tree_depth=int(max_tree_depth),
-        dense_mass=bool(dense_mass),
-        vectorized=chain_method == "vectorized",
+    alpha_vec = check_alpha(m.alpha, F.shape[1])
+    eta = check_eta(m.eta)
+    n_real = int(mask.sum())
+    wide = n_real >= X64_MIN_STEPS if x64 is None else bool(x64)
+    key_sample, key_predict = jax.random.split(jax.random.key(seed))
+    draws_out, stats, n_threads = _draw(
+        _sampled_rows(F, actions, mask, rows),
+        (alpha_vec, eta, *m.eta_prior, bias_scale),
+        (gamma_args, gamma_bounds),
+        settings,
+        m.factorised,
+        key_sample,
+        wide,
+    )
+    attrs = fit_attrs(
+        "nuts",
+        modules,
+        **_model_attrs(alpha_vec, eta, m, bias_scale),
+        seed=seed,
+        **dataclasses.asdict(settings),
+        threads=n_threads,
+        collapsed=rows is not None,
+        n_rows=n_real if rows is None else rows.n_rows,
+        float64=wide,
+        **({} if gamma is None else _gamma_attrs(gamma, gamma_bounds)),
+    )
+    n_values = settings.chains * settings.draws * n_real * (1 if gamma is None else F.shape[1])
+    return build_datatree(
+        posterior=draws_out,
+        sample_stats=stats,
+        F=F if rows is None else rows.F,
+        actions=actions,
+        mask=mask,
+        modules=modules,
+        model=dataclasses.replace(m, alpha=alpha_vec, eta=eta),
+        key=key_predict,
+        attrs=attrs,
+        pointwise=_pointwise(pointwise, n_values),
+        step_row=None if rows is None else rows.step_row,
+        gamma=None if gamma_args is None else (*gamma_args, *gamma_bounds),
     )
 
-    # one form for the sampler: rows (distinct, or one per step) with action counts, padded
-    # to a shape bucket and transposed to rows last
+
+_SAMPLER_KEYS = tuple(f.name for f in dataclasses.fields(NutsSettings))
+_MODEL_KEYS = ("eta_prior", "action_bias", "action_bias_scale", "factorised")
+
+
+def nuts_arguments(
+    *,
+    eta: float | None = None,
+    alpha: float | Sequence[float] = 1.0,
+    gamma_tables: GammaSplines | None = None,
+    states: np.ndarray | None = None,
+    gamma: FreeGamma | None = None,
+    **options: Any,
+) -> dict[str, Any]:
+    """The arguments of :func:`run_nuts` from flat keyword options, as ``fit`` takes them.
+
+    ``draws``, ``warmup``, ``chains``, ``target_accept``, ``max_tree_depth``,
+    ``dense_mass`` and ``chain_method`` go into ``sampler`` (from :data:`NUTS_SETTINGS`);
+    ``eta``, ``alpha``, ``eta_prior``, ``action_bias``, ``action_bias_scale`` and
+    ``factorised`` into ``model``; ``gamma_tables``, ``states`` and ``gamma_range`` into
+    ``gamma`` (or ``gamma`` as it is); ``log_likelihood`` / ``posterior_predictive`` into
+    ``pointwise``. The rest
+    (``seed``, ``mask``, ``modules``, ``collapse``, ``x64``, ...) stay as they are.
+    """
+    sampler = {k: options.pop(k) for k in _SAMPLER_KEYS if k in options}
+    model = {k: options.pop(k) for k in _MODEL_KEYS if k in options}
+    gamma_range = options.pop("gamma_range", None)
+    if states is not None and gamma_tables is None:
+        raise InputError("states are the data of a free-gamma fit; give gamma_tables as well")
+    flags = [options.pop(k) for k in ("log_likelihood", "posterior_predictive") if k in options]
+    if flags:  # both groups or neither: either one asked for gives both
+        options["pointwise"] = None if all(f is None for f in flags) else any(flags)
+    return {
+        "model": ModelOptions(eta=eta, alpha=alpha, **model),
+        "sampler": dataclasses.replace(NUTS_SETTINGS, **sampler),
+        "gamma": gamma if gamma_tables is None else FreeGamma(gamma_tables, states, gamma_range),
+        **options,
+    }
+
+
+def _model_attrs(
+    alpha: np.ndarray, eta: float | None, m: ModelOptions, bias_scale: float | None
+) -> dict:
+    """Root attributes of the model's options (those of ``m``, checked)."""
+    free = eta is None
+    return {
+        "alpha": alpha,
+        "eta": eta,
+        "eta_prior_loc": m.eta_prior[0] if free else None,
+        "eta_prior_scale": m.eta_prior[1] if free else None,
+        "action_bias": bias_scale is not None,
+        "action_bias_scale": bias_scale,
+        "factorised": m.factorised,
+    }
+
+
+def _free_gamma(
+    gamma: FreeGamma | None, F: np.ndarray | None, counts: np.ndarray | None
+) -> tuple[np.ndarray | None, tuple | None, tuple[float, float]]:
+    """``F``, or the state codes a free-γ fit samples on, shape (T, N, A) (see
+    :func:`state_codes`); the splines' arrays (``None`` without γ); the prior's range."""
+    if gamma is None:
+        return F, None, (0.5, 0.99)
+    if counts is not None or F is not None:
+        raise InputError("with free gamma give the module states (states=), not F or counts")
+    bounds = check_gamma_range(gamma.tables, gamma.range)
+    return state_codes(gamma.tables, gamma.states), gamma.tables.spline_arrays(), bounds
+
+
+def _gamma_attrs(gamma: FreeGamma, bounds: tuple[float, float]) -> dict:
+    """Root attributes of a free-γ fit: the prior's range and the spline grid."""
+    low, high = bounds
+    return {
+        "gamma": "free",
+        "gamma_low": low,
+        "gamma_high": high,
+        "gamma_grid": gamma.tables.gammas,
+    }
+
+
+def _sampled_rows(
+    F: np.ndarray, actions: np.ndarray, mask: np.ndarray, rows: Collapsed | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """One form for the sampler: rows (distinct, or one per step) with action counts, padded
+    to a shape bucket and transposed to rows last, ``F`` (N, A, U) and counts (A, U)."""
     F_rows, counts_rows = (
         (F, one_hot_counts(actions, mask, F.shape[2])) if rows is None else rows[:2]
     )
-    F_in, counts_in = rows_last(*pad_rows(bucket_size(len(F_rows)), F_rows, counts_rows))
-    n_real = int(mask.sum())
-    wide = n_real >= X64_MIN_STEPS if x64 is None else bool(x64)
+    return rows_last(*pad_rows(bucket_size(len(F_rows)), F_rows, counts_rows))
+
+
+def _draw(
+    data: tuple[np.ndarray, np.ndarray],
+    priors: tuple,
+    gamma: tuple,
+    settings: NutsSettings,
+    factorised: bool,
+    key: jax.Array,
+    wide: bool,
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], int]:
+    """The chains' draws and statistics (C, D, ...), and the threads that ran them.
+
+    ``data`` are the padded rows, last: ``F`` (N, A, U) and counts (A, U); ``priors``
+    ``(alpha, eta, eta_prior_loc, eta_prior_scale, bias_scale)``; ``gamma`` the splines'
+    arrays (or ``None``) and the prior's bounds.
+    """
     dtype = jnp.float64 if wide else jnp.float32
-    key_sample, key_predict = jax.random.split(jax.random.key(seed))
+    gamma_args, bounds = gamma
     with jax.enable_x64(wide):
-        args = tuple(
-            None if x is None else jnp.asarray(x, dtype)
-            for x in (F_in, counts_in, alpha_vec, eta, *eta_prior, bias_scale)
-        )
+        args = tuple(None if x is None else jnp.asarray(x, dtype) for x in (*data, *priors))
         args = (
             *args,
             None if gamma_args is None else tuple(jnp.asarray(x, dtype) for x in gamma_args),
-            *(jnp.asarray(b, dtype) for b in gamma_bounds),
+            *(jnp.asarray(b, dtype) for b in bounds),
         )
-    n_threads = _n_threads(chain_method, int(chains), args[1].nbytes)
-    draws_out, stats = _sample_chains(
-        chain_keys(key_sample, int(chains)),
+    n_threads = _n_threads(settings.chain_method, settings.chains, args[1].nbytes)
+    draws, stats = _sample_chains(
+        chain_keys(key, settings.chains),
         args,
         wide,
         n_threads,
         settings=settings,
         factorised=bool(factorised),
     )
-    del F_in, counts_in, F_rows, counts_rows
     stats = {k: np.asarray(v) for k, v in stats.items()}
     stats["tree_depth"] = np.floor(np.log2(np.maximum(stats["n_steps"], 1))).astype(int) + 1
-    stats["reached_max_tree_depth"] = stats["tree_depth"] >= max_tree_depth
+    stats["reached_max_tree_depth"] = stats["tree_depth"] >= settings.max_tree_depth
+    return {k: np.asarray(v) for k, v in draws.items()}, stats, n_threads
 
-    n_values = int(chains) * int(draws) * n_real * (1 if gamma_args is None else F.shape[1])
-    attrs = fit_attrs(
-        "nuts",
-        modules,
-        alpha=alpha_vec,
-        eta=eta,
-        eta_prior_loc=None if eta is not None else eta_prior[0],
-        eta_prior_scale=None if eta is not None else eta_prior[1],
-        action_bias=bias_scale is not None,
-        action_bias_scale=bias_scale,
-        seed=seed,
-        draws=draws,
-        warmup=warmup,
-        chains=chains,
-        chain_method=chain_method,
-        threads=n_threads,
-        target_accept=target_accept,
-        max_tree_depth=max_tree_depth,
-        dense_mass=dense_mass,
-        factorised=factorised,
-        collapsed=rows is not None,
-        n_rows=n_real if rows is None else rows.n_rows,
-        float64=wide,
-        **(
-            {}
-            if gamma_args is None
-            else {
-                "gamma": "free",
-                "gamma_low": gamma_bounds[0],
-                "gamma_high": gamma_bounds[1],
-                "gamma_grid": gamma_tables.gammas,
-            }
-        ),
-    )
-    return build_datatree(
-        posterior={k: np.asarray(v) for k, v in draws_out.items()},
-        sample_stats=stats,
-        F=F if rows is None else rows.F,
-        actions=actions,
-        mask=mask,
-        alpha=alpha_vec,
-        eta=eta,
-        modules=modules,
-        factorised=factorised,
-        bias_scale=bias_scale,
-        key=key_predict,
-        attrs=attrs,
-        log_likelihood=_pointwise(log_likelihood, n_values),
-        posterior_predictive=_pointwise(posterior_predictive, n_values),
-        step_row=None if rows is None else rows.step_row,
-        gamma_tables=gamma_args,
-        gamma_range=gamma_bounds,
-    )
+
+def _nuts_data(
+    F: np.ndarray,
+    actions: np.ndarray | None,
+    mask: np.ndarray | None,
+    counts: np.ndarray | None,
+    collapse: bool | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, Collapsed | None]:
+    """The checked steps ``F`` (T, N, A), ``actions`` (T,), ``mask`` (T,), and their
+    collapsed rows (or ``None`` to sample step by step)."""
+    if counts is not None:
+        if actions is not None or mask is not None:
+            raise InputError("give either actions (and a mask) or counts, not both")
+        F, counts = check_counts(F, counts)
+        actions, step_row = expand_counts(counts)
+        return F, actions, np.ones(len(actions), bool), Collapsed(F, counts, step_row)
+    if actions is None:
+        raise InputError("actions are missing (give actions, or counts for collapsed data)")
+    F, actions, mask = check_data(F, actions, mask)
+    return F, actions, mask, _collapsed_if_it_pays(F, actions, mask, collapse)

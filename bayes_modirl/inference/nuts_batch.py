@@ -25,35 +25,31 @@ import numpy as np
 from bayes_modirl.inference._validate import check_alpha, check_eta
 from bayes_modirl.inference.batch import BatchEstimate, batch_seeds, check_batch, map_chunks
 from bayes_modirl.inference.model import ETA_PRIOR, modirl_model
-from bayes_modirl.inference.nuts_core import compile_nuts
+from bayes_modirl.inference.nuts_core import NutsSettings, compile_nuts
 
 __all__ = ["run_nuts_batch"]
 
 
 @lru_cache(maxsize=16)
 def _summariser(
+    settings: NutsSettings,
     *,
-    warmup: int,
-    draws: int,
-    chains: int,
-    target_accept: float,
-    max_tree_depth: int,
     factorised: bool,
     eta_free: bool,
     lanes: int,
 ) -> Callable[..., dict[str, jax.Array]]:
     """The compiled sampler-and-summary of a chunk, built once per setting.
 
-    Returns ``summarise(seeds, F, actions, mask, alpha, eta, eta_prior_loc,
-    eta_prior_scale)`` with a leading chunk axis on the first four arguments.
+    Returns ``summarise(seeds, F, actions, mask, alpha, eta, eta_prior)`` with a leading
+    chunk axis on the first four arguments.
     """
     sample = compile_nuts(
         partial(modirl_model, factorised=factorised),
-        warmup=warmup,
-        draws=draws,
-        chains=chains,
-        target_accept=target_accept,
-        max_tree_depth=max_tree_depth,
+        warmup=settings.warmup,
+        draws=settings.draws,
+        chains=settings.chains,
+        target_accept=settings.target_accept,
+        max_tree_depth=settings.max_tree_depth,
         sites=("w", "eta") if eta_free else ("w",),
     )
 
@@ -91,13 +87,9 @@ def run_nuts_batch(
     *,
     eta: float | None = None,
     alpha: float | Sequence[float] = 1.0,
-    mask: np.ndarray | None = None,
-    draws: int = 1000,
-    warmup: int = 500,
-    chains: int = 4,
+    sampler: NutsSettings | None = None,
     seed: int | Sequence[int] = 0,
-    target_accept: float = 0.8,
-    max_tree_depth: int = 10,
+    mask: np.ndarray | None = None,
     eta_prior: tuple[float, float] = ETA_PRIOR,
     factorised: bool = False,
     chunk: int = 32,
@@ -113,12 +105,14 @@ def run_nuts_batch(
 
     Parameters
     ----------
-    F : array_like, shape (B, T, N, A)
-        Unit Q-values of each data set.
-    actions : array_like of int, shape (B, T)
-        Observed actions.
-    eta, alpha, draws, warmup, chains, target_accept, max_tree_depth, eta_prior, factorised
-        As for :func:`~bayes_modirl.inference.nuts.run_nuts`.
+    F, actions : array_like, shapes (B, T, N, A) and (B, T)
+        Unit Q-values and observed actions of every data set (as
+        :func:`~bayes_modirl.inference.batch.check_batch` takes them).
+    eta, alpha, eta_prior, factorised
+        As in :class:`~bayes_modirl.inference.model.ModelOptions`.
+    sampler : NutsSettings, optional
+        Warm-up, draws, chains, step-size target and tree depth (default:
+        :class:`~bayes_modirl.inference.nuts_core.NutsSettings`'s; a diagonal metric).
     mask : array_like of bool, shape (B, T), optional
         ``False`` for padding steps.
     seed : int or sequence of int
@@ -131,7 +125,7 @@ def run_nuts_batch(
         arithmetic but costs, at every iteration, the longest trajectory of the group: on
         a CPU one lane is fastest.
     progress : bool, optional
-        Progress bar over data sets (default: when there is more than one chunk).
+        As for :func:`~bayes_modirl.inference.batch.map_chunks`.
 
     Returns
     -------
@@ -148,11 +142,7 @@ def run_nuts_batch(
     seeds = batch_seeds(seed, n_data)
     lanes = max(1, min(int(lanes), n_data))
     summarise = _summariser(
-        warmup=int(warmup),
-        draws=int(draws),
-        chains=int(chains),
-        target_accept=float(target_accept),
-        max_tree_depth=int(max_tree_depth),
+        sampler or NutsSettings(),
         factorised=bool(factorised),
         eta_free=eta is None,
         lanes=lanes,
@@ -160,8 +150,7 @@ def run_nuts_batch(
     shared = (
         jnp.asarray(alpha_vec),
         None if eta is None else jnp.asarray(eta),
-        jnp.asarray(eta_prior[0]),
-        jnp.asarray(eta_prior[1]),
+        (jnp.asarray(eta_prior[0]), jnp.asarray(eta_prior[1])),
     )
 
     def run(s_c: np.ndarray, F_c: np.ndarray, a_c: np.ndarray, m_c: np.ndarray):

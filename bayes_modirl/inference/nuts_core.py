@@ -31,7 +31,7 @@ import dataclasses
 import itertools
 import threading
 from collections.abc import Callable, Iterator, Sequence
-from typing import Any
+from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
@@ -40,6 +40,7 @@ from numpyro.infer.initialization import init_to_uniform, init_to_value
 from numpyro.infer.util import initialize_model
 
 __all__ = [
+    "CHAIN_METHODS",
     "REPORT_EVERY",
     "STATS",
     "NutsSettings",
@@ -49,6 +50,9 @@ __all__ = [
     "progress_bar",
     "reporting",
 ]
+
+ChainMethod = Literal["parallel", "sequential", "vectorized"]
+CHAIN_METHODS: tuple[str, ...] = ("parallel", "sequential", "vectorized")
 
 STATS: tuple[str, ...] = (
     "diverging",
@@ -78,8 +82,11 @@ class NutsSettings:
         Maximum NUTS tree depth.
     dense_mass : bool
         Adapt a dense mass matrix (``False``: diagonal).
-    vectorized : bool
-        Run the chains in lockstep (:func:`jax.vmap`) instead of one after another.
+    chain_method : {"parallel", "sequential", "vectorized"}
+        ``"parallel"``: share the chains out over the CPU cores (threads or worker
+        processes, as the runner finds best), each running its chains one after another;
+        ``"sequential"``: all one after another in the calling thread; ``"vectorized"``: in
+        lockstep (:func:`jax.vmap`, for accelerators). The draws do not depend on it.
     """
 
     warmup: int = 500
@@ -88,13 +95,23 @@ class NutsSettings:
     target_accept: float = 0.8
     max_tree_depth: int = 10
     dense_mass: bool = False
-    vectorized: bool = False
+    chain_method: ChainMethod = "parallel"
 
     def __post_init__(self) -> None:
         if min(self.draws, self.chains) < 1 or self.warmup < 0:
             raise ValueError("draws and chains must be positive and warmup non-negative")
         if not 0 < self.target_accept < 1:
             raise ValueError(f"target_accept must lie in (0, 1), got {self.target_accept}")
+        if self.chain_method not in CHAIN_METHODS:
+            raise ValueError(
+                f"chain_method must be one of {', '.join(map(repr, CHAIN_METHODS))}, "
+                f"got {self.chain_method!r}"
+            )
+
+    @property
+    def vectorized(self) -> bool:
+        """Whether the chains run in lockstep."""
+        return self.chain_method == "vectorized"
 
 
 def chain_keys(key: jax.Array, chains: int, first: int = 0) -> jax.Array:

@@ -280,10 +280,9 @@ def fit_paper_ml_batch(
 
     Parameters
     ----------
-    F : array_like, shape (B, T, N, A)
-        Unit Q-values of each data set.
-    actions : array_like of int, shape (B, T)
-        Observed actions.
+    F, actions : array_like, shapes (B, T, N, A) and (B, T)
+        Unit Q-values and observed actions of every data set (as
+        :func:`~bayes_modirl.inference.batch.check_batch` takes them).
     eta, regularised, lambda2, smoothness, factorised
         As for :func:`fit_paper_ml`.
     mask : array_like of bool, shape (B, T), optional
@@ -293,7 +292,7 @@ def fit_paper_ml_batch(
     chunk : int, default 1024
         Data sets per compiled call.
     progress : bool, optional
-        Progress bar over data sets (default: when there is more than one chunk).
+        As for :func:`~bayes_modirl.inference.batch.map_chunks`.
 
     Returns
     -------

@@ -297,63 +297,9 @@ def tracking_log_likelihood(
     r = jnp.maximum(rows, 0)
     segment = jnp.asarray(lat.segment)[r]
     start, end = segment // W % W, segment % W
-    I2, I4 = jnp.eye(2), jnp.eye(4)
-    a2 = SWAY_PRIOR_M**2
-    drift = jnp.diag(jnp.array([DRIFT_M, DRIFT_M, SWAY_DRIFT_M, SWAY_DRIFT_M]) ** 2)
     uniform = jnp.full(W, -jnp.log(W))
-    noise = sigma**2 * I2
-
-    def prior(n: jax.Array) -> jax.Array:
-        # the body at the first sample minus the sway and the noise; the oscillator N(0, a²)
-        P = jnp.zeros((4, 4))
-        P = P.at[:2, :2].set(a2 * jnp.outer(n, n) + noise)
-        P = P.at[:2, 2].set(-a2 * n).at[2, :2].set(-a2 * n)
-        return jnp.broadcast_to(P.at[2, 2].set(a2).at[3, 3].set(a2), (W, 4, 4))
-
-    def step(carry: tuple, x: tuple) -> tuple:
-        alpha, mu, P = carry
-        pol, ok, e, m0, m1, n0, n1, dt, restart, c0, c = x
-        alpha = jnp.maximum(jnp.where(restart, uniform, alpha), _NEG)
-        # at a chain's start the body is at the recorded sample (minus sway and noise)
-        mu = jnp.where(restart, jnp.concatenate([c0, jnp.zeros(2)])[None], mu)
-        P = jnp.where(restart, prior(n0), P)
-        th = 2 * jnp.pi * arrays.frequency * dt
-        F = I4.at[2:, 2:].set(jnp.array([[jnp.cos(th), -jnp.sin(th)], [jnp.sin(th), jnp.cos(th)]]))
-        Pp = F @ P @ F.T + drift  # (W, 4, 4), per start heading
-        H = jnp.concatenate([I2, n1[:, None], jnp.zeros((2, 1))], axis=1)  # (2, 4)
-        Sinv, det = _inverse_2x2(H @ Pp @ H.T + noise)
-        K = Pp @ H.T @ Sinv  # (W, 4, 2)
-        Pu = (I4 - K @ H) @ Pp
-        xr = (mu @ F.T)[m0] + jnp.concatenate([e, jnp.zeros_like(e)], axis=-1)  # (Rm, 4)
-        z = xr @ H.T - c  # predicted minus recorded sample
-        maha = jnp.einsum("ri,rij,rj->r", z, Sinv[m0], z)
-        ll = -0.5 * maha - 0.5 * jnp.log(det)[m0] - jnp.log(2 * jnp.pi)
-        xu = xr - jnp.einsum("rij,rj->ri", K[m0], z)
-        lw = jnp.where(ok, alpha[m0] + pol + ll, _NEG)
-        top = jnp.maximum(jax.ops.segment_max(lw, m1, W), _NEG)
-        wr = jnp.exp(lw - top[m1]) * ok
-        total = jax.ops.segment_sum(wr, m1, W)
-        hit = top > _NEG / 2
-        new = jnp.where(hit, jnp.log(jnp.maximum(total, 1e-30)) + top, _NEG)
-        inv = 1.0 / jnp.maximum(total, 1e-30)
-        mu_new = jax.ops.segment_sum(wr[:, None] * xu, m1, W) * inv[:, None]
-        by_start = jax.ops.segment_sum(wr, m1 * W + m0, W * W).reshape(W, W) * inv[:, None]
-        outer = (xu[:, :, None] * xu[:, None, :]).reshape(-1, 16)
-        second = (jax.ops.segment_sum(wr[:, None] * outer, m1, W) * inv[:, None]).reshape(W, 4, 4)
-        P_new = jnp.einsum("wm,mij->wij", by_start, Pu) + second
-        P_new = P_new - mu_new[:, :, None] * mu_new[:, None, :]
-        P_new = jnp.where(hit[:, None, None], P_new, prior(n1))
-        mu_new = jnp.where(hit[:, None], mu_new, 0.0)
-        norm = jax.nn.logsumexp(new)
-        reached = norm > _NEG / 2
-        alpha_new = jnp.where(reached, new - norm, uniform)
-        prob = jnp.exp(alpha_new)
-        mean = prob @ mu_new[:, :2]
-        within = (P_new[:, 0, 0] + P_new[:, 1, 1]) / 2
-        between = jnp.sum((mu_new[:, :2] - mean) ** 2, axis=-1) / 2
-        miss = jnp.min(jnp.where(ok, maha, jnp.inf))
-        out = (jnp.where(reached, norm, 0.0), mean, prob @ (within + between), miss)
-        return (alpha_new, mu_new, P_new), out
+    noise = sigma**2 * jnp.eye(2)
+    step = partial(_filter_step, uniform=uniform, noise=noise, frequency=arrays.frequency)
 
     xs = (
         policy[r],
@@ -368,13 +314,82 @@ def tracking_log_likelihood(
         jnp.asarray(arrays.shift_from),
         jnp.asarray(arrays.shift),
     )
-    init = (uniform, jnp.zeros((W, 4)), prior(jnp.asarray(arrays.normal_from)[0]))
+    init = (
+        uniform,
+        jnp.zeros((W, 4)),
+        _body_prior(jnp.asarray(arrays.normal_from)[0], W=W, noise=noise),
+    )
     _, (norms, body, var, misses) = jax.lax.scan(step, init, xs)
     if per_interval:
         return norms, misses
     ell = jax.ops.segment_sum(norms, jnp.asarray(arrays.interval_trial), len(arrays.trial_group))
     total = _mean_per_trial(ell, jnp.asarray(arrays.trial_group))
     return (total, (body, var)) if means else total
+
+
+def _body_prior(n: jax.Array, *, W: int, noise: jax.Array) -> jax.Array:
+    """The filter's state covariance (W, 4, 4) at a chain's first sample: the body there
+    minus the sway (along the path's normal ``n``) and the noise; the oscillator N(0, a²)."""
+    a2 = SWAY_PRIOR_M**2
+    P = jnp.zeros((4, 4))
+    P = P.at[:2, :2].set(a2 * jnp.outer(n, n) + noise)
+    P = P.at[:2, 2].set(-a2 * n).at[2, :2].set(-a2 * n)
+    return jnp.broadcast_to(P.at[2, 2].set(a2).at[3, 3].set(a2), (W, 4, 4))
+
+
+def _filter_step(
+    carry: tuple, x: tuple, *, uniform: jax.Array, noise: jax.Array, frequency: jax.Array
+) -> tuple:
+    """One sample interval of :func:`tracking_log_likelihood`'s filter: the heading
+    probabilities ``alpha`` (W,) and each end heading's body mean (W, 4) and covariance
+    (W, 4, 4), mixed over the interval's candidate sequences."""
+    W = uniform.shape[0]
+    prior = partial(_body_prior, W=W, noise=noise)
+    I2, I4 = jnp.eye(2), jnp.eye(4)
+    drift = jnp.diag(jnp.array([DRIFT_M, DRIFT_M, SWAY_DRIFT_M, SWAY_DRIFT_M]) ** 2)
+    alpha, mu, P = carry
+    pol, ok, e, m0, m1, n0, n1, dt, restart, c0, c = x
+    alpha = jnp.maximum(jnp.where(restart, uniform, alpha), _NEG)
+    # at a chain's start the body is at the recorded sample (minus sway and noise)
+    mu = jnp.where(restart, jnp.concatenate([c0, jnp.zeros(2)])[None], mu)
+    P = jnp.where(restart, prior(n0), P)
+    th = 2 * jnp.pi * frequency * dt
+    F = I4.at[2:, 2:].set(jnp.array([[jnp.cos(th), -jnp.sin(th)], [jnp.sin(th), jnp.cos(th)]]))
+    Pp = F @ P @ F.T + drift  # (W, 4, 4), per start heading
+    H = jnp.concatenate([I2, n1[:, None], jnp.zeros((2, 1))], axis=1)  # (2, 4)
+    Sinv, det = _inverse_2x2(H @ Pp @ H.T + noise)
+    K = Pp @ H.T @ Sinv  # (W, 4, 2)
+    Pu = (I4 - K @ H) @ Pp
+    xr = (mu @ F.T)[m0] + jnp.concatenate([e, jnp.zeros_like(e)], axis=-1)  # (Rm, 4)
+    z = xr @ H.T - c  # predicted minus recorded sample
+    maha = jnp.einsum("ri,rij,rj->r", z, Sinv[m0], z)
+    ll = -0.5 * maha - 0.5 * jnp.log(det)[m0] - jnp.log(2 * jnp.pi)
+    xu = xr - jnp.einsum("rij,rj->ri", K[m0], z)
+    lw = jnp.where(ok, alpha[m0] + pol + ll, _NEG)
+    top = jnp.maximum(jax.ops.segment_max(lw, m1, W), _NEG)
+    wr = jnp.exp(lw - top[m1]) * ok
+    total = jax.ops.segment_sum(wr, m1, W)
+    hit = top > _NEG / 2
+    new = jnp.where(hit, jnp.log(jnp.maximum(total, 1e-30)) + top, _NEG)
+    inv = 1.0 / jnp.maximum(total, 1e-30)
+    mu_new = jax.ops.segment_sum(wr[:, None] * xu, m1, W) * inv[:, None]
+    by_start = jax.ops.segment_sum(wr, m1 * W + m0, W * W).reshape(W, W) * inv[:, None]
+    outer = (xu[:, :, None] * xu[:, None, :]).reshape(-1, 16)
+    second = (jax.ops.segment_sum(wr[:, None] * outer, m1, W) * inv[:, None]).reshape(W, 4, 4)
+    P_new = jnp.einsum("wm,mij->wij", by_start, Pu) + second
+    P_new = P_new - mu_new[:, :, None] * mu_new[:, None, :]
+    P_new = jnp.where(hit[:, None, None], P_new, prior(n1))
+    mu_new = jnp.where(hit[:, None], mu_new, 0.0)
+    norm = jax.nn.logsumexp(new)
+    reached = norm > _NEG / 2
+    alpha_new = jnp.where(reached, new - norm, uniform)
+    prob = jnp.exp(alpha_new)
+    mean = prob @ mu_new[:, :2]
+    within = (P_new[:, 0, 0] + P_new[:, 1, 1]) / 2
+    between = jnp.sum((mu_new[:, :2] - mean) ** 2, axis=-1) / 2
+    miss = jnp.min(jnp.where(ok, maha, jnp.inf))
+    out = (jnp.where(reached, norm, 0.0), mean, prob @ (within + between), miss)
+    return (alpha_new, mu_new, P_new), out
 
 
 def _mean_per_trial(ell: jax.Array, group: jax.Array) -> jax.Array:

@@ -288,6 +288,8 @@ def _single_subject(
 ) -> _Sampler:
     """``nuts``, ``nuts-eta-free`` or ``gridwalk`` on features ``F`` of shape (T, N, A)."""
     from bayes_modirl.inference import ETA_PRIOR, run_gridwalk, run_nuts
+    from bayes_modirl.inference.gridwalk import GridwalkSettings
+    from bayes_modirl.inference.nuts import nuts_arguments
 
     n_modules = F.shape[1]
     alpha = np.full(n_modules, settings.alpha)
@@ -305,13 +307,16 @@ def _single_subject(
                 F,
                 actions,
                 eta=settings.eta,
-                delta=settings.delta,
                 alpha=alpha,
-                draws=settings.n_kept * settings.gridwalk_max_thin,
-                warmup=settings.gridwalk_warmup,
-                chains=1,
                 seed=fit_seed,
-                **quiet,
+                modules=modules,
+                pointwise=False,
+                sampler=GridwalkSettings(
+                    delta=settings.delta,
+                    draws=settings.n_kept * settings.gridwalk_max_thin,
+                    warmup=settings.gridwalk_warmup,
+                    chains=1,
+                ),
             )
             return Outcome(w, dt["posterior"].dataset["w"].values, None)
 
@@ -324,14 +329,16 @@ def _single_subject(
         dt = run_nuts(
             F,
             actions,
-            eta=None if eta_free else eta,
-            alpha=alpha,
-            draws=settings.n_kept * settings.max_thin,
-            warmup=settings.warmup,
-            chains=1,
-            seed=fit_seed,
-            target_accept=settings.target_accept,
-            **quiet,
+            **nuts_arguments(
+                eta=None if eta_free else eta,
+                alpha=alpha,
+                draws=settings.n_kept * settings.max_thin,
+                warmup=settings.warmup,
+                chains=1,
+                seed=fit_seed,
+                target_accept=settings.target_accept,
+                **quiet,
+            ),
         )
         post = dt["posterior"].dataset
         draws = post["w"].values
@@ -351,6 +358,7 @@ def _gamma_free(
     """NUTS with free γ on the module states (T, N) of a walk in ``world``
     (:class:`~bayes_modirl.world.config.WorldConfig`)."""
     from bayes_modirl.inference import run_nuts
+    from bayes_modirl.inference.nuts import nuts_arguments
     from bayes_modirl.world.qgamma import gamma_qtables
 
     tables = gamma_qtables(world)
@@ -365,18 +373,19 @@ def _gamma_free(
         dt = run_nuts(
             None,
             actions,
-            eta=settings.eta,
-            alpha=alpha,
-            gamma_tables=tables,
-            states=states,
-            draws=settings.n_kept * settings.max_thin,
-            warmup=settings.warmup,
-            chains=1,
-            seed=fit_seed,
-            target_accept=settings.target_accept,
-            log_likelihood=False,
-            posterior_predictive=False,
-            modules=modules,
+            **nuts_arguments(
+                eta=settings.eta,
+                alpha=alpha,
+                gamma_tables=tables,
+                states=states,
+                draws=settings.n_kept * settings.max_thin,
+                warmup=settings.warmup,
+                chains=1,
+                seed=fit_seed,
+                target_accept=settings.target_accept,
+                pointwise=False,
+                modules=modules,
+            ),
         )
         post = dt["posterior"].dataset
         draws = np.concatenate([post["w"].values, post["gamma"].values], axis=-1)
@@ -403,6 +412,7 @@ def _hierarchical(
     from numpyro.infer import Predictive
 
     from bayes_modirl.inference.cohort import (
+        Whitening,
         choose_centring,
         chosen_features,
         cohort_arrays,
@@ -463,7 +473,7 @@ def _hierarchical(
             jnp.asarray(counts),
             group,
             eta,
-            *(jnp.asarray(x, jnp.float32) for x in whitening),
+            Whitening(*(jnp.asarray(x, jnp.float32) for x in whitening)),
             jnp.asarray(chosen_features(rows.F, counts)),
         )
         draws = np.concatenate(
@@ -746,22 +756,8 @@ def calibrate(
         rows = [rows[k] for k in sorted(rows)]
 
         table = pd.DataFrame(rows).sort_values("simulation", ignore_index=True)
-        rng = np.random.default_rng(np.random.SeedSequence([seed, index, 2**31]))
-        max_thin = _max_thin(name, settings)
-        res = _sampler_results(table, parameters, settings, max_thin, rng)
-        res["description"] = SAMPLERS[name]
-        res["wall_seconds_this_run"] = round(time.perf_counter() - wall, 2)
-        results[name] = res
-        fig = plot_ranks(
-            {p: table[f"rank_{p}"].to_numpy() for p in parameters},
-            settings.n_kept,
-            settings.bins,
-            title=f"{name}: {SAMPLERS[name]}",
-            p_values=res["parameters"],
-            band_prob=settings.band_prob,
-            seed=seed,
-        )
-        atomic_write(out / f"{name}.png", lambda p, fig=fig: fig.savefig(p, format="png", dpi=90))
+        results[name] = _sampler_report(out, name, table, parameters, settings, seed, index)
+        results[name]["wall_seconds_this_run"] = round(time.perf_counter() - wall, 2)
 
     report = {
         "command": command,
@@ -774,6 +770,34 @@ def calibrate(
     }
     write_json(out / "calibration.json", report)
     return report
+
+
+def _sampler_report(
+    out: Path,
+    name: str,
+    table: pd.DataFrame,
+    parameters: tuple[str, ...],
+    settings: CalibrationSettings,
+    seed: int,
+    index: int,
+) -> dict[str, Any]:
+    """One sampler's uniformity tests and coverage from its ranks, and its rank plot
+    (``<name>.png`` in ``out``)."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, index, 2**31]))
+    max_thin = _max_thin(name, settings)
+    res = _sampler_results(table, parameters, settings, max_thin, rng)
+    res["description"] = SAMPLERS[name]
+    fig = plot_ranks(
+        {p: table[f"rank_{p}"].to_numpy() for p in parameters},
+        settings.n_kept,
+        settings.bins,
+        title=f"{name}: {SAMPLERS[name]}",
+        p_values=res["parameters"],
+        band_prob=settings.band_prob,
+        seed=seed,
+    )
+    atomic_write(out / f"{name}.png", lambda p: fig.savefig(p, format="png", dpi=90))
+    return res
 
 
 def _sampler_parameters(name: str, modules: tuple[str, ...]) -> tuple[str, ...]:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import xarray as xr
 
 from bayes_modirl.workflow import plots, report
 from bayes_modirl.workflow.encode import encode_files, layouts_from_table
@@ -34,7 +35,7 @@ from bayes_modirl.workflow.predict import (
     posterior_draws,
     predict_walks,
 )
-from bayes_modirl.world.qtables import load_qtables
+from bayes_modirl.world.qtables import QTables, load_qtables
 
 
 def _say(msg: str) -> None:
@@ -90,6 +91,59 @@ def difference_table(dt) -> str:
         f"[{c['hdi_low']:+.3f}, {c['hdi_high']:+.3f}]  P(>0) = {c['p_greater_than_zero']:.3f}"
         for c in summarize_contrasts(dt, ci_prob=0.94)
     )
+
+
+def _predictive_checks(
+    data: Path,
+    out: Path,
+    steps: pd.DataFrame,
+    groups: dict[str, str],
+    dt: xr.DataTree,
+    q: QTables,
+    seed: int,
+) -> None:
+    """One subject per group: its predicted walks beside its recorded trials, and the
+    posterior-predictive check of its action frequencies (PNG files in ``out``)."""
+    traj = read_trajectories(data / "trajectories.csv")
+    lay = read_layout(data / "layout.csv")
+    layouts = layouts_from_table(lay)
+    per_group = pd.Series(groups)[list(dict.fromkeys(steps["subject"]))]
+    shown = per_group.groupby(per_group).head(1).index.tolist()
+    for s in shown:
+        w, eta = posterior_draws(dt, subject=s, n=20, seed=seed)
+        bias = posterior_action_bias(dt, subject=s, n=20, seed=seed)
+        mine = traj[traj["subject"] == s]
+        trials = list(dict.fromkeys(mine["trial"]))[:2]
+        frames = []
+        for trial in trials:
+            first = mine[mine["trial"] == trial].iloc[:2]
+            xy0 = first[["x", "y"]].to_numpy()[0]
+            h0 = float(first["heading"].iloc[0]) if "heading" in first else 0.0
+            key = (s, trial) if "subject" in lay.columns else (trial,)
+            n_steps = int((steps["subject"] == s).sum() / max(1, len(set(mine["trial"]))))
+            walks = predict_walks(
+                w,
+                eta,
+                layouts[key],
+                q,
+                n_steps=n_steps,
+                seed=seed,
+                start_xy=xy0,
+                start_heading=h0,
+                action_bias=bias,
+            )
+            frames.append(walks.assign(subject=s, trial=trial))
+        report.plot_predictive_trajectories(
+            traj, lay, pd.concat(frames), out / f"trajectories_{s}.png", subject=s, trials=trials
+        )
+        w, eta = posterior_draws(dt, subject=s, n=200, seed=seed)
+        bias = posterior_action_bias(dt, subject=s, n=200, seed=seed)
+        check = action_frequency_check(
+            steps[steps["subject"] == s], w, eta, q, seed=seed, action_bias=bias
+        )
+        plot_action_frequencies(
+            check, q, out / f"ppc_actions_{s}.png", title=f"subject {s}: " + "action frequencies"
+        )
 
 
 def run_demo(
@@ -168,46 +222,7 @@ def run_demo(
     plots.plot_value_functions(q, out / "value_functions.png")
 
     _say("[4/4] posterior predictive walks and action-frequency checks ...")
-    traj = read_trajectories(data / "trajectories.csv")
-    lay = read_layout(data / "layout.csv")
-    layouts = layouts_from_table(lay)
-    per_group = pd.Series(groups)[list(dict.fromkeys(steps["subject"]))]
-    shown = per_group.groupby(per_group).head(1).index.tolist()
-    for s in shown:
-        w, eta = posterior_draws(dt, subject=s, n=20, seed=seed)
-        bias = posterior_action_bias(dt, subject=s, n=20, seed=seed)
-        mine = traj[traj["subject"] == s]
-        trials = list(dict.fromkeys(mine["trial"]))[:2]
-        frames = []
-        for trial in trials:
-            first = mine[mine["trial"] == trial].iloc[:2]
-            xy0 = first[["x", "y"]].to_numpy()[0]
-            h0 = float(first["heading"].iloc[0]) if "heading" in first else 0.0
-            key = (s, trial) if "subject" in lay.columns else (trial,)
-            n_steps = int((steps["subject"] == s).sum() / max(1, len(set(mine["trial"]))))
-            walks = predict_walks(
-                w,
-                eta,
-                layouts[key],
-                q,
-                n_steps=n_steps,
-                seed=seed,
-                start_xy=xy0,
-                start_heading=h0,
-                action_bias=bias,
-            )
-            frames.append(walks.assign(subject=s, trial=trial))
-        report.plot_predictive_trajectories(
-            traj, lay, pd.concat(frames), out / f"trajectories_{s}.png", subject=s, trials=trials
-        )
-        w, eta = posterior_draws(dt, subject=s, n=200, seed=seed)
-        bias = posterior_action_bias(dt, subject=s, n=200, seed=seed)
-        check = action_frequency_check(
-            steps[steps["subject"] == s], w, eta, q, seed=seed, action_bias=bias
-        )
-        plot_action_frequencies(
-            check, q, out / f"ppc_actions_{s}.png", title=f"subject {s}: " + "action frequencies"
-        )
+    _predictive_checks(data, out, steps, groups, dt, q, seed)
 
     print(f"\nbayes-modirl demo — {data} (synthetic example study: true weights known)\n")
     print(subject_table(summary, groups, true_w))

@@ -167,9 +167,10 @@ def estimate_batch(
     -------
     BatchEstimate
     """
-    from bayes_modirl.inference.gridwalk import run_gridwalk_batch
+    from bayes_modirl.inference.gridwalk import GridwalkSettings, run_gridwalk_batch
     from bayes_modirl.inference.mle import fit_mle_batch
     from bayes_modirl.inference.nuts_batch import run_nuts_batch
+    from bayes_modirl.inference.nuts_core import NutsSettings
     from bayes_modirl.inference.paper_ml import fit_paper_ml_batch
 
     common = {"eta": ETA, "progress": progress}
@@ -188,9 +189,11 @@ def estimate_batch(
         )
     settings = SWEEP_SAMPLERS[bool(quick)]
     if method == "gridwalk":
-        return run_gridwalk_batch(F, actions, seed=seed, **settings["gridwalk"], **common)
+        sampler = GridwalkSettings(**settings["gridwalk"])
+        return run_gridwalk_batch(F, actions, seed=seed, sampler=sampler, **common)
     if method == "nuts":
-        return run_nuts_batch(F, actions, seed=seed, **settings["nuts"], **common)
+        sampler = NutsSettings(**settings["nuts"])
+        return run_nuts_batch(F, actions, seed=seed, sampler=sampler, **common)
     raise InputError(f"unknown estimator {method!r} (expected one of {', '.join(SWEEP)})")
 
 

@@ -736,16 +736,13 @@ def fit(
         off with a fixed η and for Gridwalk and the paper's estimators.
     client
         With ``by_subject``, fit the subjects on the workers of this Dask client
-        (``distributed.Client``; see :mod:`bayes_modirl.workflow.cluster`). The
-        results are those of a fit in this process: subject ``i`` has seed ``seed + i``
-        wherever it runs. Default: in this process.
+        (:mod:`bayes_modirl.workflow.cluster`), with the results of a fit in this process
+        (subject ``i`` has seed ``seed + i`` wherever it runs).
     checkpoint
         With ``by_subject``, a folder in which each subject's fit is written as soon as it
-        finishes (``.partial/`` in it, one NetCDF file per subject, named by a hash of the
-        subject's data and every setting). Subjects found there are not fitted again, so an
-        interrupted run resumes where it stopped and gives what an uninterrupted run gives;
-        :func:`clear_checkpoint` removes them once the fit is saved. ``bayes-modirl fit
-        --by-subject --out DIR`` uses ``DIR``.
+        finishes (``.partial/``, one NetCDF file per subject named by a hash of its data and
+        every setting): an interrupted run resumes where it stopped and gives what an
+        uninterrupted one gives (:func:`clear_checkpoint`; ``fit --by-subject --out DIR``).
     gamma
         The modules' discount factors (:func:`parse_gamma`): ``None`` (default) the world's;
         ``"free"`` infers one per module with a uniform prior on [0.5, 0.99] (Q-tables as
@@ -778,15 +775,8 @@ def fit(
             gamma_tables=gamma_tables, method=method, **options,
         )  # fmt: skip
         return _with_world(dataclasses.replace(result, seed=seed), qtables)
-    common = dict(
-        method=method,
-        eta=eta_value,
-        alpha=alpha,
-        delta=delta,
-        modules=qtables.modules,
-        action_bias=action_bias,
-        **options,
-    )
+    common = {"method": method, "eta": eta_value, "alpha": alpha, "delta": delta}
+    common |= {"modules": qtables.modules, "action_bias": action_bias, **options}
     if not by_subject:
         return _fit_pooled(steps, qtables, gamma_tables, seed, common)
     return _fit_by_subject(

@@ -33,6 +33,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -179,6 +180,36 @@ def _posterior_numbers(dt) -> dict[str, float]:
     }
 
 
+_COLUMNS = (
+    "n_modules", "dataset", "sampler", "proposal", "delta", "grid_points", "cached",
+    "draws_total", "seconds", "first_call_seconds", "sd_mean", "ess_bulk_min", "r_hat_max",
+    "acceptance", "divergences", "ess_per_second", "rms_truth", "rms_vs_nuts",
+    "rms_vs_exact", "grid_bias",
+)  # fmt: skip
+"""The columns of :func:`compare_samplers`' table, in order."""
+
+
+def _comparison_row(
+    dt: Any, seconds: float, first_call: float, settings: dict[str, int], w: np.ndarray
+) -> dict[str, Any]:
+    """A run's numbers (its posterior mean under ``mean``), the grid's left NaN."""
+    numbers = _posterior_numbers(dt)
+    mean = numbers["mean"]
+    return {
+        **numbers,
+        "grid_points": np.nan,
+        "cached": False,
+        "draws_total": settings["chains"] * settings["draws"],
+        "seconds": seconds,
+        "first_call_seconds": first_call,
+        "ess_per_second": numbers["ess_bulk_min"] / seconds,
+        "rms_truth": float(np.sqrt(np.mean((mean - w) ** 2))),
+        "rms_vs_nuts": np.nan,
+        "rms_vs_exact": np.nan,
+        "grid_bias": np.nan,
+    }
+
+
 def compare_samplers(
     n_modules: Sequence[int] = (3, 5, 8),
     deltas: Sequence[float] = (0.1, 0.05, 0.02, 0.01),
@@ -231,6 +262,8 @@ def compare_samplers(
     from tqdm.auto import tqdm
 
     from bayes_modirl.inference import grid_posterior, run_gridwalk, run_nuts
+    from bayes_modirl.inference.gridwalk import gridwalk_arguments
+    from bayes_modirl.inference.nuts import nuts_arguments
 
     full = comparison_sizes(False)
     gw_settings = {**full["gridwalk"], **(gridwalk or {})}
@@ -255,65 +288,25 @@ def compare_samplers(
     nuts_means: dict[tuple[int, int], np.ndarray] = {}
     for n, d, w, F, actions, modules in data:
         for sampler, proposal, delta in jobs:
+            settings = nuts_settings if sampler == "nuts" else gw_settings
+            options = {"eta": eta, "modules": modules, "seed": seed + d}
             if sampler == "nuts":
-                settings = nuts_settings
-
-                def fit(settings=settings, F=F, actions=actions, modules=modules, d=d):
-                    return run_nuts(
-                        F, actions, eta=eta, modules=modules, seed=seed + d, **settings, **lean
-                    )
+                run = partial(run_nuts, F, actions, **nuts_arguments(**options, **settings, **lean))
             else:
-                settings = gw_settings
-
-                def fit(
-                    settings=settings,
-                    F=F,
-                    actions=actions,
-                    modules=modules,
-                    d=d,
-                    proposal=proposal,
-                    delta=delta,
-                ):
-                    return run_gridwalk(
-                        F,
-                        actions,
-                        eta=eta,
-                        delta=delta,
-                        proposal=proposal,
-                        modules=modules,
-                        seed=seed + d,
-                        **settings,
-                        **lean,
-                    )
-
+                grid = gridwalk_arguments(delta=delta, proposal=proposal, **settings, **lean)
+                run = partial(run_gridwalk, F, actions, **options, **grid)
             key = (sampler, proposal, delta, n)
             if key not in first_calls:  # compile this configuration once, timed apart
                 start = time.perf_counter()
-                fit()
+                run()
                 first_calls[key] = time.perf_counter() - start
             start = time.perf_counter()
-            dt = fit()
+            dt = run()
             seconds = time.perf_counter() - start
-            numbers = _posterior_numbers(dt)
-            mean = numbers.pop("mean")
-            row: dict[str, Any] = {
-                "n_modules": n,
-                "dataset": d,
-                "sampler": sampler,
-                "proposal": proposal or "",
-                "delta": np.nan if delta is None else delta,
-                "grid_points": np.nan,
-                "cached": False,
-                "draws_total": settings["chains"] * settings["draws"],
-                "seconds": seconds,
-                "first_call_seconds": first_calls[key],
-                **numbers,
-                "ess_per_second": numbers["ess_bulk_min"] / seconds,
-                "rms_truth": float(np.sqrt(np.mean((mean - w) ** 2))),
-                "rms_vs_nuts": np.nan,
-                "rms_vs_exact": np.nan,
-                "grid_bias": np.nan,
-            }
+            row = _comparison_row(dt, seconds, first_calls[key], settings, w)
+            row.update({"n_modules": n, "dataset": d, "sampler": sampler})
+            row.update({"proposal": proposal or "", "delta": np.nan if delta is None else delta})
+            mean = row.pop("mean")
             if sampler == "nuts":
                 nuts_means[(n, d)] = mean
             else:
@@ -325,7 +318,7 @@ def compare_samplers(
                     exact = grid_posterior(F, actions, eta=eta, delta=delta).mean
                     row["rms_vs_exact"] = float(np.sqrt(np.mean((mean - exact) ** 2)))
                     row["grid_bias"] = float(np.sqrt(np.mean((exact - nuts_means[(n, d)]) ** 2)))
-            rows.append(row)
+            rows.append({k: row[k] for k in _COLUMNS})
             bar.update()
     bar.close()
     return pd.DataFrame(rows)

@@ -34,7 +34,7 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 from functools import cache
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -149,7 +149,6 @@ def candidate_sequences(
     xy = np.asarray(xy, float)
     unit, k_turn = lattice_unit(cfg)
     turns = k_turn * unit
-    A = len(turns)
     L = cfg.step_length
     dt = t[-1] / n_steps
     u = np.clip(t / dt, 0.0, n_steps - 1e-9)
@@ -160,70 +159,37 @@ def candidate_sequences(
     direction = np.unwrap(np.angle(np.concatenate([z[:1], z[:-1] + z[1:], z[-1:]])))
     centre = np.round((direction - offset) / unit).astype(int)
     W = 2 * half_window + 1
-    rel = np.arange(-half_window, half_window + 1)
-
-    # which objects of a consumed kind are gone: touched along the samples' straight path
-    tau = np.arange(n_steps + 1) * dt
-    path = np.stack([np.interp(tau, t, xy[:, 0]), np.interp(tau, t, xy[:, 1])], axis=1)
-    kinds = list(dict.fromkeys([*cfg.object_kinds, *layout.objects]))
-    touched = {}
-    for kind in kinds:
-        pts = layout.of(kind)
-        if kind in cfg.consumed_kinds and len(pts):
-            touched[kind] = first_contact(path[1:], pts, cfg.contact_radius)
-
+    touched, kinds = _touched(t, xy, n_steps, dt, layout, cfg)
     J = len(t) - 1
     restart = np.zeros(J, bool)
     restart[0] = True
     skipped = np.zeros(J, bool)
     S = int(min(MAX_DECISIONS, max(1, np.diff(step_of).max())))
+    lattice = _Lattice(offset, unit, turns, k_turn, L, half_window, keep, radius)
     parts: dict[str, list[np.ndarray]] = {
         k: [] for k in ("pos", "head", "step", "act", "mask", "d2", "off", "j", "m", "e")
     }
     for j in range(J):
         n = int(step_of[j + 1] - step_of[j])
-        if n < 1 or n > S:
+        walks = None
+        if 1 <= n <= S:
+            walks = _interval_walks(lattice, n, xy[j : j + 2], frac[j : j + 2], centre[j : j + 2])
+        else:
             skipped[j] = True
-            if j + 1 < J:
-                restart[j + 1] = True
-            continue
-        seqs = _sequences(n, A)  # (Q, n)
-        m = centre[j] + rel  # (W,)
-        h0 = offset + m * unit
-        h = h0[:, None, None] + np.cumsum(turns[seqs], axis=1)[None]  # (W, Q, n) after turns
-        step = L * np.stack([np.cos(h), np.sin(h)], axis=-1)  # (W, Q, n, 2)
-        first = xy[j] + (1.0 - frac[j]) * L * np.stack([np.cos(h0), np.sin(h0)], axis=-1)
-        walked = np.cumsum(step, axis=2)
-        at = first[:, None, None] + np.concatenate(
-            [np.zeros_like(walked[:, :, :1]), walked[:, :, :-1]], axis=2
-        )  # (W, Q, n, 2): where each decision is taken
-        before = np.concatenate(
-            [np.broadcast_to(h0[:, None, None], (W, len(seqs), 1)), h[:, :, :-1]], axis=2
-        )
-        end = at[:, :, -1] + frac[j + 1] * step[:, :, -1]
-        d2 = np.sum((end - xy[j + 1]) ** 2, axis=-1)  # (W, Q)
-        m_end = m[:, None] + k_turn[seqs].sum(axis=1)[None] - centre[j + 1] + half_window
-        d2 = np.where((m_end >= 0) & (m_end < W), d2, np.inf)
-        order = np.argsort(d2, axis=1)  # (W, Q)
-        near = np.take_along_axis(d2, order, axis=1)
-        take = ((np.arange(len(seqs)) < keep)[None] | (near <= radius**2)) & np.isfinite(near)
-        wi, rank = np.nonzero(take)
-        qi = order[wi, rank]
-        if not len(wi):
+        if walks is None:
             if j + 1 < J:
                 restart[j + 1] = True
             continue
         pad = ((0, 0), (0, S - n))
-        parts["pos"].append(np.pad(at[wi, qi], (*pad, (0, 0))))
-        parts["head"].append(np.pad(before[wi, qi], pad))
-        parts["step"].append(np.pad(step_of[j] + 1 + np.arange(n)[None].repeat(len(wi), 0), pad))
-        parts["act"].append(np.pad(seqs[qi], pad))
-        parts["mask"].append(np.pad(np.ones((len(wi), n), bool), pad))
-        parts["d2"].append(d2[wi, qi])
-        parts["off"].append(end[wi, qi] - xy[j + 1])
-        parts["j"].append(np.full(len(wi), j))
-        parts["m"].append(wi)
-        parts["e"].append(m_end[wi, qi])
+        rows = len(walks["d2"])
+        parts["pos"].append(np.pad(walks["pos"], (*pad, (0, 0))))
+        parts["head"].append(np.pad(walks["head"], pad))
+        parts["step"].append(np.pad(step_of[j] + 1 + np.arange(n)[None].repeat(rows, 0), pad))
+        parts["act"].append(np.pad(walks["act"], pad))
+        parts["mask"].append(np.pad(np.ones((rows, n), bool), pad))
+        parts["j"].append(np.full(rows, j))
+        for k in ("d2", "off", "m", "e"):
+            parts[k].append(walks[k])
     if not parts["j"]:
         raise InputError("no action sequence of the model reaches the recorded samples")
     cat = {k: np.concatenate(v) for k, v in parts.items()}
@@ -245,6 +211,77 @@ def candidate_sequences(
         n_steps=int(n_steps),
         offset=float(offset),
     )
+
+
+class _Lattice(NamedTuple):
+    """The heading lattice and the walks' settings of :func:`candidate_sequences`."""
+
+    offset: float
+    unit: float
+    turns: np.ndarray  # (A,) rad
+    k_turn: np.ndarray  # (A,) lattice units
+    L: float
+    half_window: int
+    keep: int
+    radius: float
+
+
+def _touched(
+    t: np.ndarray, xy: np.ndarray, n_steps: int, dt: float, layout: Layout, cfg: WorldConfig
+) -> tuple[dict[str, np.ndarray], list[str]]:
+    """Which objects of a consumed kind are gone at each step, touched along the samples'
+    straight path (per kind, the first contact's step), and every kind the decisions see."""
+    tau = np.arange(n_steps + 1) * dt
+    path = np.stack([np.interp(tau, t, xy[:, 0]), np.interp(tau, t, xy[:, 1])], axis=1)
+    kinds = list(dict.fromkeys([*cfg.object_kinds, *layout.objects]))
+    touched = {}
+    for kind in kinds:
+        pts = layout.of(kind)
+        if kind in cfg.consumed_kinds and len(pts):
+            touched[kind] = first_contact(path[1:], pts, cfg.contact_radius)
+    return touched, kinds
+
+
+def _interval_walks(
+    lat: _Lattice, n: int, xy: np.ndarray, frac: np.ndarray, centre: np.ndarray
+) -> dict[str, np.ndarray] | None:
+    """Every sequence of ``n`` actions from each start heading of the window at a sample
+    (``xy``, ``frac``, ``centre``: this sample's and the next's), the nearest to the next
+    sample kept; ``None`` when none ends inside the next sample's window."""
+    W = 2 * lat.half_window + 1
+    seqs = _sequences(n, len(lat.turns))  # (Q, n)
+    m = centre[0] + np.arange(-lat.half_window, lat.half_window + 1)  # (W,)
+    h0 = lat.offset + m * lat.unit
+    h = h0[:, None, None] + np.cumsum(lat.turns[seqs], axis=1)[None]  # (W, Q, n) after turns
+    step = lat.L * np.stack([np.cos(h), np.sin(h)], axis=-1)  # (W, Q, n, 2)
+    first = xy[0] + (1.0 - frac[0]) * lat.L * np.stack([np.cos(h0), np.sin(h0)], axis=-1)
+    walked = np.cumsum(step, axis=2)
+    at = first[:, None, None] + np.concatenate(
+        [np.zeros_like(walked[:, :, :1]), walked[:, :, :-1]], axis=2
+    )  # (W, Q, n, 2): where each decision is taken
+    before = np.concatenate(
+        [np.broadcast_to(h0[:, None, None], (W, len(seqs), 1)), h[:, :, :-1]], axis=2
+    )
+    end = at[:, :, -1] + frac[1] * step[:, :, -1]
+    d2 = np.sum((end - xy[1]) ** 2, axis=-1)  # (W, Q)
+    m_end = m[:, None] + lat.k_turn[seqs].sum(axis=1)[None] - centre[1] + lat.half_window
+    d2 = np.where((m_end >= 0) & (m_end < W), d2, np.inf)
+    order = np.argsort(d2, axis=1)  # (W, Q)
+    near = np.take_along_axis(d2, order, axis=1)
+    keep = (np.arange(len(seqs)) < lat.keep)[None] | (near <= lat.radius**2)
+    wi, rank = np.nonzero(keep & np.isfinite(near))
+    if not len(wi):
+        return None
+    qi = order[wi, rank]
+    return {
+        "pos": at[wi, qi],
+        "head": before[wi, qi],
+        "act": seqs[qi],
+        "d2": d2[wi, qi],
+        "off": end[wi, qi] - xy[1],
+        "m": wi,
+        "e": m_end[wi, qi],
+    }
 
 
 def _decision_states(

@@ -101,6 +101,44 @@ def _pad(arrays: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return out, mask
 
 
+def _distinct_walkways(layouts: list[Layout]) -> tuple[list[Walkway], np.ndarray]:
+    """The layouts' distinct walkways and the index of each layout's (0 without one)."""
+    walkways: list[Walkway] = []
+    walkway_index = np.zeros(len(layouts), int)
+    for i, lay in enumerate(layouts):
+        if lay.walkway is None:
+            continue
+        for j, ww in enumerate(walkways):
+            if ww is lay.walkway or (
+                ww.width == lay.walkway.width
+                and ww.points.shape == lay.walkway.points.shape
+                and np.array_equal(ww.points, lay.walkway.points)
+            ):
+                walkway_index[i] = j
+                break
+        else:
+            walkway_index[i] = len(walkways)
+            walkways.append(lay.walkway)
+    return walkways, walkway_index
+
+
+def _default_starts(
+    layouts: list[Layout], rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Start poses (B, 2) and (B,) at each walkway's first centre-line point, laterally
+    within a quarter of its width, heading along it within ±10°."""
+    if any(lay.walkway is None for lay in layouts):
+        raise ValueError("layouts without a walkway need start_xy and start_heading")
+    B = len(layouts)
+    p0 = np.stack([lay.walkway.points[0] for lay in layouts])
+    seg = np.stack([lay.walkway.points[1] - lay.walkway.points[0] for lay in layouts])
+    direction = np.arctan2(seg[:, 1], seg[:, 0])
+    normal = np.stack([-np.sin(direction), np.cos(direction)], axis=1)
+    widths = np.array([lay.walkway.width for lay in layouts])
+    lateral = rng.uniform(-0.25, 0.25, size=B) * widths
+    return p0 + normal * lateral[:, None], direction + np.deg2rad(rng.uniform(-10, 10, size=B))
+
+
 def simulate(
     layouts: list[Layout],
     weights: np.ndarray,
@@ -154,22 +192,7 @@ def simulate(
         raise ValueError(
             f"action_bias must have shape ({q.shape[2]},) or ({B}, {q.shape[2]}), got {bias.shape}"
         )
-    walkways: list[Walkway] = []
-    walkway_index = np.zeros(B, int)
-    for i, lay in enumerate(layouts):
-        if lay.walkway is None:
-            continue
-        for j, ww in enumerate(walkways):
-            if ww is lay.walkway or (
-                ww.width == lay.walkway.width
-                and ww.points.shape == lay.walkway.points.shape
-                and np.array_equal(ww.points, lay.walkway.points)
-            ):
-                walkway_index[i] = j
-                break
-        else:
-            walkway_index[i] = len(walkways)
-            walkways.append(lay.walkway)
+    walkways, walkway_index = _distinct_walkways(layouts)
     kinds = list(dict.fromkeys([*cfg.object_kinds, *(k for lay in layouts for k in lay.objects)]))
     objects, alive = {}, {}
     for kind in kinds:
@@ -177,16 +200,7 @@ def simulate(
     consumed = [k for k in cfg.consumed_kinds if k in objects]
 
     if start_xy is None or start_heading is None:
-        if any(lay.walkway is None for lay in layouts):
-            raise ValueError("layouts without a walkway need start_xy and start_heading")
-        p0 = np.stack([lay.walkway.points[0] for lay in layouts])
-        seg = np.stack([lay.walkway.points[1] - lay.walkway.points[0] for lay in layouts])
-        direction = np.arctan2(seg[:, 1], seg[:, 0])
-        normal = np.stack([-np.sin(direction), np.cos(direction)], axis=1)
-        widths = np.array([lay.walkway.width for lay in layouts])
-        lateral = rng.uniform(-0.25, 0.25, size=B) * widths
-        xy0 = p0 + normal * lateral[:, None]
-        h0 = direction + np.deg2rad(rng.uniform(-10, 10, size=B))
+        xy0, h0 = _default_starts(layouts, rng)
     xy_now = np.asarray(start_xy, float) if start_xy is not None else xy0
     h_now = np.asarray(start_heading, float) if start_heading is not None else h0
 

@@ -16,6 +16,7 @@ from bayes_modirl.inference import (
     fit_arrays,
     fit_mle,
     modirl_model,
+    nuts_arguments,
     pointwise_log_likelihood,
     run_nuts,
 )
@@ -112,14 +113,16 @@ def test_nuts_recovers_weights_and_bias_and_is_biased_without_it():
 def test_nuts_with_bias_compiles_once_and_keeps_float32_and_float64():
     F, actions = walker_data(3, 400)
     small = {"draws": 50, "warmup": 50, "chains": 1}
-    dt = run_nuts(F, actions, action_bias=True, seed=0, **small)
+    dt = run_nuts(F, actions, **nuts_arguments(action_bias=True, seed=0, **small))
     size = nuts_module._sample._cache_size()
     F2, actions2 = walker_data(4, 400)
-    dt2 = run_nuts(F2, actions2, action_bias=True, seed=0, **small)
+    dt2 = run_nuts(F2, actions2, **nuts_arguments(action_bias=True, seed=0, **small))
     assert nuts_module._sample._cache_size() == size
     assert dt["posterior"].dataset["action_bias"].dtype == np.float32
     assert dt2.attrs["action_bias"] == 1 and dt2.attrs["action_bias_scale"] == 1.0
-    wide = run_nuts(F, actions, action_bias=True, seed=0, x64=True, collapse=True, **small)
+    wide = run_nuts(
+        F, actions, **nuts_arguments(action_bias=True, seed=0, x64=True, collapse=True, **small)
+    )
     bias = wide["posterior"].dataset["action_bias"]
     assert bias.dtype == np.float64 and bias.dims == ("chain", "draw", "action")
     np.testing.assert_allclose(bias.sum("action"), 0.0, atol=1e-9)

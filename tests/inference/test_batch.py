@@ -9,11 +9,18 @@ import numpy as np
 import pytest
 
 from bayes_modirl.errors import InputError
-from bayes_modirl.inference import fit_mle, fit_paper_ml, grid_posterior, run_gridwalk
+from bayes_modirl.inference import (
+    fit_mle,
+    fit_paper_ml,
+    grid_posterior,
+    gridwalk_arguments,
+    run_gridwalk,
+)
 from bayes_modirl.inference.batch import check_batch, map_chunks
 from bayes_modirl.inference.gridwalk import run_gridwalk_batch
 from bayes_modirl.inference.mle import fit_mle_batch
 from bayes_modirl.inference.nuts_batch import run_nuts_batch
+from bayes_modirl.inference.nuts_core import NutsSettings
 from bayes_modirl.inference.paper_ml import fit_paper_ml_batch
 from tests.inference.synthetic import dataset
 
@@ -93,15 +100,14 @@ def test_paper_ml_batch_equals_single_fits(batch, factorised):
 def test_gridwalk_batch_runs_the_single_fits_chains(batch):
     F, actions = batch
     settings = {"eta": ETA, "delta": 0.1, "draws": 300, "warmup": 50, "chains": 2}
-    est = run_gridwalk_batch(F[:3], actions[:3], seed=11, **settings)
+    est = run_gridwalk_batch(F[:3], actions[:3], **gridwalk_arguments(seed=11, **settings))
     for b in range(3):
         dt = run_gridwalk(
             F[b],
             actions[b],
-            seed=11 + b,
-            log_likelihood=False,
-            posterior_predictive=False,
-            **settings,
+            **gridwalk_arguments(
+                seed=11 + b, log_likelihood=False, posterior_predictive=False, **settings
+            ),
         )
         w = dt["posterior"]["w"].values.reshape(-1, 3)
         np.testing.assert_allclose(est.w[b], w.mean(axis=0), atol=1e-6)
@@ -111,7 +117,8 @@ def test_gridwalk_batch_runs_the_single_fits_chains(batch):
 def test_nuts_batch_matches_the_enumerated_posterior(batch):
     F, actions = batch
     idx = [0, 4]  # interior truths: a posterior mean away from the faces
-    est = run_nuts_batch(F[idx], actions[idx], eta=ETA, draws=500, warmup=300, chains=2, seed=3)
+    sampler = NutsSettings(warmup=300, draws=500, chains=2)
+    est = run_nuts_batch(F[idx], actions[idx], eta=ETA, sampler=sampler, seed=3)
     assert est.details["divergences"].sum() == 0
     for k, b in enumerate(idx):
         exact = grid_posterior(F[b], actions[b], eta=ETA, delta=0.01)

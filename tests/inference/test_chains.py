@@ -8,6 +8,7 @@ import numpyro.distributions as dist
 import pytest
 
 from bayes_modirl.inference.chains import sample_chains
+from bayes_modirl.inference.nuts_core import NutsSettings
 
 
 def normal_model(y, scale=None, *, n=2):
@@ -26,7 +27,7 @@ Y = np.array([1.0, -2.0])
 
 @pytest.fixture(scope="module")
 def both():
-    opts = dict(chains=2, warmup=200, draws=300, seed=5)
+    opts = dict(settings=NutsSettings(warmup=200, draws=300, chains=2), seed=5)
     seq = sample_chains(normal_model, (Y, None), {"n": 2}, workers=0, **opts)
     par = sample_chains(normal_model, (Y, None), {"n": 2}, workers=2, **opts)
     return seq, par
@@ -60,5 +61,6 @@ def test_worker_failure_is_raised_and_main_module_restored():
     main = sys.modules["__main__"]
     before = (main.__dict__.get("__file__"), main.__dict__.get("__spec__"))
     with pytest.raises(RuntimeError, match="model failed on purpose"):
-        sample_chains(failing_model, (Y, None), {"n": 2}, chains=2, warmup=5, draws=5, workers=2)
+        settings = NutsSettings(warmup=5, draws=5, chains=2)
+        sample_chains(failing_model, (Y, None), {"n": 2}, settings=settings, workers=2)
     assert (main.__dict__.get("__file__"), main.__dict__.get("__spec__")) == before

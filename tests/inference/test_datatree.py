@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from bayes_modirl.inference import pointwise_log_likelihood, run_gridwalk, run_nuts
+from bayes_modirl.inference import (
+    gridwalk_arguments,
+    nuts_arguments,
+    pointwise_log_likelihood,
+    run_gridwalk,
+    run_nuts,
+)
 from tests.inference.synthetic import NUTS_OPTIONS, dataset
 
 MODULES = ("goal", "hazard", "path")
@@ -27,10 +33,16 @@ def data():
 def fit(request, data):
     F, actions, mask = data
     if request.param == "nuts":
-        dt = run_nuts(F, actions, mask=mask, modules=MODULES, seed=11, **NUTS_OPTIONS)
+        dt = run_nuts(
+            F, actions, **nuts_arguments(mask=mask, modules=MODULES, seed=11, **NUTS_OPTIONS)
+        )
     else:
         dt = run_gridwalk(
-            F, actions, mask=mask, modules=MODULES, eta=20.0, delta=0.05, draws=1000, seed=12
+            F,
+            actions,
+            **gridwalk_arguments(
+                mask=mask, modules=MODULES, eta=20.0, delta=0.05, draws=1000, seed=12
+            ),
         )
     return request.param, dt
 

@@ -15,6 +15,7 @@ from bayes_modirl.inference import (
     fit_arrays,
     fit_mle,
     log_likelihood,
+    nuts_arguments,
     run_nuts,
 )
 from tests.inference.synthetic import dataset
@@ -87,7 +88,7 @@ def test_float32_and_float64_features_give_the_same_fit():
     F32 = F.astype(np.float32)
     mle64, mle32 = fit_mle(F, actions, eta=20.0), fit_mle(F32, actions, eta=20.0)
     assert np.all(np.abs(mle64.w - mle32.w) < 1e-3 * mle64.w_sd), (mle64.w, mle32.w)
-    fits = [run_nuts(G, actions, eta=20.0, seed=4, **NUTS) for G in (F, F32)]
+    fits = [run_nuts(G, actions, **nuts_arguments(eta=20.0, seed=4, **NUTS)) for G in (F, F32)]
     means = [d["posterior"]["w"].mean(("chain", "draw")).values for d in fits]
     mcse = [arviz_stats.mcse(d, var_names=["w"])["w"].values for d in fits]
     assert np.all(np.abs(means[0] - means[1]) < 4 * np.hypot(*mcse)), (means, mcse)

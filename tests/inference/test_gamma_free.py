@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bayes_modirl.errors import InputError
-from bayes_modirl.inference import fit_arrays
+from bayes_modirl.inference import fit_arrays, nuts_arguments
 from bayes_modirl.inference.nuts import run_nuts
 from bayes_modirl.world.qgamma import gamma_qtables
 
@@ -39,7 +39,9 @@ def _simulate(tables, T, seed, n_distinct=None):
 def fit(tables):
     states, actions = _simulate(tables, 1200, 0)
     return run_nuts(
-        None, actions, eta=ETA, gamma_tables=tables, states=states, draws=300, warmup=300
+        None,
+        actions,
+        **nuts_arguments(eta=ETA, gamma_tables=tables, states=states, draws=300, warmup=300),
     )
 
 
@@ -66,8 +68,8 @@ def test_collapsed_states_give_the_same_log_density(tables):
     """Collapsing on the state tuples is exact: the pointwise log-likelihood agrees."""
     states, actions = _simulate(tables, 3000, 1, n_distinct=40)
     kwargs = dict(eta=ETA, gamma_tables=tables, states=states, draws=20, warmup=50, chains=1)
-    rows = run_nuts(None, actions, collapse=True, **kwargs)
-    steps = run_nuts(None, actions, collapse=False, **kwargs)
+    rows = run_nuts(None, actions, **nuts_arguments(collapse=True, **kwargs))
+    steps = run_nuts(None, actions, **nuts_arguments(collapse=False, **kwargs))
     assert rows.attrs["collapsed"] == 1 and rows.attrs["n_rows"] <= 40 * 5
     assert steps.attrs["collapsed"] == 0
     # the same draws scored both ways: the sum of the pointwise log-likelihoods is exact
@@ -87,4 +89,4 @@ def test_fixed_gamma_methods_refuse_a_free_gamma(tables):
     with pytest.raises(InputError, match="fixed-gamma method"):
         fit_arrays(F, actions, method="gridwalk", eta=ETA, gamma_tables=tables, states=states)
     with pytest.raises(InputError, match="states"):
-        run_nuts(None, actions, eta=ETA, gamma_tables=tables)
+        run_nuts(None, actions, **nuts_arguments(eta=ETA, gamma_tables=tables))

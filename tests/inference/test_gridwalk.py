@@ -11,6 +11,7 @@ import xarray as xr
 from scipy.stats import betabinom, chisquare
 
 from bayes_modirl.errors import InputError
+from bayes_modirl.inference import gridwalk_arguments
 from bayes_modirl.inference.gridwalk import (
     GridwalkState,
     build_kernel,
@@ -146,16 +147,18 @@ def test_draws_match_the_enumerated_grid_posterior(small, proposal):
     dt = run_gridwalk(
         F,
         actions,
-        eta=10.0,
-        delta=0.1,
-        alpha=0.5,
-        proposal=proposal,
-        draws=20000,
-        warmup=500,
-        chains=4,
-        seed=3,
-        log_likelihood=False,
-        posterior_predictive=False,
+        **gridwalk_arguments(
+            eta=10.0,
+            delta=0.1,
+            alpha=0.5,
+            proposal=proposal,
+            draws=20000,
+            warmup=500,
+            chains=4,
+            seed=3,
+            log_likelihood=False,
+            posterior_predictive=False,
+        ),
     )
     z = _z_scores(dt, gp)
     assert max(abs(v) for v in z.values()) < 4, z
@@ -170,15 +173,17 @@ def test_uncached_chain_targets_the_same_posterior(small):
     dt = run_gridwalk(
         F,
         actions,
-        eta=10.0,
-        delta=0.1,
-        alpha=2.0,
-        cache=False,
-        draws=4000,
-        warmup=200,
-        seed=4,
-        log_likelihood=False,
-        posterior_predictive=False,
+        **gridwalk_arguments(
+            eta=10.0,
+            delta=0.1,
+            alpha=2.0,
+            cache=False,
+            draws=4000,
+            warmup=200,
+            seed=4,
+            log_likelihood=False,
+            posterior_predictive=False,
+        ),
     )
     assert dt.attrs["cache"] == 0
     z = _z_scores(dt, gp)
@@ -191,13 +196,15 @@ def test_factorised_chain_targets_the_factorised_grid_posterior(small):
     dt = run_gridwalk(
         F,
         actions,
-        eta=10.0,
-        delta=0.1,
-        factorised=True,
-        draws=10000,
-        seed=5,
-        log_likelihood=False,
-        posterior_predictive=False,
+        **gridwalk_arguments(
+            eta=10.0,
+            delta=0.1,
+            factorised=True,
+            draws=10000,
+            seed=5,
+            log_likelihood=False,
+            posterior_predictive=False,
+        ),
     )
     assert max(abs(v) for v in _z_scores(dt, gp).values()) < 4
     joint = grid_posterior(F, actions, eta=10.0, delta=0.1)
@@ -218,9 +225,9 @@ def test_grid_posterior_is_normalised_likelihood_times_prior(small):
 def test_same_seed_same_draws_and_seeds_differ(small):
     F, actions = small
     kw = dict(eta=10.0, delta=0.1, draws=200, log_likelihood=False, posterior_predictive=False)
-    a = run_gridwalk(F, actions, seed=7, **kw)["posterior"]["w"].values
-    b = run_gridwalk(F, actions, seed=7, **kw)["posterior"]["w"].values
-    c = run_gridwalk(F, actions, seed=8, **kw)["posterior"]["w"].values
+    a = run_gridwalk(F, actions, **gridwalk_arguments(seed=7, **kw))["posterior"]["w"].values
+    b = run_gridwalk(F, actions, **gridwalk_arguments(seed=7, **kw))["posterior"]["w"].values
+    c = run_gridwalk(F, actions, **gridwalk_arguments(seed=8, **kw))["posterior"]["w"].values
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
 
@@ -228,4 +235,4 @@ def test_same_seed_same_draws_and_seeds_differ(small):
 def test_gridwalk_needs_a_fixed_eta(small):
     F, actions = small
     with pytest.raises(InputError, match="fixed eta"):
-        run_gridwalk(F, actions, eta=None)
+        run_gridwalk(F, actions, **gridwalk_arguments(eta=None))

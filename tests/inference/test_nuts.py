@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.stats import chisquare
 
-from bayes_modirl.inference import ETA_PRIOR, nuts
+from bayes_modirl.inference import ETA_PRIOR, gridwalk_arguments, nuts, nuts_arguments
 from bayes_modirl.inference.gridwalk import grid_posterior, run_gridwalk
 from bayes_modirl.inference.nuts import run_nuts
 from tests.inference.synthetic import NUTS_OPTIONS, dataset, padded
@@ -20,7 +20,11 @@ def _fit_known(data_seed, n_steps, w_true, eta=ETA, **kw):
     """Simulate ``n_steps`` with known eta, pad them to PAD steps and fit with NUTS."""
     F, actions = dataset(data_seed, n_steps, w_true, eta)
     F_pad, actions_pad, mask = padded(F, actions, PAD)
-    return F, actions, run_nuts(F_pad, actions_pad, mask=mask, eta=eta, **{**QUICK, **kw})
+    return (
+        F,
+        actions,
+        run_nuts(F_pad, actions_pad, **nuts_arguments(mask=mask, eta=eta, **{**QUICK, **kw})),
+    )
 
 
 def _z(dt, var, truth):
@@ -49,7 +53,7 @@ def test_recovery_with_eta_known(w_true):
 @pytest.mark.parametrize("w_true", WEIGHTS)
 def test_recovery_with_eta_free(w_true):
     F, actions = dataset(52, 1200, w_true, ETA)
-    dt = run_nuts(F, actions, seed=2, **QUICK)
+    dt = run_nuts(F, actions, **nuts_arguments(seed=2, **QUICK))
     _healthy(dt)
     assert np.all(_z(dt, "w", w_true) < 3), _z(dt, "w", w_true)
     assert _z(dt, "eta", ETA) < 3
@@ -86,13 +90,15 @@ def test_nuts_agrees_with_gridwalk_draws_on_a_fine_grid(fine_grid_case):
     gw = run_gridwalk(
         F,
         actions,
-        eta=10.0,
-        delta=0.01,
-        draws=20000,
-        warmup=1000,
-        seed=5,
-        log_likelihood=False,
-        posterior_predictive=False,
+        **gridwalk_arguments(
+            eta=10.0,
+            delta=0.01,
+            draws=20000,
+            warmup=1000,
+            seed=5,
+            log_likelihood=False,
+            posterior_predictive=False,
+        ),
     )
     means = [d["posterior"]["w"].mean(("chain", "draw")).values for d in (dt, gw)]
     mcse = [arviz_stats.mcse(d, var_names=["w"])["w"].values for d in (dt, gw)]
@@ -149,7 +155,7 @@ def test_vectorized_chains_sample_the_same_posterior():
 @pytest.mark.slow
 def test_factorised_nuts_agrees_with_the_factorised_grid_posterior():
     F, actions = dataset(60, 300, (0.5, 0.3, 0.2), 10.0)
-    dt = run_nuts(F, actions, eta=10.0, seed=7, factorised=True, **QUICK)
+    dt = run_nuts(F, actions, **nuts_arguments(eta=10.0, seed=7, factorised=True, **QUICK))
     gp = grid_posterior(F, actions, eta=10.0, delta=0.01, factorised=True)
     mean = dt["posterior"]["w"].mean(("chain", "draw")).values
     mcse = arviz_stats.mcse(dt, var_names=["w"])["w"].values
@@ -174,13 +180,15 @@ def test_simulation_based_calibration(eta_free):
         dt = run_nuts(
             F,
             actions,
-            eta=None if eta_free else eta,
-            seed=rep,
-            draws=n_kept * thin,
-            warmup=300,
-            chains=1,
-            log_likelihood=False,
-            posterior_predictive=False,
+            **nuts_arguments(
+                eta=None if eta_free else eta,
+                seed=rep,
+                draws=n_kept * thin,
+                warmup=300,
+                chains=1,
+                log_likelihood=False,
+                posterior_predictive=False,
+            ),
         )
         post = dt["posterior"]
         draws = post["w"].values[0, ::thin]  # (n_kept, N), thinned to nearly independent
@@ -196,7 +204,9 @@ def test_simulation_based_calibration(eta_free):
 
 def test_dense_mass_samples_the_same_posterior_in_fewer_steps():
     F, actions = dataset(61, 1200, WEIGHTS[0], ETA)
-    diag, dense = (run_nuts(F, actions, seed=8, dense_mass=d, **QUICK) for d in (False, True))
+    diag, dense = (
+        run_nuts(F, actions, **nuts_arguments(seed=8, dense_mass=d, **QUICK)) for d in (False, True)
+    )
     _healthy(dense)
     assert dense.attrs["dense_mass"] == 1
     for var in ("w", "eta"):

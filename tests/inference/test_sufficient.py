@@ -16,6 +16,7 @@ from bayes_modirl.inference import (
     log_likelihood,
     modirl_model,
     nuts,
+    nuts_arguments,
     summarize,
 )
 from bayes_modirl.inference.nuts import run_nuts
@@ -126,9 +127,9 @@ def test_model_density_with_counts_equals_the_density_of_the_steps(eta):
         params["eta"] = jnp.asarray(12.0)
     alpha = jnp.asarray([0.5, 1.0, 2.0])
     with jax.enable_x64(True):
-        steps, _ = log_density(modirl_model, (F, actions, None, alpha, eta, *ETA_PRIOR), {}, params)
+        steps, _ = log_density(modirl_model, (F, actions, None, alpha, eta, ETA_PRIOR), {}, params)
         rows, _ = log_density(
-            modirl_model, (F_t, None, None, alpha, eta, *ETA_PRIOR, counts_t), {}, params
+            modirl_model, (F_t, None, None, alpha, eta, ETA_PRIOR, counts_t), {}, params
         )
     np.testing.assert_allclose(float(rows), float(steps), rtol=1e-12)
 
@@ -184,9 +185,9 @@ def test_actions_and_counts_together_raise():
     F, actions = repeated_rows(5, 50, 5)
     c = collapse(F, actions)
     with pytest.raises(InputError, match="not both"):
-        run_nuts(c.F, actions[:5], counts=c.counts, eta=10.0)
+        run_nuts(c.F, actions[:5], **nuts_arguments(counts=c.counts, eta=10.0))
     with pytest.raises(InputError, match="actions are missing"):
-        run_nuts(F, None, eta=10.0)
+        run_nuts(F, None, **nuts_arguments(eta=10.0))
 
 
 def test_default_collapse_only_for_long_recordings_with_repeats():
@@ -205,8 +206,8 @@ def test_default_collapse_only_for_long_recordings_with_repeats():
 def step_and_row_fits():
     """The same data and seed fitted step by step and collapsed (eta fixed)."""
     F, actions = repeated_rows(7, 800, 40)
-    steps = run_nuts(F, actions, eta=20.0, seed=3, collapse=False, **QUICK)
-    rows = run_nuts(F, actions, eta=20.0, seed=3, collapse=True, **QUICK)
+    steps = run_nuts(F, actions, **nuts_arguments(eta=20.0, seed=3, collapse=False, **QUICK))
+    rows = run_nuts(F, actions, **nuts_arguments(eta=20.0, seed=3, collapse=True, **QUICK))
     return F, actions, steps, rows
 
 
@@ -234,7 +235,7 @@ def test_collapsed_fit_describes_the_steps(step_and_row_fits):
 def test_counts_given_directly_match_the_automatic_collapse(step_and_row_fits):
     F, actions, _, rows = step_and_row_fits
     c = collapse(F, actions)
-    direct = run_nuts(c.F, None, counts=c.counts, eta=20.0, seed=3, **QUICK)
+    direct = run_nuts(c.F, None, **nuts_arguments(counts=c.counts, eta=20.0, seed=3, **QUICK))
     np.testing.assert_array_equal(direct["posterior"]["w"].values, rows["posterior"]["w"].values)
     assert summarize(direct)["n_steps"] == 800
 
@@ -242,15 +243,15 @@ def test_counts_given_directly_match_the_automatic_collapse(step_and_row_fits):
 def test_data_sets_in_one_bucket_share_a_compilation(step_and_row_fits):
     size = nuts._sample._cache_size()
     F, actions = repeated_rows(8, 700, 55)  # 55 rows pad to the same 64 as 40
-    run_nuts(F, actions, eta=5.0, seed=1, alpha=0.5, collapse=True, **QUICK)
+    run_nuts(F, actions, **nuts_arguments(eta=5.0, seed=1, alpha=0.5, collapse=True, **QUICK))
     F, actions = repeated_rows(9, 870, 200)  # 870 steps pad to the same 896 as 800
-    run_nuts(F, actions, eta=5.0, seed=1, collapse=False, **QUICK)
+    run_nuts(F, actions, **nuts_arguments(eta=5.0, seed=1, collapse=False, **QUICK))
     assert nuts._sample._cache_size() == size
 
 
 def test_pointwise_groups_of_a_collapsed_fit_are_per_step(step_and_row_fits):
     F, actions = repeated_rows(10, 300, 10)  # 10 rows: the compiled sampler of the fixture
-    dt = run_nuts(F, actions, eta=20.0, collapse=True, seed=0, **NUTS_OPTIONS)
+    dt = run_nuts(F, actions, **nuts_arguments(eta=20.0, collapse=True, seed=0, **NUTS_OPTIONS))
     ll = dt["log_likelihood"]["action"].values
     assert ll.shape == (4, 1000, 300)
     w = dt["posterior"]["w"].values[1, 7]
@@ -261,7 +262,9 @@ def test_pointwise_groups_of_a_collapsed_fit_are_per_step(step_and_row_fits):
 
 def test_float64_sampling_gives_the_same_posterior(step_and_row_fits):
     F, actions, _, rows = step_and_row_fits
-    wide = run_nuts(F, actions, eta=20.0, seed=3, collapse=True, x64=True, **QUICK)
+    wide = run_nuts(
+        F, actions, **nuts_arguments(eta=20.0, seed=3, collapse=True, x64=True, **QUICK)
+    )
     assert wide.attrs["float64"] == 1 and rows.attrs["float64"] == 0
     assert wide["posterior"]["w"].dtype == np.float64
     means = [d["posterior"]["w"].mean(("chain", "draw")).values for d in (rows, wide)]
@@ -273,6 +276,6 @@ def test_long_recordings_sample_in_float64_by_default():
     from bayes_modirl.inference.nuts import X64_MIN_STEPS
 
     F, actions = repeated_rows(12, X64_MIN_STEPS, 20)
-    dt = run_nuts(F, actions, eta=20.0, seed=0, **QUICK)
+    dt = run_nuts(F, actions, **nuts_arguments(eta=20.0, seed=0, **QUICK))
     assert dt.attrs["float64"] == 1 and dt.attrs["collapsed"] == 1 and dt.attrs["n_rows"] == 20
     assert summarize(dt)["n_steps"] == X64_MIN_STEPS

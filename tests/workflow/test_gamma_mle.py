@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 import bayes_modirl as bm
+from bayes_modirl.inference import fit_arrays
+from bayes_modirl.inference.gamma_splines import FreeGamma
 from bayes_modirl.inference.mle import fit_mle
 from bayes_modirl.workflow.fit import load_fit
 from bayes_modirl.workflow.io import state_columns
@@ -97,7 +99,7 @@ def test_free_eta_and_action_bias_converge_to_the_same_optimum_from_every_start(
     actions = steps["action"].to_numpy()
     tables = gamma_qtables()
     fits = [
-        fit_mle(None, actions, gamma_tables=tables, states=states, gamma_starts=[g], **kwargs)
+        fit_mle(None, actions, gamma=FreeGamma(tables, states), gamma_starts=[g], **kwargs)
         for g in (0.6, 0.9)
     ]
     for est in fits:
@@ -116,11 +118,11 @@ def test_mle_refuses_features_with_free_gamma_and_states_without_tables():
     states = np.zeros((5, 3), int)
     actions = np.zeros(5, int)
     with pytest.raises(bm.InputError, match="states"):
-        fit_mle(np.zeros((5, 3, 5)), actions, gamma_tables=tables, states=states)
+        fit_mle(np.zeros((5, 3, 5)), actions, gamma=FreeGamma(tables, states))
     with pytest.raises(bm.InputError, match="gamma_tables"):
-        fit_mle(np.zeros((5, 3, 5)), actions, states=states)
+        fit_arrays(np.zeros((5, 3, 5)), actions, method="mle", states=states)
     with pytest.raises(bm.InputError, match="gamma_starts"):
-        fit_mle(None, actions, gamma_tables=tables, states=states, gamma_starts=[0.995])
+        fit_mle(None, actions, gamma=FreeGamma(tables, states), gamma_starts=[0.995])
 
 
 def test_horizons_plot_draws_a_posterior_and_an_estimate_side_by_side(mle, nuts):

@@ -24,8 +24,11 @@ def _z(dt, var, truth):
 
 @pytest.mark.parametrize("w_true", [(0.5, 0.3, 0.2), (0.6, 0.0, 0.4)])
 def test_nuts_eta_known_recovers_world_weights(qtables, w_true):
+    """Four chains: with a weight at the simplex's boundary, R-hat of two chains of 500
+    draws scatters about 1.01 from seed to seed (1.003-1.013 over seeds 0-2), of four
+    chains below it (1.004-1.009)."""
     st = simulate_study(w_true, 30.0, n_trials=2, n_steps=300, seed=31, qtables=qtables)
-    res = fit(st.steps, eta=30.0, qtables=qtables, seed=0, **OPTS)
+    res = fit(st.steps, eta=30.0, qtables=qtables, seed=0, **{**OPTS, "chains": 4})
     dt = res.fits[0].datatree
     assert np.all(_z(dt, "w", w_true) < 3), _z(dt, "w", w_true)
     assert res.fits[0].summary["diagnostics"]["r_hat_max"] < 1.01
