@@ -32,15 +32,21 @@ from bayes_modirl.inference.candidates import Candidates
 from bayes_modirl.inference.heldout import fold_summary
 from bayes_modirl.inference.sparse_trial import SparseTrial, SparseWorld, walker_arrays
 
-__all__ = ["heldout_by_trial"]
+__all__ = ["CachedWorld", "heldout_by_trial"]
 
 
 @dataclass
-class _Cached:
-    """A :class:`SparseWorld` that walks each trial's candidates once per offset."""
+class CachedWorld:
+    """A :class:`SparseWorld` that walks a trial's candidates once per offset.
+
+    Keyed by what the walk depends on (the trial's recorded and walked positions, count,
+    offset, ``keep``, radius and body spread), so a trial changed only in what the walk does
+    not read (say its mixture's probabilities, by :func:`dataclasses.replace`) finds the
+    walk done. The final stage of a fit and its held-out folds share one.
+    """
 
     world: SparseWorld
-    found: dict[tuple[int, float], Candidates] = field(default_factory=dict)
+    found: dict[tuple, Candidates] = field(default_factory=dict)
 
     @property
     def modules(self) -> tuple[str, ...]:
@@ -55,7 +61,10 @@ class _Cached:
         return self.world.lattice_unit
 
     def candidates(self, trial: SparseTrial, offset: float | None = None) -> Candidates:
-        key = (id(trial), trial.offset if offset is None else offset)
+        key = (
+            id(trial.t), id(trial.xy), id(trial.layout), id(trial.body_sd), trial.n_steps,
+            trial.offset if offset is None else offset, trial.keep, trial.radius,
+        )  # fmt: skip
         if key not in self.found:
             self.found[key] = self.world.candidates(trial, offset)
         return self.found[key]
@@ -81,7 +90,8 @@ def heldout_by_trial(
     trials
         The walker's trials as the full fit chose them (counts, offsets, body).
     world
-        The world as the estimator sees it.
+        The world as the estimator sees it; a :class:`CachedWorld` (the one the full fit's
+        final stage walked its candidates in) saves walking them again.
     est
         The full fit's estimate (each fold starts from it).
     gait_hz, mixture
@@ -101,7 +111,7 @@ def heldout_by_trial(
 
     if len(trials) < 2:
         return None
-    cached = _Cached(world)
+    cached = world if isinstance(world, CachedWorld) else CachedWorld(world)
 
     def fold(k: int) -> list[float]:
         """Trial ``k``'s log likelihood under the model, the bias alone and uniform
