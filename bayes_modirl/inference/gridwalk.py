@@ -238,10 +238,8 @@ def simplex_grid(n_modules: int, delta: float) -> np.ndarray:
 
     Parameters
     ----------
-    n_modules : int
-        Number of modules N.
-    delta : float
-        Grid step; ``1/delta`` must be an integer.
+    n_modules, delta : int, float
+        As for :func:`grid_counts`.
 
     Returns
     -------
@@ -496,10 +494,8 @@ def grid_posterior(
 
     Parameters
     ----------
-    F : array_like, shape (T, N, A)
-        Unit Q-values.
-    actions : array_like of int, shape (T,)
-        Observed actions.
+    F, actions : array_like, shapes (T, N, A) and (T,)
+        Unit Q-values and observed actions (integers in ``[0, A)``).
     eta : float
         Fixed inverse temperature.
     delta : float, default 0.05
@@ -622,10 +618,8 @@ def run_gridwalk(
 
     Parameters
     ----------
-    F : array_like, shape (T, N, A)
-        Unit Q-values.
-    actions : array_like of int, shape (T,)
-        Observed actions.
+    F, actions : array_like, shapes (T, N, A) and (T,)
+        Unit Q-values and observed actions (integers in ``[0, A)``).
     eta : float
         Fixed inverse temperature (Algorithm 1 treats it as known).
     alpha : float or sequence of float, default 1.0

@@ -576,10 +576,9 @@ def fit_mle_batch(
         ``False`` for padding steps (data sets of different lengths).
     max_iter : int, default 100
         Newton iterations at most.
-    chunk : int, default 1024
-        Data sets per compiled call.
-    progress : bool, optional
-        As for :func:`~bayes_modirl.inference.batch.map_chunks`.
+    chunk, progress : int (default 1024), bool (optional)
+        Data sets per compiled call, and a progress bar (as for
+        :func:`~bayes_modirl.inference.batch.map_chunks`).
 
     Returns
     -------

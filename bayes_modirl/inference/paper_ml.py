@@ -109,10 +109,8 @@ def fit_paper_ml(
 
     Parameters
     ----------
-    F : array_like, shape (T, N, A)
-        Unit Q-values.
-    actions : array_like of int, shape (T,)
-        Observed actions.
+    F, actions : array_like, shapes (T, N, A) and (T,)
+        Unit Q-values and observed actions (integers in ``[0, A)``).
     eta : float
         Fixed inverse temperature (the paper treats it as known).
     regularised : bool, default False
@@ -289,10 +287,9 @@ def fit_paper_ml_batch(
         ``False`` for padding steps.
     max_iter : int, default 100
         Newton steps at most.
-    chunk : int, default 1024
-        Data sets per compiled call.
-    progress : bool, optional
-        As for :func:`~bayes_modirl.inference.batch.map_chunks`.
+    chunk, progress : int (default 1024), bool (optional)
+        Data sets per compiled call, and a progress bar (as for
+        :func:`~bayes_modirl.inference.batch.map_chunks`).
 
     Returns
     -------
