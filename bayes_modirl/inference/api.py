@@ -20,7 +20,7 @@ from bayes_modirl.errors import InputError
 from bayes_modirl.inference._datatree import fit_attrs, point_datatree
 from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
 from bayes_modirl.inference.estimators import ESTIMATORS, check_estimator
-from bayes_modirl.inference.gamma_splines import FreeGamma, GammaSplines
+from bayes_modirl.inference.gamma_splines import FreeGamma, GammaSplines, free_gamma_attrs
 from bayes_modirl.inference.gridwalk import gridwalk_arguments, run_gridwalk
 from bayes_modirl.inference.heldout import heldout_by_trial
 from bayes_modirl.inference.identifiability import identifiability_problems, warn_identifiability
@@ -182,7 +182,7 @@ def fit_arrays(
 
     point = None
     common = {"mask": mask, "factorised": options.pop("factorised", False)}
-    gamma = _free_gamma(gamma_tables, states, options.pop("gamma_range", None))
+    gamma = FreeGamma.given(gamma_tables, states, options.pop("gamma_range", None))
     given = {"eta": eta, "alpha": alpha_vec, "seed": seed, "modules": modules, **common}
     if method == "nuts":
         data = None if gamma is not None else F
@@ -199,16 +199,6 @@ def fit_arrays(
     summary = summarize(dt, ci_prob=ci_prob, data_problems=unidentified)
     seconds = time.perf_counter() - start
     return FitResult(method, modules, summary, seconds, datatree=dt, point=point)
-
-
-def _free_gamma(
-    tables: GammaSplines | None, states: np.ndarray | None, gamma_range: tuple | None
-) -> FreeGamma | None:
-    if tables is None:
-        if states is not None:
-            raise InputError("states are the data of a free-gamma fit; give gamma_tables as well")
-        return None
-    return FreeGamma(tables, states, gamma_range)
 
 
 def _point_fit(
@@ -251,7 +241,13 @@ def _point_fit(
         eta=eta,
         seed=seed,
         factorised=common["factorised"],
-        **_gamma_attrs(point, None if gamma is None else gamma.tables),
+        **(
+            {}
+            if point.gamma is None
+            else free_gamma_attrs(
+                gamma.tables, point.details["gamma_low"], point.details["gamma_high"]
+            )
+        ),
         **options,
     )
     states = None
@@ -263,15 +259,3 @@ def _point_fit(
         states=states,
     )  # fmt: skip
     return point, dt
-
-
-def _gamma_attrs(point: PointEstimate, tables: GammaSplines | None) -> dict[str, Any]:
-    """Root attributes of a point estimate's free γ: its range and the spline grid."""
-    if point.gamma is None or tables is None:
-        return {}
-    return {
-        "gamma": "free",
-        "gamma_low": point.details["gamma_low"],
-        "gamma_high": point.details["gamma_high"],
-        "gamma_grid": tables.gammas,
-    }

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["FreeGamma", "GammaSplines", "log_horizon", "q_at_gamma"]
+__all__ = ["FreeGamma", "GammaSplines", "free_gamma_attrs", "log_horizon", "q_at_gamma"]
 
 
 def log_horizon(gamma: np.ndarray | float) -> np.ndarray:
@@ -139,3 +139,24 @@ class FreeGamma:
     tables: GammaSplines
     states: Any
     range: tuple[float, float] | None = None
+
+    @classmethod
+    def given(
+        cls, tables: GammaSplines | None, states: Any, gamma_range: tuple[float, float] | None
+    ) -> FreeGamma | None:
+        """The free γ of flat options (``gamma_tables``, ``states``, ``gamma_range``), or
+        ``None`` without tables; states without tables are an error."""
+        if tables is None:
+            if states is not None:
+                from bayes_modirl.errors import InputError
+
+                raise InputError(
+                    "states are the data of a free-gamma fit; give gamma_tables as well"
+                )
+            return None
+        return cls(tables, states, gamma_range)
+
+
+def free_gamma_attrs(tables: GammaSplines, low: float, high: float) -> dict[str, Any]:
+    """Root attributes of a fit with free γ: the prior's range and the spline grid."""
+    return {"gamma": "free", "gamma_low": low, "gamma_high": high, "gamma_grid": tables.gammas}

@@ -91,7 +91,7 @@ from bayes_modirl.inference.cohort import (
     subject_parameters,
     zero_sum_basis,
 )
-from bayes_modirl.inference.gamma_splines import GammaSplines
+from bayes_modirl.inference.gamma_splines import GammaSplines, free_gamma_attrs
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
 from bayes_modirl.inference.nuts_core import NutsSettings
 from bayes_modirl.inference.vi import ViSettings
@@ -956,12 +956,7 @@ def _cohort_datatree(
     gamma_attrs = (
         {}
         if c.gamma_tables is None
-        else {
-            "gamma": "free",
-            "gamma_low": c.gamma_tables.low,
-            "gamma_high": c.gamma_tables.high,
-            "gamma_grid": c.gamma_tables.gammas,
-        }
+        else free_gamma_attrs(c.gamma_tables, c.gamma_tables.low, c.gamma_tables.high)
     )
     run_attrs = dict(run_attrs)
     attrs = fit_attrs(

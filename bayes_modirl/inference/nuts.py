@@ -61,7 +61,7 @@ from bayes_modirl.inference._validate import (
     check_modules,
 )
 from bayes_modirl.inference.chains import available_cores
-from bayes_modirl.inference.gamma_splines import FreeGamma, GammaSplines
+from bayes_modirl.inference.gamma_splines import FreeGamma, GammaSplines, free_gamma_attrs
 from bayes_modirl.inference.model import ModelOptions, modirl_model
 from bayes_modirl.inference.nuts_core import ChainMethod, NutsSettings, chain_keys, chains_program
 from bayes_modirl.inference.sufficient import (
@@ -317,7 +317,7 @@ def run_nuts(
     """
     m, settings = model or ModelOptions(), sampler
     bias_scale = check_action_bias(m.action_bias, m.action_bias_scale, m.factorised)
-    F, gamma_args, gamma_bounds = _free_gamma(gamma, F, counts)
+    F, gamma_args, gamma_bounds = _sampled_gamma(gamma, F, counts)
     F, actions, mask, rows = _nuts_data(F, actions, mask, counts, collapse)
     modules = check_modules(modules, F.shape[1])
     alpha_vec = check_alpha(m.alpha, F.shape[1])
@@ -344,7 +344,7 @@ def run_nuts(
         collapsed=rows is not None,
         n_rows=n_real if rows is None else rows.n_rows,
         float64=wide,
-        **({} if gamma is None else _gamma_attrs(gamma, gamma_bounds)),
+        **({} if gamma is None else free_gamma_attrs(gamma.tables, *gamma_bounds)),
     )
     n_values = settings.chains * settings.draws * n_real * (1 if gamma is None else F.shape[1])
     return build_datatree(
@@ -388,16 +388,14 @@ def nuts_arguments(
     """
     sampler = {k: options.pop(k) for k in _SAMPLER_KEYS if k in options}
     model = {k: options.pop(k) for k in _MODEL_KEYS if k in options}
-    gamma_range = options.pop("gamma_range", None)
-    if states is not None and gamma_tables is None:
-        raise InputError("states are the data of a free-gamma fit; give gamma_tables as well")
+    given = FreeGamma.given(gamma_tables, states, options.pop("gamma_range", None))
     flags = [options.pop(k) for k in ("log_likelihood", "posterior_predictive") if k in options]
     if flags:  # both groups or neither: either one asked for gives both
         options["pointwise"] = None if all(f is None for f in flags) else any(flags)
     return {
         "model": ModelOptions(eta=eta, alpha=alpha, **model),
         "sampler": dataclasses.replace(NUTS_SETTINGS, **sampler),
-        "gamma": gamma if gamma_tables is None else FreeGamma(gamma_tables, states, gamma_range),
+        "gamma": gamma if given is None else given,
         **options,
     }
 
@@ -418,7 +416,7 @@ def _model_attrs(
     }
 
 
-def _free_gamma(
+def _sampled_gamma(
     gamma: FreeGamma | None, F: np.ndarray | None, counts: np.ndarray | None
 ) -> tuple[np.ndarray | None, tuple | None, tuple[float, float]]:
     """``F``, or the state codes a free-γ fit samples on, shape (T, N, A) (see
@@ -429,17 +427,6 @@ def _free_gamma(
         raise InputError("with free gamma give the module states (states=), not F or counts")
     bounds = check_gamma_range(gamma.tables, gamma.range)
     return state_codes(gamma.tables, gamma.states), gamma.tables.spline_arrays(), bounds
-
-
-def _gamma_attrs(gamma: FreeGamma, bounds: tuple[float, float]) -> dict:
-    """Root attributes of a free-γ fit: the prior's range and the spline grid."""
-    low, high = bounds
-    return {
-        "gamma": "free",
-        "gamma_low": low,
-        "gamma_high": high,
-        "gamma_grid": gamma.tables.gammas,
-    }
 
 
 def _sampled_rows(
