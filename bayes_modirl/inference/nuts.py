@@ -115,28 +115,24 @@ def _sample(
     counts: jax.Array,
     alpha: jax.Array,
     eta: jax.Array | None,
-    eta_prior_loc: jax.Array,
-    eta_prior_scale: jax.Array,
+    eta_prior: tuple[jax.Array, jax.Array],
     bias_scale: jax.Array | None,
-    gamma_tables: tuple[jax.Array, jax.Array] | None,
-    gamma_low: jax.Array,
-    gamma_high: jax.Array,
+    gamma: tuple[jax.Array, jax.Array, jax.Array, jax.Array] | None,
     *,
     settings: NutsSettings,
     factorised: bool,
 ) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
     """NUTS chains, one per key in ``keys`` (C,): constrained draws and statistics (C, D, ...).
 
-    The data are rows last: ``F`` (N, A, U) and action counts (A, U); with
-    ``gamma_tables``, ``F`` holds state indices (see :func:`modirl_model`).
+    The data are rows last: ``F`` (N, A, U) and action counts (A, U); with ``gamma`` (the
+    splines' knots and coefficients and the prior's range), ``F`` holds state indices (see
+    :func:`modirl_model`).
     """
     program = chains_program(
         partial(modirl_model, factorised=factorised),
         settings,
         sites=("w", "eta", "action_bias", "gamma"),
     )
-    gamma = None if gamma_tables is None else (*gamma_tables, gamma_low, gamma_high)
-    eta_prior = (eta_prior_loc, eta_prior_scale)
     model_args = (F, None, None, alpha, eta, eta_prior, counts, bias_scale, gamma)
     return program(keys, 0, None, None, chain_ids, *model_args)
 
@@ -457,13 +453,15 @@ def _draw(
     """
     dtype = jnp.float64 if wide else jnp.float32
     gamma_args, bounds = gamma
+    alpha, eta, loc, scale, bias_scale = priors
     with jax.enable_x64(wide):
-        args = tuple(None if x is None else jnp.asarray(x, dtype) for x in (*data, *priors))
-        args = (
-            *args,
-            None if gamma_args is None else tuple(jnp.asarray(x, dtype) for x in gamma_args),
-            *(jnp.asarray(b, dtype) for b in bounds),
-        )
+
+        def as_dtype(x: Any) -> jax.Array | None:
+            return None if x is None else jnp.asarray(x, dtype)
+
+        splines = None if gamma_args is None else tuple(map(as_dtype, (*gamma_args, *bounds)))
+        args = (*map(as_dtype, (*data, alpha, eta)), (as_dtype(loc), as_dtype(scale)))
+        args = (*args, as_dtype(bias_scale), splines)
     n_threads = _n_threads(settings.chain_method, settings.chains, args[1].nbytes)
     draws, stats = _sample_chains(
         chain_keys(key, settings.chains),
