@@ -101,6 +101,7 @@ __all__ = [
     "POPULATIONS",
     "CohortDesign",
     "CohortModel",
+    "cohort_arguments",
     "hierarchical_model",
     "initial_inverse_mass",
     "initial_subject_values",
@@ -616,6 +617,24 @@ COHORT_NUTS = NutsSettings(warmup=1000, draws=1000, chains=4, target_accept=0.95
 """The hierarchical fit's default sampler settings. The target acceptance is higher than
 NumPyro's default 0.8: on the bundled example study 0.8 and 0.9 left a divergent transition
 after warm-up and 0.95 none, at 10 % more leapfrog steps."""
+
+
+def cohort_arguments(options: dict[str, Any]) -> dict[str, Any]:
+    """The settings of :func:`run_hierarchical` from flat keyword options, as ``fit`` takes
+    them (``draws``, ``warmup``, ``chains``, ``target_accept``, ``method``, ``vi_steps``,
+    ``vi_guide``, ``workers``, ``progress``); any other option is an error."""
+    options = dict(options)
+    names = ("draws", "warmup", "chains", "target_accept")
+    sampler = dataclasses.replace(COHORT_NUTS, **{k: options.pop(k) for k in names if k in options})
+    method = options.pop("method", "nuts")
+    vi_options = {k: options.pop(f"vi_{k}") for k in ("steps", "guide") if f"vi_{k}" in options}
+    if method not in ("nuts", "vi"):
+        raise InputError(f"hierarchical fits use nuts or vi, not {method!r}")
+    run = {"workers": options.pop("workers", None), "progress": bool(options.pop("progress", 0))}
+    if options:
+        raise InputError(f"a hierarchical fit has no option {sorted(options)[0]!r}")
+    vi = ViSettings(**vi_options) if method == "vi" else None
+    return {"sampler": sampler, "vi": vi, **run}
 
 
 def run_hierarchical(

@@ -486,27 +486,6 @@ def read_groups(groups: pd.DataFrame | Mapping[str, str] | str | Path) -> dict[s
     return dict(zip(subj, grp, strict=True))
 
 
-def _cohort_run_options(options: dict[str, Any]) -> dict[str, Any]:
-    """The flat options of a hierarchical :func:`fit` (``draws``, ``warmup``, ``chains``,
-    ``target_accept``, ``method``, ``vi_steps``, ``vi_guide``, ``workers``, ``progress``) as
-    :func:`~bayes_modirl.inference.hierarchical.run_hierarchical`'s settings."""
-    from bayes_modirl.inference.hierarchical import COHORT_NUTS
-    from bayes_modirl.inference.vi import ViSettings
-
-    options = dict(options)
-    names = ("draws", "warmup", "chains", "target_accept")
-    sampler = dataclasses.replace(COHORT_NUTS, **{k: options.pop(k) for k in names if k in options})
-    method = options.pop("method", "nuts")
-    vi_options = {k: options.pop(f"vi_{k}") for k in ("steps", "guide") if f"vi_{k}" in options}
-    if method not in ("nuts", "vi"):
-        raise InputError(f"hierarchical fits use nuts or vi, not {method!r}")
-    run = {"workers": options.pop("workers", None), "progress": bool(options.pop("progress", 0))}
-    if options:
-        raise InputError(f"a hierarchical fit has no option {sorted(options)[0]!r}")
-    vi = ViSettings(**vi_options) if method == "vi" else None
-    return {"sampler": sampler, "vi": vi, **run}
-
-
 def fit_hierarchical(
     steps: pd.DataFrame,
     qtables: QTables,
@@ -529,6 +508,7 @@ def fit_hierarchical(
     from bayes_modirl.inference.hierarchical import (
         CohortDesign,
         CohortModel,
+        cohort_arguments,
         population_view,
         run_hierarchical,
         subject_view,
@@ -569,7 +549,7 @@ def fit_hierarchical(
     )
     dt = run_hierarchical(
         F, actions, mask, design=design, model=model, seed=seed, gamma=gamma,
-        **_cohort_run_options(options),
+        **cohort_arguments(options),
     )  # fmt: skip
     seconds = time.perf_counter() - start
     prob = ci_prob or DEFAULT_CI_PROB
