@@ -28,7 +28,7 @@ import numpyro.distributions as dist
 from numpyro.infer.util import initialize_model
 
 import bayes_modirl as bm
-from bayes_modirl.inference import fit_arrays
+from bayes_modirl.inference import FreeGamma, fit_arrays
 from bayes_modirl.inference.likelihood import counts_log_likelihood
 from bayes_modirl.inference.model import modirl_model
 from bayes_modirl.inference.nuts import state_codes
@@ -112,7 +112,7 @@ def fit_costs(tables: bm.GammaQTables, states: np.ndarray, actions: np.ndarray) 
     qt = bm.load_qtables(tables.config.with_gamma(GAMMA))
     F = qt.features(states)
     out = {}
-    for name, extra in (("fixed", {}), ("free", {"gamma_tables": tables, "states": states})):
+    for name, extra in (("fixed", {}), ("free", {"gamma": FreeGamma(tables, states)})):
         times = []
         for seed in (0, 1):  # the first compiles; the second is the warm fit
             start = time.perf_counter()

@@ -11,6 +11,7 @@ from bayes_modirl.inference.compilation import enable_compilation_cache
 from bayes_modirl.inference.diagnostics import SamplerWarning, sampler_diagnostics
 from bayes_modirl.inference.estimators import ESTIMATORS, Estimator, check_estimator
 from bayes_modirl.inference.fit_quality import FitQualityWarning, fit_quality
+from bayes_modirl.inference.gamma_splines import FreeGamma
 from bayes_modirl.inference.gridwalk import (
     GridPosterior,
     GridwalkInfo,
@@ -75,6 +76,7 @@ __all__ = [
     "FactorisedSoftmax",
     "FitQualityWarning",
     "FitResult",
+    "FreeGamma",
     "GridPosterior",
     "GridwalkInfo",
     "GridwalkState",

@@ -20,7 +20,7 @@ from bayes_modirl.errors import InputError
 from bayes_modirl.inference._datatree import fit_attrs, point_datatree
 from bayes_modirl.inference._validate import check_alpha, check_data, check_eta, check_modules
 from bayes_modirl.inference.estimators import ESTIMATORS, check_estimator
-from bayes_modirl.inference.gamma_splines import FreeGamma, GammaSplines, free_gamma_attrs
+from bayes_modirl.inference.gamma_splines import FreeGamma, free_gamma_attrs
 from bayes_modirl.inference.gridwalk import gridwalk_arguments, run_gridwalk
 from bayes_modirl.inference.heldout import heldout_by_trial
 from bayes_modirl.inference.identifiability import identifiability_problems, warn_identifiability
@@ -90,14 +90,11 @@ def fit_arrays(
     method: Method = "nuts",
     eta: float | None = None,
     alpha: float | Sequence[float] = 1.0,
-    delta: float = 0.05,
     seed: int = 0,
     mask: np.ndarray | None = None,
     modules: Sequence[str] | None = None,
-    ci_prob: float = DEFAULT_CI_PROB,
     action_bias: bool = False,
-    gamma_tables: GammaSplines | None = None,
-    states: np.ndarray | None = None,
+    gamma: FreeGamma | None = None,
     trials: np.ndarray | None = None,
     **options: Any,
 ) -> FitResult:
@@ -119,32 +116,30 @@ def fit_arrays(
         Fixed inverse temperature; ``None`` (default) estimates it.
     alpha : float or sequence of float, default 1.0
         Dirichlet concentration of the weights' prior.
-    delta : float, default 0.05
-        Gridwalk's grid step (ignored by the other methods).
     seed : int, default 0
         Seed of the samplers (the optimisers are deterministic).
     mask : array_like of bool, shape (T,), optional
         ``False`` for padding steps.
     modules : sequence of str, optional
         Module names (default: target, obstacle, walkway for three modules).
-    ci_prob : float, default 0.94
-        Probability of the summary's interval.
     action_bias : bool, default False
         Add intrinsic action preferences, one zero-sum bias per action, to the logits
         (``eta * sum_n w_n F[t, n, a] + b_a``; see :mod:`bayes_modirl.inference.model`).
         NUTS (prior scale ``action_bias_scale``, default 1 nat) and MLE only.
-    gamma_tables, states : GammaSplines, array_like of int, shape (T, N), optional
+    gamma : FreeGamma, optional
         Infer every module's discount factor too, from the module states of every step,
-        with the Q-tables as splines in γ (NUTS and MLE; ``gamma_range`` among the options;
-        :class:`~bayes_modirl.inference.gamma_splines.FreeGamma`). ``F`` is then used
-        only for the identifiability checks (e.g. at the world's γ).
+        with the Q-tables as splines in γ (NUTS and MLE;
+        :class:`~bayes_modirl.inference.gamma_splines.FreeGamma`: the splines, the states
+        (T, N) and the prior's range). ``F`` is then used only for the identifiability
+        checks (e.g. at the world's γ).
     trials : array_like of int, shape (T,), optional
         The trial of every step: the fit's held-out quality by trial
         (:func:`~bayes_modirl.inference.heldout.heldout_by_trial`) is then stored in its
         DataTree (root attribute ``heldout``) and summarised as ``fit_quality.heldout``
         (not with free γ).
     **options
-        Passed to the estimator (e.g. ``draws``, ``chains``, ``warmup``, ``proposal``,
+        Passed to the estimator (e.g. ``draws``, ``chains``, ``warmup``, Gridwalk's grid
+        step ``delta`` (default 0.05; ignored by the other methods), ``proposal``,
         ``factorised``, ``eta_prior``, ``lambda2``, ``collapse``; the samplers' settings
         by :func:`~bayes_modirl.inference.nuts.nuts_arguments` and
         :func:`~bayes_modirl.inference.gridwalk.gridwalk_arguments`).
@@ -168,8 +163,13 @@ def fit_arrays(
         :mod:`~bayes_modirl.inference.diagnostics`; also in ``diagnostics["warnings"]``).
     """
     start = time.perf_counter()
+    if {"gamma_tables", "states", "gamma_range"} & options.keys():
+        raise InputError(
+            "a free-gamma fit takes gamma=FreeGamma(tables, states, range), not gamma_tables, "
+            "states or gamma_range"
+        )
     check_estimator(
-        method, eta_free=eta is None, action_bias=action_bias, gamma_free=gamma_tables is not None
+        method, eta_free=eta is None, action_bias=action_bias, gamma_free=gamma is not None
     )
     if action_bias:
         options["action_bias"] = True
@@ -182,7 +182,7 @@ def fit_arrays(
 
     point = None
     common = {"mask": mask, "factorised": options.pop("factorised", False)}
-    gamma = FreeGamma.given(gamma_tables, states, options.pop("gamma_range", None))
+    delta = options.pop("delta", 0.05)
     given = {"eta": eta, "alpha": alpha_vec, "seed": seed, "modules": modules, **common}
     if method == "nuts":
         data = None if gamma is not None else F
@@ -192,11 +192,11 @@ def fit_arrays(
     else:
         point, dt = _point_fit(method, F, actions, eta, alpha_vec, gamma, seed, modules, common,
                                options)  # fmt: skip
-    if trials is not None and gamma_tables is None:
+    if trials is not None and gamma is None:
         dt.attrs["heldout"] = json.dumps(
             heldout_by_trial(F, actions, trials, mask=mask, eta=eta, action_bias=action_bias)
         )
-    summary = summarize(dt, ci_prob=ci_prob, data_problems=unidentified)
+    summary = summarize(dt, ci_prob=DEFAULT_CI_PROB, data_problems=unidentified)
     seconds = time.perf_counter() - start
     return FitResult(method, modules, summary, seconds, datatree=dt, point=point)
 

@@ -146,6 +146,7 @@ def compare_gamma(
     from arviz_stats import compare
 
     from bayes_modirl.inference import fit_arrays
+    from bayes_modirl.inference.gamma_splines import FreeGamma
     from bayes_modirl.workflow.fit import parse_gamma, with_gamma
 
     gammas = {"world gamma": None, "free gamma": "free"} if gammas is None else gammas
@@ -157,7 +158,7 @@ def compare_gamma(
     fits = {}
     for name, spec in gammas.items():
         tables, splines = with_gamma(qtables, parse_gamma(spec, qtables.modules))
-        extra = {} if splines is None else {"gamma_tables": splines, "states": states}
+        extra = {} if splines is None else {"gamma": FreeGamma(splines, states)}
         res = fit_arrays(
             tables.features(states),
             actions,

@@ -649,20 +649,14 @@ def fit(
     *,
     method: str = "nuts",
     eta: float | str | None = None,
-    alpha: float | Sequence[float] = 1.0,
-    delta: float = 0.05,
+    gamma: str | float | Sequence[float] | Mapping[str, float] | None = None,
+    action_bias: bool | None = None,
     seed: int = 0,
     by_subject: bool = False,
     hierarchical: bool = False,
-    groups: pd.DataFrame | Mapping[str, str] | str | Path | None = None,
-    population: str = "logistic-normal",
     qtables: QTables | str | Path | None = None,
     world: WorldConfig | str | Path | None = None,
     progress: bool | None = None,
-    action_bias: bool | None = None,
-    client: Any = None,
-    gamma: str | float | Sequence[float] | Mapping[str, float] | None = None,
-    checkpoint: Path | str | None = None,
     **options: Any,
 ) -> StudyFit:
     """Fit module weights (and η) to encoded steps.
@@ -679,11 +673,15 @@ def fit(
         ``vi_steps``, ``vi_guide``).
     eta
         A fixed inverse temperature, or ``None`` / ``"free"`` (default) to infer it.
-    alpha
-        Dirichlet concentration of the weights' prior (1 = flat; the paper's 0.5 favours
-        sparse weights).
-    delta
-        Gridwalk's grid step.
+    gamma
+        The modules' discount factors (:func:`parse_gamma`): ``None`` (default) the world's;
+        ``"free"`` infers one per module with a uniform prior on [0.5, 0.99] (Q-tables as
+        splines in γ, :mod:`bayes_modirl.world.qgamma`; ``nuts``, and ``mle`` with Laplace
+        standard errors; pooled, ``by_subject`` or ``hierarchical``, where subject γ vary
+        around a population γ per group); numbers (``"0.9,0.8,0.95"``,
+        ``{"walkway": 0.8}``) fit with the Q-tables of those γ. Summaries then hold
+        ``gamma`` (posterior mean, sd, interval per module, or the MLE, its standard error
+        and Wald interval; ``None`` when fixed).
     seed
         Seed of the samplers; the same seed gives identical draws.
     by_subject
@@ -691,11 +689,6 @@ def fit(
     hierarchical
         Fit all subjects jointly with a population model (NUTS only); see
         :mod:`bayes_modirl.inference.hierarchical`.
-    groups
-        Subject → group (a mapping, a table or a ``subjects.csv``) for a hierarchical fit;
-        default: the steps' ``group`` column if present, else one population.
-    population
-        ``"logistic-normal"`` (default) or ``"dirichlet"``.
     qtables
         Unit Q-tables, or the path of a Q-table CSV (``module, state, action, q``, any task:
         :func:`~bayes_modirl.workflow.io.read_qtables_csv`). Default: those of ``world``.
@@ -714,26 +707,27 @@ def fit(
         ``None`` (default): on when η is free and the method's ``bias_default`` says so
         (:data:`~bayes_modirl.inference.estimators.ESTIMATORS`),
         off with a fixed η and for Gridwalk and the paper's estimators.
-    client
-        With ``by_subject``, fit the subjects on the workers of this Dask client
-        (:mod:`bayes_modirl.workflow.cluster`), with the results of a fit in this process
-        (subject ``i`` has seed ``seed + i`` wherever it runs).
-    checkpoint
-        With ``by_subject``, a folder in which each subject's fit is written as soon as it
-        finishes (``.partial/``, one NetCDF file per subject named by a hash of its data and
-        every setting): an interrupted run resumes where it stopped and gives what an
-        uninterrupted one gives (:func:`clear_checkpoint`; ``fit --by-subject --out DIR``).
-    gamma
-        The modules' discount factors (:func:`parse_gamma`): ``None`` (default) the world's;
-        ``"free"`` infers one per module with a uniform prior on [0.5, 0.99] (Q-tables as
-        splines in γ, :mod:`bayes_modirl.world.qgamma`; ``nuts``, and ``mle`` with Laplace
-        standard errors; pooled, ``by_subject`` or ``hierarchical``, where subject γ vary
-        around a population γ per group); numbers (``"0.9,0.8,0.95"``,
-        ``{"walkway": 0.8}``) fit with the Q-tables of those γ. Summaries then hold
-        ``gamma`` (posterior mean, sd, interval per module, or the MLE, its standard error
-        and Wald interval; ``None`` when fixed).
     **options
-        Passed to the estimator (``draws``, ``warmup``, ``chains``, ``proposal``, ...).
+        The estimator's settings, as :func:`~bayes_modirl.inference.api.fit_arrays` takes
+        them (``draws``, ``warmup``, ``chains``, ``proposal``, ``eta_prior``,
+        ``action_bias_scale``, ...), and:
+
+        - ``alpha``: the Dirichlet concentration of the weights' prior (default 1 = flat;
+          the paper's 0.5 favours sparse weights);
+        - ``delta``: Gridwalk's grid step (default 0.05);
+        - ``groups``: subject → group (a mapping, a table or a ``subjects.csv``) for a
+          hierarchical fit; default: the steps' ``group`` column if present, else one
+          population;
+        - ``population``: ``"logistic-normal"`` (default) or ``"dirichlet"``
+          (hierarchical);
+        - ``client``: with ``by_subject``, fit the subjects on the workers of this Dask
+          client (:mod:`bayes_modirl.workflow.cluster`), with the results of a fit in this
+          process (subject ``i`` has seed ``seed + i`` wherever it runs);
+        - ``checkpoint``: with ``by_subject``, a folder in which each subject's fit is
+          written as soon as it finishes (``.partial/``, one NetCDF file per subject named
+          by a hash of its data and every setting): an interrupted run resumes where it
+          stopped and gives what an uninterrupted one gives (:func:`clear_checkpoint`;
+          ``fit --by-subject --out DIR``).
 
     Returns
     -------
@@ -745,9 +739,14 @@ def fit(
     gamma_spec = parse_gamma(gamma, qtables.modules)
     action_bias = _checked_bias(method, eta_value, action_bias, gamma_spec, hierarchical)
     qtables, gamma_tables = with_gamma(qtables, gamma_spec)
+    client, checkpoint = options.pop("client", None), options.pop("checkpoint", None)
     if client is not None and not by_subject:
         raise InputError("a Dask client (--workers, --scheduler) applies to by_subject fits")
+    groups = options.pop("groups", None)
+    population = options.pop("population", "logistic-normal")
     if hierarchical:
+        for name in ("alpha", "delta"):  # a hierarchical fit has its own population prior
+            options.pop(name, None)
         groups = None if groups is None else read_groups(groups)
         result = fit_hierarchical(
             steps, qtables, groups=groups, eta=eta_value, population=population,
@@ -755,8 +754,10 @@ def fit(
             gamma_tables=gamma_tables, method=method, **options,
         )  # fmt: skip
         return _with_world(dataclasses.replace(result, seed=seed), qtables)
-    common = {"method": method, "eta": eta_value, "alpha": alpha, "delta": delta}
-    common |= {"modules": qtables.modules, "action_bias": action_bias, **options}
+    if groups is not None:
+        raise InputError("groups apply to hierarchical fits")
+    common = {"method": method, "eta": eta_value, "modules": qtables.modules}
+    common |= {"action_bias": action_bias, **options}
     if not by_subject:
         return _fit_pooled(steps, qtables, gamma_tables, seed, common)
     return _fit_by_subject(
@@ -807,12 +808,13 @@ def _fit_pooled(
 ) -> StudyFit:
     """One fit of all the steps (``fit`` without ``by_subject``)."""
     from bayes_modirl.inference import fit_arrays
+    from bayes_modirl.inference.gamma_splines import FreeGamma
 
     everyone = steps.assign(subject="all")
     F, actions, _ = subject_arrays(everyone, qtables, ["all"])
     if gamma_tables is not None:
         states = subject_states(everyone, qtables.modules, ["all"])[0]
-        settings = {**settings, "gamma_tables": gamma_tables, "states": states}
+        settings = {**settings, "gamma": FreeGamma(gamma_tables, states)}
     res = fit_arrays(F[0], actions[0], seed=seed, trials=trial_codes(steps), **settings)
     method = settings["method"]
     return _with_world(StudyFit(method, qtables.modules, [_entry(POOLED, res)], seed=seed), qtables)
@@ -976,8 +978,11 @@ def _fit_subject(
     """One subject of a ``by_subject`` fit: F (T, N, A), actions (T,), mask (T,) bool, for
     a free γ the module states (T, N), and the trial of each step (T,)."""
     from bayes_modirl.inference import fit_arrays
+    from bayes_modirl.inference.gamma_splines import FreeGamma
 
-    extra = {} if states is None else {"states": states}
+    settings = dict(settings)
+    tables = settings.pop("gamma_tables", None)
+    extra = {} if tables is None else {"gamma": FreeGamma(tables, states)}
     return fit_arrays(F, actions, mask=mask, seed=seed, trials=trials, **settings, **extra)
 
 

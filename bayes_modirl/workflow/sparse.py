@@ -74,10 +74,23 @@ from bayes_modirl.world.kinematics import path_steps
 from bayes_modirl.world.qtables import QTables, load_qtables
 from bayes_modirl.world.sparse import WorldCandidates
 
-__all__ = ["MIN_SAMPLES", "SIGMA", "fit_sparse", "sparse_trials"]
+__all__ = ["MIN_SAMPLES", "SIGMA", "SPARSE_OPTIONS", "fit_sparse", "sparse_trials"]
 
 #: Fewest samples (with a position) per trial: two intervals.
 MIN_SAMPLES = 3
+
+#: :func:`fit_sparse`'s options and their defaults.
+SPARSE_OPTIONS: dict[str, Any] = {
+    "sigma": None,
+    "sway": False,
+    "alpha": 1.0,
+    "draws": 500,
+    "warmup": 500,
+    "chains": 2,
+    "offsets": None,
+    "n_steps": None,
+    "profile_steps": True,
+}
 
 
 def sparse_trials(
@@ -158,20 +171,12 @@ def fit_sparse(
     position: str = "hidden",
     world: WorldConfig | None = None,
     qtables: QTables | None = None,
-    sigma: float | tuple[float, float] | str | None = None,
-    sway: bool = False,
     action_bias: bool = True,
-    alpha: float = 1.0,
-    draws: int = 500,
-    warmup: int = 500,
-    chains: int = 2,
     seed: int = 0,
     progress: bool = False,
-    offsets: list[float] | None = None,
-    n_steps: list[int] | None = None,
-    profile_steps: bool = True,
     checkpoint: Path | str | None = None,
     client: Any = None,
+    **options: Any,
 ) -> StudyFit:
     """Fit sparse recordings, one fit per subject, with the decisions between samples summed out.
 
@@ -194,36 +199,10 @@ def fit_sparse(
         estimated as a sinusoid (``sway``).
     world, qtables
         World configuration and its unit Q-tables (default: the package's world).
-    sigma
-        ``None`` (default): the tracker noise inferred (LogNormal prior around 2 cm) with
-        ``position="hidden"``; the spread of a recorded position about the walker's fixed
-        at :data:`SIGMA` (3.5 cm: a head tracker's gait sway and noise) with
-        ``position="sample"``. A number fixes it (m); ``(along, across)`` the path gives
-        its two spreads (``"sample"`` only); ``"infer"`` infers an isotropic one.
-    sway
-        With ``position="sample"``: estimate each trial's gait sway by maximum likelihood
-        (:func:`~bayes_modirl.inference.sparse_profiles.estimate_sway`) and take it off
-        the samples first (again at the profiled step count); then give a smaller
-        ``sigma`` or ``"infer"``.
     action_bias
         Whether to fit intrinsic action preferences (zero-sum normal, scale 1 nat).
-    alpha
-        Dirichlet concentration of the weights' prior.
-    draws, warmup, chains, seed, progress
-        NUTS settings (``"laplace"``: ``draws × chains`` draws, with ``seed``).
-    offsets
-        The heading lattice's offset (rad) of every trial in file order, when known (a
-        simulated walker's initial heading); ``None``: estimated.
-    n_steps
-        The model steps of every trial in file order, when known (a simulated walk's);
-        ``None``: a ratio times the smoothed path's length in steps (see
-        ``profile_steps``). The weights are sensitive to it (docs/real_recordings.md).
-    profile_steps
-        Choose that ratio, one for all of a walker's trials (its walking speed), as the
-        most likely of :data:`~bayes_modirl.inference.sparse_profiles.STEP_RATIOS` at the
-        maximum-likelihood estimate (twice, with the offsets; default). ``False``: 1, as
-        many steps as the smoothed path has step lengths, which is 2-3 % short for the
-        simulated walkers.
+    seed, progress
+        Seed of the draws (NUTS or Laplace); a bar over the walkers on stderr.
     checkpoint
         A folder in which each walker's fit is written as soon as it finishes (as
         :func:`~bayes_modirl.workflow.fit.fit` does with ``by_subject``): walkers found
@@ -232,6 +211,34 @@ def fit_sparse(
     client
         Fit the walkers on the workers of this Dask client (``distributed.Client``; see
         :mod:`bayes_modirl.workflow.cluster`); the results are those of a fit here.
+    **options
+        The estimator's settings (:data:`SPARSE_OPTIONS`; any other name is an error):
+
+        - ``sigma``: ``None`` (default): the tracker noise inferred (LogNormal prior
+          around 2 cm) with ``position="hidden"``; the spread of a recorded position about
+          the walker's fixed at :data:`SIGMA` (3.5 cm: a head tracker's gait sway and
+          noise) with ``position="sample"``. A number fixes it (m); ``(along, across)``
+          the path gives its two spreads (``"sample"`` only); ``"infer"`` infers an
+          isotropic one;
+        - ``sway``: with ``position="sample"``, estimate each trial's gait sway by maximum
+          likelihood (:func:`~bayes_modirl.inference.sparse_profiles.estimate_sway`) and
+          take it off the samples first (again at the profiled step count); then give a
+          smaller ``sigma`` or ``"infer"`` (default ``False``);
+        - ``alpha``: the Dirichlet concentration of the weights' prior (default 1);
+        - ``draws``, ``warmup``, ``chains``: NUTS settings (default 500, 500, 2;
+          ``"laplace"``: ``draws × chains`` draws);
+        - ``offsets``: the heading lattice's offset (rad) of every trial in file order,
+          when known (a simulated walker's initial heading); ``None``: estimated;
+        - ``n_steps``: the model steps of every trial in file order, when known (a
+          simulated walk's); ``None``: a ratio times the smoothed path's length in steps
+          (see ``profile_steps``). The weights are sensitive to it
+          (docs/real_recordings.md);
+        - ``profile_steps``: choose that ratio, one for all of a walker's trials (its
+          walking speed), as the most likely of
+          :data:`~bayes_modirl.inference.sparse_profiles.STEP_RATIOS` at the
+          maximum-likelihood estimate (twice, with the offsets; default ``True``).
+          ``False``: 1, as many steps as the smoothed path has step lengths, which is
+          2-3 % short for the simulated walkers.
 
     Returns
     -------
@@ -243,10 +250,19 @@ def fit_sparse(
     FitError
         When no subject could be fitted (each one's reason in the message).
     """
+    unknown = sorted(options.keys() - SPARSE_OPTIONS.keys())
+    if unknown:
+        raise InputError(
+            f"fit_sparse: unknown option(s) {', '.join(unknown)}; the options are "
+            f"{', '.join(SPARSE_OPTIONS)}"
+        )
+    o = {**SPARSE_OPTIONS, **options}
+    offsets, n_steps = o["offsets"], o["n_steps"]
     settings = _settings(
-        method, position, sigma, sway, action_bias=action_bias, alpha=alpha, draws=draws,
-        warmup=warmup, chains=chains, seed=seed, progress=progress and client is None,
-        estimate_offsets=offsets is None, estimate_steps=profile_steps and n_steps is None,
+        method, position, o["sigma"], o["sway"], action_bias=action_bias, alpha=o["alpha"],
+        draws=o["draws"], warmup=o["warmup"], chains=o["chains"], seed=seed,
+        progress=progress and client is None, estimate_offsets=offsets is None,
+        estimate_steps=o["profile_steps"] and n_steps is None,
     )  # fmt: skip
     cfg = world or WorldConfig()
     q = qtables or load_qtables(cfg)

@@ -1,5 +1,6 @@
 """fit_arrays: one entry point, the per-fit JSON summary, and clear errors for bad input."""
 
+import dataclasses
 import json
 
 import arviz_stats
@@ -121,7 +122,8 @@ def test_posterior_summary_numbers(posterior_result):
 
 def test_point_summary_is_the_estimate_with_a_wald_interval(data):
     F, actions = data
-    result = fit_arrays(F, actions, method="mle", ci_prob=0.9)
+    result = fit_arrays(F, actions, method="mle")
+    result = dataclasses.replace(result, summary=summarize(result.datatree, ci_prob=0.9))
     est = fit_mle(F, actions)
     weights = result.summary["weights"]
     np.testing.assert_allclose(weights["mean"], est.w, rtol=1e-9)

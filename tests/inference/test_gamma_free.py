@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bayes_modirl.errors import InputError
-from bayes_modirl.inference import fit_arrays, nuts_arguments
+from bayes_modirl.inference import FreeGamma, fit_arrays, nuts_arguments
 from bayes_modirl.inference.nuts import run_nuts
 from bayes_modirl.world.qgamma import gamma_qtables
 
@@ -87,6 +87,6 @@ def test_fixed_gamma_methods_refuse_a_free_gamma(tables):
     states, actions = _simulate(tables, 50, 2)
     F = tables.interpolate(0.9)[np.arange(3)[None], states]
     with pytest.raises(InputError, match="fixed-gamma method"):
-        fit_arrays(F, actions, method="gridwalk", eta=ETA, gamma_tables=tables, states=states)
+        fit_arrays(F, actions, method="gridwalk", eta=ETA, gamma=FreeGamma(tables, states))
     with pytest.raises(InputError, match="states"):
         run_nuts(None, actions, **nuts_arguments(eta=ETA, gamma_tables=tables))

@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 import xarray as xr
 
+from bayes_modirl.errors import InputError
 from bayes_modirl.workflow.cli import main
 from bayes_modirl.workflow.fit import fit
 from bayes_modirl.workflow.simulate import simulate_study, write_study
@@ -188,3 +189,11 @@ def test_bad_fit_arguments(study_dir, capsys):
     assert "eta must be a positive number or 'free'" in capsys.readouterr().err
     assert main(["fit", str(study_dir / "steps.csv"), "--method", "gridwalk"]) == 2
     assert "needs a fixed --eta" in capsys.readouterr().err
+
+
+def test_mode_options_refused_outside_their_mode(study_dir):
+    """Options of one kind of fit (a Dask client, groups) are an error in another."""
+    with pytest.raises(InputError, match="by_subject"):
+        fit(study_dir / "steps.csv", method="mle", client=object())
+    with pytest.raises(InputError, match="groups apply to hierarchical"):
+        fit(study_dir / "steps.csv", method="mle", groups={"S1": "a"})

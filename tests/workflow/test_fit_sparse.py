@@ -144,6 +144,8 @@ def test_sparse_fit_input_errors(study, qtables):
         fit_sparse(rec, study.layout, method="mle", qtables=qtables, n_steps=[300])
     with pytest.raises(InputError, match="no layout"):
         fit_sparse(rec.assign(trial=rec["trial"].astype(str) + "x"), study.layout, qtables=qtables)
+    with pytest.raises(InputError, match=r"unknown option.*draw.*the options are sigma"):
+        fit_sparse(rec, study.layout, qtables=qtables, draw=100)
 
 
 def test_sparse_fit_bad_recordings_name_the_file_trial_and_line(study, qtables, tmp_path):

@@ -119,7 +119,7 @@ def test_mle_refuses_features_with_free_gamma_and_states_without_tables():
     actions = np.zeros(5, int)
     with pytest.raises(bm.InputError, match="states"):
         fit_mle(np.zeros((5, 3, 5)), actions, gamma=FreeGamma(tables, states))
-    with pytest.raises(bm.InputError, match="gamma_tables"):
+    with pytest.raises(bm.InputError, match="gamma=FreeGamma"):
         fit_arrays(np.zeros((5, 3, 5)), actions, method="mle", states=states)
     with pytest.raises(bm.InputError, match="gamma_starts"):
         fit_mle(None, actions, gamma=FreeGamma(tables, states), gamma_starts=[0.995])
