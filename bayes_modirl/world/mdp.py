@@ -69,24 +69,15 @@ def terminal_states(module: Module | str, cfg: WorldConfig) -> np.ndarray:
 def sample_in_states(
     module: Module | str, states: np.ndarray, cfg: WorldConfig, rng: np.random.Generator
 ) -> np.ndarray:
-    """Continuous egocentric configurations drawn uniformly inside the given states' bins.
-
-    Parameters
-    ----------
-    module
-        The module, or its name in ``cfg``.
-    states
-        State indices, any shape.
-    cfg
-        World configuration.
-    rng
-        Random generator.
+    """Continuous egocentric configurations drawn uniformly inside the given states' bins:
+    :meth:`Module.sample` of ``module`` (the object, or its name in ``cfg``), whose
+    docstring gives the other parameters.
 
     Returns
     -------
     numpy.ndarray
-        Shape ``states.shape + (D,)`` (see :meth:`Module.sample`): (distance, bearing) for
-        object modules, (ρ, ψ) for the walkway.
+        Shape ``states.shape + (D,)`` (states of any shape): (distance, bearing) for object
+        modules, (ρ, ψ) for the walkway.
     """
     return _module(module, cfg).sample(np.asarray(states), cfg, rng)
 
@@ -94,16 +85,10 @@ def sample_in_states(
 def step_module(
     module: Module | str, cont: np.ndarray, action: np.ndarray, cfg: WorldConfig
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Move the walker by one action in a module's egocentric frame (:meth:`Module.step`).
+    """Move the walker by one action in a module's egocentric frame.
 
-    Returns
-    -------
-    next_cont : numpy.ndarray
-        Shape (..., D).
-    next_state : numpy.ndarray
-        Shape (...), state indices after the step.
-    reward : numpy.ndarray
-        Shape (...), the unit reward of the transition.
+    :meth:`Module.step` of ``module`` (the object, or its name in ``cfg``), whose docstring
+    gives the other parameters and the result ``(next_cont, next_state, reward)``.
     """
     return _module(module, cfg).step(cont, action, cfg)
 
