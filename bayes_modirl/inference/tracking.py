@@ -490,10 +490,8 @@ def filtered_body(
         From :func:`tracking_arrays`, one candidate set per trial.
     walked
         Per trial, the samples its candidates were walked between, shape (K, 2) each.
-    est
-        ``w``, ``eta`` and ``action_bias`` (or ``None``).
-    sigma
-        The tracker's noise (m).
+    est, sigma
+        As for :func:`interval_terms`.
 
     Returns
     -------
