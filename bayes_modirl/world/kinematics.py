@@ -185,12 +185,8 @@ def step_times(t: np.ndarray, xy: np.ndarray, step_length: float) -> np.ndarray:
 
     Parameters
     ----------
-    t
-        Sample times (s), shape (K,), increasing.
-    xy
-        Positions (m), shape (K, 2).
-    step_length
-        The model's step length (m).
+    t, xy, step_length
+        As for :func:`samples_per_step`.
 
     Returns
     -------
