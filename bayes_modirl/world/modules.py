@@ -134,15 +134,30 @@ def nearest_object(
 
 
 def _uniform_in_bins(
-    states: np.ndarray, cfg: WorldConfig, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For states ``distance_bin × n_heading_bins + heading_bin`` (any shape): the distance
-    bins, an angle uniform in each heading bin, and a uniform number in [0, 1) to place the
-    distance inside its bin (drawn in that order)."""
+    states: np.ndarray,
+    cfg: WorldConfig,
+    rng: np.random.Generator,
+    distance_edges: np.ndarray,
+    *,
+    by_area: bool,
+) -> np.ndarray:
+    """(distance, angle), shape (..., 2), uniform inside the bins of the states
+    ``distance_bin × n_heading_bins + heading_bin``, shape (...).
+
+    ``distance_edges`` (bins, 2) holds the ends of each distance bin. The angle is uniform
+    in its heading bin, the distance uniform by area of the polar sector (``by_area``) or by
+    length (drawn in that order).
+    """
     dist_bin, head_bin = split_state(np.asarray(states), cfg)
     h = heading_edges(cfg)[head_bin]
     angle = rng.uniform(h[..., 0], h[..., 1])
-    return dist_bin, angle, rng.uniform(size=np.shape(dist_bin))
+    u = rng.uniform(size=np.shape(dist_bin))
+    e = distance_edges[dist_bin]
+    if by_area:
+        radial = np.sqrt(e[..., 0] ** 2 + u * (e[..., 1] ** 2 - e[..., 0] ** 2))
+    else:
+        radial = e[..., 0] + u * (e[..., 1] - e[..., 0])
+    return np.stack([radial, angle], axis=-1)
 
 
 class Module(abc.ABC):
@@ -295,10 +310,7 @@ class ObjectModule(Module):
 
     def sample(self, states: np.ndarray, cfg: WorldConfig, rng: np.random.Generator) -> np.ndarray:
         """(distance, bearing), shape (..., 2), uniform by area inside each state's bin."""
-        dist_bin, angle, u = _uniform_in_bins(states, cfg, rng)
-        e = object_distance_edges(cfg)[dist_bin]
-        radial = np.sqrt(e[..., 0] ** 2 + u * (e[..., 1] ** 2 - e[..., 0] ** 2))
-        return np.stack([radial, angle], axis=-1)
+        return _uniform_in_bins(states, cfg, rng, object_distance_edges(cfg), by_area=True)
 
     def step(
         self, cont: np.ndarray, action: np.ndarray, cfg: WorldConfig
@@ -354,10 +366,7 @@ class WalkwayModule(Module):
 
     def sample(self, states: np.ndarray, cfg: WorldConfig, rng: np.random.Generator) -> np.ndarray:
         """(ρ, ψ), shape (..., 2), uniform by length × angle inside each state's bin."""
-        dist_bin, angle, u = _uniform_in_bins(states, cfg, rng)
-        e = walkway_distance_edges(cfg)[dist_bin]
-        radial = e[..., 0] + u * (e[..., 1] - e[..., 0])
-        return np.stack([radial, angle], axis=-1)
+        return _uniform_in_bins(states, cfg, rng, walkway_distance_edges(cfg), by_area=False)
 
     def step(
         self, cont: np.ndarray, action: np.ndarray, cfg: WorldConfig
