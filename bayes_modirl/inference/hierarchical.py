@@ -1132,6 +1132,42 @@ def _gamma_attrs(dt: xr.DataTree) -> dict[str, float]:
     return {k: float(dt.attrs[k]) for k in ("gamma_low", "gamma_high") if k in dt.attrs}
 
 
+def _view_posterior(dt: xr.DataTree, post: xr.Dataset, prefix: str) -> dict[str, xr.DataArray]:
+    """One subject's (``prefix=""``) or one group's (``prefix="pop_"``) posterior variables,
+    named as in a single-subject fit: ``w``, ``action_bias`` and ``gamma`` when fitted,
+    ``eta`` when free, and ``beta = w * eta`` (with the fit's fixed η when not free)."""
+    out = {"w": post[f"{prefix}w"]}
+    for name in ("action_bias", "gamma"):
+        if prefix + name in post:
+            out[name] = post[prefix + name]
+    if f"{prefix}eta" in post:
+        out["eta"] = post[f"{prefix}eta"]
+        out["beta"] = out["w"] * out["eta"]
+    else:
+        out["beta"] = out["w"] * float(dt.attrs["eta"])
+    return out
+
+
+def _view(
+    dt: xr.DataTree,
+    posterior: dict[str, xr.DataArray],
+    dim: str,
+    groups: dict[str, xr.Dataset],
+) -> xr.DataTree:
+    """A view shaped like a single-subject fit: ``posterior`` (the variables of
+    :func:`_view_posterior`, without the coordinate ``dim`` that picked them), the fit's
+    ``sample_stats``, then ``groups``; with the range of a free γ in its attributes."""
+    view = xr.DataTree.from_dict(
+        {
+            "posterior": xr.Dataset(posterior).drop_vars(dim, errors="ignore"),
+            "sample_stats": dt["sample_stats"].dataset,
+            **groups,
+        }
+    )
+    view.attrs.update(_gamma_attrs(dt))
+    return view
+
+
 def subject_view(dt: xr.DataTree, subject: str) -> xr.DataTree:
     """One subject of a hierarchical fit, shaped like a single-subject fit.
 
@@ -1139,58 +1175,23 @@ def subject_view(dt: xr.DataTree, subject: str) -> xr.DataTree:
     ``sample_stats``, the subject's ``observed_data`` and ``predictive_mean``, so that
     :func:`~bayes_modirl.inference.summary.summarize` applies.
     """
-    post = dt["posterior"].dataset.sel(subject=subject)
-    out = {"w": post["w"]}
-    if "action_bias" in post:
-        out["action_bias"] = post["action_bias"]
-    if "gamma" in post:
-        out["gamma"] = post["gamma"]
-    if "eta" in post:
-        out["eta"] = post["eta"]
-        out["beta"] = post["w"] * post["eta"]
-    else:
-        eta = float(dt.attrs["eta"])
-        out["beta"] = post["w"] * eta
+    out = _view_posterior(dt, dt["posterior"].dataset.sel(subject=subject), "")
     obs = dt["observed_data"].dataset.sel(subject=subject)
     mask = dt["constant_data"].dataset["mask"].sel(subject=subject).values
-    observed = xr.Dataset({"action": ("step", obs["action"].values[mask])})
-    groups = {
-        "posterior": xr.Dataset(out).drop_vars("subject", errors="ignore"),
-        "sample_stats": dt["sample_stats"].dataset,
-        "observed_data": observed,
-    }
+    groups = {"observed_data": xr.Dataset({"action": ("step", obs["action"].values[mask])})}
     if "predictive_mean" in dt.children:  # absent from fits saved before it was added
         prob = dt["predictive_mean"].dataset["action_prob"].sel(subject=subject).values[mask]
         groups["predictive_mean"] = xr.Dataset({"action_prob": (("step", "action"), prob)})
-    view = xr.DataTree.from_dict(groups)
-    view.attrs.update(_gamma_attrs(dt))
-    return view
+    return _view(dt, out, "subject", groups)
 
 
 def population_view(dt: xr.DataTree, group: str) -> xr.DataTree:
     """A group's population weights (and η), shaped like a single-subject posterior."""
-    post = dt["posterior"].dataset.sel(group=group)
-    out = {"w": post["pop_w"]}
-    if "pop_action_bias" in post:
-        out["action_bias"] = post["pop_action_bias"]
-    if "pop_gamma" in post:
-        out["gamma"] = post["pop_gamma"]
-    if "pop_eta" in post:
-        out["eta"] = post["pop_eta"]
-        out["beta"] = post["pop_w"] * post["pop_eta"]
-    else:
-        out["beta"] = post["pop_w"] * float(dt.attrs["eta"])
+    out = _view_posterior(dt, dt["posterior"].dataset.sel(group=group), "pop_")
     mask = dt["constant_data"].dataset["mask"]
     in_group = dt["constant_data"].dataset["group"].values == list(
         dt["posterior"].dataset["group"].values
     ).index(group)
     n = int(mask.values[in_group].sum())
-    view = xr.DataTree.from_dict(
-        {
-            "posterior": xr.Dataset(out).drop_vars("group", errors="ignore"),
-            "sample_stats": dt["sample_stats"].dataset,
-            "observed_data": xr.Dataset({"action": ("step", np.zeros(n, np.int8))}),
-        }
-    )
-    view.attrs.update(_gamma_attrs(dt))
-    return view
+    observed = xr.Dataset({"action": ("step", np.zeros(n, np.int8))})
+    return _view(dt, out, "group", {"observed_data": observed})
