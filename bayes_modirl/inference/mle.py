@@ -66,7 +66,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from functools import partial
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -98,6 +98,34 @@ START_FRACTIONS: tuple[float, ...] = (1 / 6, 1 / 2, 5 / 6)
 __all__ = ["fit_mle", "fit_mle_batch"]
 
 
+class _Data(NamedTuple):
+    """One data set and the fixed parts of the objective of its fit.
+
+    Attributes
+    ----------
+    F : jax.Array, shape (T, N, A)
+        Unit Q-values, or with ``gamma`` the module state codes (as numbers).
+    actions, mask : jax.Array, shapes (T,) and (T,)
+        Observed actions and real (``True``) or padding steps.
+    eta : jax.Array, shape ()
+        The fixed eta, or 1 when eta is free (the weights are then ``beta``).
+    alpha : jax.Array, shape (N,)
+        Dirichlet concentration.
+    basis : jax.Array, shape (A, A - 1), optional
+        Basis of the zero-sum action bias ``b = B c``, when it is fitted.
+    gamma : GammaArgs, optional
+        The splines and range of a free γ.
+    """
+
+    F: jax.Array
+    actions: jax.Array
+    mask: jax.Array
+    eta: jax.Array
+    alpha: jax.Array
+    basis: jax.Array | None = None
+    gamma: GammaArgs | None = None
+
+
 def _unpack(
     theta: jax.Array, F: jax.Array, basis: jax.Array | None, gamma: GammaArgs | None
 ) -> tuple[jax.Array, jax.Array | None, jax.Array]:
@@ -120,25 +148,15 @@ def _gamma_of(v: jax.Array, gamma: GammaArgs) -> jax.Array:
 
 
 def _log_posterior_natural(
-    theta: jax.Array,
-    F: jax.Array,
-    actions: jax.Array,
-    mask: jax.Array,
-    eta: jax.Array,
-    alpha: jax.Array,
-    basis: jax.Array | None = None,
-    gamma: GammaArgs | None = None,
-    *,
-    eta_free: bool,
-    factorised: bool,
+    theta: jax.Array, data: _Data, *, eta_free: bool, factorised: bool
 ) -> jax.Array:
     """Log likelihood plus Dirichlet log density (up to a constant) of ``theta``.
 
     ``theta`` is ``beta`` (N,) when eta is free, else ``w`` (N,); with an action bias
-    (``basis`` (A, A - 1) given), followed by the bias coordinates ``c`` (A - 1,); with a
-    free γ (``gamma`` given, ``F`` then holding state codes), followed by γ's unconstrained
-    coordinates ``v`` (N,).
+    (``data.basis`` given), followed by the bias coordinates ``c`` (A - 1,); with a free γ
+    (``data.gamma`` given), followed by γ's unconstrained coordinates ``v`` (N,).
     """
+    F, actions, mask, eta, alpha, basis, gamma = data
     w_part, bias, F = _unpack(theta, F, basis, gamma)
     flat = alpha == 1.0  # no prior term, so zero weights stay finite and differentiable
     safe = jnp.where(flat, 1.0, w_part)
@@ -161,9 +179,11 @@ def _from_unconstrained(u: jax.Array, eta_free: bool, n: int) -> jax.Array:
     return jnp.concatenate([jax.nn.softmax(jnp.concatenate([u_w, jnp.zeros(1, u.dtype)])), rest])
 
 
-def _negative_log_posterior(u: jax.Array, *args: jax.Array, eta_free: bool, factorised: bool):
-    theta = _from_unconstrained(u, eta_free, args[0].shape[1])
-    return -_log_posterior_natural(theta, *args, eta_free=eta_free, factorised=factorised)
+def _negative_log_posterior(
+    u: jax.Array, data: _Data, *, eta_free: bool, factorised: bool
+) -> jax.Array:
+    theta = _from_unconstrained(u, eta_free, data.F.shape[1])
+    return -_log_posterior_natural(theta, data, eta_free=eta_free, factorised=factorised)
 
 
 _STATIC = ("eta_free", "factorised")
@@ -172,38 +192,27 @@ _hessian = jax.jit(jax.hessian(_negative_log_posterior), static_argnames=_STATIC
 
 
 def _optimality(
-    theta: jax.Array,
-    F: jax.Array,
-    actions: jax.Array,
-    mask: jax.Array,
-    eta: jax.Array,
-    alpha: jax.Array,
-    basis: jax.Array | None = None,
-    gamma: GammaArgs | None = None,
-    *,
-    eta_free: bool,
-    factorised: bool,
+    theta: jax.Array, data: _Data, *, eta_free: bool, factorised: bool
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """The optimality report of an estimate ``theta`` (``beta`` when eta is free, else ``w``,
-    then the bias coordinates when ``basis`` is given, then γ's coordinates ``v`` when
-    ``gamma`` is given).
+    then the bias coordinates when ``data.basis`` is given, then γ's coordinates ``v`` when
+    ``data.gamma`` is given).
 
     Returns the Hessian (K, K) of the log posterior in ``theta``, the log-likelihood and the
     KKT residual (see the module docstring), for one data set.
     """
-    args = (F, actions, mask, eta, alpha, basis, gamma)
     static = {"eta_free": eta_free, "factorised": factorised}
-    grad = jax.grad(_log_posterior_natural)(theta, *args, **static)
-    hess = jax.hessian(_log_posterior_natural)(theta, *args, **static)
-    n = F.shape[1]
-    w_part, bias, features = _unpack(theta, F, basis, gamma)
+    grad = jax.grad(_log_posterior_natural)(theta, data, **static)
+    hess = jax.hessian(_log_posterior_natural)(theta, data, **static)
+    n = data.F.shape[1]
+    w_part, bias, features = _unpack(theta, data.F, data.basis, data.gamma)
     g_w = grad[:n]
     ll = log_likelihood(
         features,
-        actions,
+        data.actions,
         w_part,
-        1.0 if eta_free else eta,
-        mask=mask,
+        1.0 if eta_free else data.eta,
+        mask=data.mask,
         factorised=factorised,
         bias=bias,
     )
@@ -385,7 +394,7 @@ def fit_mle(
         def f64(x: Any) -> jax.Array | None:
             return None if x is None else jnp.asarray(x, jnp.float64)
 
-        args = (
+        data = _Data(
             f64(F),
             jnp.asarray(actions),
             jnp.asarray(mask),
@@ -396,10 +405,12 @@ def fit_mle(
         )
         u_w = np.full(n, -np.log(n)) if eta_free else np.zeros(n - 1)
         starts = [np.concatenate([u_w, np.zeros(n_bias), v0]) for v0 in v_starts]
-        res = _best_of(starts, args, static, gtol * max(n_real, 1), max_iter)
+        res = _best_of(starts, data, static, gtol * max(n_real, 1), max_iter)
         theta_j = _from_unconstrained(jnp.asarray(res.x), eta_free, n)
-        hess_nat, ll, kkt = (np.asarray(x) for x in _optimality_jit(theta_j, *args, **static))
-        gamma_hat = None if gamma_bounds is None else np.asarray(_gamma_of(theta_j[-n:], args[-1]))
+        hess_nat, ll, kkt = (np.asarray(x) for x in _optimality_jit(theta_j, data, **static))
+        gamma_hat = (
+            None if gamma_bounds is None else np.asarray(_gamma_of(theta_j[-n:], data.gamma))
+        )
     return _estimate(
         res, np.asarray(theta_j), hess_nat, float(ll), float(kkt), gamma_hat, gamma_bounds,
         eta=eta, alpha=alpha_vec, bias_basis=bias_basis, n_real=n_real,
@@ -462,17 +473,17 @@ def _estimate(
 
 
 def _best_of(
-    starts: list[np.ndarray], args: tuple, static: dict, gtol: float, max_iter: int
+    starts: list[np.ndarray], data: _Data, static: dict, gtol: float, max_iter: int
 ) -> scipy.optimize.OptimizeResult:
     """The lowest of SciPy's trust-exact minima of the negative log posterior from each
     start (unconstrained coordinates); with nothing to estimate, the start itself."""
 
     def fun(u: np.ndarray) -> tuple[float, np.ndarray]:
-        value, grad = _value_and_grad(jnp.asarray(u), *args, **static)
+        value, grad = _value_and_grad(jnp.asarray(u), data, **static)
         return float(value), np.asarray(grad)
 
     def hess(u: np.ndarray) -> np.ndarray:
-        return np.asarray(_hessian(jnp.asarray(u), *args, **static))
+        return np.asarray(_hessian(jnp.asarray(u), data, **static))
 
     res = None
     for u0 in starts:
@@ -530,13 +541,15 @@ def _fit_chunk(
     theta0 = jnp.full(n, 1.0 / n, F.dtype)
 
     def one(F: jax.Array, actions: jax.Array, mask: jax.Array) -> tuple[jax.Array, ...]:
+        data = _Data(F, actions, mask, eta, alpha)
+
         def objective(theta: jax.Array) -> jax.Array:
-            return -_log_posterior_natural(theta, F, actions, mask, eta, alpha, **static)
+            return -_log_posterior_natural(theta, data, **static)
 
         tol = gtol * jnp.maximum(jnp.sum(mask), 1)
         domain = "orthant" if eta_free else "simplex"
         theta, _, _, it = minimise(objective, theta0, tol, domain=domain, max_iter=max_iter)
-        hess, ll, kkt = _optimality(theta, F, actions, mask, eta, alpha, **static)
+        hess, ll, kkt = _optimality(theta, data, **static)
         return theta, hess, ll, kkt, it
 
     return jax.vmap(one)(F, actions, mask)
