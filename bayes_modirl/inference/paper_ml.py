@@ -93,6 +93,25 @@ _hessian_w = jax.jit(jax.hessian(log_likelihood, argnums=2), static_argnames=("f
 _log_lik = jax.jit(log_likelihood, static_argnames=("factorised",))
 
 
+def _fixed_eta(eta: float | None) -> float:
+    """``eta``, checked; the paper's estimators refuse a free one."""
+    eta = check_eta(eta)
+    if eta is None:
+        raise InputError("the paper's estimators need a fixed eta (the paper treats eta as known)")
+    return eta
+
+
+def _tangent_top_eigenvalue(hess: np.ndarray) -> np.ndarray:
+    """Largest eigenvalue of each log-likelihood Hessian ``hess`` (..., N, N) in ``w`` on
+    the tangent space of the simplex, shape (...): negative at a constrained maximum; NaN
+    for fewer than two modules (no tangent space)."""
+    n = hess.shape[-1]
+    if n < 2:
+        return np.full(hess.shape[:-2], np.nan)
+    basis = simplex_tangent_basis(n)
+    return np.linalg.eigvalsh(basis.T @ hess @ basis).max(axis=-1)
+
+
 def fit_paper_ml(
     F: np.ndarray,
     actions: np.ndarray,
@@ -137,9 +156,7 @@ def fit_paper_ml(
         real steps.
     """
     F, actions, mask = check_data(F, actions, mask)
-    eta = check_eta(eta)
-    if eta is None:
-        raise InputError("the paper's estimators need a fixed eta (the paper treats eta as known)")
+    eta = _fixed_eta(eta)
     n = F.shape[1]
     n_real = int(mask.sum())
     static = {"factorised": bool(factorised)}
@@ -182,11 +199,7 @@ def fit_paper_ml(
 
     r = res.fun
     max_residual = float(np.max(np.abs(r)))
-    if n > 1:
-        basis = simplex_tangent_basis(n)
-        top_eigenvalue = float(np.max(np.linalg.eigvalsh(basis.T @ hess @ basis)))
-    else:
-        top_eigenvalue = float("nan")
+    top_eigenvalue = float(_tangent_top_eigenvalue(hess))
     tolerance = 1e-6 * max(n_real, 1)
     return PointEstimate(
         method="paper-rml" if regularised else "paper-ml",
@@ -300,10 +313,7 @@ def fit_paper_ml_batch(
     """
     start = time.perf_counter()
     F, actions, mask = check_batch(F, actions, mask)
-    eta = check_eta(eta)
-    if eta is None:
-        raise InputError("the paper's estimators need a fixed eta (the paper treats eta as known)")
-    n = F.shape[2]
+    eta = _fixed_eta(eta)
     static = {"factorised": bool(factorised), "max_iter": int(max_iter)}
 
     def run(F_c: np.ndarray, a_c: np.ndarray, m_c: np.ndarray) -> tuple[jax.Array, ...]:
@@ -326,11 +336,7 @@ def fit_paper_ml_batch(
         desc="Eq. 20/24 fits",
     )
     max_residual = np.max(np.abs(r), axis=1)
-    if n > 1:
-        basis = simplex_tangent_basis(n)
-        top = np.linalg.eigvalsh(basis.T @ hess @ basis).max(axis=-1)
-    else:
-        top = np.full(len(x), np.nan)
+    top = _tangent_top_eigenvalue(hess)
     w = x[:, :-1]
     return BatchEstimate(
         method="paper-rml" if regularised else "paper-ml",
