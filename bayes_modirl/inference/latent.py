@@ -416,7 +416,7 @@ def _negative(
     arrays: LatentArrays,
     bias: bool,
     sigma: float | tuple[float, ...] | None,
-    alpha: jax.Array | None,
+    alpha: jax.Array | None = None,
 ) -> jax.Array:
     """The negative log likelihood at ``x``, or with ``alpha`` the negative log posterior
     density in those coordinates (:func:`_log_prior`)."""
@@ -425,15 +425,8 @@ def _negative(
     return value if alpha is None else value - _log_prior(x, N, bias, sigma, alpha)
 
 
-@partial(jax.jit, static_argnames=("bias",))
-def _negative_value_and_grad(
-    x: jax.Array,
-    arrays: LatentArrays,
-    bias: bool,
-    sigma: jax.Array | None,
-    alpha: jax.Array | None = None,
-) -> tuple[jax.Array, jax.Array]:
-    return jax.value_and_grad(_negative)(x, arrays, bias, sigma, alpha)
+_negative_value_and_grad = jax.jit(jax.value_and_grad(_negative), static_argnames=("bias",))
+_hessian = jax.jit(jax.hessian(_negative), static_argnames=("bias",))
 
 
 @jax.jit
@@ -624,17 +617,6 @@ def fit_bias_only(
     res = lbfgs(objective, np.zeros(A - 1))
     free = np.asarray(res.x, float)
     return np.concatenate([free, [-free.sum()]]), -float(res.fun)
-
-
-@partial(jax.jit, static_argnames=("bias",))
-def _hessian(
-    x: jax.Array,
-    arrays: LatentArrays,
-    bias: bool,
-    sigma: jax.Array | None,
-    alpha: jax.Array | None = None,
-) -> jax.Array:
-    return jax.hessian(_negative)(x, arrays, bias, sigma, alpha)
 
 
 def laplace_draws(
