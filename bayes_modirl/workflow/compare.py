@@ -7,7 +7,7 @@ ArviZ's PSIS-LOO, which then estimates how well each model predicts a left-out t
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -81,18 +81,13 @@ def compare_module_sets(
     fits : dict
         The per-trial DataTrees that were compared.
     """
-    from arviz_stats import compare
-
     from bayes_modirl.inference import fit_arrays
 
     s = steps[state_columns(qtables.modules)].to_numpy()
     F = qtables.features(s)
     actions = steps["action"].to_numpy()
-    trial = (steps["subject"].astype(str) + ":" + steps["trial"].astype(str)).to_numpy()
-    if len(set(trial)) < 2:
-        raise InputError("leave-one-trial-out comparison needs at least two trials")
-    fits = {}
-    for name, mods in module_sets.items():
+
+    def fit_set(name: str, mods: Sequence[str]) -> xr.DataTree:
         unknown = [m for m in mods if m not in qtables.modules]
         if unknown or not mods:
             raise InputError(f"module set {name!r}: unknown or empty modules {unknown or mods}")
@@ -100,8 +95,9 @@ def compare_module_sets(
         res = fit_arrays(
             F[:, idx], actions, method="nuts", eta=eta, modules=tuple(mods), seed=seed, **options
         )
-        fits[name] = log_likelihood_by_trial(res.datatree, trial)
-    return compare(fits), fits
+        return res.datatree
+
+    return _compare_by_trial(steps, module_sets, fit_set)
 
 
 def compare_gamma(
@@ -127,24 +123,19 @@ def compare_gamma(
         Name → discount factors in :func:`~bayes_modirl.workflow.fit.parse_gamma`'s forms
         (``None``: the world's; ``"free"``; numbers, e.g. ``(0.9, 0.9, 0.9)`` or
         ``{"walkway": 0.8}``). Default ``{"world gamma": None, "free gamma": "free"}``.
-    eta
-        Fixed η, or ``None`` to infer it.
-    seed
-        Seed of NUTS.
+    eta, seed
+        As for :func:`compare_module_sets`.
     **options
         NUTS settings (``draws``, ``warmup``, ``chains``, ``action_bias``).
 
     Returns
     -------
     table : pandas.DataFrame
-        :func:`arviz_stats.compare`'s table (``elpd``, ``elpd_diff``, ``dse``, ``weight``,
-        ...), best model first, indexed by name.
+        As for :func:`compare_module_sets`.
     fits : dict
         The per-trial DataTrees that were compared (with ``posterior`` ``gamma`` for a
         free γ).
     """
-    from arviz_stats import compare
-
     from bayes_modirl.inference import fit_arrays
     from bayes_modirl.inference.gamma_splines import FreeGamma
     from bayes_modirl.workflow.fit import parse_gamma, with_gamma
@@ -152,11 +143,8 @@ def compare_gamma(
     gammas = {"world gamma": None, "free gamma": "free"} if gammas is None else gammas
     states = steps[state_columns(qtables.modules)].to_numpy()
     actions = steps["action"].to_numpy()
-    trial = (steps["subject"].astype(str) + ":" + steps["trial"].astype(str)).to_numpy()
-    if len(set(trial)) < 2:
-        raise InputError("leave-one-trial-out comparison needs at least two trials")
-    fits = {}
-    for name, spec in gammas.items():
+
+    def fit_gamma(name: str, spec: Any) -> xr.DataTree:
         tables, splines = with_gamma(qtables, parse_gamma(spec, qtables.modules))
         extra = {} if splines is None else {"gamma": FreeGamma(splines, states)}
         res = fit_arrays(
@@ -169,5 +157,33 @@ def compare_gamma(
             **extra,
             **options,
         )
-        fits[name] = log_likelihood_by_trial(res.datatree, trial)
+        return res.datatree
+
+    return _compare_by_trial(steps, gammas, fit_gamma)
+
+
+def _compare_by_trial(
+    steps: pd.DataFrame,
+    models: Mapping[str, Any],
+    fit_model: Callable[[str, Any], xr.DataTree],
+) -> tuple[pd.DataFrame, dict[str, xr.DataTree]]:
+    """Fit every model of ``models`` (name → what ``fit_model(name, model)`` fits to
+    ``steps``, returning the fit's DataTree) and compare them by PSIS-LOO over whole trials.
+
+    Returns what :func:`compare_module_sets` returns.
+
+    Raises
+    ------
+    InputError
+        If ``steps`` hold fewer than two trials (before any fit).
+    """
+    from arviz_stats import compare
+
+    trial = (steps["subject"].astype(str) + ":" + steps["trial"].astype(str)).to_numpy()
+    if len(set(trial)) < 2:
+        raise InputError("leave-one-trial-out comparison needs at least two trials")
+    fits = {
+        name: log_likelihood_by_trial(fit_model(name, model), trial)
+        for name, model in models.items()
+    }
     return compare(fits), fits
