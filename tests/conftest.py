@@ -1,24 +1,42 @@
-"""Test-wide settings: CPU only, an isolated cache folder, shared fixtures."""
+"""Test-wide settings: CPU only, one cache folder for the run, shared fixtures."""
 
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import pytest
 
+#: Set by the first pytest process of a run (the controller with pytest-xdist): the cache
+#: folder of the whole run, which worker processes, subprocesses and notebook kernels
+#: inherit through the environment.
+RUN_CACHE = "BAYES_MODIRL_TEST_CACHE"
 
-@pytest.fixture(scope="session", autouse=True)
-def _isolated_cache(tmp_path_factory):
-    """Cache Q-tables and compiled programs in a temporary folder, never in the user's."""
-    folder = tmp_path_factory.mktemp("cache")
-    old = os.environ.get("BAYES_MODIRL_CACHE")
-    os.environ["BAYES_MODIRL_CACHE"] = str(folder)
-    yield folder
-    if old is None:
-        os.environ.pop("BAYES_MODIRL_CACHE", None)
-    else:
-        os.environ["BAYES_MODIRL_CACHE"] = old
+
+def pytest_configure(config):
+    """One cache folder for the run, never the user's: the Q-tables and JAX's persistent
+    compilation cache. Every process of the run (the xdist workers, the CLI subprocesses,
+    the notebooks' kernels) reads and writes the same compiled programs, so a program that
+    one test compiled loads from disk in the next, also after
+    :func:`_release_compiled_programs` dropped it from memory."""
+    if RUN_CACHE in os.environ:  # a worker, or a pytest run inside a test
+        return
+    folder = tempfile.mkdtemp(prefix="bayes-modirl-tests-")
+    config._bayes_modirl_cache = folder
+    os.environ[RUN_CACHE] = folder
+    os.environ["BAYES_MODIRL_CACHE"] = folder
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = os.path.join(folder, "jax")
+    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+
+
+def pytest_unconfigure(config):
+    folder = getattr(config, "_bayes_modirl_cache", None)
+    if folder is not None:
+        shutil.rmtree(folder, ignore_errors=True)
+        for name in (RUN_CACHE, "BAYES_MODIRL_CACHE", "JAX_COMPILATION_CACHE_DIR"):
+            os.environ.pop(name, None)
 
 
 @pytest.fixture(scope="module", autouse=True)

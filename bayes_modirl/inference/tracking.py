@@ -78,6 +78,17 @@ def _bucket(n: int, size: int) -> int:
     return max(size, -(-n // size) * size)
 
 
+def _interval_bucket(n: int) -> int:
+    """Intervals padded to a multiple of 16 up to 64, then of 64: short trials scan few
+    empty intervals, long ones share few compiled programs."""
+    return _bucket(n, 16) if n <= 64 else _bucket(n, 64)
+
+
+def _row_bucket(n: int) -> int:
+    """Sequences per interval padded to a power of two from 32 to :data:`ROW_CAP`."""
+    return min(ROW_CAP, max(32, 1 << max(0, int(n) - 1).bit_length()))
+
+
 @partial(
     jax.tree_util.register_dataclass,
     data_fields=[
@@ -100,9 +111,10 @@ class TrackingArrays:
         The sequences, their decisions' states and ends (rows, decisions and distinct
         states padded to a few sizes, so that profiles reuse their compiled programs).
     rows
-        The sequences of each interval, nearest the next sample first, padded with −1,
-        shape (J, :data:`ROW_CAP`) int. J is padded to a multiple of 64 with empty
-        intervals that restart the chain (they add nothing to the likelihood).
+        The sequences of each interval, nearest the next sample first (at most
+        :data:`ROW_CAP`), padded with −1 to a power of two, shape (J, K) int. J is padded
+        to a multiple of 16 (of 64 beyond 64) with empty intervals that restart the chain
+        (they add nothing to the likelihood).
     normal_from, normal_to
         The path's unit normal at each interval's first and last sample, shape (J, 2).
     dt
@@ -190,7 +202,7 @@ def tracking_arrays(
     Rp, Up = _bucket(R, 8192), _bucket(U, 1024)
     pad_rows = ((0, Rp - R), (0, MAX_DECISIONS - S))
     J = latent.n_intervals
-    Jp = _bucket(J, 64)  # padded with empty intervals that restart the chain
+    Jp = _interval_bucket(J)  # padded with empty intervals that restart the chain
     latent = LatentArrays(
         F=np.pad(latent.F, ((0, Up - U), (0, 0), (0, 0))),
         code=np.pad(latent.code, ((0, Rp - R), (0, 0), (0, MAX_DECISIONS - S))),
@@ -207,7 +219,7 @@ def tracking_arrays(
     interval = latent.row_interval[:R]
     counts = np.bincount(interval, minlength=J)
     first = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    rows = np.full((Jp, ROW_CAP), -1)
+    rows = np.full((Jp, _row_bucket(min(ROW_CAP, counts.max(initial=1)))), -1)
     for j in np.flatnonzero(counts):
         r = first[j] + np.arange(counts[j])  # rows are in interval order
         r = r[np.argsort(d2[r], kind="stable")[:ROW_CAP]]
