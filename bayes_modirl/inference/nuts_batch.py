@@ -45,11 +45,7 @@ def _summariser(
     """
     sample = compile_nuts(
         partial(modirl_model, factorised=factorised),
-        warmup=settings.warmup,
-        draws=settings.draws,
-        chains=settings.chains,
-        target_accept=settings.target_accept,
-        max_tree_depth=settings.max_tree_depth,
+        settings,
         sites=("w", "eta") if eta_free else ("w",),
     )
 

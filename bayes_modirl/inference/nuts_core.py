@@ -292,12 +292,8 @@ Sampler = Callable[..., tuple[dict[str, jax.Array], dict[str, jax.Array]]]
 
 def compile_nuts(
     model: Callable[..., None],
+    settings: NutsSettings,
     *,
-    warmup: int,
-    draws: int,
-    chains: int = 1,
-    target_accept: float = 0.8,
-    max_tree_depth: int = 10,
     sites: Sequence[str] | None = None,
 ) -> Sampler:
     """A compiled NUTS sampler for ``model``, reused for new data of the same shape.
@@ -310,13 +306,9 @@ def compile_nuts(
     ----------
     model : callable
         A NumPyro model; its positional arguments become the sampler's ``model_args``.
-    warmup, draws, chains : int
-        Warm-up iterations and kept draws per chain, and the number of chains (run one
-        after another).
-    target_accept : float, default 0.8
-        Target acceptance probability of the step-size adaptation.
-    max_tree_depth : int, default 10
-        Maximum NUTS tree depth.
+    settings : NutsSettings
+        The sampler's settings; the chains run one after another in the program, or in
+        lockstep with ``chain_method="vectorized"``.
     sites : sequence of str, optional
         Sample and deterministic sites to return (default: all of them).
 
@@ -327,14 +319,8 @@ def compile_nuts(
         constrained draws of shape (C, D, ...); ``stats`` holds each of :data:`STATS`,
         shape (C, D). Chain ``c`` starts from ``fold_in(key, c)``.
     """
-    settings = NutsSettings(
-        warmup=warmup,
-        draws=draws,
-        chains=chains,
-        target_accept=target_accept,
-        max_tree_depth=max_tree_depth,
-    )
     program = chains_program(model, settings, sites=sites)
+    chains = settings.chains
 
     @jax.jit
     def sample(key: jax.Array, *model_args):

@@ -34,6 +34,7 @@ import numpy as np
 
 from bayes_modirl.errors import FitError
 from bayes_modirl.inference.latent import fit_latent_map
+from bayes_modirl.inference.nuts_core import NutsSettings
 from bayes_modirl.inference.sparse_heldout import CachedWorld, heldout_by_trial
 from bayes_modirl.inference.sparse_profiles import (
     PILOT_NOISE_M,
@@ -64,6 +65,7 @@ if TYPE_CHECKING:
 __all__ = [
     "BOUNDARY_W",
     "SIGMA",
+    "SPARSE_NUTS",
     "SparseSettings",
     "WalkerFit",
     "fit_hidden",
@@ -83,6 +85,9 @@ BOUNDARY_W = 1e-3
 
 Sigma = float | tuple[float, float] | None
 
+#: NUTS's settings of a sparse fit by default: 2 chains of 500 warm-up and 500 draws.
+SPARSE_NUTS = NutsSettings(warmup=500, draws=500, chains=2)
+
 
 @dataclass(frozen=True)
 class SparseSettings:
@@ -97,8 +102,10 @@ class SparseSettings:
         or ``None``: inferred.
     action_bias, alpha
         Whether to fit the action bias; the weights' Dirichlet concentration.
-    draws, warmup, chains, seed, progress
-        NUTS settings (Laplace: ``draws × chains`` draws with ``seed``).
+    sampler
+        NUTS's settings (Laplace: ``draws × chains`` draws).
+    seed, progress
+        Seed of the draws; progress on stderr.
     estimate_offsets, estimate_steps
         Whether the lattice's offsets and the step counts are estimated (not given).
     sway
@@ -111,9 +118,7 @@ class SparseSettings:
     sigma: Sigma = None
     action_bias: bool = True
     alpha: float = 1.0
-    draws: int = 500
-    warmup: int = 500
-    chains: int = 2
+    sampler: NutsSettings = SPARSE_NUTS
     seed: int = 0
     progress: bool = False
     estimate_offsets: bool = True
@@ -306,7 +311,6 @@ def posterior(
     instead, said in ``notes``."""
     from bayes_modirl.inference.latent import sample_latent
     from bayes_modirl.inference.model import ACTION_BIAS_SCALE
-    from bayes_modirl.inference.nuts_core import NutsSettings
 
     s = settings
     names = ("w", "eta", "action_bias", "sigma")
@@ -316,7 +320,7 @@ def posterior(
     values, stats = sample_latent(
         arrays,
         np.full(n_modules, s.alpha),
-        settings=NutsSettings(warmup=s.warmup, draws=s.draws, chains=s.chains),
+        settings=s.sampler,
         seed=s.seed,
         bias_scale=ACTION_BIAS_SCALE if s.action_bias else None,
         sigma=s.sigma,
@@ -339,7 +343,8 @@ def laplace(
     from bayes_modirl.inference.latent import laplace_draws
 
     s = settings
-    kw = {"bias": s.action_bias, "sigma": s.sigma, "draws": s.draws * s.chains, "seed": s.seed}
+    draws = s.sampler.draws * s.sampler.chains
+    kw = {"bias": s.action_bias, "sigma": s.sigma, "draws": draws, "seed": s.seed}
     if np.min(est["w"]) < BOUNDARY_W:
         first = f"a weight at the simplex's boundary (below {BOUNDARY_W:g})"
     else:

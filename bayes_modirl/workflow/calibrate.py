@@ -422,7 +422,7 @@ def _hierarchical(
         subject_laplace,
     )
     from bayes_modirl.inference.hierarchical import hierarchical_model
-    from bayes_modirl.inference.nuts_core import compile_nuts
+    from bayes_modirl.inference.nuts_core import NutsSettings, compile_nuts
 
     S, T, N, A = F.shape
     population = "logistic-normal"
@@ -460,12 +460,14 @@ def _hierarchical(
         )
         whitening = conditional_whitening(laplace, np.asarray(cen), np.asarray(nonc))
         if noncentred not in samplers:
-            samplers[noncentred] = compile_nuts(
-                partial(model, noncentred=noncentred),
+            nuts = NutsSettings(
                 warmup=settings.hierarchical_warmup,
                 draws=settings.n_kept * settings.hierarchical_max_thin,
+                chains=1,
                 target_accept=settings.hierarchical_target_accept,
-                sites=sites,
+            )
+            samplers[noncentred] = compile_nuts(
+                partial(model, noncentred=noncentred), nuts, sites=sites
             )
         values, stats = samplers[noncentred](
             key_fit,

@@ -52,6 +52,23 @@ _positive_float = _number(float, 0.0, True, "a positive number")
 _nonnegative_float = _number(float, 0.0, False, "0 or a positive number")
 
 
+def _add_sampler(
+    p: argparse.ArgumentParser,
+    *,
+    draws: int | None = None,
+    warmup: int | None = None,
+    chains: int | None = None,
+) -> None:
+    """``--draws``, ``--warmup`` and ``--chains`` (``None``: the estimator's default)."""
+    for flag, default, what in (
+        ("--draws", draws, "draws per chain"),
+        ("--warmup", warmup, "warm-up per chain"),
+        ("--chains", chains, "chains"),
+    ):
+        shown = "" if default is None else f" ({default})"
+        p.add_argument(flag, type=_positive_int, default=default, help=what + shown)
+
+
 def _spread(text: str) -> float | tuple[float, float]:
     """``M`` (isotropic) or ``ALONG,ACROSS`` (m), each positive."""
     parts = text.split(",")
@@ -107,9 +124,7 @@ def _add_demo_and_world(sub: Any) -> None:
     d = sub.add_parser("demo", help="encode and fit the bundled example study, write a report")
     d.add_argument("--out", type=Path, default=Path("report"), help="report folder (report/)")
     d.add_argument("--seed", type=int, default=0, help="random seed (0)")
-    d.add_argument("--draws", type=_positive_int, default=500, help="draws per chain (500)")
-    d.add_argument("--warmup", type=_positive_int, default=300, help="warm-up per chain (300)")
-    d.add_argument("--chains", type=_positive_int, default=4, help="chains (4)")
+    _add_sampler(d, draws=500, warmup=300, chains=4)
     d.add_argument(
         "--quick", action="store_true", help="a small run: 2 subjects per group, short chains"
     )
@@ -230,9 +245,7 @@ def _add_fit(sub: Any) -> None:
         help="add one zero-sum preference per action to the logits (nuts, mle; default: "
         "on when eta is free, off with --eta)",
     )
-    f.add_argument("--draws", type=_positive_int, default=None, help="draws per chain")
-    f.add_argument("--warmup", type=_positive_int, default=None, help="warm-up per chain")
-    f.add_argument("--chains", type=_positive_int, default=None, help="chains")
+    _add_sampler(f)
     _add_world(f, "; default: the world recorded beside steps.csv, else the default world")
     f.add_argument(
         "--qtables",
@@ -298,9 +311,7 @@ def _add_fit_sparse(sub: Any) -> None:
         help="add one zero-sum preference per action to the logits (on)",
     )
     fs.add_argument("--alpha", type=_positive_float, default=1.0, help="Dirichlet prior (1)")
-    fs.add_argument("--draws", type=_positive_int, default=500, help="draws per chain (500)")
-    fs.add_argument("--warmup", type=_positive_int, default=500, help="warm-up per chain (500)")
-    fs.add_argument("--chains", type=_positive_int, default=2, help="chains (2)")
+    _add_sampler(fs, draws=500, warmup=500, chains=2)
     fs.add_argument("--seed", type=int, default=0, help="random seed (0)")
     _add_world(fs)
     fs.add_argument("--json", action="store_true", help="print one JSON object on stdout")

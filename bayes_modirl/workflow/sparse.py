@@ -59,6 +59,7 @@ import numpy as np
 import pandas as pd
 
 from bayes_modirl.errors import FitError, InputError
+from bayes_modirl.inference.nuts_core import NutsSettings
 from bayes_modirl.inference.sparse_fit import SIGMA, SparseSettings, fit_walker, walker_datatree
 from bayes_modirl.inference.sparse_reach import (
     UnexplainedTrials,
@@ -260,7 +261,7 @@ def fit_sparse(
     offsets, n_steps = o["offsets"], o["n_steps"]
     settings = _settings(
         method, position, o["sigma"], o["sway"], action_bias=action_bias, alpha=o["alpha"],
-        draws=o["draws"], warmup=o["warmup"], chains=o["chains"], seed=seed,
+        sampler=NutsSettings(warmup=o["warmup"], draws=o["draws"], chains=o["chains"]), seed=seed,
         progress=progress and client is None, estimate_offsets=offsets is None,
         estimate_steps=o["profile_steps"] and n_steps is None,
     )  # fmt: skip
