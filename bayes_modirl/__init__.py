@@ -24,7 +24,8 @@ The public surface, by layer:
   :func:`reproduce` (the paper's figures), :func:`compare_samplers` (Gridwalk against NUTS),
   and the plots :func:`plot_value_functions`, :func:`plot_trajectories`, :func:`plot_forest`,
   :func:`plot_simplex`, :func:`plot_group_difference`, :func:`plot_action_frequencies`,
-  :func:`plot_horizons`.
+  :func:`plot_horizons`, :func:`plot_explain` (a trial step by step, from
+  :meth:`StudyFit.explain`).
 
 The array-level inference layer is :mod:`bayes_modirl.inference` (imported on first use:
 JAX starts only when something is fitted).
@@ -41,6 +42,7 @@ from bayes_modirl.workflow.compare import (
 from bayes_modirl.workflow.encode import EncodingReport, encode_files, encode_study
 from bayes_modirl.workflow.example import EXAMPLE_DIR
 from bayes_modirl.workflow.experiments import EXPERIMENTS, FIGURES, FigureRun, reproduce
+from bayes_modirl.workflow.explain import plot_explain
 from bayes_modirl.workflow.fit import StudyFit, SubjectFit, fit, load_fit
 from bayes_modirl.workflow.io import (
     read_layout,
@@ -137,6 +139,7 @@ __all__ = [
     "log_likelihood_by_trial",
     "parse_weights",
     "plot_action_frequencies",
+    "plot_explain",
     "plot_forest",
     "plot_group_difference",
     "plot_horizons",

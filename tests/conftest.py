@@ -29,6 +29,10 @@ def pytest_configure(config):
     os.environ["BAYES_MODIRL_CACHE"] = folder
     os.environ["JAX_COMPILATION_CACHE_DIR"] = os.path.join(folder, "jax")
     os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+    # the modules of the package's warning classes, imported here once: pytest-xdist
+    # imports a warning's module in this process when a worker reports one, and two
+    # workers' first reports at once have deadlocked on that import
+    import bayes_modirl.inference  # noqa: F401
 
 
 def pytest_unconfigure(config):

@@ -398,6 +398,32 @@ def _add_tools(sub: Any) -> None:
     pt.add_argument("--trials", help="comma-separated trials (default: up to 6)")
     pt.add_argument("--out", type=Path, required=True, help="PNG file")
     _add_world(pt, "; its object kinds are drawn")
+    _add_explain(sub, what)
+
+
+def _add_explain(sub: Any, plot: Any) -> None:
+    """The subcommands explain and plot explain."""
+    x = sub.add_parser(
+        "explain", help="what drove each step of a fit: probabilities, credits, driver, surprise"
+    )
+    pe = plot.add_parser("explain", help="one trial of a fit step by step: drivers and credits")
+    for p in (x, pe):
+        p.add_argument("fit_dir", type=Path, help="a fit's folder (fit --out DIR)")
+        p.add_argument("steps", type=Path, help="the steps.csv the fit was made from")
+        p.add_argument(
+            "--qtables", type=Path, default=None, help="Q-table CSV, for a fit made with one"
+        )
+    x.add_argument("--out", type=Path, required=True, help="CSV file (steps_explained.csv)")
+    pe.add_argument("--subject", required=True, help="the subject to draw")
+    pe.add_argument("--trial", required=True, help="the trial to draw")
+    pe.add_argument("--out", type=Path, required=True, help="PNG file")
+    pe.add_argument(
+        "--trajectories",
+        type=Path,
+        default=None,
+        help="trajectories.csv with one sample per model step: the path, coloured by driver",
+    )
+    pe.add_argument("--layout", type=Path, default=None, help="layout.csv drawn under the path")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -676,10 +702,53 @@ def _cmd_qtables(args: argparse.Namespace) -> None:
     print(write_qtables_csv(tables, args.out))
 
 
+def _explained(args: argparse.Namespace) -> Any:
+    """The table of ``explain`` for the fit and steps named on the command line."""
+    from bayes_modirl.workflow.fit import load_fit
+    from bayes_modirl.workflow.io import read_qtables_csv
+
+    qtables = None if args.qtables is None else read_qtables_csv(args.qtables)
+    return load_fit(args.fit_dir).explain(args.steps, qtables=qtables)
+
+
+def _cmd_explain(args: argparse.Namespace) -> None:
+    from bayes_modirl.workflow.files import atomic_write
+
+    table = _explained(args)
+    print(atomic_write(args.out, lambda p: table.to_csv(p, index=False)))
+
+
+def _plot_explain(args: argparse.Namespace) -> None:
+    from bayes_modirl.workflow.explain import plot_explain
+    from bayes_modirl.workflow.plots import save
+
+    table = _explained(args)
+    path = layout = None
+    if args.trajectories is not None:
+        from bayes_modirl.workflow.io import read_trajectories
+
+        traj = read_trajectories(args.trajectories)
+        path = traj[(traj["subject"].astype(str) == args.subject)
+                    & (traj["trial"].astype(str) == args.trial)]  # fmt: skip
+    if args.layout is not None:
+        import pandas as pd
+
+        lay = pd.read_csv(args.layout)
+        mine = lay["trial"].astype(str) == args.trial
+        if "subject" in lay.columns:
+            mine &= lay["subject"].astype(str) == args.subject
+        layout = lay[mine]
+    save(plot_explain(table, args.subject, args.trial, path=path, layout=layout), args.out)
+
+
 def _cmd_plot(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow import plots
     from bayes_modirl.world.qtables import load_qtables
 
+    if args.what == "explain":
+        _plot_explain(args)
+        print(args.out)
+        return
     cfg = _world(args)
     if args.what == "values":
         plots.plot_value_functions(load_qtables(cfg), args.out)
@@ -734,6 +803,7 @@ COMMANDS = {
     "reproduce": _cmd_reproduce,
     "qtables": _cmd_qtables,
     "plot": _cmd_plot,
+    "explain": _cmd_explain,
     "calibrate": _cmd_calibrate,
     "cache": _cmd_cache,
 }

@@ -211,6 +211,44 @@ class StudyFit:
         table = table.assign(p_greater_than_zero=np.nan)
         return pd.concat([table, extra.reindex(columns=table.columns)], ignore_index=True)
 
+    def explain(self, steps: pd.DataFrame | str | Path, **options: Any) -> pd.DataFrame:
+        """What drove each decision of ``steps`` (the steps the fit was made from): every
+        step's action probabilities, the modules' credits, the driver and the surprise
+        (:func:`~bayes_modirl.workflow.explain.explain`; ``options``: ``qtables``,
+        ``ci_prob``)."""
+        from bayes_modirl.workflow.explain import explain
+
+        return explain(self, steps, **options)
+
+    def overview(self) -> pd.DataFrame:
+        """The short table a fit displays as: per fit and module the weight's mean and
+        interval, η, the log score per step (per sample interval for a sparse fit) and the
+        number of warnings."""
+        table = self.summary()
+        score = next(
+            (c for c in ("log_score_per_step", "log_score_per_interval") if c in table), None
+        )
+        keep = ["subject", "module", "mean", "hdi_low", "hdi_high", "eta_mean", score]
+        out = table[[c for c in keep if c is not None]].copy()
+        out["warnings"] = [len(w.split(" | ")) if w else 0 for w in table["warnings"]]
+        return out.round(3)
+
+    def _headline(self) -> str:
+        n = len(self.fits)
+        fits = "one pooled fit" if n == 1 and self.fits[0].subject is None else f"{n} fits"
+        extra = f", {len(self.not_fitted)} not fitted" if self.not_fitted else ""
+        return f"StudyFit: {self.method}, {fits}{extra}; modules {', '.join(self.modules)}"
+
+    def __repr__(self) -> str:
+        return self._headline() + "\n" + self.overview().to_string(index=False)
+
+    def _repr_html_(self) -> str:
+        import html
+
+        return f"<p><b>{html.escape(self._headline())}</b></p>" + self.overview().to_html(
+            index=False, na_rep=""
+        )
+
     def _has_gamma(self) -> bool:
         """Whether any fit inferred the discount factors."""
         return any(f.summary.get("gamma") is not None for f in self.fits)

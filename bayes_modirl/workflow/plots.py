@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -143,26 +144,7 @@ def plot_trajectories(
         objs = lay[lay["trial"] == trial]
         if "subject" in objs.columns:
             objs = objs[objs["subject"] == subject]
-        centre = objs[objs["kind"] == "path"]
-        if len(centre) >= 2:
-            width = float(centre["width"].iloc[0])
-            ax.plot(centre["x"], centre["y"], color=COLORS["path"], lw=1, ls="--", zorder=0)
-            ax.fill_between(
-                centre["x"],
-                centre["y"] - width / 2,
-                centre["y"] + width / 2,
-                color=COLORS["path"],
-                alpha=0.3,
-                lw=0,
-                zorder=0,
-            )
-        for kind in dict.fromkeys(objs["kind"]):
-            if kind == "path":
-                continue
-            o = objs[objs["kind"] == kind]
-            r = o["radius"].fillna(0.2) if "radius" in o.columns else np.full(len(o), 0.2)
-            for (x, y), rad in zip(o[["x", "y"]].to_numpy(), np.asarray(r), strict=True):
-                ax.add_patch(_circle((x, y), rad, kind_color(kind)))
+        draw_layout(ax, objs)
         if overlays is not None:
             ov = overlays.astype({"subject": str, "trial": str})
             ov = ov[(ov["subject"] == subject) & (ov["trial"] == trial)]
@@ -180,6 +162,31 @@ def plot_trajectories(
     handles = [Line2D([], [], marker="o", ls="", color=kind_color(k)) for k in kinds]
     fig.legend(handles, kinds, loc="outside upper right", ncols=len(kinds) or 1, frameon=False)
     return save(fig, path)
+
+
+def draw_layout(ax: Any, objs: pd.DataFrame) -> None:
+    """Draw one trial's layout rows (``layout.csv``'s, one trial) on ``ax``: the walkway as
+    a band around its centre line, every other object as a disc of its radius."""
+    centre = objs[objs["kind"] == "path"]
+    if len(centre) >= 2:
+        width = float(centre["width"].iloc[0])
+        ax.plot(centre["x"], centre["y"], color=COLORS["path"], lw=1, ls="--", zorder=0)
+        ax.fill_between(
+            centre["x"],
+            centre["y"] - width / 2,
+            centre["y"] + width / 2,
+            color=COLORS["path"],
+            alpha=0.3,
+            lw=0,
+            zorder=0,
+        )
+    for kind in dict.fromkeys(objs["kind"]):
+        if kind == "path":
+            continue
+        o = objs[objs["kind"] == kind]
+        r = o["radius"].fillna(0.2) if "radius" in o.columns else np.full(len(o), 0.2)
+        for (x, y), rad in zip(o[["x", "y"]].to_numpy(), np.asarray(r), strict=True):
+            ax.add_patch(_circle((x, y), rad, kind_color(kind)))
 
 
 def _circle(xy: tuple[float, float], r: float, color: str):
