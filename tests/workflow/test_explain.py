@@ -96,3 +96,30 @@ def test_steps_that_do_not_belong_to_the_fit_are_one_clear_error(saved, study, q
     (moved / "steps.world.toml").write_text(world.read_text())
     with pytest.raises(InputError, match="another world"):
         fit.explain(moved / "steps.csv")
+
+
+def test_sparse_free_gamma_and_file_qtables_fits_explain_themselves(qtables, tmp_path):
+    """A sparse fit (its estimate, no draws), a fit with free γ (at its estimated γ: the
+    probabilities differ from those at the world's γ) and a fit with Q-tables from a file
+    (which explain needs to be given)."""
+    from bayes_modirl.workflow.io import read_qtables_csv, write_qtables_csv
+    from bayes_modirl.workflow.simulate import tracker_recording
+    from tests.workflow.test_fit_sparse import QUIET
+
+    one = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=1, n_steps=60, seed=3, qtables=qtables)
+    rec = tracker_recording(one, QUIET, seed=3)
+    sparse = bm.fit_sparse(rec, one.layout, method="mle", position="sample", qtables=qtables)
+    table = sparse.explain(one.steps)
+    s = sparse.fits[0].summary
+    assert len(table) == 60 and s["weights"]["mean"] is not None
+    assert np.allclose(table[[f"p_{a}" for a in range(5)]].sum(axis=1), 1.0)
+    free = bm.fit(one.steps, method="mle", gamma="free", action_bias=False, qtables=qtables)
+    fixed = bm.fit(one.steps, method="mle", action_bias=False, qtables=qtables)
+    p_free, p_fixed = free.explain(one.steps)["p_chosen"], fixed.explain(one.steps)["p_chosen"]
+    assert not np.allclose(p_free, p_fixed)
+    write_qtables_csv(qtables, tmp_path / "q.csv")
+    from_file = bm.fit(one.steps, method="mle", qtables=tmp_path / "q.csv")
+    with pytest.raises(InputError, match="came from a file"):
+        from_file.explain(one.steps)
+    table = from_file.explain(one.steps, qtables=read_qtables_csv(tmp_path / "q.csv"))
+    assert len(table) == 60
