@@ -11,6 +11,7 @@ coloured by its driver and the surprising ones marked, and the credits over the 
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -19,7 +20,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from bayes_modirl.errors import InputError
-from bayes_modirl.workflow.io import read_steps, state_columns, steps_world, validate_steps
+from bayes_modirl.workflow.io import state_columns, steps_world
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.qtables import QTables, load_qtables
 
@@ -106,6 +107,8 @@ def _fit_qtables(result: StudyFit, qtables: QTables | None) -> QTables:
 
 def _fit_steps(result: StudyFit, steps: pd.DataFrame | str | Path, q: QTables) -> pd.DataFrame:
     """The steps, read and checked against the fit's world and modules."""
+    from bayes_modirl.workflow.fit import _read_steps
+
     if isinstance(steps, str | Path):
         recorded = steps_world(steps)
         if recorded is not None and q.config is not None and recorded.key() != q.config.key():
@@ -114,10 +117,7 @@ def _fit_steps(result: StudyFit, steps: pd.DataFrame | str | Path, q: QTables) -
                 f"{', '.join(recorded.module_names)}; key {recorded.key()}) than the fit's "
                 f"(modules {', '.join(result.modules)}; key {q.config.key()})"
             )
-        return read_steps(steps, q)
-    return validate_steps(
-        steps, "steps", modules=q.modules, n_states=q.n_states, n_actions=q.n_actions
-    )
+    return _read_steps(steps, q)
 
 
 def _explained(
@@ -158,29 +158,20 @@ def _explained(
 def _draws(result: StudyFit, fit: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """A fit's draws of the weights (S, N), η (S,) and the bias (S, A) or ``None``: the
     subject's posterior in a hierarchical fit, the estimate as one draw without draws."""
+    from bayes_modirl.workflow.predict import posterior_action_bias, posterior_draws
+
     dt = result.datatree if result.datatree is not None else fit.datatree
-    post = None
-    if dt is not None and "posterior" in dt.children:
-        post = dt["posterior"].dataset
-        if "subject" in post["w"].dims:
-            post = post.sel(subject=fit.subject)
     s = fit.summary
-    if post is None or "w" not in post:
+    if dt is None or "posterior" not in dt.children or "w" not in dt["posterior"].dataset:
         bias = s.get("action_bias")
         return (
             np.asarray([s["weights"]["mean"]], float),
             np.asarray([s["eta"]["mean"] if s.get("eta") else float(dt.attrs["eta"])], float),
             None if bias is None else np.asarray([bias["mean"]], float),
         )
-
-    def flat(name: str, dim: str | None) -> np.ndarray:
-        v = post[name].stack(sample=("chain", "draw"))
-        return v.transpose("sample", dim).values if dim else v.values
-
-    w = flat("w", "module")
-    eta = flat("eta", None) if "eta" in post else np.full(len(w), float(dt.attrs["eta"]))
-    bias = flat("action_bias", "action") if "action_bias" in post else None
-    return w, eta, bias
+    every = {"subject": fit.subject, "n": sys.maxsize}  # all draws (in a shuffled order)
+    w, eta = posterior_draws(dt, **every)
+    return w, eta, posterior_action_bias(dt, **every)
 
 
 def plot_explain(

@@ -60,7 +60,13 @@ import pandas as pd
 
 from bayes_modirl.errors import FitError, InputError
 from bayes_modirl.inference.nuts_core import NutsSettings
-from bayes_modirl.inference.sparse_fit import SIGMA, SparseSettings, fit_walker, walker_datatree
+from bayes_modirl.inference.sparse_fit import (
+    SIGMA,
+    SPARSE_NUTS,
+    SparseSettings,
+    fit_walker,
+    walker_datatree,
+)
 from bayes_modirl.inference.sparse_reach import (
     UnexplainedTrials,
 )
@@ -83,11 +89,11 @@ MIN_SAMPLES = 3
 #: :func:`fit_sparse`'s options and their defaults.
 SPARSE_OPTIONS: dict[str, Any] = {
     "sigma": None,
-    "sway": False,
-    "alpha": 1.0,
-    "draws": 500,
-    "warmup": 500,
-    "chains": 2,
+    "sway": SparseSettings.sway,
+    "alpha": SparseSettings.alpha,
+    "draws": SPARSE_NUTS.draws,
+    "warmup": SPARSE_NUTS.warmup,
+    "chains": SPARSE_NUTS.chains,
     "offsets": None,
     "n_steps": None,
     "profile_steps": True,
