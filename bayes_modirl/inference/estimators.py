@@ -72,8 +72,9 @@ ESTIMATORS: dict[str, Estimator] = _table(
 """The estimators of ``fit`` and :func:`~bayes_modirl.inference.api.fit_arrays`."""
 
 SPARSE_ESTIMATORS: dict[str, Estimator] = _table(
-    Estimator("laplace", True, True, True, False, True, False, True,
-              "draws from the Laplace approximation at the maximum-likelihood estimate"),
+    Estimator("laplace", True, True, True, False, True, True, True,
+              "draws from the Laplace approximation at the maximum-likelihood estimate; "
+              "hierarchical: every walker's Laplace form under the population model"),
     Estimator("nuts", True, True, True, False, True, False, True,
               "NUTS on the sparse likelihood"),
     Estimator("mle", True, True, True, False, True, False, False,

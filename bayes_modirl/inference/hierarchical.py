@@ -62,7 +62,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import partial
 from typing import Any, Literal
 
@@ -189,7 +189,9 @@ def hierarchical_model(
     F = jnp.asarray(F)
     N, A, S, _ = F.shape
     group = jnp.asarray(group)
-    pop = _Population(N, A, group, n_groups, population, eta is None, action_bias, gamma, F.dtype)
+    pop = GroupPopulation(
+        N, A, group, n_groups, population, eta is None, action_bias, gamma, F.dtype
+    )
     blocks = subject_blocks(N, A, eta_free=eta is None, action_bias=action_bias)
     if counts is None:  # prior predictive: subjects drawn from their populations
         parts = []
@@ -201,13 +203,8 @@ def hierarchical_model(
                     parts.append(numpyro.sample(f"subject_{name}", pop.dist(name)))
         theta = numpyro.deterministic("subject_theta", jnp.concatenate(parts, axis=-1))
     else:
-        theta = _subject_coordinates(pop, blocks, whitening, noncentred, S, F.dtype)
-    log_beta, b_s = subject_parameters(theta, N, A, eta, action_bias)
-    numpyro.deterministic("w", jax.nn.softmax(log_beta, axis=-1))
-    if eta is None:
-        numpyro.deterministic("eta", jnp.exp(jax.nn.logsumexp(log_beta, axis=-1)))
-    if action_bias:
-        numpyro.deterministic("action_bias", b_s)
+        theta = subject_coordinates(pop, blocks, whitening, noncentred, S, F.dtype)
+    log_beta, b_s = subject_sites(theta, N, A, eta, action_bias)
     if gamma is not None:
         F = subject_gamma_features(F, gamma[0], gamma[1], pop.subject_gamma(S, F.dtype))
     if counts is None:
@@ -221,7 +218,22 @@ def hierarchical_model(
         )
 
 
-class _Population:
+def subject_sites(
+    theta: jax.Array, n_modules: int, n_actions: int, eta: ArrayLike | None, action_bias: bool
+) -> tuple[jax.Array, jax.Array | None]:
+    """``log β`` (S, N) and the action biases (S, A) of the subjects' coordinates ψ
+    (:func:`~bayes_modirl.inference.cohort.subject_parameters`), with the deterministic
+    sites ``w``, ``eta`` (η free) and ``action_bias``."""
+    log_beta, b_s = subject_parameters(theta, n_modules, n_actions, eta, action_bias)
+    numpyro.deterministic("w", jax.nn.softmax(log_beta, axis=-1))
+    if eta is None:
+        numpyro.deterministic("eta", jnp.exp(jax.nn.logsumexp(log_beta, axis=-1)))
+    if action_bias:
+        numpyro.deterministic("action_bias", b_s)
+    return log_beta, b_s
+
+
+class GroupPopulation:
     """The group populations' sample sites, and each subject's population distributions.
 
     Sampling the sites is a side effect of construction (inside the model's trace):
@@ -315,8 +327,8 @@ class _Population:
         )
 
 
-def _subject_coordinates(
-    pop: _Population,
+def subject_coordinates(
+    pop: GroupPopulation,
     blocks: dict[str, tuple[int, int]],
     whitening: Whitening | None,
     noncentred: tuple[str, ...],
@@ -522,7 +534,7 @@ def initial_subject_values(
             ]
         else:
             V = zero_sum_basis(b - a + 1)
-            L = np.asarray(logistic_normal_scale(jnp.asarray(start["sigma"], jnp.float64)))
+            L = np.asarray(logistic_normal_scale(jnp.asarray(start["sigma"])), float)
             xi = np.stack(
                 [np.linalg.solve(L[g], x[s] - start["mu"][g] @ V) for s, g in enumerate(group)]
             )
@@ -657,7 +669,7 @@ def run_hierarchical(
     (:func:`~bayes_modirl.inference.chains.sample_chains`); the draws are the same for any
     number of workers. The fit runs in stages: the cohort's arrays
     (:func:`_cohort_inputs`), the sampler's start from each subject's Laplace approximation
-    (:func:`_sampler_start`), the draws (:func:`_cohort_draws`), and the DataTree
+    (:func:`_sampler_start`), the draws (:func:`cohort_draws`), and the DataTree
     (:func:`_cohort_datatree`).
 
     Parameters
@@ -721,7 +733,7 @@ def run_hierarchical(
         < PARALLEL_MIN_WORK
     ):
         workers = 0  # starting worker processes (seconds each) would cost more than it saves
-    samples, stats, run_attrs = _cohort_draws(start, sampler, vi, seed, workers, progress)
+    samples, stats, run_attrs = cohort_draws(start, sampler, vi, seed, workers, progress)
     return _cohort_datatree(cohort, model, start, samples, stats, {"seed": seed, **run_attrs})
 
 
@@ -794,11 +806,13 @@ def _cohort_inputs(
 
 
 @dataclasses.dataclass(frozen=True)
-class _Start:
+class SamplerStart:
     """The sampler's model, arguments and starting point (the second stage)."""
 
-    args: tuple  # the traced arguments of hierarchical_model
+    model: Callable[..., None]  # hierarchical_model, or another over the same sites
+    args: tuple  # its traced arguments
     kwargs: dict  # its static options
+    n_subjects: int
     noncentred: tuple[str, ...]
     rows_per_subject: int
     init_values: dict[str, np.ndarray]
@@ -806,7 +820,45 @@ class _Start:
     inverse_mass: dict[tuple[str, ...], np.ndarray]
 
 
-def _sampler_start(c: _Cohort, model: CohortModel) -> _Start:
+def laplace_start(
+    laplace: Laplace, group: np.ndarray, n_modules: int, n_actions: int, model: CohortModel
+) -> tuple[tuple[str, ...], Whitening, dict[str, Any]]:
+    """The sampler's coordinates and start from the subjects' Laplace approximations.
+
+    Returns
+    -------
+    noncentred : tuple of str
+        The blocks sampled non-centred (the model's, or chosen by
+        :func:`~bayes_modirl.inference.cohort.choose_centring`).
+    whitening : Whitening
+        Of the centred coordinates (float32).
+    start : dict
+        ``init_values``, ``subject_init_values`` and ``inverse_mass`` (see
+        :func:`initial_values`, :func:`initial_subject_values`,
+        :func:`initial_inverse_mass`).
+    """
+    eta, bias = model.eta, bool(model.action_bias)
+    blocks = subject_blocks(n_modules, n_actions, eta_free=eta is None, action_bias=bias)
+    noncentred = model.noncentred
+    if noncentred is None:
+        noncentred = choose_centring(laplace, group, blocks)
+    noncentred, cen, nonc = split_coordinates(blocks, tuple(noncentred), model.population)
+    whitening = conditional_whitening(laplace, np.asarray(cen, int), np.asarray(nonc, int))
+    start = {
+        "init_values": initial_values(laplace, group, blocks, model.population),
+        "subject_init_values": initial_subject_values(
+            laplace, group, blocks, noncentred, model.population
+        ),
+        "inverse_mass": initial_inverse_mass(laplace, group, blocks, noncentred, model.population),
+    }
+    return (
+        tuple(noncentred),
+        Whitening(*(np.asarray(x, np.float32) for x in whitening)),
+        start,
+    )
+
+
+def _sampler_start(c: _Cohort, model: CohortModel) -> SamplerStart:
     """Each subject's Laplace approximation: the whitening, centring and starting values."""
     N = c.F.shape[2]
     data = cohort_arrays(c.F, c.actions, c.mask)
@@ -818,18 +870,13 @@ def _sampler_start(c: _Cohort, model: CohortModel) -> _Start:
         F_laplace = np.moveaxis(table[np.arange(N)[:, None, None], codes], -1, 1)
     eta, bias = model.eta, bool(model.action_bias)
     laplace = subject_laplace(F_laplace, data.counts, eta=eta, action_bias=bias)
-    blocks = subject_blocks(N, data.F.shape[1], eta_free=eta is None, action_bias=bias)
-    noncentred = model.noncentred
-    if noncentred is None:
-        noncentred = choose_centring(laplace, c.group, blocks)
-    noncentred, cen, nonc = split_coordinates(blocks, tuple(noncentred), model.population)
-    whitening = conditional_whitening(laplace, np.asarray(cen, int), np.asarray(nonc, int))
+    noncentred, whitening, start = laplace_start(laplace, c.group, N, data.F.shape[1], model)
     args = (
         data.F,
         data.counts,
         c.group,
         eta,
-        Whitening(*(np.asarray(x, np.float32) for x in whitening)),
+        whitening,
         None if c.gamma_tables is not None else chosen_features(data.F, data.counts),
         c.gamma_args,
     )
@@ -837,23 +884,15 @@ def _sampler_start(c: _Cohort, model: CohortModel) -> _Start:
         "n_groups": len(c.groups),
         "population": model.population,
         "action_bias": bias,
-        "noncentred": tuple(noncentred),
+        "noncentred": noncentred,
     }
-    return _Start(
-        args=args,
-        kwargs=kwargs,
-        noncentred=tuple(noncentred),
-        rows_per_subject=data.n_rows,
-        init_values=initial_values(laplace, c.group, blocks, model.population),
-        subject_init_values=initial_subject_values(
-            laplace, c.group, blocks, noncentred, model.population
-        ),
-        inverse_mass=initial_inverse_mass(laplace, c.group, blocks, noncentred, model.population),
+    return SamplerStart(
+        hierarchical_model, args, kwargs, len(c.group), noncentred, data.n_rows, **start
     )
 
 
-def _cohort_draws(
-    start: _Start,
+def cohort_draws(
+    start: SamplerStart,
     sampler: NutsSettings,
     vi: ViSettings | None,
     seed: int,
@@ -863,12 +902,12 @@ def _cohort_draws(
     """The draws (each (chains, draws, ...)), their statistics and the run's attributes."""
     from bayes_modirl.inference.chains import sample_chains
 
-    S = len(start.args[2])
+    S = start.n_subjects
     if vi is not None:
         from bayes_modirl.inference.vi import sample_vi
 
         samples, info = sample_vi(
-            hierarchical_model,
+            start.model,
             start.args,
             start.kwargs,
             draws=sampler.draws * sampler.chains,
@@ -893,7 +932,7 @@ def _cohort_draws(
         }
         return samples, stats, attrs
     samples, extra, n_workers = sample_chains(
-        hierarchical_model,
+        start.model,
         start.args,
         start.kwargs,
         settings=sampler,
@@ -936,10 +975,40 @@ _KEEP_SITES: dict[str, list[str]] = {
 """The posterior's sites and their dimensions (after chain and draw)."""
 
 
+def posterior_labels(
+    samples: dict[str, np.ndarray],
+    subjects: Sequence[str],
+    groups: Sequence[str],
+    modules: Sequence[str],
+    n_actions: int,
+    model: CohortModel,
+) -> tuple[dict[str, np.ndarray], dict[str, list[str]], dict[str, Any]]:
+    """The posterior sites a cohort's DataTree keeps, with their dimensions and
+    coordinates (subjects, modules, groups, the contrasts of each group against the first,
+    the actions with a bias; ``group`` (subject) for the constant data).
+
+    Returns
+    -------
+    posterior, dims, coords
+    """
+    post = {k: np.asarray(v) for k, v in samples.items() if k in _KEEP_SITES}
+    dims = {k: v for k, v in _KEEP_SITES.items() if v} | {"group": ["subject"]}
+    coords: dict[str, Any] = {
+        "subject": list(subjects),
+        "module": list(modules),
+        "group": list(groups),
+    }
+    if model.action_bias:
+        coords["action"] = np.arange(n_actions)
+    if len(groups) > 1:
+        coords["contrast"] = [f"{g} - {groups[0]}" for g in groups[1:]]
+    return post, dims, coords
+
+
 def _cohort_datatree(
     c: _Cohort,
     model: CohortModel,
-    start: _Start,
+    start: SamplerStart,
     samples: dict[str, np.ndarray],
     stats: dict[str, np.ndarray],
     run_attrs: dict,
@@ -952,26 +1021,13 @@ def _cohort_datatree(
         samples, c.F, c.actions, c.mask, model.eta, c.trial, len(c.trials),
         gamma_tables=c.gamma_tables,
     )  # fmt: skip
-    post = {k: np.asarray(v) for k, v in samples.items() if k in _KEEP_SITES}
-    contrasts = [f"{g} - {c.groups[0]}" for g in c.groups[1:]]
-    dims = {k: v for k, v in _KEEP_SITES.items() if v}
+    post, dims, coords = posterior_labels(samples, c.subjects, c.groups, c.modules, A, model)
     dims |= {
         "action_by_trial": ["trial"],
         "action": ["subject", "step"],
         "mask": ["subject", "step"],
-        "group": ["subject"],
     }
-    coords = {
-        "subject": c.subjects,
-        "module": c.modules,
-        "group": c.groups,
-        "trial": c.trials,
-        "step": np.arange(T),
-    }
-    if model.action_bias:
-        coords["action"] = np.arange(A)
-    if contrasts:
-        coords["contrast"] = contrasts
+    coords |= {"trial": c.trials, "step": np.arange(T)}
     gamma_attrs = (
         {}
         if c.gamma_tables is None
@@ -1165,6 +1221,8 @@ def _view(
         }
     )
     view.attrs.update(_gamma_attrs(dt))
+    if "likelihood" in dt.attrs:  # a sparse cohort's, whose summaries say what it cannot fix
+        view.attrs["likelihood"] = dt.attrs["likelihood"]
     return view
 
 
@@ -1176,6 +1234,9 @@ def subject_view(dt: xr.DataTree, subject: str) -> xr.DataTree:
     :func:`~bayes_modirl.inference.summary.summarize` applies.
     """
     out = _view_posterior(dt, dt["posterior"].dataset.sel(subject=subject), "")
+    if "observed_data" not in dt.children:  # a sparse cohort: the walker's model steps
+        n = int(dt["constant_data"].dataset["model_steps"].sel(subject=subject))
+        return _view(dt, out, "subject", {"observed_data": _no_actions(n)})
     obs = dt["observed_data"].dataset.sel(subject=subject)
     mask = dt["constant_data"].dataset["mask"].sel(subject=subject).values
     groups = {"observed_data": xr.Dataset({"action": ("step", obs["action"].values[mask])})}
@@ -1188,10 +1249,13 @@ def subject_view(dt: xr.DataTree, subject: str) -> xr.DataTree:
 def population_view(dt: xr.DataTree, group: str) -> xr.DataTree:
     """A group's population weights (and η), shaped like a single-subject posterior."""
     out = _view_posterior(dt, dt["posterior"].dataset.sel(group=group), "pop_")
-    mask = dt["constant_data"].dataset["mask"]
-    in_group = dt["constant_data"].dataset["group"].values == list(
-        dt["posterior"].dataset["group"].values
-    ).index(group)
-    n = int(mask.values[in_group].sum())
-    observed = xr.Dataset({"action": ("step", np.zeros(n, np.int8))})
-    return _view(dt, out, "group", {"observed_data": observed})
+    data = dt["constant_data"].dataset
+    in_group = data["group"].values == list(dt["posterior"].dataset["group"].values).index(group)
+    steps = data["model_steps"].values if "mask" not in data else data["mask"].values.sum(axis=1)
+    n = int(steps[in_group].sum())
+    return _view(dt, out, "group", {"observed_data": _no_actions(n)})
+
+
+def _no_actions(n: int) -> xr.Dataset:
+    """``n`` steps' placeholder actions (a view's step count, for its summary)."""
+    return xr.Dataset({"action": ("step", np.zeros(n, np.int8))})

@@ -32,6 +32,7 @@ hidden): they call the arrays' ``log_likelihood``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 from typing import Any
@@ -58,6 +59,7 @@ __all__ = [
     "latent_arrays",
     "latent_log_likelihood",
     "latent_model",
+    "likelihood_objective",
     "log_likelihood_at",
     "padded",
     "sample_latent",
@@ -427,6 +429,36 @@ def _negative(
 
 _negative_value_and_grad = jax.jit(jax.value_and_grad(_negative), static_argnames=("bias",))
 _hessian = jax.jit(jax.hessian(_negative), static_argnames=("bias",))
+
+
+def likelihood_objective(
+    arrays: LatentArrays,
+    *,
+    bias: bool,
+    sigma: float | tuple[float, float] | None,
+) -> tuple[Callable[[np.ndarray], tuple[float, np.ndarray]], Callable[[np.ndarray], np.ndarray]]:
+    """The negative log likelihood in the coordinates of :func:`fit_latent_map` (the
+    weights' log-ratios to the last, ``log η``, ``log σ`` when inferred, the bias's first
+    A − 1 components), as compiled functions of those coordinates ``x`` (K,).
+
+    Returns
+    -------
+    value_and_grad
+        ``x -> (value, gradient (K,))``, for :func:`~bayes_modirl.inference.optimise.lbfgs`.
+    hessian
+        ``x -> Hessian (K, K)``.
+    """
+    fixed = _noise(sigma)
+    data = device_arrays(arrays)
+
+    def value_and_grad(x: np.ndarray) -> tuple[float, np.ndarray]:
+        v, g = _negative_value_and_grad(jnp.asarray(x, jnp.float32), data, bias, fixed)
+        return float(v), np.asarray(g, float)
+
+    def hessian(x: np.ndarray) -> np.ndarray:
+        return np.asarray(_hessian(jnp.asarray(x, jnp.float32), data, bias, fixed), float)
+
+    return value_and_grad, hessian
 
 
 @jax.jit

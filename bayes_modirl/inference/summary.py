@@ -214,7 +214,10 @@ def _summarize_posterior(dt: xr.DataTree, ci_prob: float) -> dict[str, Any]:
             "ess_bulk_min": diagnostics["ess_bulk_min"],
             "ess_tail_min": diagnostics["ess_tail_min"],
             "divergences": diagnostics["divergences"],
-            "warnings": sampler_problems(diagnostics, eta_free="eta" in post),
+            "warnings": sampler_problems(
+                diagnostics,  # a sparse cohort cannot fix eta
+                eta_free="eta" in post and dt.attrs.get("likelihood") != "sparse-laplace",
+            ),
         },
     }
 

@@ -69,6 +69,18 @@ def _add_sampler(
         p.add_argument(flag, type=_positive_int, default=default, help=what + shown)
 
 
+def _add_population(p: argparse.ArgumentParser, what: str) -> None:
+    """``--hierarchical``, ``--groups`` and ``--population``."""
+    p.add_argument("--hierarchical", action="store_true", help=what)
+    p.add_argument("--groups", type=Path, default=None, help="subjects.csv: subject,group")
+    p.add_argument(
+        "--population",
+        choices=["logistic-normal", "dirichlet"],
+        default="logistic-normal",
+        help="population model of --hierarchical (logistic-normal)",
+    )
+
+
 def _spread(text: str) -> float | tuple[float, float]:
     """``M`` (isotropic) or ``ALONG,ACROSS`` (m), each positive."""
     parts = text.split(",")
@@ -228,16 +240,7 @@ def _add_fit(sub: Any) -> None:
     f.add_argument("--delta", type=_positive_float, default=0.05, help="Gridwalk grid step")
     f.add_argument("--seed", type=int, default=0, help="random seed (0)")
     f.add_argument("--by-subject", action="store_true", help="one fit per subject")
-    f.add_argument(
-        "--hierarchical", action="store_true", help="joint fit of all subjects with a population"
-    )
-    f.add_argument("--groups", type=Path, default=None, help="subjects.csv: subject,group")
-    f.add_argument(
-        "--population",
-        choices=["logistic-normal", "dirichlet"],
-        default="logistic-normal",
-        help="population model of --hierarchical (logistic-normal)",
-    )
+    _add_population(f, "joint fit of all subjects with a population")
     f.add_argument(
         "--action-bias",
         action=argparse.BooleanOptionalAction,
@@ -311,7 +314,21 @@ def _add_fit_sparse(sub: Any) -> None:
         help="add one zero-sum preference per action to the logits (on)",
     )
     fs.add_argument("--alpha", type=_positive_float, default=1.0, help="Dirichlet prior (1)")
-    _add_sampler(fs, draws=500, warmup=500, chains=2)
+    fs.add_argument(
+        "--by-subject",
+        action="store_true",
+        help="one fit per subject (the default without --hierarchical)",
+    )
+    _add_population(
+        fs,
+        "a population model over the walkers (each walker's likelihood in its Laplace "
+        "form, the population sampled by NUTS; method laplace)",
+    )
+    _add_sampler(fs)
+    fs.epilog = (
+        "--draws, --warmup, --chains: NUTS per walker (500, 500, 2; laplace: draws x chains "
+        "draws) or, with --hierarchical, the population's sampler (1000, 1000, 4)"
+    )
     fs.add_argument("--seed", type=int, default=0, help="random seed (0)")
     _add_world(fs)
     fs.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -549,13 +566,18 @@ def _cmd_fit(args: argparse.Namespace) -> None:
     if _save_or_print_json(result, args):
         return
     print(result.summary().round(4).to_string(index=False))
-    if result.contrasts:  # a hierarchical fit with several groups: as the demo prints them
+    _print_contrasts(result)
+    if args.out is not None:
+        print(f"wrote {args.out}/")
+
+
+def _print_contrasts(result: StudyFit) -> None:
+    """A hierarchical fit with several groups: the differences, as the demo prints them."""
+    if result.contrasts:
         from bayes_modirl.workflow.demo import difference_table
 
         print("\nDifference of population weights between groups:")
         print(difference_table(result.datatree))
-    if args.out is not None:
-        print(f"wrote {args.out}/")
 
 
 def _save_or_print_json(result: StudyFit, args: argparse.Namespace) -> bool:
@@ -579,6 +601,8 @@ def _cmd_fit_sparse(args: argparse.Namespace) -> None:
             f"--out {args.out}: expected a folder (for fit_<subject>.nc, summary.csv and "
             "fit.json); --json prints the JSON"
         )
+    if args.hierarchical and args.by_subject:
+        raise InputError("choose one of --hierarchical and --by-subject")
     cfg = _world(args)
     with _client(args) as client:
         result = fit_sparse(
@@ -596,13 +620,17 @@ def _cmd_fit_sparse(args: argparse.Namespace) -> None:
             warmup=args.warmup,
             chains=args.chains,
             seed=args.seed,
+            hierarchical=args.hierarchical,
             progress=True,
             checkpoint=args.out,
             client=client,
+            groups=args.groups,
+            **({"population": args.population} if args.hierarchical else {}),
         )
     if _save_or_print_json(result, args):
         return
     print(result.summary().drop(columns="warnings").round(4).to_string(index=False))
+    _print_contrasts(result)
     for f in result.not_fitted:
         print(f"subject {f['subject']}: not fitted: {f['error']}")
     for f in result.fits:

@@ -1066,7 +1066,15 @@ def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
             raise InputError(f"{path}: cannot read the saved fit ({e})") from None
 
     fits, datatree, contrasts = [], None, []
-    if method.endswith("-hierarchical"):
+    if method == "sparse-hierarchical":
+        from bayes_modirl.workflow.sparse import cohort_study
+
+        datatree = read("fit.nc")
+        cohort = cohort_study(datatree, ci_prob=prob)
+        seconds = {e["subject"]: e["seconds"] for e in entries}
+        fits = [dataclasses.replace(f, seconds=seconds.get(f.subject, 0.0)) for f in cohort.fits]
+        contrasts = cohort.contrasts
+    elif method.endswith("-hierarchical"):
         datatree = read("fit.nc")
         groups = [str(g) for g in datatree["posterior"].dataset["group"].values]
         for e in entries:

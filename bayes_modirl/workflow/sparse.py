@@ -49,6 +49,7 @@ be fitted is in ``not_fitted`` with ``subject``, ``error`` (why, and what would 
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
 import time
 import warnings
@@ -81,23 +82,77 @@ from bayes_modirl.world.kinematics import path_steps
 from bayes_modirl.world.qtables import QTables, load_qtables
 from bayes_modirl.world.sparse import WorldCandidates
 
-__all__ = ["MIN_SAMPLES", "SIGMA", "SPARSE_OPTIONS", "fit_sparse", "sparse_trials"]
+__all__ = [
+    "MIN_SAMPLES",
+    "SIGMA",
+    "SPARSE_OPTIONS",
+    "WALKER_FIELDS",
+    "cohort_study",
+    "fit_sparse",
+    "sparse_hierarchical",
+    "sparse_trials",
+]
 
 #: Fewest samples (with a position) per trial: two intervals.
 MIN_SAMPLES = 3
 
-#: :func:`fit_sparse`'s options and their defaults.
 SPARSE_OPTIONS: dict[str, Any] = {
     "sigma": None,
     "sway": SparseSettings.sway,
     "alpha": SparseSettings.alpha,
-    "draws": SPARSE_NUTS.draws,
-    "warmup": SPARSE_NUTS.warmup,
-    "chains": SPARSE_NUTS.chains,
+    "draws": None,
+    "warmup": None,
+    "chains": None,
     "offsets": None,
     "n_steps": None,
     "profile_steps": True,
+    "groups": None,
+    "population": "logistic-normal",
+    "checkpoint": None,
+    "client": None,
 }
+"""The options of :func:`fit_sparse` and their defaults:
+
+- ``checkpoint``: a folder in which each walker's fit is written as soon as it
+  finishes (as :func:`~bayes_modirl.workflow.fit.fit` does with ``by_subject``):
+  walkers found there are read back, not fitted again. ``bayes-modirl fit-sparse
+  --out DIR`` uses ``DIR``;
+- ``client``: fit the walkers on the workers of this Dask client
+  (``distributed.Client``; see :mod:`bayes_modirl.workflow.cluster`); the results
+  are those of a fit here;
+- ``groups`` (hierarchical): each walker's group, a mapping or a CSV with columns
+  ``subject, group`` (:func:`~bayes_modirl.workflow.fit.read_groups`); one
+  population per group, contrasts against the first; default one group;
+- ``population`` (hierarchical): ``"logistic-normal"`` (default) or
+  ``"dirichlet"``;
+- ``sigma``: ``None`` (default): the tracker noise inferred (LogNormal prior
+  around 2 cm) with ``position="hidden"``; the spread of a recorded position about
+  the walker's fixed at :data:`SIGMA` (3.5 cm: a head tracker's gait sway and
+  noise) with ``position="sample"``. A number fixes it (m); ``(along, across)``
+  the path gives its two spreads (``"sample"`` only); ``"infer"`` infers an
+  isotropic one;
+- ``sway``: with ``position="sample"``, estimate each trial's gait sway by maximum
+  likelihood (:func:`~bayes_modirl.inference.sparse_profiles.estimate_sway`) and
+  take it off the samples first (again at the profiled step count); then give a
+  smaller ``sigma`` or ``"infer"`` (default ``False``);
+- ``alpha``: the Dirichlet concentration of the weights' prior (default 1);
+- ``draws``, ``warmup``, ``chains``: NUTS settings (default 500, 500, 2;
+  ``"laplace"``: ``draws × chains`` draws); with ``hierarchical``, the
+  population's sampler (default 1,000, 1,000, 4:
+  :data:`~bayes_modirl.inference.hierarchical.COHORT_NUTS`);
+- ``offsets``: the heading lattice's offset (rad) of every trial in file order,
+  when known (a simulated walker's initial heading); ``None``: estimated;
+- ``n_steps``: the model steps of every trial in file order, when known (a
+  simulated walk's); ``None``: a ratio times the smoothed path's length in steps
+  (see ``profile_steps``). The weights are sensitive to it
+  (docs/real_recordings.md);
+- ``profile_steps``: choose that ratio, one for all of a walker's trials (its
+  walking speed), as the most likely of
+  :data:`~bayes_modirl.inference.sparse_profiles.STEP_RATIOS` at the
+  maximum-likelihood estimate (twice, with the offsets; default ``True``).
+  ``False``: 1, as many steps as the smoothed path has step lengths, which is
+  2-3 % short for the simulated walkers.
+"""
 
 
 def sparse_trials(
@@ -180,12 +235,12 @@ def fit_sparse(
     qtables: QTables | None = None,
     action_bias: bool = True,
     seed: int = 0,
+    hierarchical: bool = False,
     progress: bool = False,
-    checkpoint: Path | str | None = None,
-    client: Any = None,
     **options: Any,
 ) -> StudyFit:
-    """Fit sparse recordings, one fit per subject, with the decisions between samples summed out.
+    """Fit sparse recordings, one fit per subject (or a hierarchical model over them), with
+    the decisions between samples summed out.
 
     Parameters
     ----------
@@ -208,44 +263,21 @@ def fit_sparse(
         World configuration and its unit Q-tables (default: the package's world).
     action_bias
         Whether to fit intrinsic action preferences (zero-sum normal, scale 1 nat).
-    seed, progress
-        Seed of the draws (NUTS or Laplace); a bar over the walkers on stderr.
-    checkpoint
-        A folder in which each walker's fit is written as soon as it finishes (as
-        :func:`~bayes_modirl.workflow.fit.fit` does with ``by_subject``): walkers found
-        there are read back, not fitted again. ``bayes-modirl fit-sparse --out DIR`` uses
-        ``DIR``.
-    client
-        Fit the walkers on the workers of this Dask client (``distributed.Client``; see
-        :mod:`bayes_modirl.workflow.cluster`); the results are those of a fit here.
+    seed
+        Seed of the draws (NUTS or Laplace).
+    hierarchical
+        Fit the population model of ``fit(..., hierarchical=True)`` over the walkers
+        (:mod:`bayes_modirl.inference.sparse_cohort`): each walker is fitted alone first
+        (``method="laplace"``, its nuisances its own), then its likelihood of the weights,
+        η and bias in its Laplace form enters the population model, sampled by NUTS. The
+        result's method is ``"sparse-hierarchical"``, one view per walker and one per
+        group's population, as with ``fit``; each walker's own sparse fields (gait,
+        speed, trials, fit quality, held-out quality) come from its own fit.
+    progress
+        A bar over the walkers on stderr (the stages of each walker's fit in this process).
     **options
-        The estimator's settings (:data:`SPARSE_OPTIONS`; any other name is an error):
-
-        - ``sigma``: ``None`` (default): the tracker noise inferred (LogNormal prior
-          around 2 cm) with ``position="hidden"``; the spread of a recorded position about
-          the walker's fixed at :data:`SIGMA` (3.5 cm: a head tracker's gait sway and
-          noise) with ``position="sample"``. A number fixes it (m); ``(along, across)``
-          the path gives its two spreads (``"sample"`` only); ``"infer"`` infers an
-          isotropic one;
-        - ``sway``: with ``position="sample"``, estimate each trial's gait sway by maximum
-          likelihood (:func:`~bayes_modirl.inference.sparse_profiles.estimate_sway`) and
-          take it off the samples first (again at the profiled step count); then give a
-          smaller ``sigma`` or ``"infer"`` (default ``False``);
-        - ``alpha``: the Dirichlet concentration of the weights' prior (default 1);
-        - ``draws``, ``warmup``, ``chains``: NUTS settings (default 500, 500, 2;
-          ``"laplace"``: ``draws × chains`` draws);
-        - ``offsets``: the heading lattice's offset (rad) of every trial in file order,
-          when known (a simulated walker's initial heading); ``None``: estimated;
-        - ``n_steps``: the model steps of every trial in file order, when known (a
-          simulated walk's); ``None``: a ratio times the smoothed path's length in steps
-          (see ``profile_steps``). The weights are sensitive to it
-          (docs/real_recordings.md);
-        - ``profile_steps``: choose that ratio, one for all of a walker's trials (its
-          walking speed), as the most likely of
-          :data:`~bayes_modirl.inference.sparse_profiles.STEP_RATIOS` at the
-          maximum-likelihood estimate (twice, with the offsets; default ``True``).
-          ``False``: 1, as many steps as the smoothed path has step lengths, which is
-          2-3 % short for the simulated walkers.
+        The estimator's settings, each described at :data:`SPARSE_OPTIONS` (any other
+        name is an error).
 
     Returns
     -------
@@ -257,19 +289,14 @@ def fit_sparse(
     FitError
         When no subject could be fitted (each one's reason in the message).
     """
-    unknown = sorted(options.keys() - SPARSE_OPTIONS.keys())
-    if unknown:
-        raise InputError(
-            f"fit_sparse: unknown option(s) {', '.join(unknown)}; the options are "
-            f"{', '.join(SPARSE_OPTIONS)}"
-        )
-    o = {**SPARSE_OPTIONS, **options}
-    offsets, n_steps = o["offsets"], o["n_steps"]
+    o = _options(options, hierarchical)
+    offsets, n_steps, client = o["offsets"], o["n_steps"], o["client"]
+    given = {k: o[k] for k in ("warmup", "draws", "chains") if o[k] is not None}
     settings = _settings(
         method, position, o["sigma"], o["sway"], action_bias=action_bias, alpha=o["alpha"],
-        sampler=NutsSettings(warmup=o["warmup"], draws=o["draws"], chains=o["chains"]), seed=seed,
-        progress=progress and client is None, estimate_offsets=offsets is None,
-        estimate_steps=o["profile_steps"] and n_steps is None,
+        sampler=SPARSE_NUTS if hierarchical else dataclasses.replace(SPARSE_NUTS, **given),
+        seed=seed, progress=progress and client is None, estimate_offsets=offsets is None,
+        estimate_steps=o["profile_steps"] and n_steps is None, hierarchical=hierarchical,
     )  # fmt: skip
     cfg = world or WorldConfig()
     q = qtables or load_qtables(cfg)
@@ -281,15 +308,114 @@ def fit_sparse(
         _fit_unit,
         units,
         subjects,
-        {**dataclasses.asdict(hashed), "world": cfg.key(), "qtables": q.solver},
-        shared=(settings, WorldCandidates(cfg, q)),
-        checkpoint=checkpoint,
+        {
+            **dataclasses.asdict(hashed),
+            "world": cfg.key(),
+            "qtables": q.solver,
+            **({"cohort": True} if hierarchical else {}),
+        },
+        shared=(settings, WorldCandidates(cfg, q), hierarchical),
+        checkpoint=o["checkpoint"],
         client=client,
         desc=f"fitting (sparse-{method})",
         progress=progress and client is not None,
         arrays=_unit_arrays,
     )
-    return _study(found, f"sparse-{method}", seed, q)
+    study = _study(found, f"sparse-{method}", seed, q)
+    if not hierarchical:
+        return study
+    from bayes_modirl.inference.hierarchical import COHORT_NUTS
+
+    return _with_world(
+        sparse_hierarchical(
+            study, groups=o["groups"], population=o["population"], seed=seed,
+            sampler=dataclasses.replace(COHORT_NUTS, **given), progress=progress,
+        ),
+        q,
+    )  # fmt: skip
+
+
+def _options(options: dict[str, Any], hierarchical: bool) -> dict[str, Any]:
+    """:func:`fit_sparse`'s options with their defaults, checked."""
+    unknown = sorted(options.keys() - SPARSE_OPTIONS.keys())
+    if unknown:
+        raise InputError(
+            f"fit_sparse: unknown option(s) {', '.join(unknown)}; the options are "
+            f"{', '.join(SPARSE_OPTIONS)}"
+        )
+    if not hierarchical:
+        for name in ("groups", "population"):
+            if options.get(name) is not None:
+                raise InputError(f"{name} apply to hierarchical fits (hierarchical=True)")
+    return {**SPARSE_OPTIONS, **options}
+
+
+def sparse_hierarchical(
+    walkers: StudyFit,
+    *,
+    groups: Any = None,
+    population: str = "logistic-normal",
+    sampler: NutsSettings | None = None,
+    seed: int = 0,
+    progress: bool = False,
+) -> StudyFit:
+    """The population model over walkers fitted alone
+    (:func:`~bayes_modirl.inference.sparse_cohort.run_sparse_hierarchical`): one view per
+    walker (its weights, η and bias under the population model, with its own fit's sparse
+    fields) and one per group's population.
+
+    Parameters
+    ----------
+    walkers
+        A sparse by-subject fit whose walkers' DataTrees hold their Laplace form
+        (``fit_sparse(..., hierarchical=True)`` makes one).
+    groups, population, sampler, seed, progress
+        As for :func:`fit_sparse` (``sampler`` default
+        :data:`~bayes_modirl.inference.hierarchical.COHORT_NUTS`).
+    """
+    from bayes_modirl.inference.cohort import Laplace
+    from bayes_modirl.inference.hierarchical import COHORT_NUTS, CohortDesign, CohortModel
+    from bayes_modirl.inference.sparse_cohort import run_sparse_hierarchical
+    from bayes_modirl.workflow.fit import read_groups
+
+    start = time.perf_counter()
+    fits = walkers.fits
+    subjects = [f.subject for f in fits]
+    table = None if groups is None else read_groups(groups)
+    if table is not None:
+        missing = [s for s in subjects if s not in table]
+        if missing:
+            raise InputError(f"groups: no group given for subject {missing[0]!r}")
+        labels = list(dict.fromkeys(table[s] for s in subjects))
+        group = np.array([labels.index(table[s]) for s in subjects])
+    else:
+        labels, group = ["all"], np.zeros(len(subjects), int)
+    laplace = [f.datatree["cohort_laplace"].dataset for f in fits]
+    bias = fits[0].summary["action_bias"] is not None
+    dt = run_sparse_hierarchical(
+        Laplace(
+            np.stack([d["loc"].values for d in laplace]),
+            np.stack([d["cov"].values for d in laplace]),
+        ),
+        n_actions=len(fits[0].summary["action_bias"]["mean"]) if bias else 1,
+        n_steps=np.array([f.summary["n_steps"] for f in fits]),
+        design=CohortDesign(group=group, subjects=subjects, groups=labels, modules=walkers.modules),
+        model=CohortModel(population=population, action_bias=bias),
+        sampler=sampler or COHORT_NUTS,
+        seed=seed,
+        progress=progress,
+    )
+    dt.attrs["walkers"] = json.dumps(
+        {
+            f.subject: {
+                **{k: f.summary[k] for k in WALKER_FIELDS if k in f.summary},
+                "warnings": f.summary["diagnostics"]["warnings"],
+            }
+            for f in fits
+        }
+    )
+    out = cohort_study(dt, ci_prob=DEFAULT_CI_PROB, seconds=time.perf_counter() - start)
+    return dataclasses.replace(out, not_fitted=list(walkers.not_fitted))
 
 
 def _study(found: list[Any], method: str, seed: int, q: QTables) -> StudyFit:
@@ -310,11 +436,66 @@ def _study(found: list[Any], method: str, seed: int, q: QTables) -> StudyFit:
     return _with_world(result, q)
 
 
+#: A walker's own fields that its view in a hierarchical fit keeps (see the module docstring).
+WALKER_FIELDS = (
+    "n_intervals",
+    "sigma",
+    "log_likelihood",
+    "step_ratio",
+    "speed_m_s",
+    "position",
+    "gait_hz",
+    "trials",
+    "fit_quality",
+)
+
+
+def cohort_study(dt: Any, *, ci_prob: float, seconds: float | None = None) -> StudyFit:
+    """A sparse cohort's DataTree as a :class:`StudyFit` (also for ``load_fit``): each
+    walker's view (:func:`~bayes_modirl.inference.hierarchical.subject_view`) summarised,
+    with its own fit's fields (:data:`WALKER_FIELDS`, from the tree's ``walkers``
+    attribute) and its own fit's warnings after the population sampler's, each group's
+    population, and the group contrasts."""
+    from bayes_modirl.inference import summarize, summarize_contrasts
+    from bayes_modirl.inference.diagnostics import warn_sampler_problems
+    from bayes_modirl.inference.hierarchical import population_view, subject_view
+
+    walkers = json.loads(dt.attrs["walkers"])
+    took = float(dt.attrs.get("seconds", 0.0)) if seconds is None else seconds
+    dt.attrs["seconds"] = took
+    fits = []
+    for subject, own in walkers.items():
+        summary = summarize(subject_view(dt, subject), ci_prob=ci_prob, warn=False)
+        summary.update({k: v for k, v in own.items() if k != "warnings"})
+        summary["diagnostics"]["warnings"] += [f"own fit: {w}" for w in own.get("warnings", [])]
+        fits.append(SubjectFit(subject, summary, took))
+    labels = [str(g) for g in dt["posterior"].dataset["group"].values]
+    for g in labels:
+        view = population_view(dt, g)
+        name = "population" if len(labels) == 1 else f"population:{g}"
+        fits.append(SubjectFit(name, summarize(view, ci_prob=ci_prob, warn=False), took))
+    if seconds is not None:  # a new fit: the sampler's problems once
+        warn_sampler_problems(
+            list(dict.fromkeys(w for f in fits[-len(labels):] for w in
+                               f.summary["diagnostics"]["warnings"])),
+            stacklevel=4,
+        )  # fmt: skip
+    modules = tuple(str(m) for m in dt.attrs["modules"])
+    return StudyFit(
+        "sparse-hierarchical",
+        modules,
+        fits,
+        dt,
+        contrasts=summarize_contrasts(dt, ci_prob=ci_prob),
+    )
+
+
 def _settings(method: str, position: str, sigma: Any, sway: bool, **rest: Any) -> SparseSettings:
     """The fit's settings, checked: the estimator, the position model and the noise."""
     from bayes_modirl.inference.estimators import check_estimator
 
-    check_estimator(method, sparse=True, action_bias=rest["action_bias"])
+    hierarchical = rest.pop("hierarchical", False)
+    check_estimator(method, sparse=True, action_bias=rest["action_bias"], hierarchical=hierarchical)
     if position not in ("hidden", "sample"):
         raise InputError(f"position must be 'hidden' or 'sample', got {position!r}")
     hidden = position == "hidden"
@@ -359,16 +540,29 @@ def _unit_arrays(unit: tuple[list[SparseTrial]]) -> tuple[np.ndarray, ...]:
 
 
 def _fit_unit(
-    settings: SparseSettings, world: WorldCandidates, trials: list[SparseTrial]
+    settings: SparseSettings, world: WorldCandidates, cohort: bool, trials: list[SparseTrial]
 ) -> SubjectFit | dict[str, Any]:
     """One walker of :func:`fit_sparse`: its fit, or ``{"subject", "error", "seconds"}``
-    when it cannot be fitted (the error saying why and what would help)."""
+    when it cannot be fitted (the error saying why and what would help). With ``cohort``
+    its DataTree also holds its likelihood's Laplace form, ``cohort_laplace`` (``loc``
+    (coordinate), ``cov`` (coordinate, coordinate_);
+    :func:`~bayes_modirl.inference.sparse_cohort.walker_laplace`)."""
     import jax
+    import xarray as xr
+
+    from bayes_modirl.inference.sparse_cohort import walker_laplace
 
     start = time.perf_counter()
     try:
         fit = fit_walker(trials, world, settings)
         tree = walker_datatree(fit, world, settings)
+        if cohort:
+            loc, cov = walker_laplace(
+                fit.arrays, fit.estimate, action_bias=settings.action_bias, sigma=settings.sigma
+            )
+            tree["cohort_laplace"] = xr.Dataset(
+                {"loc": ("coordinate", loc), "cov": (("coordinate", "coordinate_"), cov)}
+            )
         summary = summarize_sparse(tree, ci_prob=DEFAULT_CI_PROB, warn=False)
         return SubjectFit(trials[0].subject, summary, time.perf_counter() - start, tree)
     except FitError as e:
