@@ -130,3 +130,27 @@ def test_example_study_is_package_data():
 
 def test_example_command_writes_into_the_current_folder_by_default():
     assert build_parser().parse_args(["example"]).out == Path("example")
+
+
+def test_compiled_programs_are_kept_until_there_are_too_many():
+    """``release_compiled_programs`` keeps JAX's programs while fewer than its limit have
+    been compiled since the last release (a second call of the same shapes compiles
+    nothing), and drops them past it (the same shapes compile again)."""
+    import jax.numpy as jnp
+
+    from bayes_modirl.inference.compilation import release_compiled_programs
+
+    release_compiled_programs(limit=-1)  # listening, and nothing kept
+
+    @jax.jit
+    def f(x):
+        return jnp.sin(x) * 3.0
+
+    x = jnp.ones(17)
+    f(x)
+    assert f._cache_size() == 1
+    assert not release_compiled_programs(limit=10)
+    f(x)
+    assert f._cache_size() == 1
+    assert release_compiled_programs(limit=0)
+    assert f._cache_size() == 0

@@ -1,4 +1,5 @@
-"""JAX's persistent compilation cache, for short-lived processes such as the CLI.
+"""JAX's compiled programs: the persistent cache, for short-lived processes such as the
+CLI, and a bound on how many one process keeps.
 
 A fresh Python process compiles each sampler again (seconds for NUTS). With the persistent
 cache on, compiled programs are stored on disk and a later process with the same shapes,
@@ -13,7 +14,21 @@ from pathlib import Path
 
 import jax
 
-__all__ = ["enable_compilation_cache"]
+__all__ = ["MAX_PROGRAMS", "enable_compilation_cache", "release_compiled_programs"]
+
+#: Programs a process may compile before :func:`release_compiled_programs` drops them all.
+#: Each compiled program holds a few memory mappings; XLA's CPU compiler fails ("Failed to
+#: materialize symbols") once a process passes the kernel's limit (``vm.max_map_count``,
+#: 65530 by default), which thousands of programs reach.
+MAX_PROGRAMS = 1000
+
+_compiled = [0]  # programs lowered since the last release
+_listening = [False]
+
+
+def _count(event: str, duration: float, **kwargs: object) -> None:
+    if event == "/jax/core/compile/jaxpr_to_mlir_module_duration":
+        _compiled[0] += 1
 
 
 def enable_compilation_cache(directory: str | os.PathLike[str] | None = None) -> Path:
@@ -40,3 +55,25 @@ def enable_compilation_cache(directory: str | os.PathLike[str] | None = None) ->
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return path
+
+
+def release_compiled_programs(limit: int = MAX_PROGRAMS) -> bool:
+    """Drop JAX's compiled programs (``jax.clear_caches()``) once more than ``limit`` have
+    been compiled since the last drop; below it, keep them, so that the next fit of the
+    same shapes compiles nothing.
+
+    The first call starts the count (a listener on JAX's compile events).
+
+    Returns
+    -------
+    bool
+        Whether the programs were dropped.
+    """
+    if not _listening[0]:
+        jax.monitoring.register_event_duration_secs_listener(_count)
+        _listening[0] = True
+    if _compiled[0] <= limit:
+        return False
+    jax.clear_caches()
+    _compiled[0] = 0
+    return True

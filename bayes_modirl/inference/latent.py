@@ -139,6 +139,43 @@ class LatentArrays:
         return latent_log_likelihood(self, w, eta, bias, sigma)
 
 
+def distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(rows, axis=0, return_inverse=True)`` for rows of small integers (the
+    modules' states), through one integer per row (the columns in mixed radix): the same
+    rows in the same order, without sorting the rows.
+
+    Parameters
+    ----------
+    rows : numpy.ndarray of int, shape (M, N)
+
+    Returns
+    -------
+    distinct : numpy.ndarray, shape (U, N)
+        The distinct rows in lexicographic order.
+    inverse : numpy.ndarray of int, shape (M,)
+        Each row's index in ``distinct``.
+    """
+    rows = np.asarray(rows)
+    if rows.size == 0:
+        return np.unique(rows, axis=0, return_inverse=True)
+    lo = rows.min(axis=0)
+    span = rows.max(axis=0).astype(np.int64) - lo + 1
+    total = float(np.prod(span.astype(float)))
+    if total > 2.0**62:  # no integer key: sort the rows
+        return np.unique(rows, axis=0, return_inverse=True)
+    radix = np.concatenate([np.cumprod(span[::-1])[::-1][1:], [1]]).astype(np.int64)
+    key = (rows - lo).astype(np.int64) @ radix
+    if total <= 8 * len(rows) + 2**20:  # a table of every key
+        present = np.zeros(int(total), bool)
+        present[key] = True
+        keys = np.flatnonzero(present)
+        inverse = (np.cumsum(present) - 1)[key]
+    else:
+        keys, inverse = np.unique(key, return_inverse=True)
+    distinct = (keys[:, None] // radix) % span + lo
+    return distinct.astype(rows.dtype), inverse
+
+
 def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
     """Stack trials' candidates and collapse their decision states.
 
@@ -175,9 +212,7 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
         base += c.n_intervals
     states_all = np.concatenate(states).transpose(0, 2, 1, 3)  # (R, S, K, N)
     mask = np.concatenate(masks)
-    distinct, inverse = np.unique(
-        states_all[mask].reshape(-1, states_all.shape[-1]), axis=0, return_inverse=True
-    )
+    distinct, inverse = distinct_rows(states_all[mask].reshape(-1, states_all.shape[-1]))
     code = np.zeros((*mask.shape, K), int)
     code[mask] = inverse.reshape(-1, K)
     code = code.transpose(0, 2, 1)  # (R, K, S)
@@ -383,9 +418,12 @@ def _noise(sigma: float | tuple[float, float] | list[float] | None) -> jax.Array
     return None if sigma is None else jnp.asarray(sigma, jnp.float32)
 
 
-def device_arrays(arrays: LatentArrays) -> LatentArrays:
-    """``arrays`` with its arrays on the device, to be passed to compiled functions."""
-    return jax.tree_util.tree_map(jnp.asarray, arrays)
+def device_arrays(arrays: Any) -> Any:
+    """``arrays`` (:class:`LatentArrays`, :class:`~bayes_modirl.inference.tracking.TrackingArrays`
+    or any tuple of arrays) with its arrays on the device, to be passed to compiled
+    functions. ``jax.device_put``, not ``jnp.asarray``, which compiles a copy for every
+    new shape."""
+    return jax.device_put(arrays)
 
 
 def _log_prior(

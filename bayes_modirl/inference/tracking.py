@@ -44,7 +44,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayes_modirl.inference.candidates import MAX_DECISIONS, Candidates
-from bayes_modirl.inference.latent import LatentArrays, latent_arrays, sequence_log_policy
+from bayes_modirl.inference.latent import (
+    LatentArrays,
+    device_arrays,
+    latent_arrays,
+    sequence_log_policy,
+)
 
 __all__ = [
     "DRIFT_M",
@@ -478,9 +483,7 @@ def interval_terms(
         covariance (χ² with 2 degrees of freedom for the walker's own sequence); ∞ where
         no sequence was kept.
     """
-    norms, misses = _per_interval(
-        jax.tree_util.tree_map(jnp.asarray, arrays), *_parameters(est, sigma)
-    )
+    norms, misses = _per_interval(device_arrays(arrays), *_parameters(est, sigma))
     return np.asarray(norms, float), np.asarray(misses, float)
 
 
@@ -515,7 +518,7 @@ def filtered_body(
         the two axes' variances; at a chain's start, the sway's prior and the noise:
         ``√(a²/2 + σ²)``).
     """
-    data = jax.tree_util.tree_map(jnp.asarray, arrays)
+    data = device_arrays(arrays)
     _, (body, var) = _filtered(data, *_parameters(est, sigma))
     body, var = np.asarray(body, float), np.asarray(var, float)
     first = np.sqrt(SWAY_PRIOR_M**2 / 2 + float(sigma) ** 2)

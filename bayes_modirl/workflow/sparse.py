@@ -547,9 +547,9 @@ def _fit_unit(
     its DataTree also holds its likelihood's Laplace form, ``cohort_laplace`` (``loc``
     (coordinate), ``cov`` (coordinate, coordinate_);
     :func:`~bayes_modirl.inference.sparse_cohort.walker_laplace`)."""
-    import jax
     import xarray as xr
 
+    from bayes_modirl.inference.compilation import release_compiled_programs
     from bayes_modirl.inference.sparse_cohort import walker_laplace
 
     start = time.perf_counter()
@@ -577,9 +577,9 @@ def _fit_unit(
             "seconds": time.perf_counter() - start,
         }
     finally:
-        # each fit compiles dozens of programs; XLA's CPU compiler has run out of memory
-        # mappings after a few fits in one process when they were kept
-        jax.clear_caches()
+        # each fit compiles dozens of programs, most of them the next walker's too; XLA's
+        # CPU compiler runs out of memory mappings when a process keeps thousands
+        release_compiled_programs()
 
 
 def _chords(tr: SparseTrial) -> np.ndarray:

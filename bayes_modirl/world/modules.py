@@ -125,11 +125,12 @@ def nearest_object(
     """
     if objects.shape[1] == 0:
         return np.full(len(xy), np.inf), np.zeros(len(xy))
-    d, b = relative_polar(xy[:, None, :], heading[:, None], objects)
-    d = np.where(alive, d, np.inf)
+    v = objects - xy[:, None, :]
+    d = np.where(alive, np.hypot(v[..., 0], v[..., 1]), np.inf)
     k = np.argmin(d, axis=1)
     rows = np.arange(len(xy))
-    dist, bear = d[rows, k], b[rows, k]
+    dist = d[rows, k]
+    _, bear = relative_polar(xy, heading, objects[rows, k])  # the nearest one's bearing only
     return dist, np.where(np.isfinite(dist), bear, 0.0)
 
 

@@ -90,3 +90,23 @@ def test_no_laplace_at_a_flat_maximum_but_at_the_posterior_mode(flat_module):
     assert np.all(w.std(axis=0) > 1e-3)
     # the posterior mode's likelihood is at most the maximum's
     assert mode["log_likelihood"] <= mle["log_likelihood"] + 1e-3
+
+
+@pytest.mark.parametrize(
+    ("rows", "high", "low"), [(50_000, 121, 0), (3_000, 4, -2), (10, 10**9, 0), (0, 5, 0)]
+)
+def test_distinct_rows_is_numpys_unique_of_the_rows(rows, high, low):
+    """The mixed-radix grouping gives numpy's ``unique(axis=0, return_inverse=True)``,
+    rows and order, for states in a small range (the table of keys), a negative one and
+    one too wide for the table (sorted keys)."""
+    from bayes_modirl.inference.latent import distinct_rows
+
+    rng = np.random.default_rng(rows)
+    a = rng.integers(low, high, size=(rows, 3))
+    if rows:
+        a = a[rng.integers(0, max(rows // 10, 1), rows)]  # repeated rows
+    want, inverse = np.unique(a, axis=0, return_inverse=True)
+    got, got_inverse = distinct_rows(a)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got_inverse, inverse.ravel())
+    assert got.dtype == a.dtype

@@ -111,3 +111,29 @@ def test_action_bias_shifts_the_choices_by_its_log_odds(qtables):
     assert abs(np.log(odds) - 1.5) < 4 * se
     zero = simulate(lay, w, 10.0, qtables, 100, np.random.default_rng(1), action_bias=0 * bias)
     assert np.array_equal(zero.actions, plain.actions)
+
+
+def test_nearest_object_is_the_loop_over_the_objects():
+    """Distance and bearing of the nearest live object against a plain loop (hypot,
+    arctan2 relative to the heading, wrapped into [-π, π)); inf and 0 with none alive."""
+    from bayes_modirl.world.walker import nearest_object
+
+    rng = np.random.default_rng(0)
+    B, K = 300, 6
+    xy = rng.normal(size=(B, 2)) * 3
+    heading = rng.uniform(-np.pi, np.pi, B)
+    objects = rng.normal(size=(B, K, 2)) * 3
+    alive = rng.random((B, K)) < 0.6
+    alive[:5] = False
+    dist, bearing = nearest_object(xy, heading, objects, alive)
+    for b in range(B):
+        live = [k for k in range(K) if alive[b, k]]
+        if not live:
+            assert dist[b] == np.inf and bearing[b] == 0.0
+            continue
+        d = [np.hypot(*(objects[b, k] - xy[b])) for k in live]
+        k = live[int(np.argmin(d))]
+        v = objects[b, k] - xy[b]
+        want = (np.arctan2(v[1], v[0]) - heading[b] + np.pi) % (2 * np.pi) - np.pi
+        assert dist[b] == pytest.approx(min(d), rel=1e-12)
+        assert bearing[b] == pytest.approx(want, abs=1e-12)
