@@ -556,14 +556,7 @@ def fit_hierarchical(
     subjects = list(dict.fromkeys(steps["subject"]))
     if groups is None and "group" in steps.columns:
         groups = dict(zip(steps["subject"], steps["group"], strict=True))
-    if groups is not None:
-        missing = [s for s in subjects if s not in groups]
-        if missing:
-            raise InputError(f"no group given for subject {missing[0]!r}")
-        labels = list(dict.fromkeys(groups[s] for s in subjects))
-        group = np.array([labels.index(groups[s]) for s in subjects])
-    else:
-        labels, group = ["all"], np.zeros(len(subjects), int)
+    labels, group = group_codes(subjects, groups)
     F, actions, mask = subject_arrays(steps, qtables, subjects)
     gamma = None
     if gamma_tables is not None:
@@ -1022,6 +1015,24 @@ def _fit_subject(
     tables = settings.pop("gamma_tables", None)
     extra = {} if tables is None else {"gamma": FreeGamma(tables, states)}
     return fit_arrays(F, actions, mask=mask, seed=seed, trials=trials, **settings, **extra)
+
+
+def group_codes(subjects: list[str], groups: dict[str, str] | None) -> tuple[list[str], np.ndarray]:
+    """The groups' labels in order of first appearance and every subject's group index,
+    shape (S,); one group ``"all"`` without ``groups``.
+
+    Raises
+    ------
+    InputError
+        When a subject has no group.
+    """
+    if groups is None:
+        return ["all"], np.zeros(len(subjects), int)
+    missing = [s for s in subjects if s not in groups]
+    if missing:
+        raise InputError(f"no group given for subject {missing[0]!r}")
+    labels = list(dict.fromkeys(groups[s] for s in subjects))
+    return labels, np.array([labels.index(groups[s]) for s in subjects])
 
 
 def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:

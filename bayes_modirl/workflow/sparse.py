@@ -71,7 +71,7 @@ from bayes_modirl.inference.sparse_fit import (
 from bayes_modirl.inference.sparse_reach import (
     UnexplainedTrials,
 )
-from bayes_modirl.inference.sparse_result import summarize_sparse
+from bayes_modirl.inference.sparse_result import SPARSE_FIELDS, summarize_sparse
 from bayes_modirl.inference.sparse_trial import SparseTrial
 from bayes_modirl.inference.summary import DEFAULT_CI_PROB
 from bayes_modirl.workflow.encode import layouts_from_table
@@ -376,20 +376,12 @@ def sparse_hierarchical(
     from bayes_modirl.inference.cohort import Laplace
     from bayes_modirl.inference.hierarchical import COHORT_NUTS, CohortDesign, CohortModel
     from bayes_modirl.inference.sparse_cohort import run_sparse_hierarchical
-    from bayes_modirl.workflow.fit import read_groups
+    from bayes_modirl.workflow.fit import group_codes, read_groups
 
     start = time.perf_counter()
     fits = walkers.fits
     subjects = [f.subject for f in fits]
-    table = None if groups is None else read_groups(groups)
-    if table is not None:
-        missing = [s for s in subjects if s not in table]
-        if missing:
-            raise InputError(f"groups: no group given for subject {missing[0]!r}")
-        labels = list(dict.fromkeys(table[s] for s in subjects))
-        group = np.array([labels.index(table[s]) for s in subjects])
-    else:
-        labels, group = ["all"], np.zeros(len(subjects), int)
+    labels, group = group_codes(subjects, None if groups is None else read_groups(groups))
     laplace = [f.datatree["cohort_laplace"].dataset for f in fits]
     bias = fits[0].summary["action_bias"] is not None
     dt = run_sparse_hierarchical(
@@ -437,17 +429,7 @@ def _study(found: list[Any], method: str, seed: int, q: QTables) -> StudyFit:
 
 
 #: A walker's own fields that its view in a hierarchical fit keeps (see the module docstring).
-WALKER_FIELDS = (
-    "n_intervals",
-    "sigma",
-    "log_likelihood",
-    "step_ratio",
-    "speed_m_s",
-    "position",
-    "gait_hz",
-    "trials",
-    "fit_quality",
-)
+WALKER_FIELDS = (*SPARSE_FIELDS, "fit_quality")
 
 
 def cohort_study(dt: Any, *, ci_prob: float, seconds: float | None = None) -> StudyFit:
