@@ -31,7 +31,6 @@ from functools import partial
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import xarray as xr
 from arviz_base import from_dict
@@ -181,27 +180,28 @@ def build_datatree(
     w = np.asarray(posterior["w"])
     eta_draws = None if eta is not None else np.asarray(posterior["eta"])
     beta = w * (eta if eta is not None else eta_draws[..., None])
-    samples = {"w": jnp.asarray(w)}
+    # device_put, not jnp.asarray, which compiles a copy for every new shape
+    samples = {"w": jax.device_put(w)}
     if eta is None:
-        samples["eta"] = jnp.asarray(eta_draws)
+        samples["eta"] = jax.device_put(eta_draws)
     if bias_scale is not None:
-        samples["action_bias"] = jnp.asarray(posterior["action_bias"])
+        samples["action_bias"] = jax.device_put(posterior["action_bias"])
     if gamma_tables is not None:
-        samples["gamma"] = jnp.asarray(posterior["gamma"])
+        samples["gamma"] = jax.device_put(posterior["gamma"])
     ll = pred = None
     if pointwise:
         F_steps = F if step_row is None else F[np.maximum(step_row, 0)]
         ll, pred = _pointwise_and_predictive(
             key,
             samples,
-            jnp.asarray(F_steps),
-            jnp.asarray(actions),
-            jnp.asarray(mask),
-            jnp.asarray(model.alpha),
-            None if eta is None else jnp.asarray(eta),
-            None if bias_scale is None else jnp.asarray(bias_scale),
-            None if gamma_tables is None else tuple(jnp.asarray(x) for x in gamma_tables),
-            tuple(jnp.asarray(b) for b in gamma_range),
+            jax.device_put(F_steps),
+            jax.device_put(actions),
+            jax.device_put(mask),
+            jax.device_put(model.alpha),
+            None if eta is None else jax.device_put(eta),
+            None if bias_scale is None else jax.device_put(bias_scale),
+            None if gamma_tables is None else tuple(jax.device_put(x) for x in gamma_tables),
+            tuple(jax.device_put(b) for b in gamma_range),
             factorised=factorised,
         )
 
