@@ -54,6 +54,8 @@ __all__ = [
     "cohort_arrays",
     "cohort_log_likelihood",
     "conditional_whitening",
+    "laplace_centre",
+    "laplace_covariance",
     "logistic_normal_scale",
     "split_coordinates",
     "subject_blocks",
@@ -393,19 +395,30 @@ def subject_laplace(
             v, g = value_and_grad(jnp.asarray(x.reshape(S, K)), F64, C64, eta64)
             return float(v), np.asarray(g, np.float64).ravel()
 
-        start = np.broadcast_to(_laplace_centre(N, K, eta is None), (S, K)).ravel()
+        start = np.broadcast_to(laplace_centre(N, K, eta is None), (S, K)).ravel()
         res = lbfgs(objective, start, maxiter=2000)
         loc = res.x.reshape(S, K)
         H = np.asarray(hessian(jnp.asarray(loc), F64, C64, eta64))
+    return Laplace(loc, laplace_covariance(H))
+
+
+def laplace_covariance(H: np.ndarray) -> np.ndarray:
+    """The inverse of curvatures ``H`` (S, K, K), symmetrised, with every eigenvalue at
+    least the weak prior's precision ``1 / LAPLACE_PRIOR_SCALE²`` (so positive definite).
+
+    Returns
+    -------
+    numpy.ndarray, shape (S, K, K)
+    """
     H = 0.5 * (H + np.swapaxes(H, 1, 2))
     values, vectors = np.linalg.eigh(H)
     values = np.maximum(values, 1.0 / LAPLACE_PRIOR_SCALE**2)
-    cov = np.einsum("ski,si,sji->skj", vectors, 1.0 / values, vectors)
-    return Laplace(loc, cov)
+    return np.einsum("ski,si,sji->skj", vectors, 1.0 / values, vectors)
 
 
-def _laplace_centre(n_modules: int, k: int, eta_free: bool) -> np.ndarray:
-    """Centre (K,) of the weak prior of :func:`subject_laplace`."""
+def laplace_centre(n_modules: int, k: int, eta_free: bool) -> np.ndarray:
+    """Centre (K,) of the weak prior of :func:`subject_laplace`: equal weights, η at
+    :data:`LAPLACE_PRIOR_ETA` when free, no bias."""
     centre = np.zeros(k)
     if eta_free:
         centre[n_modules - 1] = np.log(LAPLACE_PRIOR_ETA)
@@ -421,7 +434,7 @@ def _laplace_functions(eta_fixed: bool, action_bias: bool) -> tuple[Callable, Ca
         N, A = F_.shape[:2]
         log_beta, bias = subject_parameters(psi, N, A, eta if eta_fixed else None, action_bias)
         ll = cohort_log_likelihood(F_, C_, log_beta, bias)
-        centre = jnp.asarray(_laplace_centre(N, psi.shape[-1], not eta_fixed), psi.dtype)
+        centre = jnp.asarray(laplace_centre(N, psi.shape[-1], not eta_fixed), psi.dtype)
         prior = 0.5 * jnp.sum(((psi - centre) / LAPLACE_PRIOR_SCALE) ** 2, axis=-1)
         return jnp.sum(prior - ll)
 

@@ -1256,6 +1256,18 @@ def population_view(dt: xr.DataTree, group: str) -> xr.DataTree:
     return _view(dt, out, "group", {"observed_data": _no_actions(n)})
 
 
+def cohort_views(dt: xr.DataTree) -> dict[Any, xr.DataTree]:
+    """Every subject's view (:func:`subject_view`) and every group's population
+    (:func:`population_view`), keyed as a study fit names its entries: the subject, then
+    ``"population"`` (one group) or ``"population:<group>"``."""
+    post = dt["posterior"].dataset
+    groups = [str(g) for g in post["group"].values]
+    views = {s: subject_view(dt, s) for s in post["subject"].values.tolist()}
+    for g in groups:
+        views["population" if len(groups) == 1 else f"population:{g}"] = population_view(dt, g)
+    return views
+
+
 def _no_actions(n: int) -> xr.Dataset:
     """``n`` steps' placeholder actions (a view's step count, for its summary)."""
     return xr.Dataset({"action": ("step", np.zeros(n, np.int8))})

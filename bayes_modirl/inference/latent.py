@@ -474,10 +474,12 @@ def likelihood_objective(
     *,
     bias: bool,
     sigma: float | tuple[float, float] | None,
+    alpha: np.ndarray | None = None,
 ) -> tuple[Callable[[np.ndarray], tuple[float, np.ndarray]], Callable[[np.ndarray], np.ndarray]]:
     """The negative log likelihood in the coordinates of :func:`fit_latent_map` (the
     weights' log-ratios to the last, ``log η``, ``log σ`` when inferred, the bias's first
-    A − 1 components), as compiled functions of those coordinates ``x`` (K,).
+    A − 1 components), as compiled functions of those coordinates ``x`` (K,); with
+    ``alpha`` (N,), the negative log posterior density there (:func:`_log_prior`).
 
     Returns
     -------
@@ -488,13 +490,14 @@ def likelihood_objective(
     """
     fixed = _noise(sigma)
     data = device_arrays(arrays)
+    prior = None if alpha is None else jnp.asarray(alpha, jnp.float32)
 
     def value_and_grad(x: np.ndarray) -> tuple[float, np.ndarray]:
-        v, g = _negative_value_and_grad(jnp.asarray(x, jnp.float32), data, bias, fixed)
+        v, g = _negative_value_and_grad(jnp.asarray(x, jnp.float32), data, bias, fixed, prior)
         return float(v), np.asarray(g, float)
 
     def hessian(x: np.ndarray) -> np.ndarray:
-        return np.asarray(_hessian(jnp.asarray(x, jnp.float32), data, bias, fixed), float)
+        return np.asarray(_hessian(jnp.asarray(x, jnp.float32), data, bias, fixed, prior), float)
 
     return value_and_grad, hessian
 
@@ -618,14 +621,7 @@ def fit_latent_map(
         if free_sigma:
             x0[N] = float(np.mean(np.log(start["sigma"])))
 
-    fixed = _noise(sigma)
-    data = device_arrays(arrays)
-    prior = None if alpha is None else jnp.asarray(alpha, jnp.float32)
-
-    def objective(x: np.ndarray) -> tuple[float, np.ndarray]:
-        v, g = _negative_value_and_grad(jnp.asarray(x, jnp.float32), data, bias, fixed, prior)
-        return float(v), np.asarray(g, float)
-
+    objective, _ = likelihood_objective(arrays, bias=bias, sigma=sigma, alpha=alpha)
     try:
         res = lbfgs(objective, x0, must_move=True)
     except StuckSearch as e:
@@ -641,8 +637,8 @@ def fit_latent_map(
     x = jnp.asarray(res.x, jnp.float32)
     w, eta, b, sigma = _unpack(x, N, A, bias, sigma)
     ll = -float(res.fun)
-    if prior is not None:
-        ll = -float(_negative_value_and_grad(x, data, bias, fixed)[0])
+    if alpha is not None:  # the likelihood alone at the posterior mode
+        ll = -likelihood_objective(arrays, bias=bias, sigma=sigma)[0](res.x)[0]
     return {
         "w": np.asarray(w, float),
         "eta": float(eta),
@@ -732,13 +728,9 @@ def laplace_draws(
     """
 
     N, A = arrays.F.shape[1:]
-    fixed = _noise(sigma)
     x = np.asarray(est["x"], float)
     alpha = est.get("alpha")
-    prior = None if alpha is None else jnp.asarray(alpha, jnp.float32)
-    H = np.asarray(
-        _hessian(jnp.asarray(x, jnp.float32), device_arrays(arrays), bias, fixed, prior), float
-    )
+    H = likelihood_objective(arrays, bias=bias, sigma=sigma, alpha=alpha)[1](x)
     H = (H + H.T) / 2
     try:
         if not np.all(np.isfinite(H)) or np.linalg.eigvalsh(H).min() <= 0:

@@ -43,6 +43,8 @@ from bayes_modirl.inference.cohort import (
     LAPLACE_PRIOR_SCALE,
     Laplace,
     Whitening,
+    laplace_centre,
+    laplace_covariance,
     subject_blocks,
     zero_sum_basis,
 )
@@ -133,7 +135,6 @@ def walker_laplace(
     FitError
         When the curvature is not finite.
     """
-    from bayes_modirl.inference.cohort import LAPLACE_PRIOR_ETA
     from bayes_modirl.inference.latent import likelihood_objective
     from bayes_modirl.inference.optimise import lbfgs
 
@@ -141,14 +142,13 @@ def walker_laplace(
     M = cohort_coordinates(N, A, action_bias)
     x0 = np.asarray(estimate["x"], float)
     core = np.array([i for i in range(len(x0)) if not (sigma is None and i == N)])
-    centre = np.zeros(len(core))
-    centre[N - 1] = np.log(LAPLACE_PRIOR_ETA)
+    centre = np.linalg.solve(M, laplace_centre(N, len(core), True))  # in x
     precision = M.T @ M / LAPLACE_PRIOR_SCALE**2  # the weak prior's, in x
     value_and_grad, hessian = likelihood_objective(arrays, bias=action_bias, sigma=sigma)
 
     def objective(x: np.ndarray) -> tuple[float, np.ndarray]:
         v, g = value_and_grad(x)
-        r = x[core] - np.linalg.solve(M, centre)
+        r = x[core] - centre
         g = g.copy()
         g[core] += precision @ r
         return v + 0.5 * float(r @ precision @ r), g
@@ -156,12 +156,9 @@ def walker_laplace(
     x = lbfgs(objective, x0).x
     H = hessian(x)
     H[np.ix_(core, core)] += precision
-    H = 0.5 * (H + H.T)
     if not np.all(np.isfinite(H)):
         raise FitError("the walker's likelihood has no finite curvature at its mode")
-    values, vectors = np.linalg.eigh(H)
-    values = np.maximum(values, 1.0 / LAPLACE_PRIOR_SCALE**2)
-    cov_x = (vectors / values) @ vectors.T
+    cov_x = laplace_covariance(H[None])[0]
     cov = M @ cov_x[np.ix_(core, core)] @ M.T
     return M @ x[core], 0.5 * (cov + cov.T)
 

@@ -81,6 +81,12 @@ def _add_population(p: argparse.ArgumentParser, what: str) -> None:
     )
 
 
+def _one_cohort_form(args: argparse.Namespace) -> None:
+    """``--hierarchical`` and ``--by-subject`` exclude each other."""
+    if args.hierarchical and args.by_subject:
+        raise InputError("choose one of --hierarchical and --by-subject")
+
+
 def _spread(text: str) -> float | tuple[float, float]:
     """``M`` (isotropic) or ``ALONG,ACROSS`` (m), each positive."""
     parts = text.split(",")
@@ -530,8 +536,7 @@ def _cmd_fit(args: argparse.Namespace) -> None:
         hierarchical=args.hierarchical,
         sampler_options=bool(options),
     )
-    if args.hierarchical and args.by_subject:
-        raise InputError("choose one of --hierarchical and --by-subject")
+    _one_cohort_form(args)
     if args.groups is not None and not args.hierarchical:
         raise InputError("--groups applies to --hierarchical fits")
     if args.qtables is not None and args.world is not None:
@@ -601,8 +606,7 @@ def _cmd_fit_sparse(args: argparse.Namespace) -> None:
             f"--out {args.out}: expected a folder (for fit_<subject>.nc, summary.csv and "
             "fit.json); --json prints the JSON"
         )
-    if args.hierarchical and args.by_subject:
-        raise InputError("choose one of --hierarchical and --by-subject")
+    _one_cohort_form(args)
     cfg = _world(args)
     with _client(args) as client:
         result = fit_sparse(

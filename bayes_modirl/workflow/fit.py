@@ -547,9 +547,8 @@ def fit_hierarchical(
         CohortDesign,
         CohortModel,
         cohort_arguments,
-        population_view,
+        cohort_views,
         run_hierarchical,
-        subject_view,
     )
 
     start = time.perf_counter()
@@ -584,9 +583,7 @@ def fit_hierarchical(
     )  # fmt: skip
     seconds = time.perf_counter() - start
     prob = ci_prob or DEFAULT_CI_PROB
-    views = {s: subject_view(dt, s) for s in subjects}
-    for g in labels:
-        views["population" if len(labels) == 1 else f"population:{g}"] = population_view(dt, g)
+    views = cohort_views(dt)
     fits = [
         SubjectFit(k, summarize(v, ci_prob=prob, warn=False), seconds) for k, v in views.items()
     ]
@@ -1058,7 +1055,7 @@ def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
     import xarray as xr
 
     from bayes_modirl.inference import DEFAULT_CI_PROB, summarize, summarize_contrasts
-    from bayes_modirl.inference.hierarchical import population_view, subject_view
+    from bayes_modirl.inference.hierarchical import cohort_views
 
     out = Path(out)
     try:
@@ -1087,16 +1084,10 @@ def load_fit(out: Path | str, *, ci_prob: float | None = None) -> StudyFit:
         contrasts = cohort.contrasts
     elif method.endswith("-hierarchical"):
         datatree = read("fit.nc")
-        groups = [str(g) for g in datatree["posterior"].dataset["group"].values]
+        views = cohort_views(datatree)
         for e in entries:
-            subject = e["subject"]
-            if subject == "population":
-                view = population_view(datatree, groups[0])
-            elif str(subject).startswith("population:"):
-                view = population_view(datatree, subject.split(":", 1)[1])
-            else:
-                view = subject_view(datatree, subject)
-            fits.append(SubjectFit(subject, summarize(view, ci_prob=prob), e["seconds"]))
+            view = views[e["subject"]]
+            fits.append(SubjectFit(e["subject"], summarize(view, ci_prob=prob), e["seconds"]))
         contrasts = summarize_contrasts(datatree, ci_prob=prob)
     else:
         for e in entries:

@@ -440,25 +440,22 @@ def cohort_study(dt: Any, *, ci_prob: float, seconds: float | None = None) -> St
     population, and the group contrasts."""
     from bayes_modirl.inference import summarize, summarize_contrasts
     from bayes_modirl.inference.diagnostics import warn_sampler_problems
-    from bayes_modirl.inference.hierarchical import population_view, subject_view
+    from bayes_modirl.inference.hierarchical import cohort_views
 
     walkers = json.loads(dt.attrs["walkers"])
     took = float(dt.attrs.get("seconds", 0.0)) if seconds is None else seconds
     dt.attrs["seconds"] = took
     fits = []
-    for subject, own in walkers.items():
-        summary = summarize(subject_view(dt, subject), ci_prob=ci_prob, warn=False)
-        summary.update({k: v for k, v in own.items() if k != "warnings"})
-        summary["diagnostics"]["warnings"] += [f"own fit: {w}" for w in own.get("warnings", [])]
-        fits.append(SubjectFit(subject, summary, took))
-    labels = [str(g) for g in dt["posterior"].dataset["group"].values]
-    for g in labels:
-        view = population_view(dt, g)
-        name = "population" if len(labels) == 1 else f"population:{g}"
-        fits.append(SubjectFit(name, summarize(view, ci_prob=ci_prob, warn=False), took))
+    for name, view in cohort_views(dt).items():
+        summary = summarize(view, ci_prob=ci_prob, warn=False)
+        own = walkers.get(name)
+        if own is not None:  # a walker: its own fit's fields and warnings
+            summary.update({k: v for k, v in own.items() if k != "warnings"})
+            summary["diagnostics"]["warnings"] += [f"own fit: {w}" for w in own["warnings"]]
+        fits.append(SubjectFit(name, summary, took))
     if seconds is not None:  # a new fit: the sampler's problems once
         warn_sampler_problems(
-            list(dict.fromkeys(w for f in fits[-len(labels):] for w in
+            list(dict.fromkeys(w for f in fits[len(walkers):] for w in
                                f.summary["diagnostics"]["warnings"])),
             stacklevel=4,
         )  # fmt: skip
