@@ -44,7 +44,7 @@ import numpyro
 import numpyro.distributions as dist
 
 from bayes_modirl.errors import FitError
-from bayes_modirl.inference.candidates import Candidates
+from bayes_modirl.inference.candidates import MAX_DECISIONS, Candidates
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
 from bayes_modirl.inference.nuts_core import NutsSettings, chain_keys, chains_program, progress_bar
 from bayes_modirl.inference.optimise import StuckSearch, lbfgs
@@ -231,29 +231,37 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
 
 
 def padded(arrays: LatentArrays) -> LatentArrays:
-    """``arrays`` padded to a few shapes
-    (:func:`~bayes_modirl.inference.sufficient.bucket_size` of its sequences, distinct
-    states and intervals), so that the
-    likelihood's compiled programs serve the many candidate sets of one fit's profiles.
+    """``arrays`` padded to a few shapes, so that the likelihood's compiled programs serve
+    the many candidate sets of one fit's profiles, and of other walkers and fits: its
+    sequences to two sizes per doubling, its distinct states to a power of two of at least
+    an eighth of that (states cost little next to sequences, and so the shape is mostly
+    the sequences' alone), its
+    intervals by :func:`~bayes_modirl.inference.sufficient.bucket_size`, every sequence to
+    :data:`~bayes_modirl.inference.candidates.MAX_DECISIONS` decisions.
 
     The padding changes no likelihood: padded sequences fall in the one segment after the
-    intervals' (``segment`` = J · W · W), which the likelihood drops, and padded intervals
-    have no sequence and restart the chain, adding nothing (see
-    :func:`latent_log_likelihood`).
+    intervals' (``segment`` = J · W · W), which the likelihood drops, padded decisions are
+    masked out, and padded intervals have no sequence and restart the chain, adding
+    nothing (see :func:`latent_log_likelihood`).
     """
     from bayes_modirl.inference.sufficient import bucket_size
 
     R, U, J, W = len(arrays.actions), len(arrays.F), arrays.n_intervals, arrays.window
-    Rp, Up, Jp = bucket_size(R, 1024), bucket_size(U, 256), bucket_size(J, 64)
+    Rp, Jp = bucket_size(R, 1024, 2), bucket_size(J, 64)
+    Up = bucket_size(max(U, Rp // 8), 256, 1)  # a size set by the sequences' if it holds U
+    S = MAX_DECISIONS - arrays.actions.shape[1]  # decisions per sequence, padded to the most
 
-    def rows(a: np.ndarray, value: float = 0) -> np.ndarray:
-        return np.pad(a, ((0, Rp - R),) + ((0, 0),) * (a.ndim - 1), constant_values=value)
+    def rows(a: np.ndarray, value: float = 0, decisions: bool = False) -> np.ndarray:
+        widths = [(0, Rp - R)] + [(0, 0)] * (a.ndim - 1)
+        if decisions:
+            widths[-1] = (0, S)
+        return np.pad(a, widths, constant_values=value)
 
     return LatentArrays(
         F=np.pad(arrays.F, ((0, Up - U), (0, 0), (0, 0))),
-        code=rows(arrays.code),
-        actions=rows(arrays.actions),
-        mask=rows(arrays.mask),
+        code=rows(arrays.code, decisions=True),
+        actions=rows(arrays.actions, decisions=True),
+        mask=rows(arrays.mask, decisions=True),
         end_offset=rows(arrays.end_offset),
         end_normal=rows(arrays.end_normal),
         row_interval=rows(arrays.row_interval),

@@ -124,7 +124,7 @@ def heldout_by_trial(
         return [
             log_likelihood_at(held, w, fit["eta"], fit["action_bias"], noise),
             log_likelihood_at(held, w, 0.0, bias, noise),
-            log_likelihood_at(held, w, 0.0, None, noise),
+            log_likelihood_at(held, w, 0.0, np.zeros_like(bias), noise),  # one program
         ]
 
     per_trial = np.array([fold(k) for k in range(len(trials))])  # (K, 3)

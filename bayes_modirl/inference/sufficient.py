@@ -262,11 +262,13 @@ def rows_last(
     )
 
 
-def bucket_size(n: int, minimum: int = 64) -> int:
-    """The padded size for ``n`` rows: the smallest ``k * 2**j >= n`` with k in 4..7.
+def bucket_size(n: int, minimum: int = 64, per_doubling: int = 4) -> int:
+    """The padded size for ``n`` rows: the smallest ``k * 2**j >= n`` with ``k`` in
+    ``per_doubling .. 2 * per_doubling - 1``.
 
-    Four sizes per doubling bound the padding to 25% of ``n`` while data sets of similar size
-    share a shape, and so a compiled program.
+    Four sizes per doubling (the default) bound the padding to 25% of ``n`` while data sets
+    of similar size share a shape, and so a compiled program; fewer sizes share more
+    programs at the price of more padding (one: powers of two, up to 100%).
 
     Parameters
     ----------
@@ -274,15 +276,18 @@ def bucket_size(n: int, minimum: int = 64) -> int:
         Number of rows.
     minimum : int, default 64
         Smallest size returned.
+    per_doubling : {1, 2, 4, 8, ...}, default 4
+        Sizes per doubling, a power of two.
 
     Returns
     -------
     int
     """
     n = max(int(n), int(minimum), 1)
-    if n <= 4:
+    if n <= per_doubling:
         return n
-    step = 1 << ((n - 1).bit_length() - 3)  # an eighth of the next power of two
+    shift = (n - 1).bit_length() - per_doubling.bit_length()  # the next power of two / k
+    step = 1 << max(0, shift)
     return -(-n // step) * step
 
 

@@ -50,6 +50,7 @@ from bayes_modirl.inference.latent import (
     latent_arrays,
     sequence_log_policy,
 )
+from bayes_modirl.inference.sufficient import bucket_size
 
 __all__ = [
     "DRIFT_M",
@@ -204,7 +205,8 @@ def tracking_arrays(
     latent = latent_arrays(candidates, features)
     R, S = latent.actions.shape
     U = len(latent.F)
-    Rp, Up = _bucket(R, 8192), _bucket(U, 1024)
+    Rp = bucket_size(R, 8192, 2)
+    Up = bucket_size(max(U, Rp // 8), 1024, 1)  # as in latent.padded
     pad_rows = ((0, Rp - R), (0, MAX_DECISIONS - S))
     J = latent.n_intervals
     Jp = _interval_bucket(J)  # padded with empty intervals that restart the chain
