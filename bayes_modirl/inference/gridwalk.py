@@ -708,24 +708,6 @@ def run_gridwalk(
 # --------------------------------------------------------------------------- many data sets
 
 
-@partial(jax.jit, static_argnames=("factorised",))
-def _log_likelihood_tables(
-    weights: jax.Array,
-    F: jax.Array,
-    actions: jax.Array,
-    mask: jax.Array,
-    eta: jax.Array,
-    *,
-    factorised: bool,
-) -> jax.Array:
-    """Log-likelihood of every grid point for a chunk of data sets, shape (B, G)."""
-
-    def one(F: jax.Array, actions: jax.Array, mask: jax.Array) -> jax.Array:
-        return _log_likelihood_table(weights, F, actions, mask, eta, factorised=factorised)
-
-    return jax.vmap(one)(F, actions, mask)
-
-
 @partial(jax.jit, static_argnames=(*_CHAIN_STATIC, "chains"))
 def _summarise_chunk(
     seeds: jax.Array,
@@ -823,13 +805,13 @@ def run_gridwalk_batch(
     def run(s_c: np.ndarray, F_c: np.ndarray, a_c: np.ndarray, m_c: np.ndarray):
         tables = None
         if cache:  # as _log_posterior_table: float64 sum, then the chains' float type
-            ll = _log_likelihood_tables(
+            per_set = partial(_log_likelihood_table, factorised=bool(factorised))
+            ll = jax.vmap(per_set, in_axes=(None, 0, 0, 0, None))(  # (B, G)
                 jnp.asarray(counts / n_units),
                 jnp.asarray(F_c),
                 a_c,
                 m_c,
                 consts[0],
-                factorised=bool(factorised),
             )
             tables = jnp.asarray(np.asarray(ll, np.float64) + log_prior)
         return _summarise_chunk(

@@ -36,6 +36,18 @@ Samplers (:data:`SAMPLERS`):
     the walk's module states taken from the Q-tables' splines in γ
     (:func:`~bayes_modirl.world.qgamma.gamma_qtables`, the tables the model uses) at the
     drawn γ. Ranked: the weights and the γ.
+``sparse-laplace``, ``sparse-nuts``
+    The sparse likelihood (``fit_sparse``, the decisions between samples summed out) by its
+    Laplace approximation or by NUTS, on recordings at
+    :attr:`CalibrationSettings.sparse_rate_hz` of walks simulated in the default world
+    (each simulation its own layout): ``w ~ Dirichlet(alpha)``, ``eta ~ LogNormal(log 10,
+    1.5)``, the walk's positions recorded exactly, every interval started at its sample
+    with the spread :attr:`CalibrationSettings.sparse_sigma`, the step count and the
+    lattice's offset given, no action bias. Ranked: the weights and η. Not in the default
+    set (``--samplers all`` or by name): a fit costs seconds, not milliseconds.
+
+Besides the uniformity tests, the report gives each parameter's coverage of its central
+94 % interval (the share of ranks inside it).
 
 Each fit runs one chain of ``n_kept * max_thin`` draws; the kept draws are spaced by the
 chain's smallest bulk ESS over the ranked parameters (:func:`~bayes_modirl.inference.sbc.thin`).
@@ -83,6 +95,7 @@ from bayes_modirl.workflow.io import state_columns
 from bayes_modirl.world.qtables import QTables, load_qtables
 
 __all__ = [
+    "DEFAULT_SAMPLERS",
     "FULL",
     "QUICK",
     "SAMPLERS",
@@ -99,8 +112,13 @@ SAMPLERS: dict[str, str] = {
     "gridwalk": "Gridwalk, eta fixed",
     "hierarchical": "hierarchical NUTS (logistic-normal), eta fixed",
     "nuts-gamma-free": "NUTS, eta fixed, gamma free",
+    "sparse-laplace": "sparse recordings (3.3 Hz): the Laplace approximation, eta free",
+    "sparse-nuts": "sparse recordings (3.3 Hz): NUTS, eta free",
 }
 """Samplers that :func:`calibrate` checks, with a description."""
+
+DEFAULT_SAMPLERS: tuple[str, ...] = tuple(s for s in SAMPLERS if not s.startswith("sparse-"))
+"""The samplers :func:`calibrate` checks by default (the sparse ones only when named)."""
 
 
 @dataclass(frozen=True)
@@ -114,6 +132,11 @@ class CalibrationSettings:
         ``nuts-gamma-free``).
     hierarchical_simulations : int
         Simulations of the hierarchical sampler.
+    sparse_simulations : int
+        Simulations of each sparse sampler (``sparse-laplace``, ``sparse-nuts``).
+    sparse_steps, sparse_rate_hz, sparse_sigma : int, float, float
+        The sparse samplers' walks: model steps, the recording's rate (Hz) and the spread
+        (m) of a recorded position about the walker's that the fit assumes.
     n_kept : int
         Posterior draws per rank, L (ranks lie in ``0..L``).
     bins : int
@@ -145,11 +168,15 @@ class CalibrationSettings:
 
     simulations: int = 4000
     hierarchical_simulations: int = 2000
+    sparse_simulations: int = 200
     n_kept: int = 99
     bins: int = 20
     n_steps: int = 100
     n_subjects: int = 30
     subject_steps: int = 50
+    sparse_steps: int = 300
+    sparse_rate_hz: float = 3.3
+    sparse_sigma: float = 0.01
     warmup: int = 300
     max_thin: int = 10
     gridwalk_warmup: int = 500
@@ -176,27 +203,33 @@ class CalibrationSettings:
 
     def simulations_of(self, sampler: str) -> int:
         """Number of simulations of ``sampler``."""
+        if sampler.startswith("sparse-"):
+            return self.sparse_simulations
         return self.hierarchical_simulations if sampler == "hierarchical" else self.simulations
 
     def model_settings(self) -> dict[str, Any]:
         """Everything that fixes the ranks of one simulation (the counts of simulations aside)."""
         out = dataclasses.asdict(self)
-        for key in ("simulations", "hierarchical_simulations", "level", "band_prob"):
+        counts = ("simulations", "hierarchical_simulations", "sparse_simulations")
+        for key in (*counts, "level", "band_prob"):
             out.pop(key)
         return out
 
 
 FULL = CalibrationSettings()
-"""The default size: 4,000 simulations per single-subject sampler, 2,000 hierarchical, L = 99."""
+"""The default size: 4,000 simulations per single-subject sampler, 2,000 hierarchical, 200 per
+sparse sampler, L = 99."""
 
 QUICK = CalibrationSettings(
     simulations=100,
     hierarchical_simulations=60,
+    sparse_simulations=40,
     n_kept=49,
     bins=10,
     n_steps=60,
     n_subjects=3,
     subject_steps=40,
+    sparse_steps=150,
     warmup=200,
     max_thin=6,
     gridwalk_warmup=300,
@@ -204,7 +237,8 @@ QUICK = CalibrationSettings(
     hierarchical_warmup=200,
     hierarchical_max_thin=6,
 )
-"""A small run (minutes): 100 simulations per single-subject sampler, 60 hierarchical, L = 49."""
+"""A small run (minutes): 100 simulations per single-subject sampler, 60 hierarchical, 40 per
+sparse sampler, L = 49."""
 
 
 class Outcome(NamedTuple):
@@ -491,6 +525,53 @@ def _hierarchical(
     return _Sampler(parameters, run, settings.hierarchical_max_thin)
 
 
+def _sparse(
+    name: str, settings: CalibrationSettings, modules: tuple[str, ...], world: Any
+) -> _Sampler:
+    """``sparse-laplace`` or ``sparse-nuts``: a walk simulated in ``world`` (a
+    :class:`~bayes_modirl.world.config.WorldConfig`) at weights and η from the prior,
+    recorded at the settings' rate, fitted by ``fit_sparse`` (module docstring)."""
+    import warnings
+
+    from bayes_modirl.inference import ETA_PRIOR
+    from bayes_modirl.workflow.simulate import simulate_study, tracker_recording
+    from bayes_modirl.workflow.sparse import fit_sparse
+    from bayes_modirl.world.tracker import Tracker
+
+    qtables = load_qtables(world)
+    alpha = np.full(len(modules), settings.alpha)
+    method = name.removeprefix("sparse-")
+    max_thin = 1 if method == "laplace" else settings.max_thin  # Laplace draws: independent
+    tracker = Tracker(rate_hz=settings.sparse_rate_hz, sway_m=0.0, noise_m=0.0)
+    n = settings.sparse_steps
+
+    def run(rng: np.random.Generator, fit_seed: int) -> Outcome:
+        w = rng.dirichlet(alpha)
+        eta = float(rng.lognormal(*ETA_PRIOR))
+        walk_seed = int(rng.integers(2**31 - 1))
+        study = simulate_study(w, eta, n_trials=1, n_steps=n, seed=walk_seed, qtables=qtables)
+        recording = tracker_recording(study, tracker, seed=walk_seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a short walk's held-out and sampler notes
+            result = fit_sparse(
+                recording, study.layout, method=method, position="sample", qtables=qtables,
+                action_bias=False, seed=fit_seed, sigma=settings.sparse_sigma,
+                alpha=settings.alpha, offsets=list(study.episodes.heading[:, 0]), n_steps=[n],
+                draws=settings.n_kept * max_thin, warmup=settings.warmup, chains=1,
+            )  # fmt: skip
+        if not result.fits:
+            raise RuntimeError(f"simulation not fitted: {result.not_fitted[0]['error']}")
+        tree = result.fits[0].datatree
+        post = tree["posterior"].dataset
+        draws = np.concatenate([post["w"].values, post["eta"].values[..., None]], axis=-1)
+        divergences = None
+        if method == "nuts":
+            divergences = int(tree["sample_stats"].dataset["diverging"].values.sum())
+        return Outcome(np.append(w, eta), draws, divergences)
+
+    return _Sampler(_sampler_parameters(name, modules), run, max_thin)
+
+
 # ----------------------------------------------------------------------------- storage
 
 
@@ -560,6 +641,8 @@ def _sampler_results(
     }
     p_values = [v for t in tests.values() for v in t.values()]
     adjusted = min(1.0, len(p_values) * min(p_values))
+    pit = {p: (table[f"rank_{p}"].to_numpy() + 0.5) / (settings.n_kept + 1) for p in parameters}
+    coverage = {p: float(np.mean((u > 0.03) & (u < 0.97))) for p, u in pit.items()}
     divergent = None
     if table["divergences"].notna().any():
         divergent = int((table["divergences"].fillna(0) > 0).sum())
@@ -568,6 +651,7 @@ def _sampler_results(
         "n_kept": settings.n_kept,
         "bins": settings.bins,
         "parameters": tests,
+        "coverage_94": coverage,
         "min_p": min(p_values),
         "adjusted_p": adjusted,
         "level": settings.level,
@@ -660,7 +744,7 @@ def calibrate(
     out: Path | str,
     *,
     settings: CalibrationSettings = FULL,
-    samplers: Sequence[str] = tuple(SAMPLERS),
+    samplers: Sequence[str] = DEFAULT_SAMPLERS,
     seed: int = 0,
     qtables: QTables | None = None,
     progress: bool = True,
@@ -677,7 +761,7 @@ def calibrate(
     settings : CalibrationSettings, default FULL
         Sizes and model settings (:data:`QUICK` for a small run).
     samplers : sequence of str
-        Which of :data:`SAMPLERS` to check (default: all).
+        Which of :data:`SAMPLERS` to check (default: :data:`DEFAULT_SAMPLERS`).
     seed : int, default 0
         Seed of the walks behind ``F`` and of every simulation.
     qtables : QTables, optional
@@ -724,6 +808,8 @@ def calibrate(
             if F_cohort is None:
                 F_cohort = _features(qtables, settings.n_subjects, settings.subject_steps, seed + 1)
             F = F_cohort
+        elif name.startswith("sparse-"):  # walks of their own, one per simulation
+            F = np.zeros(0)
         elif name == "nuts-gamma-free":  # the same walk as the other samplers', as states
             if states_single is None:
                 states_single = _states(qtables, 1, settings.n_steps, seed)[0]
@@ -808,13 +894,16 @@ def _sampler_parameters(name: str, modules: tuple[str, ...]) -> tuple[str, ...]:
         return tuple(f"{kind}_{m}" for kind in ("pop_w", "sigma", "subject_w") for m in modules)
     if name == "nuts-gamma-free":
         return tuple(f"{kind}_{m}" for kind in ("w", "gamma") for m in modules)
-    return tuple(f"w_{m}" for m in modules) + (("eta",) if name == "nuts-eta-free" else ())
+    eta_free = name == "nuts-eta-free" or name.startswith("sparse-")
+    return tuple(f"w_{m}" for m in modules) + (("eta",) if eta_free else ())
 
 
 def _max_thin(name: str, settings: CalibrationSettings) -> int:
     """The largest thinning stride of sampler ``name``."""
     if name == "hierarchical":
         return settings.hierarchical_max_thin
+    if name == "sparse-laplace":
+        return 1
     return settings.gridwalk_max_thin if name == "gridwalk" else settings.max_thin
 
 
@@ -831,6 +920,8 @@ def _make_sampler(
         return _hierarchical(settings, F, modules)
     if name == "nuts-gamma-free":
         return _gamma_free(settings, F, modules, world)
+    if name.startswith("sparse-"):
+        return _sparse(name, settings, modules, world)
     return _single_subject(name, settings, F, modules)
 
 

@@ -376,8 +376,9 @@ def _add_reproduce_and_calibrate(sub: Any) -> None:
     c.add_argument("--out", type=Path, default=Path("calibration"), help="folder (calibration/)")
     c.add_argument(
         "--samplers",
-        default="all",
-        help="comma-separated: nuts, nuts-eta-free, gridwalk, hierarchical, nuts-gamma-free (all)",
+        default=None,
+        help="comma-separated: nuts, nuts-eta-free, gridwalk, hierarchical, nuts-gamma-free, "
+        "sparse-laplace, sparse-nuts, or all (default: all but the sparse ones)",
     )
     c.add_argument("--sims", type=_positive_int, default=None, help="simulations per sampler")
     c.add_argument("--seed", type=int, default=0, help="random seed (0)")
@@ -667,19 +668,31 @@ def _cmd_calibrate(args: argparse.Namespace) -> None:
     import dataclasses
 
     from bayes_modirl.inference import enable_compilation_cache
-    from bayes_modirl.workflow.calibrate import FULL, QUICK, SAMPLERS, calibrate, format_report
+    from bayes_modirl.workflow.calibrate import (
+        DEFAULT_SAMPLERS,
+        FULL,
+        QUICK,
+        SAMPLERS,
+        calibrate,
+        format_report,
+    )
 
     settings = QUICK if args.quick else FULL
     if args.sims is not None:
         settings = dataclasses.replace(
-            settings, simulations=args.sims, hierarchical_simulations=args.sims
+            settings,
+            simulations=args.sims,
+            hierarchical_simulations=args.sims,
+            sparse_simulations=args.sims,
         )
-    names = list(SAMPLERS) if args.samplers == "all" else args.samplers.split(",")
+    names = list(DEFAULT_SAMPLERS)
+    if args.samplers is not None:
+        names = list(SAMPLERS) if args.samplers == "all" else args.samplers.split(",")
     enable_compilation_cache()
     command = " ".join(
         [f"{PROG} calibrate"]
         + (["--quick"] if args.quick else [])
-        + ([f"--samplers {args.samplers}"] if args.samplers != "all" else [])
+        + ([f"--samplers {args.samplers}"] if args.samplers is not None else [])
         + ([f"--sims {args.sims}"] if args.sims is not None else [])
         + [f"--seed {args.seed}", f"--out {args.out}"]
     )

@@ -157,6 +157,29 @@ def test_gamma_free_sampler_ranks_weights_and_gammas(tmp_path, qtables):
     np.testing.assert_allclose(table[[f"truth_{p}" for p in params[:3]]].sum(axis=1), 1.0)
 
 
+def test_sparse_laplace_sampler_ranks_weights_and_eta(tmp_path, qtables):
+    """Two tiny simulations of ``sparse-laplace`` (a 3.3 Hz recording each, fitted by
+    ``fit_sparse``): prior weights and η, ranks of the independent Laplace draws (stride 1,
+    no divergences), the coverage of the 94 % intervals reported; not in the default set."""
+    assert "sparse-laplace" not in cal.DEFAULT_SAMPLERS
+    settings = dataclasses.replace(TINY, sparse_simulations=2, sparse_steps=60)
+    report = _run(tmp_path, qtables, settings=settings, samplers=["sparse-laplace"])
+    res = report["samplers"]["sparse-laplace"]
+    params = ["w_target", "w_obstacle", "w_walkway", "eta"]
+    assert list(res["parameters"]) == params and set(res["coverage_94"]) == set(params)
+    table = cal.read_ranks(tmp_path, "sparse-laplace")
+    assert list(table["simulation"]) == [0, 1]
+    assert (table["stride"] == 1).all() and table["divergences"].isna().all()
+    for p in params:
+        assert table[f"rank_{p}"].between(0, settings.n_kept).all()
+    np.testing.assert_allclose(table[[f"truth_{p}" for p in params[:3]]].sum(axis=1), 1.0)
+    assert table["truth_eta"].nunique() == 2 and (table["truth_eta"] > 0).all()
+    inside = ((table[[f"rank_{p}" for p in params]] + 0.5) / (settings.n_kept + 1)).apply(
+        lambda u: ((u > 0.03) & (u < 0.97)).mean()
+    )
+    assert res["coverage_94"] == pytest.approx({p: inside[f"rank_{p}"] for p in params})
+
+
 def test_bad_settings_and_samplers():
     with pytest.raises(InputError, match="must divide"):
         dataclasses.replace(TINY, bins=3)
@@ -186,8 +209,11 @@ def test_cli(tmp_path, capsys):
 @pytest.mark.slow
 def test_quick_calibration_is_uniform_for_every_sampler(tmp_path, qtables):
     """The acceptance test: no sampler's ranks are rejected as non-uniform at 1 %."""
-    report = cal.calibrate(tmp_path, settings=cal.QUICK, qtables=qtables, progress=False)
+    report = cal.calibrate(
+        tmp_path, settings=cal.QUICK, samplers=cal.SAMPLERS, qtables=qtables, progress=False
+    )
     assert set(report["samplers"]) == set(cal.SAMPLERS)
+    assert {"sparse-laplace", "sparse-nuts"} <= set(report["samplers"])
     assert "nuts-gamma-free" in report["samplers"]
     for name, res in report["samplers"].items():
         assert res["n_simulations"] == cal.QUICK.simulations_of(name)
