@@ -49,7 +49,8 @@ def lbfgs(
         Raise :class:`StuckSearch` (a :class:`~bayes_modirl.errors.FitError`) where the
         search stopped at its start with a gradient that says it should not have (a value
         or gradient that is not finite, or a line search that failed at the first step):
-        the estimate would be the start.
+        the estimate would be the start. A start where SciPy finds no relative reduction
+        of the value left (converged) is not stuck.
 
     Returns
     -------
@@ -59,7 +60,12 @@ def lbfgs(
     res = minimize(objective, x0, jac=True, method="L-BFGS-B", options=options)
     if must_move:
         g = np.asarray(res.jac, float)
-        stuck = np.allclose(res.x, x0, rtol=0, atol=1e-9) and not np.all(np.abs(g) < 1e-3)
+        # stopped at the start by its line search with a gradient that is not small; a
+        # start that SciPy calls converged (no relative reduction of the value left, as
+        # at a warm start already at the optimum within the float32 objective's
+        # precision, where a steep direction keeps a gradient) is an estimate
+        moved = not np.allclose(res.x, x0, rtol=0, atol=1e-9)
+        stuck = not moved and res.status != 0 and not np.all(np.abs(g) < 1e-3)
         if not np.isfinite(res.fun) or not np.all(np.isfinite(g)) or stuck:
             raise StuckSearch(
                 f"the maximum-likelihood search did not leave its start ({res.message}; "

@@ -56,10 +56,11 @@ Outputs in ``--out DIR``
 ------------------------
 - ``<sampler>_ranks.csv``: one row per simulation (``simulation``, ``fit_seed``, ``stride``,
   ``ess_bulk_min``, ``divergences``, ``seconds``, ``rank_<parameter>``,
-  ``truth_<parameter>``), rewritten atomically after every simulation, so an interrupted run
-  loses at most the simulation in progress; running the same command again continues where
-  it stopped, and gives the same ranks as an uninterrupted run (every simulation has its own
-  seed);
+  ``truth_<parameter>``; a fit that raised instead has its ``error`` and no ranks, and is
+  counted as ``n_failed`` in the report), rewritten atomically after every simulation, so an
+  interrupted run loses at most the simulation in progress; running the same command again
+  continues where it stopped, and gives the same ranks as an uninterrupted run (every
+  simulation has its own seed);
 - ``settings.json``: the settings the ranks belong to (a rerun with other settings into the
   same folder is refused);
 - ``calibration.json``: per sampler and parameter the p-values of the three uniformity tests
@@ -88,7 +89,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from bayes_modirl.errors import InputError
+from bayes_modirl.errors import FitError, InputError
 from bayes_modirl.provenance import package_versions
 from bayes_modirl.workflow.files import atomic_write, write_json
 from bayes_modirl.workflow.io import state_columns
@@ -559,8 +560,6 @@ def _sparse(
                 alpha=settings.alpha, offsets=list(study.episodes.heading[:, 0]), n_steps=[n],
                 draws=settings.n_kept * max_thin, warmup=settings.warmup, chains=1,
             )  # fmt: skip
-        if not result.fits:
-            raise RuntimeError(f"simulation not fitted: {result.not_fitted[0]['error']}")
         tree = result.fits[0].datatree
         post = tree["posterior"].dataset
         draws = np.concatenate([post["w"].values, post["eta"].values[..., None]], axis=-1)
@@ -635,6 +634,8 @@ def _sampler_results(
 ) -> dict[str, Any]:
     from bayes_modirl.inference.sbc import uniformity_tests
 
+    everything = table
+    table = _ranked(table)
     tests = {
         p: uniformity_tests(table[f"rank_{p}"].to_numpy(), settings.n_kept, settings.bins, rng)
         for p in parameters
@@ -647,7 +648,8 @@ def _sampler_results(
     if table["divergences"].notna().any():
         divergent = int((table["divergences"].fillna(0) > 0).sum())
     return {
-        "n_simulations": len(table),
+        "n_simulations": len(everything),
+        "n_failed": len(everything) - len(table),
         "n_kept": settings.n_kept,
         "bins": settings.bins,
         "parameters": tests,
@@ -662,6 +664,14 @@ def _sampler_results(
         "max_stride": max_thin,
         "fit_seconds_total": round(float(table["seconds"].sum()), 2),
     }
+
+
+def _ranked(table: pd.DataFrame) -> pd.DataFrame:
+    """The simulations of ``table`` whose fit ran (a failed fit is a row with its
+    ``error`` and no ranks)."""
+    if "error" not in table.columns:
+        return table
+    return table[table["error"].isna()]
 
 
 def plot_ranks(
@@ -876,7 +886,7 @@ def _sampler_report(
     res = _sampler_results(table, parameters, settings, max_thin, rng)
     res["description"] = SAMPLERS[name]
     fig = plot_ranks(
-        {p: table[f"rank_{p}"].to_numpy() for p in parameters},
+        {p: _ranked(table)[f"rank_{p}"].to_numpy() for p in parameters},
         settings.n_kept,
         settings.bins,
         title=f"{name}: {SAMPLERS[name]}",
@@ -954,7 +964,12 @@ def _simulation(
     rng = np.random.default_rng(np.random.SeedSequence([seed, index, i]))
     fit_seed = int(rng.integers(2**31 - 1))
     tick = time.perf_counter()
-    outcome = sampler.run(rng, fit_seed)
+    try:
+        outcome = sampler.run(rng, fit_seed)
+    except FitError as e:  # recorded, counted in the report, left out of the ranks
+        row = {"simulation": i, "fit_seed": fit_seed, "stride": None, "ess_bulk_min": None}
+        row.update(divergences=None, seconds=round(time.perf_counter() - tick, 4))
+        return {**row, "error": str(e)}
     ess = _ess_bulk_min(outcome.draws)
     kept, stride = thin(outcome.draws, settings.n_kept, ess)
     ranks = rank_statistic(kept, outcome.truth, rng, atol=sampler.atol)

@@ -24,3 +24,26 @@ def test_a_search_that_cannot_leave_its_start_is_an_error():
     with pytest.raises(FitError, match="did not leave its start"):
         lbfgs(broken, np.ones(3), must_move=True)
     assert np.allclose(lbfgs(broken, np.ones(3)).x, 1.0)  # without the check: the start
+
+
+def test_a_start_already_at_the_optimum_within_precision_is_an_estimate():
+    """A warm start at the minimum of a steep float32 objective: the gradient there is
+    not small (rounding), but no step lowers the value at its precision; SciPy calls it
+    converged and the helper returns the start instead of calling the search stuck. A
+    line search that fails there is still an error."""
+    scale = np.float32(1e6)
+    x0 = np.array([1e-7, 0.0])
+
+    def steep(x):
+        v = np.float32(300.0) + scale * np.float32(x[0]) ** 2 + np.float32(x[1]) ** 2
+        return float(v), np.array([2 * scale * x[0], 2 * x[1]])
+
+    res = lbfgs(steep, x0, must_move=True)
+    assert res.status == 0 and np.max(np.abs(res.jac)) > 1e-3
+    np.testing.assert_allclose(res.x, x0, atol=1e-9)
+
+    def wrong_gradient(x):  # a gradient no step along it can follow: the search fails
+        return float(np.sum(x**2)), np.array([-1.0, -1.0])
+
+    with pytest.raises(FitError, match="did not leave its start"):
+        lbfgs(wrong_gradient, np.zeros(2), must_move=True)

@@ -80,7 +80,9 @@ def test_datatree_layout(hfit, tmp_path):
 def test_unequal_lengths_are_masked(cohort, qtables):
     steps, _, _ = cohort
     short = steps[~((steps["subject"] == "S02") & (steps["step"] >= 100))]
-    res = fit(short, hierarchical=True, qtables=qtables, draws=50, warmup=50, chains=1, seed=0)
+    # the short chains of test_sampler_trouble_is_one_warning_per_fit: the same compiled
+    # sampler (the padded arrays have the same shapes)
+    res = fit(short, hierarchical=True, qtables=qtables, draws=20, warmup=20, chains=1, seed=0)
     n = {f.subject: f.summary["n_steps"] for f in res.fits}
     assert n["S02"] == 300 + 100 - 200 and n["S01"] == 600
 
@@ -115,9 +117,9 @@ def test_cli_hierarchical_json(cohort, tmp_path, capsys):
             "--groups",
             str(tmp_path / "subjects.csv"),
             "--draws",
-            "40",
+            "20",
             "--warmup",
-            "40",
+            "20",
             "--chains",
             "1",
             "--json",
