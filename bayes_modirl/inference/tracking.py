@@ -91,8 +91,10 @@ def _interval_bucket(n: int) -> int:
 
 
 def _row_bucket(n: int) -> int:
-    """Sequences per interval padded to a power of two from 32 to :data:`ROW_CAP`."""
-    return min(ROW_CAP, max(32, 1 << max(0, int(n) - 1).bit_length()))
+    """Sequences per interval padded to a quarter of :data:`ROW_CAP`, or to it: two shapes
+    (so two compiled programs) where five powers of two made one fit's profiles compile
+    each program up to five times."""
+    return ROW_CAP // 4 if n <= ROW_CAP // 4 else ROW_CAP
 
 
 @partial(
@@ -118,7 +120,7 @@ class TrackingArrays:
         states padded to a few sizes, so that profiles reuse their compiled programs).
     rows
         The sequences of each interval, nearest the next sample first (at most
-        :data:`ROW_CAP`), padded with −1 to a power of two, shape (J, K) int. J is padded
+        :data:`ROW_CAP`), padded with −1 to ROW_CAP / 4 or ROW_CAP, shape (J, K) int. J is padded
         to a multiple of 16 (of 64 beyond 64) with empty intervals that restart the chain
         (they add nothing to the likelihood).
     normal_from, normal_to

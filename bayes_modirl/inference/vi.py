@@ -161,7 +161,7 @@ def sample_vi(
         ``learning_rate * FINAL_RATE`` (a tenth) at the last step, which settles the
         final parameters (a constant step size leaves them jittering by about its size).
     progress : bool, default False
-        NumPyro's progress bar over the optimisation steps.
+        A progress bar over the optimisation steps (as NumPyro's; the same steps).
     init_values : dict, optional
         Starting values (constrained) of the guide's location for some sites (NumPyro's
         ``init_to_value``; the others start at their prior medians). A start near the
@@ -205,11 +205,15 @@ def sample_vi(
     q = _guide(model, guide, rank, init_values)
     svi = SVI(model, q, Adam(_schedule(learning_rate, steps)), Trace_ELBO())
     key = jax.random.key(seed)
-    result = svi.run(
-        jax.random.fold_in(key, 0), steps, *args, progress_bar=progress, **model_kwargs
-    )
+    if progress:
+        params, losses = _optimise_with_progress(svi, jax.random.fold_in(key, 0), steps, args,
+                                                 model_kwargs)  # fmt: skip
+    else:
+        result = svi.run(jax.random.fold_in(key, 0), steps, *args, progress_bar=False,
+                         **model_kwargs)  # fmt: skip
+        params, losses = result.params, np.asarray(result.losses)
     keys = jax.random.split(jax.random.fold_in(key, 1), draws)
-    log_q, log_p, sites = _draw(model, q, result.params, args, model_kwargs, keys)
+    log_q, log_p, sites = _draw(model, q, params, args, model_kwargs, keys)
     log_ratio = np.asarray(log_p, np.float64) - np.asarray(log_q, np.float64)
     if not np.all(np.isfinite(log_ratio)):  # outside the model's support, or overflow
         log_weights, khat = np.full(draws, -math.log(draws)), math.inf
@@ -221,13 +225,36 @@ def sample_vi(
     samples = {name: np.asarray(v)[None] for name, v in sites.items()}
     info = {
         "khat": khat,
-        "elbo": np.asarray(result.losses),
+        "elbo": losses,
         "guide": guide,
         "steps": int(steps),
         "seconds": time.perf_counter() - start,
         "log_weights": np.asarray(log_weights, np.float64),
     }
     return samples, info
+
+
+def _optimise_with_progress(
+    svi: Any, key: jax.Array, steps: int, args: tuple, kwargs: dict[str, Any]
+) -> tuple[dict[str, Any], np.ndarray]:
+    """NumPyro's ``SVI.run`` with its progress bar, the same steps from the same key, but
+    the losses (steps,) gathered on the host: ``SVI.run`` stacks them with ``jnp.stack``,
+    a program of ``steps`` inputs whose compilation takes longer than the fit (15 s for
+    5,000 steps). Returns the final parameters and the losses."""
+    from tqdm.auto import trange
+
+    state = svi.init(key, *args, **kwargs)
+    update = jax.jit(lambda st: svi.update(st, *args, **kwargs))
+    losses = []
+    with trange(1, steps + 1, desc="VI", leave=False) as bar:
+        every = max(steps // 20, 1)
+        for i in bar:
+            state, loss = update(state)
+            losses.append(loss)
+            if i % every == 0:  # the batch to the host at once, not a wait at every step
+                losses[i - every :] = jax.device_get(losses[i - every :])
+                bar.set_postfix_str(f"loss {float(np.mean(losses[i - every :])):.4f}")
+    return svi.get_params(state), np.asarray(jax.device_get(losses), float)
 
 
 def _draw(
