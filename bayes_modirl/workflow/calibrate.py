@@ -671,7 +671,9 @@ def _ranked(table: pd.DataFrame) -> pd.DataFrame:
     ``error`` and no ranks)."""
     if "error" not in table.columns:
         return table
-    return table[table["error"].isna()]
+    ran = table[table["error"].isna()]
+    ranks = [c for c in ran.columns if c.startswith("rank_")]
+    return ran.astype(dict.fromkeys(ranks, int))
 
 
 def plot_ranks(

@@ -213,10 +213,16 @@ def test_quick_calibration_is_uniform_for_every_sampler(tmp_path, qtables):
         tmp_path, settings=cal.QUICK, samplers=cal.SAMPLERS, qtables=qtables, progress=False
     )
     assert set(report["samplers"]) == set(cal.SAMPLERS)
-    assert {"sparse-laplace", "sparse-nuts"} <= set(report["samplers"])
-    assert "nuts-gamma-free" in report["samplers"]
+    assert {"nuts-gamma-free", "sparse-laplace", "sparse-nuts"} <= set(report["samplers"])
     for name, res in report["samplers"].items():
         assert res["n_simulations"] == cal.QUICK.simulations_of(name)
+        assert res["n_failed"] == 0, name
+        if name == "sparse-laplace":
+            # not calibrated (docs/calibration.md, "Sparse recordings"): its 94 % intervals
+            # cover the truth less often than that, η's least (0.78 at this size, 0.87 at
+            # full size); a check that it stays near what the docs say
+            assert min(res["coverage_94"].values()) >= 0.7, res["coverage_94"]
+            continue
         assert res["adjusted_p"] >= 0.01, (name, res["parameters"])
 
 
