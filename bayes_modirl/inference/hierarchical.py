@@ -61,6 +61,7 @@ group against the first) when G > 1.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from collections.abc import Callable, Sequence
 from functools import partial
@@ -1243,7 +1244,10 @@ def subject_view(dt: xr.DataTree, subject: str) -> xr.DataTree:
     if "predictive_mean" in dt.children:  # absent from fits saved before it was added
         prob = dt["predictive_mean"].dataset["action_prob"].sel(subject=subject).values[mask]
         groups["predictive_mean"] = xr.Dataset({"action_prob": (("step", "action"), prob)})
-    return _view(dt, out, "subject", groups)
+    view = _view(dt, out, "subject", groups)
+    if "heldout_by_subject" in dt.attrs:  # dense cohorts: each subject's held-out quality
+        view.attrs["heldout"] = json.dumps(json.loads(dt.attrs["heldout_by_subject"])[subject])
+    return view
 
 
 def population_view(dt: xr.DataTree, group: str) -> xr.DataTree:

@@ -581,6 +581,10 @@ def fit_hierarchical(
         F, actions, mask, design=design, model=model, seed=seed, gamma=gamma,
         **cohort_arguments(options),
     )  # fmt: skip
+    if F is not None:  # each subject's held-out quality (not with free γ, as for fit_arrays)
+        dt.attrs["heldout_by_subject"] = json.dumps(
+            _subjects_heldout(F, actions, mask, trial, subjects, eta, action_bias)
+        )
     seconds = time.perf_counter() - start
     prob = ci_prob or DEFAULT_CI_PROB
     views = cohort_views(dt)
@@ -618,6 +622,32 @@ def fit_hierarchical(
     warn_fit_quality(poor_fit, stacklevel=3)
     contrasts = summarize_contrasts(dt, ci_prob=prob)
     return StudyFit(method, qtables.modules, fits, dt, contrasts=contrasts)
+
+
+def _subjects_heldout(
+    F: np.ndarray,
+    actions: np.ndarray,
+    mask: np.ndarray,
+    trial: np.ndarray,
+    subjects: list[str],
+    eta: float | None,
+    action_bias: bool,
+) -> dict[str, Any]:
+    """Each subject's held-out fit quality in a hierarchical fit: exact k-fold by trial
+    (:func:`~bayes_modirl.inference.heldout.heldout_by_trial`) of the subject's own model,
+    refitted by maximum likelihood on its other trials; ``None`` for a subject of one
+    trial. Arrays of shapes (S, T, N, A), (S, T), (S, T), (S, T) as the cohort's."""
+    from bayes_modirl.inference.heldout import heldout_by_trial
+
+    out = {}
+    for i, subject in enumerate(subjects):
+        held = heldout_by_trial(
+            F[i], actions[i], trial[i], mask=mask[i], eta=eta, action_bias=action_bias
+        )
+        if held is not None:
+            held["method"] += "; the subject's own trials and estimate, not the population model"
+        out[subject] = held
+    return out
 
 
 def resolve_qtables(

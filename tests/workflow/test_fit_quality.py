@@ -72,8 +72,19 @@ def test_hierarchical_fit_quality_per_subject(study, qtables, tmp_path):
     for entry in out[:2]:
         mine = steps[steps["subject"] == entry["subject"]]
         p = prob.sel(subject=entry["subject"]).values[: len(mine)]
-        assert entry["fit_quality"] == pytest.approx(fit_quality(p, mine["action"].to_numpy()))
+        quality = {k: v for k, v in entry["fit_quality"].items() if k != "heldout"}
+        assert quality == pytest.approx(fit_quality(p, mine["action"].to_numpy()))
         assert entry["fit_quality"]["pseudo_r2"] > 0.05
+        # held out: each subject's own trials, as a fit of that subject alone scores them
+        # (by maximum likelihood on its other trials, η fixed, with the action bias)
+        held = entry["fit_quality"]["heldout"]
+        alone = fit(mine, method="mle", eta=30.0, qtables=qtables).fits[0].summary
+        expected = alone["fit_quality"]["heldout"]
+        assert held["n_folds"] == 2 and "not the population model" in held["method"]
+        for key in ("log_score_per_step", "bias_only_log_score_per_step", "difference"):
+            assert held[key] == pytest.approx(expected[key], rel=1e-4), key
+        assert held["difference"] > 2 * held["difference_se"]  # η = 30: the modules matter
+    assert "heldout" not in (out[-1]["fit_quality"] or {})
     res.save(tmp_path / "fit")
     reloaded = load_fit(tmp_path / "fit").to_json()["fits"]
     assert [f["fit_quality"] for f in reloaded] == [f["fit_quality"] for f in out]
