@@ -542,7 +542,7 @@ def _sparse(
     qtables = load_qtables(world)
     alpha = np.full(len(modules), settings.alpha)
     method = name.removeprefix("sparse-")
-    max_thin = 1 if method == "laplace" else settings.max_thin  # Laplace draws: independent
+    max_thin = _max_thin(name, settings)
     tracker = Tracker(rate_hz=settings.sparse_rate_hz, sway_m=0.0, noise_m=0.0)
     n = settings.sparse_steps
 
@@ -914,7 +914,7 @@ def _max_thin(name: str, settings: CalibrationSettings) -> int:
     """The largest thinning stride of sampler ``name``."""
     if name == "hierarchical":
         return settings.hierarchical_max_thin
-    if name == "sparse-laplace":
+    if name == "sparse-laplace":  # independent draws
         return 1
     return settings.gridwalk_max_thin if name == "gridwalk" else settings.max_thin
 
