@@ -62,6 +62,7 @@ __all__ = [
     "likelihood_objective",
     "log_likelihood_at",
     "padded",
+    "padded_sizes",
     "sample_latent",
     "sequence_log_policy",
     "sway_log_likelihood",
@@ -230,6 +231,16 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
     )
 
 
+def padded_sizes(R: int, U: int, min_rows: int, min_states: int) -> tuple[int, int]:
+    """The padded counts of sequences (two sizes per doubling, at least ``min_rows``) and of
+    distinct states (a power of two of at least an eighth of the sequences', and of
+    ``min_states``: a size set by the sequences' alone wherever it holds ``U``)."""
+    from bayes_modirl.inference.sufficient import bucket_size
+
+    Rp = bucket_size(R, min_rows, 2)
+    return Rp, bucket_size(max(U, Rp // 8), min_states, 1)
+
+
 def padded(arrays: LatentArrays) -> LatentArrays:
     """``arrays`` padded to a few shapes, so that the likelihood's compiled programs serve
     the many candidate sets of one fit's profiles, and of other walkers and fits: its
@@ -247,8 +258,7 @@ def padded(arrays: LatentArrays) -> LatentArrays:
     from bayes_modirl.inference.sufficient import bucket_size
 
     R, U, J, W = len(arrays.actions), len(arrays.F), arrays.n_intervals, arrays.window
-    Rp, Jp = bucket_size(R, 1024, 2), bucket_size(J, 64)
-    Up = bucket_size(max(U, Rp // 8), 256, 1)  # a size set by the sequences' if it holds U
+    (Rp, Up), Jp = padded_sizes(R, U, 1024, 256), bucket_size(J, 64)
     S = MAX_DECISIONS - arrays.actions.shape[1]  # decisions per sequence, padded to the most
 
     def rows(a: np.ndarray, value: float = 0, decisions: bool = False) -> np.ndarray:

@@ -48,9 +48,9 @@ from bayes_modirl.inference.latent import (
     LatentArrays,
     device_arrays,
     latent_arrays,
+    padded_sizes,
     sequence_log_policy,
 )
-from bayes_modirl.inference.sufficient import bucket_size
 
 __all__ = [
     "DRIFT_M",
@@ -207,8 +207,7 @@ def tracking_arrays(
     latent = latent_arrays(candidates, features)
     R, S = latent.actions.shape
     U = len(latent.F)
-    Rp = bucket_size(R, 8192, 2)
-    Up = bucket_size(max(U, Rp // 8), 1024, 1)  # as in latent.padded
+    Rp, Up = padded_sizes(R, U, 8192, 1024)
     pad_rows = ((0, Rp - R), (0, MAX_DECISIONS - S))
     J = latent.n_intervals
     Jp = _interval_bucket(J)  # padded with empty intervals that restart the chain
