@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from typing import Any
 
@@ -68,6 +68,7 @@ __all__ = [
     "sway_log_likelihood",
     "sway_on_grid",
     "sway_value_and_grad",
+    "weighted_trials",
 ]
 
 SIGMA_PRIOR: tuple[float, float] = (math.log(0.02), 1.0)
@@ -78,7 +79,7 @@ SIGMA_PRIOR: tuple[float, float] = (math.log(0.02), 1.0)
     jax.tree_util.register_dataclass,
     data_fields=[
         *("F", "code", "actions", "mask", "end_offset", "end_normal"),
-        *("row_interval", "segment", "restart"),
+        *("row_interval", "segment", "restart", "interval_trial", "weight"),
     ],
     meta_fields=["window"],
 )
@@ -111,6 +112,12 @@ class LatentArrays:
         ``(interval · W + start) · W + end`` of each sequence, shape (R,) int.
     restart
         Shape (J,) bool.
+    interval_trial
+        The trial (the candidate set given) of each interval, shape (J,) int (−1 for the
+        padding).
+    weight
+        Each interval's weight in the log likelihood, shape (J,) float: 1, or 0 for the
+        trials held out of a fit (:func:`weighted_trials`; 0 for the padding).
     window
         W (static: compiled functions specialise on it). The trials' step counts are not
         among the fields, so that the profiles over counts share compiled programs.
@@ -125,6 +132,8 @@ class LatentArrays:
     row_interval: np.ndarray
     segment: np.ndarray
     restart: np.ndarray
+    interval_trial: np.ndarray
+    weight: np.ndarray
     window: int
 
     @property
@@ -227,6 +236,8 @@ def latent_arrays(candidates: list[Candidates], features: Any) -> LatentArrays:
         row_interval=np.concatenate(rows),
         segment=np.concatenate(segs),
         restart=np.concatenate(restarts),
+        interval_trial=np.repeat(np.arange(len(candidates)), [c.n_intervals for c in candidates]),
+        weight=np.ones(base, np.float32),
         window=W,
     )
 
@@ -277,8 +288,31 @@ def padded(arrays: LatentArrays) -> LatentArrays:
         row_interval=rows(arrays.row_interval),
         segment=rows(arrays.segment, Jp * W * W),
         restart=np.pad(arrays.restart, (0, Jp - J), constant_values=True),
+        interval_trial=np.pad(arrays.interval_trial, (0, Jp - J), constant_values=-1),
+        weight=np.pad(arrays.weight, (0, Jp - J)),
         window=W,
     )
+
+
+def weighted_trials[ArraysT](arrays: ArraysT, weights: np.ndarray) -> ArraysT:
+    """``arrays`` with each trial's intervals weighted by ``weights`` in the log likelihood.
+
+    Weight 0 holds a trial out of a fit, and weight 1 for it alone scores it: the same
+    shapes as the whole walker's, so that the folds of a cross-validation reuse its compiled
+    programs instead of compiling one set per fold.
+
+    Parameters
+    ----------
+    arrays
+        A :class:`LatentArrays`, or an object holding one as ``latent`` (the filter's
+        :class:`~bayes_modirl.inference.tracking.TrackingArrays`).
+    weights
+        One per trial given to :func:`latent_arrays`, shape (T,).
+    """
+    lat = getattr(arrays, "latent", arrays)
+    weights = np.append(np.asarray(weights, np.float32), np.float32(0))  # [-1]: the padding
+    lat = replace(lat, weight=weights[lat.interval_trial])
+    return replace(arrays, latent=lat) if hasattr(arrays, "latent") else lat
 
 
 def sequence_log_policy(
@@ -375,7 +409,7 @@ def latent_log_likelihood(
         return jnp.where(reached, new - norm, uniform), jnp.where(reached, norm, 0.0)
 
     _, norms = jax.lax.scan(step, uniform, (log_t, jnp.asarray(arrays.restart)))
-    return norms.sum()
+    return jnp.sum(norms * jnp.asarray(arrays.weight))
 
 
 def latent_model(

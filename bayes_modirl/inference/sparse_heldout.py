@@ -107,17 +107,26 @@ def heldout_by_trial(
         (:func:`~bayes_modirl.inference.heldout.fold_summary`); ``None`` for a walker of
         one trial (nothing to hold out).
     """
-    from bayes_modirl.inference.latent import fit_bias_only, fit_latent_map, log_likelihood_at
+    from bayes_modirl.inference.latent import (
+        fit_bias_only,
+        fit_latent_map,
+        log_likelihood_at,
+        weighted_trials,
+    )
 
     if len(trials) < 2:
         return None
     cached = world if isinstance(world, CachedWorld) else CachedWorld(world)
+    # every fold on the whole walker's arrays, its trials weighted 1 (fitted), 0 (held out)
+    # or the other way round (scored): one set of shapes, so one set of compiled programs
+    whole = walker_arrays(trials, cached, gait_hz, mixture=mixture)
 
     def fold(k: int) -> list[float]:
         """Trial ``k``'s log likelihood under the model, the bias alone and uniform
         actions, each fitted on the other trials."""
-        others = walker_arrays(trials[:k] + trials[k + 1 :], cached, gait_hz, mixture=mixture)
-        held = walker_arrays([trials[k]], cached, gait_hz, mixture=mixture)
+        alone = np.arange(len(trials)) == k
+        others = weighted_trials(whole, ~alone)
+        held = weighted_trials(whole, alone)
         fit = fit_latent_map(others, bias=action_bias, sigma=sigma, start=est)
         noise, w = fit["sigma"], fit["w"]
         bias, _ = fit_bias_only(others, noise)

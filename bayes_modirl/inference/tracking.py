@@ -205,6 +205,7 @@ def tracking_arrays(
     TrackingArrays
     """
     latent = latent_arrays(candidates, features)
+    trial_of_set = np.arange(len(candidates)) if groups is None else np.asarray(groups, int)
     R, S = latent.actions.shape
     U = len(latent.F)
     Rp, Up = padded_sizes(R, U, 8192, 1024)
@@ -221,6 +222,8 @@ def tracking_arrays(
         row_interval=np.pad(latent.row_interval, (0, Rp - R), constant_values=-1),
         segment=np.pad(latent.segment, (0, Rp - R)),
         restart=np.pad(latent.restart, (0, Jp - J), constant_values=True),
+        interval_trial=np.pad(trial_of_set[latent.interval_trial], (0, Jp - J), constant_values=-1),
+        weight=np.pad(latent.weight, (0, Jp - J)),
         window=latent.window,
     )
     d2 = np.sum(latent.end_offset[:R] ** 2, axis=1)
@@ -301,7 +304,8 @@ def tracking_log_likelihood(
     -------
     jax.Array
         Shape (): the sum over the trials of the log of the mean of each trial's candidate
-        sets' likelihoods (their lattice offsets summed over with a uniform prior); with
+        sets' likelihoods (their lattice offsets summed over with a uniform prior), each
+        interval's term weighted by ``arrays.latent.weight`` (a trial held out adds 0); with
         ``means``, a pair (the total, and the positions and variances); with
         ``per_interval``, the pair above.
     """
@@ -342,7 +346,8 @@ def tracking_log_likelihood(
     _, (norms, body, var, misses) = jax.lax.scan(step, init, xs)
     if per_interval:
         return norms, misses
-    ell = jax.ops.segment_sum(norms, jnp.asarray(arrays.interval_trial), len(arrays.trial_group))
+    weighted = norms * jnp.asarray(lat.weight)  # 0 for the trials held out
+    ell = jax.ops.segment_sum(weighted, jnp.asarray(arrays.interval_trial), len(arrays.trial_group))
     total = _mean_per_trial(ell, jnp.asarray(arrays.trial_group))
     return (total, (body, var)) if means else total
 

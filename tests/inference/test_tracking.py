@@ -242,3 +242,59 @@ def test_a_trial_with_several_lattice_offsets_has_their_mean_likelihood(qtables)
     grad = jax.grad(lambda e: tracking_log_likelihood(mixed, w, e, None, sigma))(30.0)
     fd = (reference(31.0) - reference(29.0)) / 2
     assert float(grad) == pytest.approx(fd, rel=0.02, abs=0.05)
+
+
+def test_weighting_a_trial_out_is_fitting_the_others_alone(qtables):
+    """Held-out folds run on the whole walker's arrays with interval weights: a trial
+    weighted 0 adds nothing, so the log likelihood (and its gradient) is that of the other
+    trials' own arrays, and a trial weighted 1 alone scores it as its own arrays do; in
+    the filter (two lattice offsets of trial 0 summed over) and with every interval
+    started at its sample (:func:`latent_log_likelihood`)."""
+    import jax
+
+    from bayes_modirl.inference.latent import latent_log_likelihood, padded, weighted_trials
+    from bayes_modirl.workflow.simulate import simulate_study
+    from bayes_modirl.world.config import WorldConfig
+    from bayes_modirl.world.sparse import candidate_sequences
+    from bayes_modirl.world.tracker import Tracker, record
+
+    study = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=3, n_steps=60, seed=6, qtables=qtables)
+    ep = study.episodes
+    unit = np.deg2rad(15.0) / 12
+
+    def cand(i: int, offset: float = 0.0):
+        t, xy = record(ep.xy[i], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(i))
+        heading = float(ep.heading[i, 0]) + offset
+        return candidate_sequences(t, xy, study.layouts[i], WorldConfig(), 60, heading)
+
+    sets, groups = [cand(0), cand(0, 2 * unit), cand(1), cand(2)], [0, 0, 1, 2]
+    w, sigma, bias = np.array([0.5, 0.3, 0.2]), 0.01, np.array([0.3, -0.1, 0.2, 0.0, -0.4])
+    whole = tracking_arrays(sets, qtables.features, 0.9, groups=groups)
+
+    def ell(arrays, eta=30.0):
+        return float(tracking_log_likelihood(arrays, w, eta, bias, sigma))
+
+    others = tracking_arrays([sets[0], sets[1], sets[3]], qtables.features, 0.9, groups=[0, 0, 1])
+    alone = tracking_arrays([sets[2]], qtables.features, 0.9)
+    out = weighted_trials(whole, np.array([1.0, 0.0, 1.0]))
+    assert abs(ell(whole) - ell(others)) > 1.0  # trial 1 counts in the whole
+    assert ell(out) == pytest.approx(ell(others), abs=0.02)
+    assert ell(weighted_trials(whole, np.array([0.0, 1.0, 0.0]))) == pytest.approx(
+        ell(alone), abs=0.02
+    )
+    grads = [
+        float(jax.grad(lambda e, a=a: tracking_log_likelihood(a, w, e, bias, sigma))(30.0))
+        for a in (out, others)
+    ]
+    assert grads[0] == pytest.approx(grads[1], rel=1e-3, abs=1e-3)
+    # every interval started at its sample: one candidate set per trial
+    flat = padded(latent_arrays([sets[0], sets[2], sets[3]], qtables.features))
+    two = padded(latent_arrays([sets[0], sets[3]], qtables.features))
+
+    def lat(arrays):
+        return float(latent_log_likelihood(arrays, w, 30.0, bias, 0.05))
+
+    assert abs(lat(flat) - lat(two)) > 1.0
+    assert lat(weighted_trials(flat, np.array([1.0, 0.0, 1.0]))) == pytest.approx(
+        lat(two), abs=0.02
+    )
