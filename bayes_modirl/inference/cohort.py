@@ -381,7 +381,7 @@ def subject_laplace(
     Laplace
         ``loc`` (S, K), ``cov`` (S, K, K), in float64.
     """
-    from bayes_modirl.inference.optimise import lbfgs
+    from bayes_modirl.inference.optimise import FLOAT64_FTOL, lbfgs
 
     N, A, S, _ = F.shape
     K = subject_dims(N, A, eta_free=eta is None, action_bias=action_bias)
@@ -396,7 +396,7 @@ def subject_laplace(
             return float(v), np.asarray(g, np.float64).ravel()
 
         start = np.broadcast_to(laplace_centre(N, K, eta is None), (S, K)).ravel()
-        res = lbfgs(objective, start, maxiter=2000)
+        res = lbfgs(objective, start, maxiter=2000, ftol=FLOAT64_FTOL)
         loc = res.x.reshape(S, K)
         H = np.asarray(hessian(jnp.asarray(loc), F64, C64, eta64))
     return Laplace(loc, laplace_covariance(H))

@@ -16,7 +16,16 @@ from scipy.optimize import OptimizeResult, minimize
 
 from bayes_modirl.errors import FitError
 
-__all__ = ["StuckSearch", "lbfgs"]
+__all__ = ["FLOAT32_FTOL", "FLOAT64_FTOL", "StuckSearch", "lbfgs"]
+
+#: The searches' stopping rule on the value: a relative reduction per iteration below
+#: float32's resolution. The objectives are float32 JAX programs, so smaller reductions
+#: are rounding; SciPy's default (2.2e-9) keeps a search going there for tens of
+#: evaluations that move the estimate by less than the objective can tell.
+FLOAT32_FTOL = float(np.finfo(np.float32).eps)
+
+#: SciPy's own default (``1e7`` float64 resolutions), for objectives computed in float64.
+FLOAT64_FTOL = 1e7 * float(np.finfo(np.float64).eps)
 
 
 class StuckSearch(FitError):
@@ -33,6 +42,7 @@ def lbfgs(
     x0: np.ndarray,
     *,
     maxiter: int | None = None,
+    ftol: float = FLOAT32_FTOL,
     must_move: bool = False,
 ) -> OptimizeResult:
     """Minimise ``objective`` by L-BFGS-B from ``x0``.
@@ -45,6 +55,9 @@ def lbfgs(
         The start, shape (K,).
     maxiter
         Most iterations (SciPy's default when ``None``).
+    ftol
+        Stop when the value's relative reduction in an iteration is at most this
+        (default :data:`FLOAT32_FTOL`).
     must_move
         Raise :class:`StuckSearch` (a :class:`~bayes_modirl.errors.FitError`) where the
         search stopped at its start with a gradient that says it should not have (a value
@@ -56,7 +69,9 @@ def lbfgs(
     -------
     scipy.optimize.OptimizeResult
     """
-    options = {} if maxiter is None else {"maxiter": maxiter}
+    options: dict[str, float] = {"ftol": ftol}
+    if maxiter is not None:
+        options["maxiter"] = maxiter
     res = minimize(objective, x0, jac=True, method="L-BFGS-B", options=options)
     if must_move:
         g = np.asarray(res.jac, float)

@@ -35,7 +35,7 @@ import numpy as np
 from bayes_modirl.errors import FitError
 from bayes_modirl.inference.latent import fit_latent_map
 from bayes_modirl.inference.nuts_core import NutsSettings
-from bayes_modirl.inference.sparse_heldout import CachedWorld, heldout_by_trial
+from bayes_modirl.inference.sparse_heldout import heldout_by_trial
 from bayes_modirl.inference.sparse_profiles import (
     PILOT_NOISE_M,
     SPEED_RATIOS,
@@ -153,15 +153,13 @@ def fit_hidden(
     world: SparseWorld,
     est: dict[str, Any],
     settings: SparseSettings,
-    final: SparseWorld | None = None,
 ) -> tuple[TrackingArrays, dict[str, Any], float | None, float, list[SparseTrial]]:
     """The fit with the body and the gait hidden (``position="hidden"``): the gait
     frequency and the walking speed (and with it the step counts) on the sequences walked
     between the recorded samples, the gait again at those counts; then twice, the body
     filtered, the sequences walked between its filtered positions and the estimate; after
     the first time, the lattice's offsets profiled again and the speed chosen again by
-    refitted estimates. The final stage walks its candidates in ``final`` (default
-    ``world``; a :class:`~bayes_modirl.inference.sparse_heldout.CachedWorld` keeps them).
+    refitted estimates.
 
     Returns
     -------
@@ -197,13 +195,12 @@ def fit_hidden(
     # the final fit: the decisions' states averaged over the body's uncertainty, and the
     # lattice's offsets summed over
     trials = [replace(tr, body_sd=tr.filtered_sd) for tr in trials]
-    final = final or world
     if settings.estimate_offsets:
         arrays, est, trials = offset_mixture(
-            trials, final, est, gait_hz, sigma=sigma, action_bias=bias
+            trials, world, est, gait_hz, sigma=sigma, action_bias=bias
         )
     else:
-        arrays = walker_arrays(trials, final, gait_hz)
+        arrays = walker_arrays(trials, world, gait_hz)
         est = fit_latent_map(arrays, bias=bias, sigma=sigma, start=est)
     ratio = None if speed is None else speed / smooth
     return arrays, est, ratio, gait_hz, trials
@@ -277,18 +274,14 @@ def fit_walker(
         est = fit_latent_map(arrays, bias=s.action_bias, sigma=SIGMA, start=est)
     ratio = gait_hz = None
     notes: list[str] = []
-    final = CachedWorld(world)  # the final stage's walks, which the held-out folds reuse
     if s.hidden:
-        arrays, est, ratio, gait_hz, trials = fit_hidden(trials, world, est, s, final)
+        arrays, est, ratio, gait_hz, trials = fit_hidden(trials, world, est, s)
         trials, notes = check_reach(trials, arrays, est, mixture=s.estimate_offsets)
     else:
         arrays, est, ratio, trials = fit_sampled(trials, world, est, s)
     if len(trials) > 1:
         _say(s.progress, f"  held-out trials: {len(trials)} folds")
-    heldout = heldout_by_trial(
-        trials, final, est, gait_hz=gait_hz, mixture=s.hidden and s.estimate_offsets,
-        action_bias=s.action_bias, sigma=s.sigma,
-    )  # fmt: skip
+    heldout = heldout_by_trial(trials, arrays, est, action_bias=s.action_bias, sigma=s.sigma)
     draws = diverging = None
     if s.method != "mle":
         draws, diverging = posterior(arrays, est, len(world.modules), s, notes)

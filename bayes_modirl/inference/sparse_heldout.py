@@ -23,63 +23,25 @@ differences ``d_k`` and ``N`` intervals).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bayes_modirl.inference.candidates import Candidates
 from bayes_modirl.inference.heldout import fold_summary
-from bayes_modirl.inference.sparse_trial import SparseTrial, SparseWorld, walker_arrays
+from bayes_modirl.inference.sparse_trial import SparseTrial
 
-__all__ = ["CachedWorld", "heldout_by_trial"]
+if TYPE_CHECKING:
+    from bayes_modirl.inference.latent import LatentArrays
+    from bayes_modirl.inference.tracking import TrackingArrays
 
-
-@dataclass
-class CachedWorld:
-    """A :class:`SparseWorld` that walks a trial's candidates once per offset.
-
-    Keyed by what the walk depends on (the trial's recorded and walked positions, count,
-    offset, ``keep``, radius and body spread), so a trial changed only in what the walk does
-    not read (say its mixture's probabilities, by :func:`dataclasses.replace`) finds the
-    walk done. The final stage of a fit and its held-out folds share one.
-    """
-
-    world: SparseWorld
-    found: dict[tuple, Candidates] = field(default_factory=dict)
-
-    @property
-    def modules(self) -> tuple[str, ...]:
-        return self.world.modules
-
-    @property
-    def step_length(self) -> float:
-        return self.world.step_length
-
-    @property
-    def lattice_unit(self) -> float:
-        return self.world.lattice_unit
-
-    def candidates(self, trial: SparseTrial, offset: float | None = None) -> Candidates:
-        key = (
-            id(trial.t), id(trial.xy), id(trial.layout), id(trial.body_sd), trial.n_steps,
-            trial.offset if offset is None else offset, trial.keep, trial.radius,
-        )  # fmt: skip
-        if key not in self.found:
-            self.found[key] = self.world.candidates(trial, offset)
-        return self.found[key]
-
-    def features(self, states: np.ndarray) -> np.ndarray:
-        return self.world.features(states)
+__all__ = ["heldout_by_trial"]
 
 
 def heldout_by_trial(
     trials: list[SparseTrial],
-    world: SparseWorld,
+    arrays: LatentArrays | TrackingArrays,
     est: dict[str, Any],
     *,
-    gait_hz: float | None,
-    mixture: bool,
     action_bias: bool,
     sigma: Any,
 ) -> dict[str, Any] | None:
@@ -89,14 +51,13 @@ def heldout_by_trial(
     ----------
     trials
         The walker's trials as the full fit chose them (counts, offsets, body).
-    world
-        The world as the estimator sees it; a :class:`CachedWorld` (the one the full fit's
-        final stage walked its candidates in) saves walking them again.
+    arrays
+        The full fit's likelihood arrays of those trials
+        (:func:`~bayes_modirl.inference.sparse_trial.walker_arrays`): every fold runs on
+        them, its trials weighted (:func:`~bayes_modirl.inference.latent.weighted_trials`),
+        so the folds walk no candidates and reuse the full fit's compiled programs.
     est
         The full fit's estimate (each fold starts from it).
-    gait_hz, mixture
-        The fit's gait (``None``: every interval started at its sample) and whether each
-        trial's offsets are summed over.
     action_bias, sigma
         As fitted: whether the model has the action bias; a fixed noise or ``None``.
 
@@ -116,17 +77,14 @@ def heldout_by_trial(
 
     if len(trials) < 2:
         return None
-    cached = world if isinstance(world, CachedWorld) else CachedWorld(world)
-    # every fold on the whole walker's arrays, its trials weighted 1 (fitted), 0 (held out)
-    # or the other way round (scored): one set of shapes, so one set of compiled programs
-    whole = walker_arrays(trials, cached, gait_hz, mixture=mixture)
 
     def fold(k: int) -> list[float]:
         """Trial ``k``'s log likelihood under the model, the bias alone and uniform
         actions, each fitted on the other trials."""
         alone = np.arange(len(trials)) == k
-        others = weighted_trials(whole, ~alone)
-        held = weighted_trials(whole, alone)
+        # the trials weighted 1 (fitted), 0 (held out), or the other way round (scored)
+        others = weighted_trials(arrays, ~alone)
+        held = weighted_trials(arrays, alone)
         fit = fit_latent_map(others, bias=action_bias, sigma=sigma, start=est)
         noise, w = fit["sigma"], fit["w"]
         bias, _ = fit_bias_only(others, noise)

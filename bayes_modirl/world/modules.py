@@ -125,12 +125,14 @@ def nearest_object(
     """
     if objects.shape[1] == 0:
         return np.full(len(xy), np.inf), np.zeros(len(xy))
-    v = objects - xy[:, None, :]
-    d = np.where(alive, np.hypot(v[..., 0], v[..., 1]), np.inf)
-    k = np.argmin(d, axis=1)
+    # squared distances to find the nearest (np.hypot, exact but slow, for it alone)
+    dx = objects[..., 0] - xy[:, :1]
+    dy = objects[..., 1] - xy[:, 1:]
+    k = np.argmin(np.where(alive, dx * dx + dy * dy, np.inf), axis=1)
     rows = np.arange(len(xy))
-    dist = d[rows, k]
-    _, bear = relative_polar(xy, heading, objects[rows, k])  # the nearest one's bearing only
+    nearest = objects[rows, k]
+    dist = np.where(alive[rows, k], np.hypot(*(nearest - xy).T), np.inf)
+    _, bear = relative_polar(xy, heading, nearest)  # the nearest one's bearing only
     return dist, np.where(np.isfinite(dist), bear, 0.0)
 
 

@@ -256,13 +256,8 @@ def _interval_walks(
     step = lat.L * np.stack([np.cos(h), np.sin(h)], axis=-1)  # (W, Q, n, 2)
     first = xy[0] + (1.0 - frac[0]) * lat.L * np.stack([np.cos(h0), np.sin(h0)], axis=-1)
     walked = np.cumsum(step, axis=2)
-    at = first[:, None, None] + np.concatenate(
-        [np.zeros_like(walked[:, :, :1]), walked[:, :, :-1]], axis=2
-    )  # (W, Q, n, 2): where each decision is taken
-    before = np.concatenate(
-        [np.broadcast_to(h0[:, None, None], (W, len(seqs), 1)), h[:, :, :-1]], axis=2
-    )
-    end = at[:, :, -1] + frac[1] * step[:, :, -1]
+    last = first[:, None] if n == 1 else first[:, None] + walked[:, :, -2]  # the last decision's
+    end = last + frac[1] * step[:, :, -1]
     d2 = np.sum((end - xy[1]) ** 2, axis=-1)  # (W, Q)
     m_end = m[:, None] + lat.k_turn[seqs].sum(axis=1)[None] - centre[1] + lat.half_window
     d2 = np.where((m_end >= 0) & (m_end < W), d2, np.inf)
@@ -273,9 +268,14 @@ def _interval_walks(
     if not len(wi):
         return None
     qi = order[wi, rank]
+    # where each kept sequence takes its decisions, and the heading before each
+    at = first[wi, None] + np.concatenate(
+        [np.zeros_like(walked[wi, qi, :1]), walked[wi, qi, :-1]], 1
+    )
+    before = np.concatenate([h0[wi, None], h[wi, qi, :-1]], axis=1)
     return {
-        "pos": at[wi, qi],
-        "head": before[wi, qi],
+        "pos": at,
+        "head": before,
         "act": seqs[qi],
         "d2": d2[wi, qi],
         "off": end[wi, qi] - xy[1],
