@@ -47,7 +47,7 @@ from bayes_modirl.errors import FitError
 from bayes_modirl.inference.candidates import MAX_DECISIONS, Candidates
 from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
 from bayes_modirl.inference.nuts_core import NutsSettings, chain_keys, chains_program, progress_bar
-from bayes_modirl.inference.optimise import StuckSearch, lbfgs
+from bayes_modirl.inference.optimise import FLOAT32_FTOL, StuckSearch, lbfgs
 
 __all__ = [
     "SIGMA_PRIOR",
@@ -631,6 +631,7 @@ def fit_latent_map(
     sigma: float | tuple[float, float] | None = None,
     start: dict[str, np.ndarray] | None = None,
     alpha: np.ndarray | None = None,
+    ftol: float = FLOAT32_FTOL,
 ) -> dict[str, np.ndarray]:
     """Maximum-likelihood ``w``, ``η``, ``σ`` (and the bias) by L-BFGS; with ``alpha``,
     the posterior mode in the unconstrained coordinates instead.
@@ -652,6 +653,11 @@ def fit_latent_map(
         in (the weights' log-ratios to the last, ``log η``, ``log σ``, the bias), priors
         and Jacobians included. Unlike the maximum of the likelihood it lies inside the
         simplex, where a weight with no evidence for it sits on the boundary.
+    ftol
+        The search's stopping rule (:func:`~bayes_modirl.inference.optimise.lbfgs`):
+        float32's resolution of the value by default; SciPy's own
+        (:data:`~bayes_modirl.inference.optimise.FLOAT64_FTOL`) goes on to where a
+        Laplace approximation's Hessian is taken.
 
     Returns
     -------
@@ -675,7 +681,7 @@ def fit_latent_map(
 
     objective, _ = likelihood_objective(arrays, bias=bias, sigma=sigma, alpha=alpha)
     try:
-        res = lbfgs(objective, x0, must_move=True)
+        res = lbfgs(objective, x0, ftol=ftol, must_move=True)
     except StuckSearch as e:
         if e.value != 0.0:
             raise

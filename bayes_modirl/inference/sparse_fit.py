@@ -26,6 +26,7 @@ sees only as a :class:`~bayes_modirl.inference.sparse_trial.SparseWorld`:
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -35,6 +36,7 @@ import numpy as np
 from bayes_modirl.errors import FitError
 from bayes_modirl.inference.latent import fit_latent_map
 from bayes_modirl.inference.nuts_core import NutsSettings
+from bayes_modirl.inference.optimise import FLOAT64_FTOL, StuckSearch
 from bayes_modirl.inference.sparse_heldout import heldout_by_trial
 from bayes_modirl.inference.sparse_profiles import (
     PILOT_NOISE_M,
@@ -338,6 +340,11 @@ def laplace(
     s = settings
     draws = s.sampler.draws * s.sampler.chains
     kw = {"bias": s.action_bias, "sigma": s.sigma, "draws": draws, "seed": s.seed}
+    # the centre to SciPy's own tolerance: the stages before stop at float32's resolution
+    # of the value, where a flat direction's curvature can still come out negative
+    fit = {"bias": s.action_bias, "sigma": s.sigma, "ftol": FLOAT64_FTOL}
+    with contextlib.suppress(StuckSearch):  # no step left to take: the centre as found
+        est = fit_latent_map(arrays, start=est, **fit)
     if np.min(est["w"]) < BOUNDARY_W:
         first = f"a weight at the simplex's boundary (below {BOUNDARY_W:g})"
     else:
@@ -346,7 +353,7 @@ def laplace(
         except FitError as e:
             first = str(e)
     prior = np.full(len(est["w"]), s.alpha)
-    mode = fit_latent_map(arrays, start=est, alpha=prior, bias=s.action_bias, sigma=s.sigma)
+    mode = fit_latent_map(arrays, start=est, alpha=prior, **fit)
     try:
         found = laplace_draws(arrays, mode, **kw)
     except FitError as second:
