@@ -113,8 +113,8 @@ class LatentArrays:
     restart
         Shape (J,) bool.
     interval_trial
-        The trial (the candidate set given) of each interval, shape (J,) int (−1 for the
-        padding).
+        The trial of each interval, shape (J,) int (−1 for the padding): the candidate set
+        given, or in the filter's arrays the trial of that set (its ``trial_group``).
     weight
         Each interval's weight in the log likelihood, shape (J,) float: 1, or 0 for the
         trials held out of a fit (:func:`weighted_trials`; 0 for the padding).

@@ -48,6 +48,17 @@ def _chain(y: np.ndarray, d: np.ndarray, normal: np.ndarray, times: np.ndarray) 
     )
 
 
+def _recorded_candidates(study, i: int, heading: float, n_steps: int) -> Candidates:
+    """Trial ``i`` of ``study`` recorded at 3.3 Hz (seed ``i``), its candidate sequences
+    walked with ``n_steps`` steps from the lattice at ``heading``."""
+    from bayes_modirl.world.config import WorldConfig
+    from bayes_modirl.world.sparse import candidate_sequences
+    from bayes_modirl.world.tracker import Tracker, record
+
+    t, xy = record(study.episodes.xy[i], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(i))
+    return candidate_sequences(t, xy, study.layouts[i], WorldConfig(), n_steps, heading)
+
+
 def _dense(y, d, normal, times, sigma, f):
     """The linear-Gaussian model as one dense joint: body p_{j+1} = p_j + d_j + drift, an
     oscillator (g, h) turning by 2πfΔt, y_j = p_j + g_j n_j + noise; a vague prior on p_0
@@ -205,20 +216,13 @@ def test_a_trial_with_several_lattice_offsets_has_their_mean_likelihood(qtables)
 
     from bayes_modirl.inference.tracking import set_log_likelihoods
     from bayes_modirl.workflow.simulate import simulate_study
-    from bayes_modirl.world.config import WorldConfig
-    from bayes_modirl.world.sparse import candidate_sequences
-    from bayes_modirl.world.tracker import Tracker, record
 
     study = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=2, n_steps=120, seed=4, qtables=qtables)
     ep = study.episodes
-    recorded = [
-        record(ep.xy[i], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(i)) for i in range(2)
-    ]
     unit = np.deg2rad(15.0) / 12
 
     def cand(i: int, offset: float):
-        t, xy = recorded[i]
-        return candidate_sequences(t, xy, study.layouts[i], WorldConfig(), 120, offset)
+        return _recorded_candidates(study, i, offset, 120)
 
     true0, true1 = (float(ep.heading[i, 0]) for i in range(2))
     sets = [cand(0, true0), cand(0, true0 + 2 * unit), cand(1, true1)]
@@ -254,18 +258,12 @@ def test_weighting_a_trial_out_is_fitting_the_others_alone(qtables):
 
     from bayes_modirl.inference.latent import latent_log_likelihood, padded, weighted_trials
     from bayes_modirl.workflow.simulate import simulate_study
-    from bayes_modirl.world.config import WorldConfig
-    from bayes_modirl.world.sparse import candidate_sequences
-    from bayes_modirl.world.tracker import Tracker, record
 
     study = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=3, n_steps=60, seed=6, qtables=qtables)
-    ep = study.episodes
     unit = np.deg2rad(15.0) / 12
 
     def cand(i: int, offset: float = 0.0):
-        t, xy = record(ep.xy[i], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(i))
-        heading = float(ep.heading[i, 0]) + offset
-        return candidate_sequences(t, xy, study.layouts[i], WorldConfig(), 60, heading)
+        return _recorded_candidates(study, i, float(study.episodes.heading[i, 0]) + offset, 60)
 
     sets, groups = [cand(0), cand(0, 2 * unit), cand(1), cand(2)], [0, 0, 1, 2]
     w, sigma, bias = np.array([0.5, 0.3, 0.2]), 0.01, np.array([0.3, -0.1, 0.2, 0.0, -0.4])
