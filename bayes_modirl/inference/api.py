@@ -136,7 +136,7 @@ def fit_arrays(
         The trial of every step: the fit's held-out quality by trial
         (:func:`~bayes_modirl.inference.heldout.heldout_by_trial`) is then stored in its
         DataTree (root attribute ``heldout``) and summarised as ``fit_quality.heldout``
-        (not with free γ).
+        (with free γ, each fold refits the γs too).
     **options
         Passed to the estimator (e.g. ``draws``, ``chains``, ``warmup``, Gridwalk's grid
         step ``delta`` (default 0.05; ignored by the other methods), ``proposal``,
@@ -192,10 +192,11 @@ def fit_arrays(
     else:
         point, dt = _point_fit(method, F, actions, eta, alpha_vec, gamma, seed, modules, common,
                                options)  # fmt: skip
-    if trials is not None and gamma is None:
-        dt.attrs["heldout"] = json.dumps(
-            heldout_by_trial(F, actions, trials, mask=mask, eta=eta, action_bias=action_bias)
+    if trials is not None:
+        held = heldout_by_trial(
+            F, actions, trials, mask=mask, eta=eta, action_bias=action_bias, gamma=gamma
         )
+        dt.attrs["heldout"] = json.dumps(held)
     summary = summarize(dt, ci_prob=DEFAULT_CI_PROB, data_problems=unidentified)
     seconds = time.perf_counter() - start
     return FitResult(method, modules, summary, seconds, datatree=dt, point=point)

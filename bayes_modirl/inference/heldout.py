@@ -6,8 +6,9 @@ than the person's own action preferences can only be judged on steps the fit did
 trial left out, per step, for three models:
 
 - the model, refitted by maximum likelihood
-  (:func:`~bayes_modirl.inference.mle.fit_mle`, with the fit's η fixed or free and its
-  action bias on or off, the joint softmax);
+  (:func:`~bayes_modirl.inference.mle.fit_mle`, with the fit's η fixed or free, its
+  action bias on or off and, for a free-γ fit, every module's γ refitted too, the joint
+  softmax), and scored at the fold's estimate (its γ's Q-values for a free-γ fit);
 - the action bias alone, every module weight removed: the action frequencies of the other
   trials, with half a count added to each action (the maximum of the bias-only
   likelihood, kept off zero for an action the other trials never took);
@@ -25,9 +26,12 @@ errors of 0 (the modules explain nothing the preferences do not).
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from bayes_modirl.inference.gamma_splines import FreeGamma
 
 __all__ = ["HELDOUT_KEYS", "heldout_by_trial", "heldout_problems"]
 
@@ -70,20 +74,21 @@ def fold_summary(per_fold: np.ndarray, n: int, method: str) -> dict[str, Any]:
 
 
 def heldout_by_trial(
-    F: np.ndarray,
+    F: np.ndarray | None,
     actions: np.ndarray,
     trials: np.ndarray,
     *,
     mask: np.ndarray | None = None,
     eta: float | None = None,
     action_bias: bool = False,
+    gamma: FreeGamma | None = None,
 ) -> dict[str, Any] | None:
     """Exact k-fold cross-validation by trial of encoded steps (see the module docstring).
 
     Parameters
     ----------
-    F : numpy.ndarray, shape (T, N, A)
-        Unit Q-values.
+    F : numpy.ndarray, shape (T, N, A), or None
+        Unit Q-values (``None`` with ``gamma``).
     actions : numpy.ndarray of int, shape (T,)
         Observed actions.
     trials : numpy.ndarray of int, shape (T,)
@@ -94,6 +99,10 @@ def heldout_by_trial(
         A fixed inverse temperature (``None``: free, refitted in each fold).
     action_bias : bool, default False
         Whether the model has the action bias.
+    gamma : FreeGamma, optional
+        A free-γ fit's splines and module states (T, N): each fold refits every module's
+        γ with the weights, and the trial left out is scored at the fold's γ (``F`` is
+        then not used, and may be ``None``).
 
     Returns
     -------
@@ -105,22 +114,34 @@ def heldout_by_trial(
     from bayes_modirl.inference.mle import fit_mle
     from bayes_modirl.inference.sufficient import bucket_size, pad_rows
 
-    F, actions, trials = np.asarray(F), np.asarray(actions), np.asarray(trials)
+    actions, trials = np.asarray(actions), np.asarray(trials)
     real = np.ones(len(actions), bool) if mask is None else np.asarray(mask, bool)
     labels = list(dict.fromkeys(trials[real].tolist()))
     if len(labels) < 2:
         return None
-    A = F.shape[-1]
+    A = gamma.tables.n_actions if gamma is not None else np.shape(F)[-1]
     size = bucket_size(len(actions))
-    Fp, ap, realp, tp = pad_rows(size, F, actions, real, trials)
+    ap, realp, tp = pad_rows(size, actions, real, trials)
+    free = Fp = None
+    if gamma is None:
+        (Fp,) = pad_rows(size, np.asarray(F))
+    else:
+        from dataclasses import replace
+
+        free = replace(gamma, states=pad_rows(size, np.asarray(gamma.states))[0])
     per_fold = []
     for label in labels:
         test = realp & (tp == label)
         train = realp & ~test
-        est = fit_mle(Fp, ap, eta=eta, mask=train, action_bias=action_bias)
+        est = fit_mle(
+            None if free else Fp, ap, eta=eta, mask=train, action_bias=action_bias, gamma=free
+        )
+        features = Fp if free is None else _features_at(free, est.gamma)
         model = float(
             np.sum(
-                pointwise_log_likelihood(Fp, ap, est.w, est.eta, mask=test, bias=est.action_bias)
+                pointwise_log_likelihood(
+                    features, ap, est.w, est.eta, mask=test, bias=est.action_bias
+                )
             )
         )
         counts = np.bincount(ap[train], minlength=A) + 0.5
@@ -133,8 +154,19 @@ def heldout_by_trial(
         "scored by the maximum-likelihood estimate of the others (η "
         + ("free" if eta is None else f"fixed at {eta:g}")
         + (", with the action bias" if action_bias else "")
+        + (", every module's γ refitted" if gamma is not None else "")
         + "); the preferences alone by the other trials' action frequencies",
     )
+
+
+def _features_at(gamma: FreeGamma, at: np.ndarray) -> np.ndarray:
+    """The unit Q-values (T, N, A) of ``gamma``'s module states at one γ per module ``at``."""
+    from bayes_modirl.inference.model import gamma_features
+    from bayes_modirl.inference.nuts import state_codes
+
+    codes = state_codes(gamma.tables, gamma.states)
+    knots, coefficients = gamma.tables.spline_arrays()
+    return np.asarray(gamma_features(codes, (knots, coefficients), at, rows_last=False))
 
 
 def heldout_problems(held: dict[str, Any] | None, unit: str = "step") -> list[str]:

@@ -581,10 +581,9 @@ def fit_hierarchical(
         F, actions, mask, design=design, model=model, seed=seed, gamma=gamma,
         **cohort_arguments(options),
     )  # fmt: skip
-    if F is not None:  # each subject's held-out quality (not with free γ, as for fit_arrays)
-        dt.attrs["heldout_by_subject"] = json.dumps(
-            _subjects_heldout(F, actions, mask, trial, subjects, eta, action_bias)
-        )
+    dt.attrs["heldout_by_subject"] = json.dumps(  # each subject's held-out quality
+        _subjects_heldout(F, actions, mask, trial, subjects, eta, action_bias, gamma)
+    )
     seconds = time.perf_counter() - start
     prob = ci_prob or DEFAULT_CI_PROB
     views = cohort_views(dt)
@@ -632,18 +631,24 @@ def _subjects_heldout(
     subjects: list[str],
     eta: float | None,
     action_bias: bool,
+    gamma: tuple[Any, np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """Each subject's held-out fit quality in a hierarchical fit: exact k-fold by trial
     (:func:`~bayes_modirl.inference.heldout.heldout_by_trial`) of the subject's own model,
-    refitted by maximum likelihood on its other trials; ``None`` for a subject of one
-    trial. Arrays of shapes (S, T, N, A), (S, T), (S, T), (S, T) as the cohort's."""
+    refitted by maximum likelihood on its other trials (with free γ, every module's γ
+    too, on the splines' range); ``None`` for a subject of one trial. Arrays of shapes
+    (S, T, N, A) (``None`` with ``gamma``: the splines and the module states (S, T, N)),
+    (S, T), (S, T), (S, T) as the cohort's."""
+    from bayes_modirl.inference.gamma_splines import FreeGamma
     from bayes_modirl.inference.heldout import heldout_by_trial
 
     out = {}
     for i, subject in enumerate(subjects):
+        free = None if gamma is None else FreeGamma(gamma[0], gamma[1][i])
         held = heldout_by_trial(
-            F[i], actions[i], trial[i], mask=mask[i], eta=eta, action_bias=action_bias
-        )
+            None if F is None else F[i], actions[i], trial[i], mask=mask[i], eta=eta,
+            action_bias=action_bias, gamma=free,
+        )  # fmt: skip
         if held is not None:
             held["method"] += "; the subject's own trials and estimate, not the population model"
         out[subject] = held

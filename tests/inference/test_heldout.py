@@ -79,3 +79,30 @@ def test_one_trial_has_nothing_to_hold_out(walkers, qtables):
     # padding steps are not a trial
     mask = one.copy()
     assert heldout_by_trial(F, actions, trials, mask=mask) is None
+
+
+def test_a_free_gamma_fit_refits_the_gammas_in_each_fold(qtables):
+    """Independent reference for free γ: per trial, the free-γ MLE of the other trials'
+    steps alone (no padding), the unit Q-values at its γ from the splines evaluated in
+    NumPy, and their log softmax in NumPy on the trial's steps."""
+    from bayes_modirl.inference.gamma_splines import FreeGamma, q_at_gamma
+    from bayes_modirl.workflow.fit import subject_states
+    from bayes_modirl.world.qgamma import gamma_qtables
+
+    tables = gamma_qtables()
+    study = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=2, n_steps=200, seed=3, qtables=qtables)
+    states = subject_states(study.steps.assign(subject="all"), qtables.modules, ["all"])[0]
+    _, actions, trials = _arrays(study, qtables)
+    held = heldout_by_trial(None, actions, trials, eta=30.0, gamma=FreeGamma(tables, states))
+    model = 0.0
+    for k in np.unique(trials):
+        train, test = trials != k, trials == k
+        est = fit_mle(None, actions[train], eta=30.0, gamma=FreeGamma(tables, states[train]))
+        Q = q_at_gamma(tables.coefficients, tables.knots, est.gamma, xp=np)  # (N, S, A)
+        F = Q[np.arange(Q.shape[0]), states[test]]  # (T, N, A)
+        logits = 30.0 * np.einsum("tna,n->ta", F, est.w)
+        model += _log_softmax(logits)[np.arange(test.sum()), actions[test]].sum()
+    assert held["n_folds"] == 2 and "γ refitted" in held["method"]
+    assert held["log_score_per_step"] == pytest.approx(model / len(actions), abs=2e-4)
+    # the η = 30 walker's modules beat its action frequencies on the trial left out
+    assert held["difference"] > 0

@@ -378,6 +378,7 @@ json.dump(out, sys.stdout, default=float)
 """
 
 
+@pytest.mark.slow  # two hidden-body fits of 2 x 300 steps (about 2 minutes)
 def test_the_body_and_gait_hidden(study):
     """A 3.3 Hz recording with sway 2.5 cm at 0.9 Hz and 3 mm noise, fitted with the body
     and the gait hidden (the default; Laplace draws; offsets and counts known, in a

@@ -56,3 +56,12 @@ def test_subject_gammas_are_in_the_tree_and_the_summaries(fit, tmp_path):
     reloaded = load_fit(tmp_path)
     for a, b in zip(fit.fits, reloaded.fits, strict=True):
         assert b.summary["gamma"]["mean"] == pytest.approx(a.summary["gamma"]["mean"])
+    # each subject's held-out quality: its own trials, the γs refitted in each fold
+    for f in fit.fits[:-1]:
+        held = f.summary["fit_quality"]["heldout"]
+        assert held["n_folds"] == 2 and "γ refitted" in held["method"]
+        assert held["difference"] == pytest.approx(
+            held["log_score_per_step"] - held["bias_only_log_score_per_step"]
+        )
+    subjects = table[table["subject"] != "population"]
+    assert subjects["heldout_difference"].notna().all()

@@ -50,6 +50,16 @@ def test_mle_gamma_of_target_and_walkway_within_three_sd_of_the_truth(mle):
     assert np.all(np.abs(gamma - TRUE_GAMMA)[INFORMED] < 3 * sd[INFORMED]), (gamma, sd)
 
 
+def test_free_gamma_fits_have_their_heldout_quality(mle, nuts):
+    """Both estimators of a free-γ fit are judged on held-out trials, each fold refitting
+    the γs (the same folds: the held-out refits are maximum likelihood either way)."""
+    held = [f.fits[0].summary["fit_quality"]["heldout"] for f in (mle, nuts)]
+    assert held[0]["n_folds"] == 4 and "γ refitted" in held[0]["method"]
+    assert held[0] == held[1]
+    # the η = 30 walker: the modules beat its action frequencies (no warning)
+    assert held[0]["difference"] > 2 * held[0]["difference_se"] > 0
+
+
 def test_mle_agrees_with_the_nuts_posterior_mean_within_its_sd(mle, nuts):
     for name, idx in (("gamma", INFORMED), ("weights", [0, 1, 2])):
         estimate, _ = _moments(mle, name)

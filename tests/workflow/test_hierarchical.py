@@ -194,6 +194,7 @@ def test_sampler_trouble_is_one_warning_per_fit(cohort, qtables):
     assert all(f.summary["diagnostics"]["warnings"] for f in res.fits)
 
 
+@pytest.mark.slow  # two cohort fits of 400 + 400 draws compared to their MCSE (about 50 s)
 def test_centring_is_only_a_reparametrisation(cohort, qtables):
     """Centred (whitened) and non-centred subject coordinates sample the same posterior:
     population weights and η agree within a few Monte Carlo standard errors."""
