@@ -626,10 +626,14 @@ class CohortModel:
             raise ValueError(f"population must be one of {POPULATIONS}, got {self.population!r}")
 
 
-COHORT_NUTS = NutsSettings(warmup=1000, draws=1000, chains=4, target_accept=0.95)
-"""The hierarchical fit's default sampler settings. The target acceptance is higher than
-NumPyro's default 0.8: on the bundled example study 0.8 and 0.9 left a divergent transition
-after warm-up and 0.95 none, at 10 % more leapfrog steps."""
+COHORT_NUTS = NutsSettings(warmup=500, draws=500, chains=4, target_accept=0.95)
+"""The hierarchical fit's default sampler settings. 4 × (500 + 500) reaches a bulk and tail
+ESS of at least 400 for every population parameter on the benchmark cohorts (10 and 50
+subjects × 1,200 steps, η free, action bias on: smallest ESS 692 bulk and 781 tail, R-hat
+at most 1.005; docs/performance.md), in two thirds of the time of 4 × (1000 + 1000). The
+target acceptance is higher than NumPyro's default 0.8: on the bundled example study 0.8
+and 0.9 left a divergent transition after warm-up and 0.95 none, at 10 % more leapfrog
+steps."""
 
 
 def cohort_arguments(options: dict[str, Any]) -> dict[str, Any]:

@@ -333,7 +333,7 @@ def _add_fit_sparse(sub: Any) -> None:
     _add_sampler(fs)
     fs.epilog = (
         "--draws, --warmup, --chains: NUTS per walker (500, 500, 2; laplace: draws x chains "
-        "draws) or, with --hierarchical, the population's sampler (1000, 1000, 4)"
+        "draws) or, with --hierarchical, the population's sampler (500, 500, 4)"
     )
     fs.add_argument("--seed", type=int, default=0, help="random seed (0)")
     _add_world(fs)
