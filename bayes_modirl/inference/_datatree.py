@@ -213,8 +213,10 @@ def build_datatree(
     states = None
     if gamma_tables is not None:
         post["gamma"] = np.asarray(posterior["gamma"])
+        from bayes_modirl.inference.gamma_splines import features_at
+
         states = np.asarray(F)[:, :, 0].astype(np.int64)
-        F = _features_at(F, gamma_tables, post["gamma"].mean(axis=(0, 1)))
+        F = features_at(gamma_tables, states, post["gamma"].mean(axis=(0, 1)))
     data = {
         "posterior": post,
         "sample_stats": {k: np.asarray(v) for k, v in sample_stats.items()},
@@ -250,18 +252,6 @@ _DIMS = {
     "gamma_sd": ["module"],
     "states": ["step", "module"],
 }
-
-
-def _features_at(
-    codes: np.ndarray, gamma_tables: tuple[np.ndarray, np.ndarray], gamma: np.ndarray
-) -> np.ndarray:
-    """Features (T, N, A) of state codes (T, N, A) at one γ (N,), by the NumPy spline."""
-    from bayes_modirl.inference.gamma_splines import q_at_gamma
-
-    knots, coefficients = (np.asarray(x, float) for x in gamma_tables)
-    tables = q_at_gamma(coefficients, knots, np.asarray(gamma, float), xp=np)  # (N, S, A)
-    states = np.asarray(codes)[:, :, 0].astype(np.int64)
-    return tables[np.arange(tables.shape[0])[None, :], states]
 
 
 def _coords(F: np.ndarray, mask: np.ndarray, modules: tuple[str, ...]) -> dict[str, Any]:

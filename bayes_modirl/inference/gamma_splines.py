@@ -16,7 +16,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["FreeGamma", "GammaSplines", "free_gamma_attrs", "log_horizon", "q_at_gamma"]
+__all__ = [
+    "FreeGamma",
+    "GammaSplines",
+    "features_at",
+    "free_gamma_attrs",
+    "log_horizon",
+    "q_at_gamma",
+]
 
 
 def log_horizon(gamma: np.ndarray | float) -> np.ndarray:
@@ -58,6 +65,30 @@ def q_at_gamma(
     c = coefficients[xp.arange(coefficients.shape[0]), k]  # (N, 4, S, A)
     du = du[:, None, None]
     return ((c[:, 0] * du + c[:, 1]) * du + c[:, 2]) * du + c[:, 3]
+
+
+def features_at(
+    gamma_tables: tuple[ArrayLike, ArrayLike], states: ArrayLike, gamma: ArrayLike
+) -> np.ndarray:
+    """The unit Q-values of module states at one γ per module, by the NumPy spline.
+
+    Parameters
+    ----------
+    gamma_tables : (array_like, array_like)
+        Knots (G,) and coefficients (N, G - 1, 4, S, A) (:meth:`GammaSplines.spline_arrays`).
+    states : array_like of int, shape (T, N)
+        Module state indices of every step.
+    gamma : array_like, shape (N,)
+        One discount factor per module.
+
+    Returns
+    -------
+    numpy.ndarray, shape (T, N, A)
+    """
+    knots, coefficients = (np.asarray(x, float) for x in gamma_tables)
+    tables = q_at_gamma(coefficients, knots, np.asarray(gamma, float), xp=np)  # (N, S, A)
+    states = np.asarray(states).astype(np.int64)
+    return tables[np.arange(tables.shape[0])[None, :], states]
 
 
 @dataclass(frozen=True)

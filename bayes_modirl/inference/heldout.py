@@ -122,21 +122,22 @@ def heldout_by_trial(
     A = gamma.tables.n_actions if gamma is not None else np.shape(F)[-1]
     size = bucket_size(len(actions))
     ap, realp, tp = pad_rows(size, actions, real, trials)
-    free = Fp = None
+    free = Fp = splines = None
     if gamma is None:
         (Fp,) = pad_rows(size, np.asarray(F))
     else:
         from dataclasses import replace
 
+        from bayes_modirl.inference.gamma_splines import features_at
+
         free = replace(gamma, states=pad_rows(size, np.asarray(gamma.states))[0])
+        splines = gamma.tables.spline_arrays()
     per_fold = []
     for label in labels:
         test = realp & (tp == label)
         train = realp & ~test
-        est = fit_mle(
-            None if free else Fp, ap, eta=eta, mask=train, action_bias=action_bias, gamma=free
-        )
-        features = Fp if free is None else _features_at(free, est.gamma)
+        est = fit_mle(Fp, ap, eta=eta, mask=train, action_bias=action_bias, gamma=free)
+        features = Fp if free is None else features_at(splines, free.states, est.gamma)
         model = float(
             np.sum(
                 pointwise_log_likelihood(
@@ -157,16 +158,6 @@ def heldout_by_trial(
         + (", every module's γ refitted" if gamma is not None else "")
         + "); the preferences alone by the other trials' action frequencies",
     )
-
-
-def _features_at(gamma: FreeGamma, at: np.ndarray) -> np.ndarray:
-    """The unit Q-values (T, N, A) of ``gamma``'s module states at one γ per module ``at``."""
-    from bayes_modirl.inference.model import gamma_features
-    from bayes_modirl.inference.nuts import state_codes
-
-    codes = state_codes(gamma.tables, gamma.states)
-    knots, coefficients = gamma.tables.spline_arrays()
-    return np.asarray(gamma_features(codes, (knots, coefficients), at, rows_last=False))
 
 
 def heldout_problems(held: dict[str, Any] | None, unit: str = "step") -> list[str]:
