@@ -45,13 +45,14 @@ def measure(
     n_subjects: int,
     n_steps: int,
     *,
-    chains: int,
-    warmup: int,
-    draws: int,
+    chains: int | None,
+    warmup: int | None,
+    draws: int | None,
     method: str = "nuts",
     seed: int | None = None,
 ) -> dict:
-    """Simulate one cohort, fit it, and return the figures (see the module docstring)."""
+    """Simulate one cohort, fit it, and return the figures (see the module docstring);
+    ``chains``, ``warmup`` or ``draws`` ``None``: the fit's own default."""
     import arviz_stats as azs
 
     import bayes_modirl as bm
@@ -62,31 +63,32 @@ def measure(
     weights = rng.dirichlet(20 * np.asarray(data.W_TRUE), size=S)
     steps = data.study_steps(S, n_steps, seed=S if seed is None else seed, weights=weights)
     t = time.perf_counter()
+    sampler = {"draws": draws, "warmup": warmup, "chains": chains}
     study = bm.fit(
         steps,
         hierarchical=True,
         method=method,
-        draws=draws,
-        warmup=warmup,
-        chains=chains,
         qtables=data.qtables(),
+        **{k: v for k, v in sampler.items() if v is not None},
     )
     seconds = time.perf_counter() - t
     dt = study.datatree
     post = dt["posterior"].dataset
     pop = [v for v in POPULATION_PARAMETERS if v in post]
     ess = min(float(np.min(azs.ess(post[v]).values)) for v in pop)
+    tail = min(float(np.min(azs.ess(post[v], method="tail").values)) for v in pop)
     rhat = max(float(np.max(azs.rhat(post[v]).values)) for v in pop)
     stats = dt["sample_stats"].dataset
     out = {
         "subjects": S,
         "steps": n_steps,
         "method": method,
-        "chains": chains,
+        "chains": int(post.sizes["chain"]),
         "warmup": warmup,
-        "draws": draws,
+        "draws": int(post.sizes["draw"]),
         "seconds": seconds,
         "ess_bulk_min_population": ess,
+        "ess_tail_min_population": tail,
         "ess_per_second": ess / seconds,
         "r_hat_max_population": rhat,
         "noncentred": dt.attrs.get("noncentred"),
@@ -154,10 +156,18 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--draws", type=int, default=500)
     p.add_argument("--method", default="nuts", choices=["nuts", "vi"])
     p.add_argument("--json", action="store_true", help="print one JSON line per cohort")
+    p.add_argument(
+        "--fit-defaults",
+        action="store_true",
+        help="the fit's own default chains, warm-up and draws (ignores those three options; "
+        "in this process)",
+    )
     args = p.parse_args(argv)
+    if args.fit_defaults:
+        args.chains = args.warmup = args.draws = None
     sizes = [int(x) for x in args.subjects.split(",")]
     for S in sizes:
-        if args.json or len(sizes) == 1:
+        if args.json or len(sizes) == 1 or args.fit_defaults:
             r = measure(
                 S, args.steps, chains=args.chains, warmup=args.warmup, draws=args.draws,
                 method=args.method,
