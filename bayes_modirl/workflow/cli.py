@@ -609,6 +609,11 @@ def _cmd_fit_sparse(args: argparse.Namespace) -> None:
         )
     _one_cohort_form(args)
     cfg = _world(args)
+    from bayes_modirl.inference import enable_compilation_cache
+
+    # every sparse fit compiles tens of programs (candidate likelihoods, profiles,
+    # Hessians); a later run with the same shapes loads them from disk
+    enable_compilation_cache()
     with _client(args) as client:
         result = fit_sparse(
             args.trajectories,
