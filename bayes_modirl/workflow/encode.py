@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import itertools
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,7 +29,7 @@ from bayes_modirl.workflow.io import state_columns
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.geometry import Walkway
 from bayes_modirl.world.kinematics import is_dense, path_steps, track_steps, usable_times
-from bayes_modirl.world.layout import Layout
+from bayes_modirl.world.layout import Layout, Tracks
 from bayes_modirl.world.trajectory import (
     EncodedTrial,
     encode_steps,
@@ -85,7 +85,7 @@ class EncodingReport:
 
 def layouts_from_table(
     layout: pd.DataFrame, where: str = "layout", config: WorldConfig | None = None
-) -> dict[tuple, Layout]:
+) -> TrialLayouts:
     """Build a :class:`Layout` per trial (or per subject and trial) of a validated table.
 
     Parameters
@@ -100,25 +100,107 @@ def layouts_from_table(
 
     Returns
     -------
-    dict
-        Keys ``(trial,)`` or ``(subject, trial)`` (text), values :class:`Layout`.
+    TrialLayouts
+        A mapping with keys ``(trial,)`` or ``(subject, trial)`` (text) and values
+        :class:`Layout`; rows with an empty subject are in every subject's layout of their
+        trial.
     """
-    cfg = config or WorldConfig()
-    keys = ["subject", "trial"] if "subject" in layout.columns else ["trial"]
-    out: dict[tuple, Layout] = {}
-    for key, g in layout.groupby(keys, sort=False):
-        key = key if isinstance(key, tuple) else (key,)
-        path = g[g["kind"] == "path"]
-        label = ", ".join(f"{k} {v}" for k, v in zip(keys, key, strict=True))
+    return TrialLayouts(layout, where, config or WorldConfig())
+
+
+class TrialLayouts(Mapping):
+    """The layouts of a validated ``layout.csv`` table, built when first asked for.
+
+    Keys are ``(trial,)``, or ``(subject, trial)`` when the table has a ``subject`` column;
+    a subject's layout of a trial is its own rows and the trial's rows without a subject
+    (built once per trial and shared, so that a crowd's tracks are not rebuilt per walker).
+    """
+
+    def __init__(self, layout: pd.DataFrame, where: str, cfg: WorldConfig) -> None:
+        self.cfg, self.where = cfg, where
+        self.per_subject = "subject" in layout.columns
+        self.table = layout
+        self._rows: dict[tuple, np.ndarray] = {}
+        self._shared: dict[str, np.ndarray] = {}
+        keys = ["subject", "trial"] if self.per_subject else ["trial"]
+        for key, rows in layout.groupby(keys, sort=False).indices.items():
+            key = tuple(str(k) for k in (key if isinstance(key, tuple) else (key,)))
+            if self.per_subject and key[0] == "":
+                self._shared[key[1]] = rows
+            else:
+                self._rows[key] = rows
+        self._built: dict[tuple, Layout] = {}
+
+    def __contains__(self, key: object) -> bool:
+        if not isinstance(key, tuple):
+            return False
+        return key in self._rows or (self.per_subject and len(key) == 2 and key[1] in self._shared)
+
+    def __getitem__(self, key: tuple) -> Layout:
+        if key not in self._built:
+            if key not in self:
+                raise KeyError(key)
+            label = ", ".join(
+                f"{k} {v}" for k, v in zip(("subject", "trial")[-len(key) :], key, strict=True)
+            )
+            rows = self._rows.get(key, np.zeros(0, int))
+            if self.per_subject and key[1] in self._shared:
+                rows = np.concatenate([self._shared[key[1]], rows])
+            self._built[key] = self._layout(rows, f"{self.where}: {label}")
+        return self._built[key]
+
+    def __iter__(self) -> Iterator[tuple]:
+        return iter(self._rows)
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def _layout(self, rows: np.ndarray, where: str) -> Layout:
+        g = self.table.iloc[np.sort(rows)]
+        cfg = self.cfg
+        kinds = g["kind"].to_numpy()
+        path = g[kinds == "path"]
         walkway = None
         if len(path) or cfg.needs_walkway:
-            walkway = _walkway(path, f"{where}: {label}")
-        kinds = g["kind"].to_numpy()
+            walkway = _walkway(path, where)
         xy = g[["x", "y"]].to_numpy()
-        out[tuple(str(k) for k in key)] = Layout(
-            walkway, {kind: xy[kinds == kind] for kind in cfg.object_kinds}
-        )
-    return out
+        segment = _filled(g, "x2")
+        moving = _filled(g, "t")
+        point = ~segment & ~moving
+        keep = np.isin(kinds, cfg.object_kinds)
+        objects = {k: xy[point & (kinds == k)] for k in cfg.object_kinds}
+        segments = {
+            k: np.stack([xy[sel], g[["x2", "y2"]].to_numpy()[sel]], axis=1)
+            for k in cfg.object_kinds
+            if (sel := segment & (kinds == k)).any()
+        }
+        tracks = {}
+        for k in cfg.object_kinds:
+            sel = moving & (kinds == k)
+            if sel.any():
+                tracks[k] = Tracks.from_samples(
+                    g["id"].to_numpy()[sel], g["t"].to_numpy()[sel], xy[sel], where
+                )
+        groups: dict[str, str] = {}
+        if "group" in g.columns and "id" in g.columns:
+            named = keep & (g["id"].to_numpy() != "") & (g["group"].to_numpy() != "")
+            pairs = pd.DataFrame(
+                {"id": g["id"].to_numpy()[named], "g": g["group"].to_numpy()[named]}
+            )
+            clash = pairs.groupby("id")["g"].nunique()
+            if (clash > 1).any():
+                raise InputError(
+                    f"{where}: object {clash.index[clash > 1][0]!r} is given two groups"
+                )
+            groups = dict(zip(pairs["id"], pairs["g"], strict=True))
+        return Layout(walkway, objects, segments, tracks, groups)
+
+
+def _filled(g: pd.DataFrame, column: str) -> np.ndarray:
+    """Rows with a number in ``column`` (all False when the table has no such column)."""
+    if column not in g.columns:
+        return np.zeros(len(g), bool)
+    return ~np.isnan(g[column].to_numpy(float))
 
 
 def _walkway(path: pd.DataFrame, where: str) -> Walkway:
@@ -234,10 +316,15 @@ class _TrialEncoder:
                 f"{where}: the path is {length:.3g} m long, more than {MAX_STEPS} model steps "
                 "(positions must be in metres; check for a stray sample)"
             )
+        if self.layouts[key].moves and not usable_times(cols.get("t")):
+            raise InputError(
+                f"{where}: objects of its layout move (rows with times), so its samples need "
+                "times too: a 't' column with finite, strictly increasing times"
+            )
         if self._dense(cols, xy, where):
             enc = self._fitted((subject, trial), cols["t"], xy, key, where)
         else:
-            enc = self._resampled(cols, xy, key, where)
+            enc = self._resampled(cols, xy, key, where, subject)
         df = pd.DataFrame(
             {
                 "subject": subject,
@@ -282,11 +369,12 @@ class _TrialEncoder:
         self.report.fitted[trial] = (ts.sway, ts.sway_hz)
         p = ts.points
         return encode_steps(
-            p[1:-1], ts.heading[:-1], ts.actions, p[2:], self.layouts[key], self.cfg
-        )
+            p[1:-1], ts.heading[:-1], ts.actions, p[2:], self.layouts[key], self.cfg,
+            times=ts.t[1:-1], subject=trial[0],
+        )  # fmt: skip
 
     def _resampled(
-        self, cols: dict[str, np.ndarray], xy: np.ndarray, key: tuple, where: str
+        self, cols: dict[str, np.ndarray], xy: np.ndarray, key: tuple, where: str, subject: str
     ) -> EncodedTrial:
         """The steps of a sparse recording, resampled by arc length."""
         cfg = self.cfg
@@ -296,7 +384,9 @@ class _TrialEncoder:
         # the steps encoding will give, checked first: with none it has nothing to index
         if len(resample_by_arc_length(xy, cfg.step_length)) - 1 - (h0 is None) < 1:
             raise self._too_short(where)
-        return encode_trajectory(xy, self.layouts[key], cfg, initial_heading=h0)
+        layout = self.layouts[key]
+        t = cols.get("t") if layout.moves else None
+        return encode_trajectory(xy, layout, cfg, initial_heading=h0, t=t, subject=subject)
 
 
 def _trials_in_chunks(chunks: Iterator[pd.DataFrame], where: str) -> Iterator[pd.DataFrame]:

@@ -7,7 +7,10 @@ Formats (DESIGN.md §4):
 * ``trajectories.csv``: ``subject, trial, x, y`` and optional ``t``, ``heading``.
 * ``layout.csv``: ``trial`` (optional ``subject``), ``kind`` (``path`` or a kind the world's
   modules look at: ``target`` and ``obstacle`` in the default world), ``x, y``, optional
-  ``radius``; ``path`` rows are the walkway centre line in order and carry ``width``.
+  ``radius``; ``path`` rows are the walkway centre line in order and carry ``width``. A row
+  with ``x2, y2`` is a wall from (x, y) to (x2, y2); a row with ``t`` and ``id`` is a sample
+  of a moving object's track (optional ``group``: who it walks with); a row with an empty
+  ``subject`` belongs to every subject's layout of its trial.
 * Q-tables: long CSV ``module, state, action, q``.
 
 Every problem raises :class:`~bayes_modirl.errors.InputError` naming the file, the line (as
@@ -608,13 +611,20 @@ def validate_layout(
         {"trial": text_column(df, path, "trial").to_numpy(), "kind": kind_col.to_numpy()}
     )
     if "subject" in df.columns:
-        out.insert(0, "subject", text_column(df, path, "subject").to_numpy())
+        # an empty subject: a row of every subject's layout of that trial
+        subject = df["subject"].astype(str).str.strip()
+        out.insert(0, "subject", subject.mask(subject.str.lower().isin(MISSING_TOKENS), ""))
     out["x"] = numeric_column(df, path, "x")
     out["y"] = numeric_column(df, path, "y")
     is_path = (out["kind"] == "path").to_numpy()
-    for c in ("radius", "width"):
+    for c in ("radius", "width", *MOVING_COLUMNS[:3]):
         if c in df.columns:
             out[c] = numeric_column(df, path, c, allow_empty=True)
+    for c in MOVING_COLUMNS[3:]:
+        if c in df.columns:
+            text = df[c].astype(str).str.strip()
+            out[c] = text.mask(text.str.lower().isin(MISSING_TOKENS), "").to_numpy()
+    _check_forms(out, df, path, is_path)
     if is_path.any():
         if "width" not in out.columns:
             raise InputError(f"{path}: 'path' rows need a 'width' column (walkway width in metres)")
@@ -626,6 +636,35 @@ def validate_layout(
                 f"{path}, line {_line(df, i)}, column 'width': path rows need a positive width"
             )
     return out
+
+
+#: Optional ``layout.csv`` columns of the objects that are not points standing still: a
+#: wall's other end (``x2``, ``y2``), a moving object's sample time (``t``), its name
+#: (``id``) and who it walks with (``group``).
+MOVING_COLUMNS = ("x2", "y2", "t", "id", "group")
+
+
+def _check_forms(
+    out: pd.DataFrame, df: pd.DataFrame, path: Path | str, is_path: np.ndarray
+) -> None:
+    """Each layout row is one form: a point, a segment (``x2``, ``y2``) or a moving object's
+    sample (``t`` and ``id``); raise naming the first row that is none or two."""
+    n = len(out)
+    none = np.zeros(n, bool)
+    has = {c: (~np.isnan(out[c].to_numpy())) if c in out else none for c in MOVING_COLUMNS[:3]}
+    ident = (out["id"].to_numpy() != "") if "id" in out else none
+    segment = has["x2"] | has["y2"]
+    moving = has["t"]
+    problems = [
+        (segment & ~(has["x2"] & has["y2"]), "x2", "a wall needs both ends: x2 and y2"),
+        (segment & moving, "t", "a row is a wall (x2, y2) or a moving object's sample, not both"),
+        (moving & ~ident, "id", "a moving object's sample (a time t) needs the object's id"),
+        ((segment | moving) & is_path, "kind", "'path' rows are walkway points, not walls"),
+    ]  # fmt: skip
+    for bad, col, text in problems:
+        if bad.any():
+            i = _first_bad(bad)
+            raise InputError(f"{path}, line {_line(df, i)}, column {col!r}: {text}")
 
 
 def read_trajectories(path: Path | str) -> pd.DataFrame:

@@ -165,6 +165,16 @@ class WorldConfig:
         """Layout kinds whose objects vanish once touched (looked at by a consuming module)."""
         return tuple(dict.fromkeys(m.objects for m in self.modules if m.consumes))
 
+    def reach(self, kind: str) -> float:
+        """Distance (m) within which an object of ``kind`` is touched: the largest
+        ``radius`` of the modules that look at it, else ``contact_radius``."""
+        radii = [
+            r
+            for m in self.modules
+            if m.objects == kind and (r := getattr(m, "radius", None)) is not None
+        ]
+        return float(max(radii)) if radii else float(self.contact_radius)
+
     @property
     def needs_walkway(self) -> bool:
         """Whether some module measures the walker against the walkway."""

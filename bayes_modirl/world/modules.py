@@ -32,7 +32,7 @@ import abc
 import dataclasses
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
@@ -72,6 +72,9 @@ class Scene:
         Distinct walkways (empty when the layouts have none).
     walkway_index
         Which walkway each walker is on, shape (B,) int.
+    companion
+        Per kind, which objects walk in the walker's group, each of shape (B, K) bool
+        (none when absent).
     """
 
     xy: np.ndarray
@@ -80,6 +83,7 @@ class Scene:
     alive: Mapping[str, np.ndarray]
     walkways: tuple[Walkway, ...] = ()
     walkway_index: np.ndarray | None = None
+    companion: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     def kind(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """Objects (B, K, 2) and alive mask (B, K) of a kind; K = 0 when the kind is absent."""
@@ -87,6 +91,12 @@ class Scene:
             return self.objects[name], self.alive[name]
         B = len(self.xy)
         return np.zeros((B, 0, 2)), np.zeros((B, 0), bool)
+
+    def companions(self, name: str) -> np.ndarray:
+        """Which objects of a kind walk in the walker's group, shape (B, K) bool."""
+        if name in self.companion:
+            return self.companion[name]
+        return np.zeros(self.kind(name)[1].shape, bool)
 
     def walkway_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance ρ (B,) to each walker's walkway and its direction (B,) in radians."""
@@ -266,30 +276,58 @@ class ObjectModule(Module):
         are terminal); ``"avoid"``: +1 for every step that does not end in contact.
     gamma
         Discount factor.
+    companions
+        Objects that walk in the walker's group (:attr:`Layout.groups
+        <bayes_modirl.world.layout.Layout.groups>`): ``"include"`` (seen like any other),
+        ``"exclude"`` (not seen) or ``"only"`` (the only ones seen: a module of their own).
+    radius
+        Contact at this distance (m) instead of ``contact_radius``, e.g. a destination
+        reached within a metre: the module sees the distance less ``radius −
+        contact_radius`` (at least 0). ``None``: the world's contact radius.
     """
 
     name: str
     objects: str
     kind: str = "collect"
     gamma: float = 0.9
+    companions: str = "include"
+    radius: float | None = None
     reward: ClassVar[str] = "object"
 
     def __post_init__(self) -> None:
         if self.kind not in ("collect", "avoid"):
             raise InputError(f"module {self.name!r}: kind must be collect or avoid")
+        if self.companions not in ("include", "exclude", "only"):
+            raise InputError(
+                f"module {self.name!r}: companions must be include, exclude or only, "
+                f"got {self.companions!r}"
+            )
+        if self.radius is not None and not (
+            isinstance(self.radius, int | float) and np.isfinite(self.radius) and self.radius > 0
+        ):
+            raise InputError(
+                f"module {self.name!r}: radius must be a positive number of metres, "
+                f"got {self.radius!r}"
+            )
         if not isinstance(self.objects, str) or not self.objects:
             raise InputError(
                 f"reward {self.kind!r} needs key modules.objects (the layout kind it looks at)"
             )
 
     def to_dict(self) -> dict[str, Any]:
-        """World-file keys: ``name``, ``objects``, ``reward`` (collect or avoid), ``gamma``."""
-        return {
+        """World-file keys: ``name``, ``objects``, ``reward`` (collect or avoid), ``gamma``,
+        and ``companions`` and ``radius`` where they are not the defaults."""
+        out: dict[str, Any] = {
             "name": self.name,
             "objects": self.objects,
             "reward": self.kind,
             "gamma": self.gamma,
         }
+        if self.companions != "include":
+            out["companions"] = self.companions
+        if self.radius is not None:
+            out["radius"] = float(self.radius)
+        return out
 
     @property
     def consumes(self) -> bool:
@@ -308,7 +346,12 @@ class ObjectModule(Module):
     def observe(self, scene: Scene, cfg: WorldConfig) -> np.ndarray:
         """State of the nearest live object of :attr:`objects`, shape (B,)."""
         objects, alive = scene.kind(self.objects)
+        if self.companions != "include":
+            with_group = scene.companions(self.objects)
+            alive = alive & (with_group if self.companions == "only" else ~with_group)
         d, b = nearest_object(scene.xy, scene.heading, objects, alive)
+        if self.radius is not None:
+            d = np.maximum(d - (self.radius - cfg.contact_radius), 0.0)
         return encode_object(d, b, cfg)
 
     def sample(self, states: np.ndarray, cfg: WorldConfig, rng: np.random.Generator) -> np.ndarray:

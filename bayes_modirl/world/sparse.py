@@ -145,6 +145,12 @@ def candidate_sequences(
     -------
     Candidates
     """
+    if not layout.only_points:
+        raise InputError(
+            "sparse fits among walls or moving objects are not supported yet (the layout has "
+            "objects of another form than points that do not move); encode the recording "
+            "and use fit"
+        )
     t = np.asarray(t, float) - float(t[0])
     xy = np.asarray(xy, float)
     unit, k_turn = lattice_unit(cfg)

@@ -17,7 +17,7 @@ import numpy as np
 
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.geometry import wrap_angle
-from bayes_modirl.world.layout import Layout
+from bayes_modirl.world.layout import Layout, scene_objects
 from bayes_modirl.world.modules import Scene
 from bayes_modirl.world.walker import observe
 
@@ -79,7 +79,13 @@ class EncodedTrial:
 
 
 def encode_trajectory(
-    xy: np.ndarray, layout: Layout, cfg: WorldConfig, *, initial_heading: float | None = None
+    xy: np.ndarray,
+    layout: Layout,
+    cfg: WorldConfig,
+    *,
+    initial_heading: float | None = None,
+    t: np.ndarray | None = None,
+    subject: str | None = None,
 ) -> EncodedTrial:
     """Encode one recorded trajectory.
 
@@ -94,6 +100,11 @@ def encode_trajectory(
     initial_heading
         Heading (rad) at the first sample. Without it, the first resampled point only fixes
         the initial heading and the encoded steps start at the second.
+    t
+        Sample times (s), shape (K,): each resampled point's time is interpolated along the
+        path's arc length (needed when an object of the layout moves).
+    subject
+        The walker's name (as :func:`encode_steps` takes it).
 
     Returns
     -------
@@ -101,6 +112,7 @@ def encode_trajectory(
         T = M − 1 steps with an initial heading, M − 2 without (M resampled points).
     """
     p = resample_by_arc_length(xy, cfg.step_length)  # (M, 2)
+    times = None if t is None else times_along_path(xy, np.asarray(t, float), len(p), cfg)
     seg = np.diff(p, axis=0)
     direction = np.arctan2(seg[:, 1], seg[:, 0])  # heading after each step, (M-1,)
     if initial_heading is not None:
@@ -111,8 +123,31 @@ def encode_trajectory(
         start = 1
     turns = wrap_angle(heading[start + 1 :] - heading[start:-1])
     return encode_steps(
-        p[start:-1], heading[start:-1], nearest_action(turns, cfg), p[start + 1 :], layout, cfg
-    )
+        p[start:-1], heading[start:-1], nearest_action(turns, cfg), p[start + 1 :], layout, cfg,
+        times=None if times is None else times[start:-1], subject=subject,
+    )  # fmt: skip
+
+
+def times_along_path(xy: np.ndarray, t: np.ndarray, n: int, cfg: WorldConfig) -> np.ndarray:
+    """The times of the first ``n`` points resampled by arc length
+    (:func:`resample_by_arc_length`), interpolated along the samples' arc length.
+
+    Parameters
+    ----------
+    xy, t
+        Samples, shapes (K, 2) and (K,).
+    n
+        Resampled points (M).
+    cfg
+        World configuration (step length).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (M,), seconds.
+    """
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    return np.interp(np.arange(n) * cfg.step_length, arc, t)
 
 
 def first_contact(after: np.ndarray, objects: np.ndarray, radius: float) -> np.ndarray:
@@ -144,6 +179,9 @@ def encode_steps(
     after: np.ndarray,
     layout: Layout,
     cfg: WorldConfig,
+    *,
+    times: np.ndarray | None = None,
+    subject: str | None = None,
 ) -> EncodedTrial:
     """Observe the module states of given steps.
 
@@ -162,12 +200,19 @@ def encode_steps(
         The trial's walkway and objects.
     cfg
         World configuration.
+    times
+        When each step starts (s), shape (T,): needed when an object of the layout moves.
+    subject
+        The walker's name: its own track among the moving objects is not seen, and its
+        group decides who its companions are.
 
     Returns
     -------
     EncodedTrial
     """
     T = len(actions)
+    if not layout.only_points:
+        return _encode_among(pos, heading, actions, after, layout, cfg, times, subject)
     # objects of a consumed kind vanish after the step that first enters contact (as in the
     # simulator); other kinds stay
     objects, alive = {}, {}
@@ -176,8 +221,37 @@ def encode_steps(
         objects[kind] = np.broadcast_to(pts, (T, *pts.shape))
         alive[kind] = np.ones((T, len(pts)), bool)
         if kind in cfg.consumed_kinds and len(pts):
-            first = first_contact(after, pts, cfg.contact_radius)
+            first = first_contact(after, pts, cfg.reach(kind))
             alive[kind] = np.arange(T)[:, None] <= first[None, :]
     walkways = () if layout.walkway is None else (layout.walkway,)
     scene = Scene(pos, heading, objects, alive, walkways, np.zeros(T, int))
+    return EncodedTrial(observe(scene, cfg), np.asarray(actions), pos, heading)
+
+
+def _encode_among(
+    pos: np.ndarray,
+    heading: np.ndarray,
+    actions: np.ndarray,
+    after: np.ndarray,
+    layout: Layout,
+    cfg: WorldConfig,
+    times: np.ndarray | None,
+    subject: str | None,
+) -> EncodedTrial:
+    """:func:`encode_steps` in a layout with walls or moving objects: each step sees them
+    where they are at its start; an object of a collected kind vanishes after the first step
+    that ends within its reach (:meth:`WorldConfig.reach`) of where it is then."""
+    T = len(actions)
+    kinds = list(dict.fromkeys([*cfg.object_kinds, *layout.kinds]))
+    objects, alive, companion = scene_objects(layout, kinds, pos, times, subject)
+    for kind in cfg.consumed_kinds:
+        if kind not in objects or not objects[kind].shape[1]:
+            continue
+        ends, _, _ = scene_objects(layout, [kind], after, times, subject)
+        d = np.hypot(*(ends[kind] - after[:, None, :]).transpose(2, 0, 1))  # (T, K)
+        hit = alive[kind] & (d < cfg.reach(kind))
+        first = np.where(hit.any(axis=0), hit.argmax(axis=0), T)
+        alive[kind] = alive[kind] & (np.arange(T)[:, None] <= first[None, :])
+    walkways = () if layout.walkway is None else (layout.walkway,)
+    scene = Scene(pos, heading, objects, alive, walkways, np.zeros(T, int), companion)
     return EncodedTrial(observe(scene, cfg), np.asarray(actions), pos, heading)

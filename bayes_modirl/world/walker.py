@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bayes_modirl.errors import InputError
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.geometry import Walkway, advance
 from bayes_modirl.world.layout import Layout
@@ -192,6 +193,11 @@ def simulate(
         raise ValueError(
             f"action_bias must have shape ({q.shape[2]},) or ({B}, {q.shape[2]}), got {bias.shape}"
         )
+    if not all(lay.only_points for lay in layouts):
+        raise InputError(
+            "simulating walkers among walls or moving objects is not supported yet: "
+            "the simulator's layouts hold points that do not move"
+        )
     walkways, walkway_index = _distinct_walkways(layouts)
     kinds = list(dict.fromkeys([*cfg.object_kinds, *(k for lay in layouts for k in lay.objects)]))
     objects, alive = {}, {}
@@ -226,7 +232,7 @@ def simulate(
             if not objects[kind].shape[1]:
                 continue
             d = np.hypot(*(objects[kind] - xy_now[:, None, :]).transpose(2, 0, 1))
-            near = d < cfg.contact_radius
+            near = d < cfg.reach(kind)
             if kind in touched_at:
                 hit = alive[kind] & near
                 touched_at[kind][hit] = t
