@@ -10,7 +10,8 @@ The public surface, by layer:
   :func:`register_module`), :func:`load_qtables`, :class:`QTables`, :class:`Walkway`,
   :class:`Layout`, :func:`sample_layout`, :func:`simulate` (array level), Q-tables as
   functions of the discount factors (:func:`gamma_qtables`, :class:`GammaQTables`);
-* workflow — :data:`EXAMPLE_DIR` (the bundled example study), :func:`simulate_study`,
+* workflow — :data:`EXAMPLE_DIR` (the bundled example study), :data:`ETH_DIR` and
+  :func:`import_ewap` (a real crowd recording, and its import), :func:`simulate_study`,
   :func:`write_study`, :func:`read_steps`, :func:`write_steps`, :func:`steps_world`,
   :func:`steps_arrays`, :func:`read_qtables_csv`, :func:`write_qtables_csv`,
   :func:`encode_files`, :func:`encode_study`, :func:`check_recording` (a data report),
@@ -40,6 +41,7 @@ from bayes_modirl.workflow.compare import (
     log_likelihood_by_trial,
 )
 from bayes_modirl.workflow.encode import EncodingReport, encode_files, encode_study
+from bayes_modirl.workflow.ewap import ETH_DIR, EwapImport, import_ewap
 from bayes_modirl.workflow.example import EXAMPLE_DIR
 from bayes_modirl.workflow.experiments import EXPERIMENTS, FIGURES, FigureRun, reproduce
 from bayes_modirl.workflow.explain import plot_explain
@@ -98,6 +100,7 @@ from bayes_modirl.world.walker import Episodes, simulate
 from bayes_modirl.world.worldfile import read_world, world_toml
 
 __all__ = [
+    "ETH_DIR",
     "EXAMPLE_DIR",
     "EXPERIMENTS",
     "FIGURES",
@@ -106,6 +109,7 @@ __all__ = [
     "CheckReport",
     "EncodingReport",
     "Episodes",
+    "EwapImport",
     "FigureRun",
     "GammaQTables",
     "InputError",
@@ -134,6 +138,7 @@ __all__ = [
     "fit",
     "fit_sparse",
     "gamma_qtables",
+    "import_ewap",
     "load_fit",
     "load_qtables",
     "log_likelihood_by_trial",

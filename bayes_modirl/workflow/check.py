@@ -42,7 +42,8 @@ from bayes_modirl.world.kinematics import (
     track_steps,
     usable_times,
 )
-from bayes_modirl.world.trajectory import resample_by_arc_length
+from bayes_modirl.world.layout import scene_objects
+from bayes_modirl.world.trajectory import resample_by_arc_length, times_along_path
 
 __all__ = [
     "CheckReport",
@@ -296,11 +297,14 @@ def recording_route(
     suggestion: dict[str, Any],
     *,
     headings: bool = False,
+    points_only: bool = True,
 ) -> dict[str, Any]:
     """How to fit a recording: dense ones are encoded and fitted, sparse ones fitted as
     they are with the decisions between samples summed out. A recording of one sample
     per model step with the walker's headings (a simulator's files) holds the steps
-    themselves, and is encoded.
+    themselves, and is encoded; so is one among walls or moving objects, which the sparse
+    fit does not take (with one model step per sample interval, the world's step length
+    about the samples' spacing).
 
     Parameters
     ----------
@@ -314,6 +318,8 @@ def recording_route(
         From :func:`suggest_world`.
     headings
         Whether the recording has a ``heading`` column.
+    points_only
+        Whether every layout object is a point that does not move.
 
     Returns
     -------
@@ -324,6 +330,18 @@ def recording_route(
     w = f" --world {world}" if world else ""
     own_steps = headings and abs(samples_per_step - 1.0) < 0.1
     sparse = samples_per_step < MIN_SAMPLES_PER_STEP and has_times and not own_steps
+    if sparse and not points_only:
+        return {
+            "route": "encode + fit",
+            "why": f"{samples_per_step:.2g} samples per model step, among walls or moving "
+            "objects, which fit-sparse does not take yet: each sample interval is about one "
+            "decision when the world's step length is the samples' spacing",
+            "commands": [
+                f"bayes-modirl encode {traj} {layout}{w} --out steps.csv",
+                "bayes-modirl fit steps.csv --hierarchical --out fit/",
+            ],
+            "alternative": None,
+        }
     if sparse:
         step = suggestion.get("step_length")
         return {
@@ -357,6 +375,12 @@ def recording_route(
         ],
         "alternative": None,
     }
+
+
+def _layout_keys(traj: pd.DataFrame, lay: pd.DataFrame) -> list[tuple]:
+    """The layout key of every trial of a recording."""
+    pairs = traj[["subject", "trial"]].drop_duplicates().astype(str).itertuples(index=False)
+    return [tuple(p) if "subject" in lay.columns else (p[1],) for p in pairs]
 
 
 def _trial_table(traj: pd.DataFrame) -> pd.DataFrame:
@@ -433,10 +457,16 @@ def _geometry(
         if lay.walkway is not None:
             r = lay.walkway.locate(p)[0]
             rho.append(r / (lay.walkway.width / 2))  # in half-widths: |·| ≤ 1 is on it
+        times = None
+        if lay.moves and usable_times(t):
+            times = times_along_path(xy, t, len(p), cfg.replace(step_length=step))
+        elif lay.moves:
+            continue  # (encoding names the missing times)
+        objs, alive, _ = scene_objects(lay, list(near), p, times, subject)
         for k in near:
-            objs = lay.of(k)
-            if len(objs):
-                near[k].append(np.hypot(*(p[:, None] - objs[None]).transpose(2, 0, 1)).min(1))
+            if alive[k].any():
+                d = np.hypot(*(p[:, None] - objs[k]).transpose(2, 0, 1))
+                near[k].append(np.where(alive[k], d, np.inf).min(1))
     cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0)  # noqa: E731
     sway_ = np.array(sway, float).reshape(-1, 2)
     return cat(turns), cat(rho), {k: cat(v) for k, v in near.items()}, sway_
@@ -485,7 +515,9 @@ def check_recording(
         (str(trajectories), str(layout), None if world_file is None else str(world_file)),
         suggestion,
         headings="heading" in traj.columns,
-    )
+        points_only=all(layouts_from_table(lay, str(layout), cfg)[k].only_points
+                        for k in _layout_keys(traj, lay)),
+    )  # fmt: skip
     report = CheckReport(
         trials,
         turns,

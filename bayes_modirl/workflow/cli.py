@@ -224,6 +224,40 @@ def _add_encode_and_check(sub: Any) -> None:
     _add_world(k)
 
 
+def _add_import(sub: Any) -> None:
+    """The subcommand import (crowd recordings into the package's files)."""
+    im = sub.add_parser("import", help="convert public crowd recordings into the package's files")
+    what = im.add_subparsers(dest="format", required=True, parser_class=_Parser)
+    ew = what.add_parser(
+        "ewap",
+        help="an ETH/UCY 'EWAP' sequence folder (obsmat.txt, map.xml, destinations.txt, "
+        "groups.txt)",
+        epilog="Writes DIR/trajectories.csv (one subject P<id> per pedestrian), "
+        "DIR/layout.csv (walls, each walker's destination, every pedestrian's track and "
+        "group), DIR/world.toml (modules goal, wall and pedestrian; one model step per "
+        "annotation interval) and DIR/pedestrians.csv (what was kept and why). Then: "
+        f"{PROG} encode DIR/trajectories.csv DIR/layout.csv --world DIR/world.toml --out "
+        f"DIR/steps.csv; {PROG} fit DIR/steps.csv --hierarchical --json.",
+    )
+    ew.add_argument("sequence", type=Path, help="the sequence folder")
+    ew.add_argument("--out", type=Path, required=True, help="folder to write")
+    ew.add_argument(
+        "--min-samples",
+        type=_positive_int,
+        default=5,
+        help="pedestrians seen for fewer samples are not subjects (they stay in the others' "
+        "scenes) (5)",
+    )
+    ew.add_argument(
+        "--near",
+        type=_nonnegative_float,
+        default=5.0,
+        metavar="METRES",
+        help="a destination this near a pedestrian's last sample is its goal; otherwise its "
+        "last sample is (5)",
+    )
+
+
 def _add_fit(sub: Any) -> None:
     """The subcommands fit."""
     f = sub.add_parser("fit", help="fit module weights to steps.csv")
@@ -457,6 +491,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_demo_and_world(sub)
     _add_simulate(sub)
     _add_encode_and_check(sub)
+    _add_import(sub)
     _add_fit(sub)
     _add_fit_sparse(sub)
     _add_reproduce_and_calibrate(sub)
@@ -841,12 +876,19 @@ def _cmd_world(args: argparse.Namespace) -> None:
     print(atomic_write(args.out, lambda p: p.write_text(text)))
 
 
+def _cmd_import(args: argparse.Namespace) -> None:
+    from bayes_modirl.workflow.ewap import import_ewap
+
+    print(import_ewap(args.sequence, args.out, min_samples=args.min_samples, near=args.near))
+
+
 COMMANDS = {
     "world": _cmd_world,
     "check": _cmd_check,
     "demo": _cmd_demo,
     "simulate": _cmd_simulate,
     "encode": _cmd_encode,
+    "import": _cmd_import,
     "fit": _cmd_fit,
     "fit-sparse": _cmd_fit_sparse,
     "example": _cmd_example,
