@@ -184,8 +184,20 @@ def _add_simulate(sub: Any) -> None:
         help="the walkers' discount factors in module order (0.6,0.95,0.8) or by name "
         "(walkway=0.8); recorded in the world beside steps.csv; default the world's",
     )
+    s.add_argument(
+        "--crowd",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="walk among a recorded crowd (a folder from `import ewap`: its trajectories.csv, "
+        "layout.csv and world.toml): each walker replaces one recorded pedestrian, the "
+        "others replayed; --subjects is then the number of walkers, --steps (default 20) "
+        "the steps each walks",
+    )
     s.add_argument("--trials", type=_positive_int, default=4, help="trials per subject (4)")
-    s.add_argument("--steps", type=_positive_int, default=300, help="steps per trial (300)")
+    s.add_argument(
+        "--steps", type=_positive_int, default=None, help="steps per trial (300; 20 with --crowd)"
+    )
     s.add_argument("--subjects", type=_positive_int, default=1, help="subjects (1)")
     s.add_argument("--seed", type=int, default=0, help="random seed (0)")
     s.add_argument("--out", type=Path, required=True, help="output folder")
@@ -507,6 +519,9 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
         write_study,
     )
 
+    if args.crowd is not None:
+        _simulate_in_crowd(args)
+        return
     cfg = _world(args)
     if args.gamma is not None:
         from bayes_modirl.workflow.fit import parse_gamma, world_with_gamma
@@ -522,7 +537,7 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
         args.eta,
         n_subjects=args.subjects,
         n_trials=args.trials,
-        n_steps=args.steps,
+        n_steps=300 if args.steps is None else args.steps,
         seed=args.seed,
         config=cfg,
         action_bias=bias,
@@ -535,6 +550,38 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
 
         recorded = tracker_recording(study, Tracker(rate_hz=args.tracker), seed=args.seed)
         study = dataclasses.replace(study, trajectories=recorded)
+    for f in write_study(study, args.out):
+        print(f)
+
+
+def _simulate_in_crowd(args: argparse.Namespace) -> None:
+    """``simulate --crowd DIR``: walkers with known weights among a recorded crowd."""
+    from bayes_modirl.workflow.simulate import (
+        CROWD_STEPS,
+        parse_numbers,
+        parse_weights,
+        simulate_in_crowd,
+        write_study,
+    )
+    from bayes_modirl.world.qtables import load_qtables
+    from bayes_modirl.world.worldfile import read_world
+
+    if args.world is not None or args.gamma is not None or args.tracker is not None:
+        raise InputError("--crowd walks in the crowd's own world.toml: no --world, --gamma "
+                         "or --tracker with it")  # fmt: skip
+    cfg = read_world(args.crowd / "world.toml")
+    study = simulate_in_crowd(
+        args.crowd,
+        parse_weights(args.weights, cfg.module_names),
+        args.eta,
+        walkers=args.subjects,
+        n_steps=CROWD_STEPS if args.steps is None else args.steps,
+        seed=args.seed,
+        qtables=load_qtables(cfg),
+        action_bias=None
+        if args.action_bias is None
+        else parse_numbers(args.action_bias, "action bias"),
+    )
     for f in write_study(study, args.out):
         print(f)
 

@@ -119,6 +119,56 @@ class Study:
     layouts: list[Layout] = field(repr=False)
 
 
+def _centred_bias(
+    action_bias: np.ndarray | Sequence_ | None, cfg: WorldConfig
+) -> np.ndarray | None:
+    """The walkers' action bias, checked and centred to sum to zero (``None``: none)."""
+    if action_bias is None:
+        return None
+    bias = np.asarray(action_bias, float)
+    if bias.shape != (cfg.n_actions,) or not np.all(np.isfinite(bias)):
+        raise InputError(
+            f"action bias: expected {cfg.n_actions} finite numbers (one per action), "
+            f"got {np.ravel(bias).tolist()}"
+        )
+    return bias - bias.mean()
+
+
+def _walk_tables(
+    ep: Episodes,
+    subjects: np.ndarray,
+    trials: np.ndarray,
+    cfg: WorldConfig,
+    start_time: np.ndarray | None = None,
+    step_seconds: float = STEP_SECONDS,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """``trajectories`` (one sample per step, with times and headings) and ``steps`` of
+    simulated episodes, walker ``b`` labelled ``subjects[b]``, ``trials[b]``."""
+    B, T = ep.actions.shape
+    t0 = np.zeros(B) if start_time is None else np.asarray(start_time, float)
+    traj = pd.DataFrame(
+        {
+            "subject": np.repeat(subjects, T + 1),
+            "trial": np.repeat(trials, T + 1),
+            "t": (t0[:, None] + np.arange(T + 1)[None] * step_seconds).ravel().round(6),
+            "x": ep.xy[..., 0].ravel(),
+            "y": ep.xy[..., 1].ravel(),
+            "heading": ep.heading.ravel(),
+        }
+    )
+    steps = pd.DataFrame(
+        {
+            "subject": np.repeat(subjects, T),
+            "trial": np.repeat(trials, T),
+            "step": np.tile(np.arange(T), B),
+            "action": ep.actions.ravel(),
+        }
+    )
+    for n, c in enumerate(state_columns(cfg.module_names)):
+        steps[c] = ep.states[..., n].ravel()
+    return traj, steps
+
+
 def simulate_study(
     weights: np.ndarray | Sequence_,
     eta: float | np.ndarray = 30.0,
@@ -168,15 +218,7 @@ def simulate_study(
     eta_s = np.broadcast_to(np.asarray(eta, float), (n_subjects,))
     if np.any(~(eta_s > 0)):
         raise InputError(f"eta must be positive, got {eta}")
-    bias = None
-    if action_bias is not None:
-        bias = np.asarray(action_bias, float)
-        if bias.shape != (cfg.n_actions,) or not np.all(np.isfinite(bias)):
-            raise InputError(
-                f"action bias: expected {cfg.n_actions} finite numbers (one per action), "
-                f"got {np.ravel(bias).tolist()}"
-            )
-        bias = bias - bias.mean()
+    bias = _centred_bias(action_bias, cfg)
 
     rng = np.random.default_rng(seed)
     layouts = [sample_layout(cfg, rng) for _ in range(n_subjects * n_trials)]
@@ -185,27 +227,7 @@ def simulate_study(
 
     subj_label = np.array([f"S{i + 1:02d}" for i in range(n_subjects)])[subj_of]
     trial_label = np.tile(np.arange(1, n_trials + 1), n_subjects)
-    B, T = ep.actions.shape
-    traj = pd.DataFrame(
-        {
-            "subject": np.repeat(subj_label, T + 1),
-            "trial": np.repeat(trial_label, T + 1),
-            "t": np.tile(np.arange(T + 1) * STEP_SECONDS, B).round(6),
-            "x": ep.xy[..., 0].ravel(),
-            "y": ep.xy[..., 1].ravel(),
-            "heading": ep.heading.ravel(),
-        }
-    )
-    steps = pd.DataFrame(
-        {
-            "subject": np.repeat(subj_label, T),
-            "trial": np.repeat(trial_label, T),
-            "step": np.tile(np.arange(T), B),
-            "action": ep.actions.ravel(),
-        }
-    )
-    for n, c in enumerate(state_columns(cfg.module_names)):
-        steps[c] = ep.states[..., n].ravel()
+    traj, steps = _walk_tables(ep, subj_label, trial_label, cfg)
     rows = []
     for b, lay in enumerate(layouts):
         base = {"subject": subj_label[b], "trial": trial_label[b]}
@@ -236,6 +258,115 @@ def simulate_study(
         "bayes_modirl_version": __version__,
     }
     return Study(traj, layout, steps, truth, ep, layouts)
+
+
+#: Steps each walker of :func:`simulate_in_crowd` takes by default (8 s at 0.4 s per step).
+CROWD_STEPS = 20
+
+
+def simulate_in_crowd(
+    folder: Path | str,
+    weights: np.ndarray | Sequence_,
+    eta: float | np.ndarray = 30.0,
+    *,
+    walkers: int = 30,
+    n_steps: int = CROWD_STEPS,
+    seed: int = 0,
+    qtables: QTables | None = None,
+    action_bias: np.ndarray | Sequence_ | None = None,
+) -> Study:
+    """Simulated walkers with known weights in a recorded crowd, the others replayed.
+
+    Each simulated walker takes the place of one recorded pedestrian (drawn among those
+    recorded for at least ``n_steps`` intervals): it starts where and when that one was
+    first seen, heading to its second sample, walks towards its destination, and sees the
+    walls and every other pedestrian where the recording has them at each step (one step
+    per sample interval). Its own recorded track is not in its scene.
+
+    Parameters
+    ----------
+    folder
+        A crowd as ``bayes-modirl import ewap`` writes it: ``trajectories.csv``,
+        ``layout.csv`` and ``world.toml``.
+    weights, eta, action_bias
+        As for :func:`simulate_study` (weights (N,) or (walkers, N); η scalar or
+        (walkers,)).
+    walkers
+        Simulated walkers.
+    n_steps
+        Steps each walks.
+    seed
+        Seed of which pedestrians are replaced and of the walkers' choices.
+    qtables
+        Unit Q-tables (default: those of the folder's ``world.toml``).
+
+    Returns
+    -------
+    Study
+        Subjects named as the pedestrians they replace; ``layout`` holds the recording's
+        rows shared by every subject and the replaced pedestrians' own (their goals).
+    """
+    from bayes_modirl.workflow.encode import layouts_from_table
+    from bayes_modirl.workflow.io import read_layout, read_trajectories
+    from bayes_modirl.world.worldfile import read_world
+
+    folder = Path(folder)
+    cfg = qtables.config if qtables is not None else read_world(folder / "world.toml")
+    qtables = qtables or load_qtables(cfg)
+    traj = read_trajectories(folder / "trajectories.csv")
+    table = read_layout(folder / "layout.csv", cfg.object_kinds)
+    layouts = layouts_from_table(table, str(folder / "layout.csv"), cfg)
+    per = {k: g.sort_values("t") for k, g in traj.groupby(["subject", "trial"], sort=False)}
+    dt = float(np.median(np.concatenate([np.diff(g["t"].to_numpy()) for g in per.values()])))
+    dt = round(dt, 6)  # (the recording's interval, as its text gives it)
+    long = [k for k, g in per.items() if len(g) > n_steps]
+    if len(long) < walkers:
+        raise InputError(
+            f"{folder}: {len(long)} pedestrians are recorded for {n_steps} intervals or "
+            f"more; {walkers} walkers asked for (fewer walkers, or fewer steps)"
+        )
+    rng = np.random.default_rng(seed)
+    chosen = [long[i] for i in sorted(rng.choice(len(long), size=walkers, replace=False))]
+    first = np.array([per[k][["x", "y"]].to_numpy()[:2] for k in chosen])  # (B, 2, 2)
+    d = first[:, 1] - first[:, 0]
+    w = np.asarray(weights, float)
+    w = np.broadcast_to(w, (walkers, len(cfg.modules))) if w.ndim == 1 else w
+    for row in w:
+        parse_weights(row, cfg.modules)
+    bias = _centred_bias(action_bias, cfg)
+    t0 = np.array([per[k]["t"].iloc[0] for k in chosen])
+    ep = simulate(
+        [layouts[k if layouts.per_subject else (k[1],)] for k in chosen], w, eta, qtables,
+        n_steps, rng, start_xy=first[:, 0], start_heading=np.arctan2(d[:, 1], d[:, 0]),
+        action_bias=bias, start_time=t0, step_seconds=dt, subjects=[k[0] for k in chosen],
+    )  # fmt: skip
+    names = np.array([k[0] for k in chosen])
+    trials = np.array([k[1] for k in chosen])
+    out_traj, steps = _walk_tables(ep, names, trials, cfg, t0, dt)
+    own = table["subject"].isin(names) if "subject" in table.columns else False
+    shared = (table["subject"] == "") if "subject" in table.columns else True
+    eta_b = np.broadcast_to(np.asarray(eta, float), (walkers,))
+    truth = {
+        "synthetic": True,
+        "crowd": str(folder),
+        "modules": list(cfg.module_names),
+        "weights": {
+            n: dict(zip(cfg.module_names, map(float, w[i]), strict=True))
+            for i, n in enumerate(names)
+        },
+        "eta": {n: float(eta_b[i]) for i, n in enumerate(names)},
+        "action_bias": None if bias is None else bias.tolist(),
+        "n_subjects": walkers,
+        "n_trials": 1,
+        "n_steps": n_steps,
+        "step_seconds": dt,
+        "seed": seed,
+        "world": cfg.to_dict(),
+        "qtables_key": cfg.key(),
+        "bayes_modirl_version": __version__,
+    }
+    layout_rows = table[shared | own].reset_index(drop=True)
+    return Study(out_traj, layout_rows, steps, truth, ep, [layouts[k] for k in chosen])
 
 
 def tracker_recording(

@@ -24,6 +24,10 @@ from bayes_modirl.errors import InputError
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.geometry import Walkway
 
+#: Seconds by which a moment may lie outside a moving object's first and last sample and
+#: still see it there (times written to text files round to microseconds).
+TIME_TOLERANCE = 1e-6
+
 
 @dataclass(frozen=True)
 class Tracks:
@@ -115,14 +119,18 @@ class Tracks:
             Shape (B, K, 2), linear between an object's samples (``nan`` where it is not
             recorded).
         present : numpy.ndarray
-            Shape (B, K) bool: the moment lies within the object's first and last sample.
+            Shape (B, K) bool: the moment lies within the object's first and last sample
+            (to :data:`TIME_TOLERANCE`).
         """
         times = np.asarray(times, float)
         B, K = len(times), len(self.ids)
         pos = np.full((B, K, 2), np.nan)
         first = self.t[:, 0] if K else np.zeros(0)
         last = np.nanmax(self.t, axis=1) if K else np.zeros(0)
-        present = (times[:, None] >= first[None]) & (times[:, None] <= last[None])
+        # (within a microsecond: recorded times in text and a walker's clock agree to that)
+        present = (times[:, None] >= first[None] - TIME_TOLERANCE) & (
+            times[:, None] <= last[None] + TIME_TOLERANCE
+        )
         for k in np.flatnonzero(present.any(axis=0)):
             ok = np.isfinite(self.t[k])
             sel = present[:, k]

@@ -10,6 +10,7 @@ turns, steps. Many episodes are simulated at once (arrays carry a leading episod
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +18,7 @@ import numpy as np
 from bayes_modirl.errors import InputError
 from bayes_modirl.world.config import WorldConfig
 from bayes_modirl.world.geometry import Walkway, advance
-from bayes_modirl.world.layout import Layout
+from bayes_modirl.world.layout import Layout, scene_objects
 from bayes_modirl.world.modules import Scene, nearest_object
 from bayes_modirl.world.qtables import QTables
 
@@ -102,6 +103,54 @@ def _pad(arrays: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return out, mask
 
 
+def _points_only(layout: Layout, kind: str) -> bool:
+    return not len(layout.segments.get(kind, ())) and not len(layout.tracks.get(kind, ()))
+
+
+def _check_dynamic(
+    dynamic: list[str],
+    cfg: WorldConfig,
+    layouts: list[Layout],
+    start_time: np.ndarray | None,
+    step_seconds: float | None,
+) -> None:
+    """Walls and moving objects are not collected; moving ones need the walkers' clocks."""
+    collected = [k for k in dynamic if k in cfg.consumed_kinds]
+    if collected:
+        raise InputError(
+            f"simulating: a collect module looks at {collected[0]!r}, whose objects include "
+            "walls or moving objects; only points that do not move can be collected"
+        )
+    if any(lay.moves for lay in layouts) and (start_time is None or not step_seconds):
+        raise InputError(
+            "simulating among moving objects needs each walker's start_time and the "
+            "step_seconds of one step"
+        )
+
+
+def _seen(
+    layouts: list[Layout],
+    kind: str,
+    xy: np.ndarray,
+    now: np.ndarray | None,
+    names: list[str | None],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Objects of one kind as each walker sees them now, padded: positions (B, K, 2),
+    alive (B, K), companions (B, K)."""
+    per = [
+        scene_objects(lay, [kind], xy[b : b + 1], None if now is None else now[b : b + 1], names[b])
+        for b, lay in enumerate(layouts)
+    ]
+    K = max(p[0][kind].shape[1] for p in per)
+    pos = np.full((len(layouts), K, 2), np.nan)
+    alive = np.zeros((len(layouts), K), bool)
+    comp = np.zeros((len(layouts), K), bool)
+    for b, (o, a, c) in enumerate(per):
+        k = o[kind].shape[1]
+        pos[b, :k], alive[b, :k], comp[b, :k] = o[kind][0], a[kind][0], c[kind][0]
+    return pos, alive, comp
+
+
 def _distinct_walkways(layouts: list[Layout]) -> tuple[list[Walkway], np.ndarray]:
     """The layouts' distinct walkways and the index of each layout's (0 without one)."""
     walkways: list[Walkway] = []
@@ -151,6 +200,9 @@ def simulate(
     start_xy: np.ndarray | None = None,
     start_heading: np.ndarray | None = None,
     action_bias: np.ndarray | None = None,
+    start_time: np.ndarray | None = None,
+    step_seconds: float | None = None,
+    subjects: Sequence[str] | None = None,
 ) -> Episodes:
     """Walk ``n_steps`` in each layout with softmax action selection.
 
@@ -176,6 +228,14 @@ def simulate(
         Intrinsic preference of each action, added to the logits, shape (A,) or one per
         walker (B, A) (default none): the walker picks actions by
         ``softmax(η Σₙ wₙ Q₁⁽ⁿ⁾ + b)``.
+    start_time, step_seconds
+        Each walker's time at its start (s), shape (B,), and the duration of one step:
+        needed when an object of the layouts moves (a recorded crowd, replayed: step ``t``
+        of walker ``b`` sees the others where they are at ``start_time[b] + t ·
+        step_seconds``).
+    subjects
+        Each walker's name, length B: its own track among the moving objects is not seen,
+        and its group (:attr:`Layout.groups`) decides its companions.
 
     Returns
     -------
@@ -193,16 +253,17 @@ def simulate(
         raise ValueError(
             f"action_bias must have shape ({q.shape[2]},) or ({B}, {q.shape[2]}), got {bias.shape}"
         )
-    if not all(lay.only_points for lay in layouts):
-        raise InputError(
-            "simulating walkers among walls or moving objects is not supported yet: "
-            "the simulator's layouts hold points that do not move"
-        )
     walkways, walkway_index = _distinct_walkways(layouts)
-    kinds = list(dict.fromkeys([*cfg.object_kinds, *(k for lay in layouts for k in lay.objects)]))
-    objects, alive = {}, {}
+    kinds = list(dict.fromkeys([*cfg.object_kinds, *(k for lay in layouts for k in lay.kinds)]))
+    # kinds with walls or moving objects are seen anew at every step; the others are padded
+    # once and vanish when collected
+    dynamic = [k for k in kinds if any(not _points_only(lay, k) for lay in layouts)]
+    _check_dynamic(dynamic, cfg, layouts, start_time, step_seconds)
+    names = [None] * B if subjects is None else [str(s) for s in subjects]
+    objects, alive, companion = {}, {}, {}
     for kind in kinds:
-        objects[kind], alive[kind] = _pad([lay.of(kind) for lay in layouts])
+        if kind not in dynamic:
+            objects[kind], alive[kind] = _pad([lay.of(kind) for lay in layouts])
     consumed = [k for k in cfg.consumed_kinds if k in objects]
 
     if start_xy is None or start_heading is None:
@@ -223,7 +284,10 @@ def simulate(
     xy[:, 0], heading[:, 0] = xy_now, h_now
     turns = cfg.turns_rad
     for t in range(T):
-        scene = Scene(xy_now, h_now, objects, alive, tuple(walkways), walkway_index)
+        for kind in dynamic:
+            now = None if start_time is None else np.asarray(start_time, float) + t * step_seconds
+            objects[kind], alive[kind], companion[kind] = _seen(layouts, kind, xy_now, now, names)
+        scene = Scene(xy_now, h_now, objects, alive, tuple(walkways), walkway_index, companion)
         s = observe(scene, cfg)
         logits = eta_b[:, None] * np.einsum("bn,bna->ba", w, q[np.arange(N), s]) + bias
         a = np.argmax(logits + rng.gumbel(size=logits.shape), axis=1)
@@ -233,6 +297,8 @@ def simulate(
                 continue
             d = np.hypot(*(objects[kind] - xy_now[:, None, :]).transpose(2, 0, 1))
             near = d < cfg.reach(kind)
+            if kind in dynamic:
+                near &= alive[kind]  # (not a walker's own recorded track, nor padding)
             if kind in touched_at:
                 hit = alive[kind] & near
                 touched_at[kind][hit] = t
