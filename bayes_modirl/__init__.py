@@ -78,6 +78,7 @@ from bayes_modirl.workflow.sampler_comparison import (
 from bayes_modirl.workflow.simulate import (
     Study,
     parse_weights,
+    simulate_in_crowd,
     simulate_study,
     tracker_recording,
     write_study,
@@ -85,7 +86,7 @@ from bayes_modirl.workflow.simulate import (
 from bayes_modirl.workflow.sparse import fit_sparse
 from bayes_modirl.world.config import MODULES, WorldConfig
 from bayes_modirl.world.geometry import Walkway
-from bayes_modirl.world.layout import Layout, sample_layout
+from bayes_modirl.world.layout import Layout, Tracks, sample_layout
 from bayes_modirl.world.modules import (
     Module,
     ObjectModule,
@@ -122,6 +123,7 @@ __all__ = [
     "StudyFit",
     "SubjectFit",
     "Tracker",
+    "Tracks",
     "Walkway",
     "WalkwayModule",
     "WorldConfig",
@@ -164,6 +166,7 @@ __all__ = [
     "reproduce",
     "sample_layout",
     "simulate",
+    "simulate_in_crowd",
     "simulate_study",
     "steps_arrays",
     "steps_world",

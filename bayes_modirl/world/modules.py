@@ -277,9 +277,9 @@ class ObjectModule(Module):
     gamma
         Discount factor.
     companions
-        Objects that walk in the walker's group (:attr:`Layout.groups
-        <bayes_modirl.world.layout.Layout.groups>`): ``"include"`` (seen like any other),
-        ``"exclude"`` (not seen) or ``"only"`` (the only ones seen: a module of their own).
+        Objects that walk in the walker's group (``Layout.groups``): ``"include"`` (seen
+        like any other), ``"exclude"`` (not seen) or ``"only"`` (the only ones seen: a
+        module of their own).
     radius
         Contact at this distance (m) instead of ``contact_radius``, e.g. a destination
         reached within a metre: the module sees the distance less ``radius −

@@ -235,7 +235,7 @@ def simulate(
         step_seconds``).
     subjects
         Each walker's name, length B: its own track among the moving objects is not seen,
-        and its group (:attr:`Layout.groups`) decides its companions.
+        and its group (``Layout.groups``) decides its companions.
 
     Returns
     -------

@@ -8,7 +8,13 @@ import pytest
 import bayes_modirl as bm
 from bayes_modirl.errors import InputError
 from bayes_modirl.workflow.cli import main
-from bayes_modirl.workflow.ewap import FRAMES_PER_SECOND, GOAL_RADIUS, import_ewap
+from bayes_modirl.workflow.ewap import (
+    FRAMES_PER_SECOND,
+    GOAL_RADIUS,
+    PEDESTRIAN_RADIUS,
+    WALL_RADIUS,
+    import_ewap,
+)
 from bayes_modirl.world.encoders import encode_object
 from bayes_modirl.world.worldfile import read_world
 
@@ -74,6 +80,7 @@ def test_a_sequence_becomes_files_that_encode_reads(tmp_path, capsys):
     assert world.module_names == ("goal", "wall", "pedestrian")
     assert world.step_length == 0.6 and world.module("goal").radius == GOAL_RADIUS
     assert world.module("pedestrian").companions == "exclude"
+    assert (world.module("pedestrian").radius, world.module("wall").radius) == (0.5, 0.3)
     # encode runs on them as they are: P1 sees the wall 2 m to its right, its destination
     # ahead (reached within a metre), and of the others only P4 (P2 and P3 are its
     # companions) while P4 is recorded
@@ -84,11 +91,12 @@ def test_a_sequence_becomes_files_that_encode_reads(tmp_path, capsys):
     p1 = s[s["subject"] == "P1"]
     k = np.arange(1, len(p1) + 1)  # the steps start at the second sample (no heading given)
     x, t, zero = 0.6 * k, 0.4 * k, 0.0 * k
-    np.testing.assert_array_equal(p1["s_wall"], encode_object(zero + 2, zero - np.pi / 2, world))
+    wall = zero + 2 - (WALL_RADIUS - 0.2)  # (seen nearer by its contact radius)
+    np.testing.assert_array_equal(p1["s_wall"], encode_object(wall, zero - np.pi / 2, world))
     seen = np.where(x < 10 - GOAL_RADIUS - 0.6, 10 - x - (GOAL_RADIUS - 0.2), np.inf)
     np.testing.assert_array_equal(p1["s_goal"], encode_object(seen, zero, world))
     p4 = np.stack([5.0 + 1.0 * t - x, 3.0 + zero], axis=1)
-    d4 = np.where(t <= 0.8, np.hypot(*p4.T), np.inf)
+    d4 = np.where(t <= 0.8, np.hypot(*p4.T) - (PEDESTRIAN_RADIUS - 0.2), np.inf)
     b4 = np.where(t <= 0.8, np.arctan2(p4[:, 1], p4[:, 0]), 0.0)
     np.testing.assert_array_equal(p1["s_pedestrian"], encode_object(d4, b4, world))
 
