@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 import bayes_modirl as bm
-from bayes_modirl.workflow.ewap import crowd_world
+from bayes_modirl.workflow.ewap import PEDESTRIAN_RADIUS, crowd_world
 
 SETS = {
     "goal + wall": ["goal", "wall"],
@@ -42,9 +42,12 @@ def world(step_length: float) -> bm.WorldConfig:
     """The imported crowd world with the two other ways of seeing companions added."""
     base = crowd_world(step_length)
     extra = (
-        bm.ObjectModule("companion", objects="pedestrian", kind="avoid", companions="only"),
-        bm.ObjectModule("everyone", objects="pedestrian", kind="avoid"),
-    )
+        bm.ObjectModule(
+            "companion", objects="pedestrian", kind="avoid", companions="only",
+            radius=PEDESTRIAN_RADIUS,
+        ),
+        bm.ObjectModule("everyone", objects="pedestrian", kind="avoid", radius=PEDESTRIAN_RADIUS),
+    )  # fmt: skip
     return base.replace(modules=(*base.modules, *extra))
 
 

@@ -211,37 +211,38 @@ def encode_steps(
     EncodedTrial
     """
     T = len(actions)
-    if not layout.only_points:
-        return _encode_among(pos, heading, actions, after, layout, cfg, times, subject)
-    # objects of a consumed kind vanish after the step that first enters contact (as in the
-    # simulator); other kinds stay
-    objects, alive = {}, {}
-    for kind in dict.fromkeys([*cfg.object_kinds, *layout.objects]):
-        pts = layout.of(kind)
-        objects[kind] = np.broadcast_to(pts, (T, *pts.shape))
-        alive[kind] = np.ones((T, len(pts)), bool)
-        if kind in cfg.consumed_kinds and len(pts):
-            first = first_contact(after, pts, cfg.reach(kind))
-            alive[kind] = np.arange(T)[:, None] <= first[None, :]
+    companion: dict[str, np.ndarray] = {}
+    if layout.only_points:
+        # objects of a consumed kind vanish after the step that first enters contact (as in
+        # the simulator); other kinds stay
+        objects, alive = {}, {}
+        for kind in dict.fromkeys([*cfg.object_kinds, *layout.objects]):
+            pts = layout.of(kind)
+            objects[kind] = np.broadcast_to(pts, (T, *pts.shape))
+            alive[kind] = np.ones((T, len(pts)), bool)
+            if kind in cfg.consumed_kinds and len(pts):
+                first = first_contact(after, pts, cfg.reach(kind))
+                alive[kind] = np.arange(T)[:, None] <= first[None, :]
+    else:
+        objects, alive, companion = _seen_among(pos, after, layout, cfg, times, subject)
     walkways = () if layout.walkway is None else (layout.walkway,)
-    scene = Scene(pos, heading, objects, alive, walkways, np.zeros(T, int))
+    scene = Scene(pos, heading, objects, alive, walkways, np.zeros(T, int), companion)
     return EncodedTrial(observe(scene, cfg), np.asarray(actions), pos, heading)
 
 
-def _encode_among(
+def _seen_among(
     pos: np.ndarray,
-    heading: np.ndarray,
-    actions: np.ndarray,
     after: np.ndarray,
     layout: Layout,
     cfg: WorldConfig,
     times: np.ndarray | None,
     subject: str | None,
-) -> EncodedTrial:
-    """:func:`encode_steps` in a layout with walls or moving objects: each step sees them
-    where they are at its start; an object of a collected kind vanishes after the first step
-    that ends within its reach (:meth:`WorldConfig.reach`) of where it is then."""
-    T = len(actions)
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """What the steps of :func:`encode_steps` see in a layout with walls or moving objects:
+    each step sees them where they are at its start; an object of a collected kind vanishes
+    after the first step that ends within its reach (``WorldConfig.reach``) of where it is
+    then. Returns objects, alive and companions per kind (:func:`scene_objects`)."""
+    T = len(pos)
     kinds = list(dict.fromkeys([*cfg.object_kinds, *layout.kinds]))
     objects, alive, companion = scene_objects(layout, kinds, pos, times, subject)
     for kind in cfg.consumed_kinds:
@@ -252,6 +253,4 @@ def _encode_among(
         hit = alive[kind] & (d < cfg.reach(kind))
         first = np.where(hit.any(axis=0), hit.argmax(axis=0), T)
         alive[kind] = alive[kind] & (np.arange(T)[:, None] <= first[None, :])
-    walkways = () if layout.walkway is None else (layout.walkway,)
-    scene = Scene(pos, heading, objects, alive, walkways, np.zeros(T, int), companion)
-    return EncodedTrial(observe(scene, cfg), np.asarray(actions), pos, heading)
+    return objects, alive, companion
