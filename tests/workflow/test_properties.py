@@ -142,7 +142,7 @@ def maybe_missing(values: st.SearchStrategy[float]) -> st.SearchStrategy[float]:
 @st.composite
 def cell_text(draw, kind: str, value) -> str:
     """How a value of a column kind is written (``value`` nan: a missing number)."""
-    if kind == "text":
+    if kind in ("text", "text?"):  # (text?: may be empty, as a layout's shared rows' subject)
         return draw(pad(value))
     if kind == "int":
         forms = [str(value), f"{value}.0", f" {value}", f"{value} "]
@@ -267,7 +267,7 @@ TRAJECTORIES = Format(
 LAYOUT = Format(
     "layout.csv",
     io.read_layout,
-    {"subject": "text", "trial": "text", "kind": "kind", "x": "float", "y": "float"}
+    {"subject": "text?", "trial": "text", "kind": "kind", "x": "float", "y": "float"}
     | {"radius": "float?", "width": "float?"},
     ["trial", "kind", "x", "y"],
     lambda cols: [
