@@ -91,20 +91,6 @@ class Tracks:
     def __len__(self) -> int:
         return len(self.ids)
 
-    def __add__(self, other: Tracks) -> Tracks:
-        """Both sets of objects (padded to the longer track)."""
-        M = max(self.t.shape[1], other.t.shape[1])
-
-        def pad(tr: Tracks) -> tuple[np.ndarray, np.ndarray]:
-            k, m = tr.t.shape
-            t = np.full((k, M), np.nan)
-            xy = np.full((k, M, 2), np.nan)
-            t[:, :m], xy[:, :m] = tr.t, tr.xy
-            return t, xy
-
-        (t1, p1), (t2, p2) = pad(self), pad(other)
-        return Tracks((*self.ids, *other.ids), np.concatenate([t1, t2]), np.concatenate([p1, p2]))
-
     def at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Where every object is at given moments.
 
