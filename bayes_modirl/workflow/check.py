@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from bayes_modirl.workflow.encode import encode_study, layouts_from_table
+from bayes_modirl.workflow.encode import TrialLayouts, encode_study, layouts_from_table
 from bayes_modirl.workflow.files import staged_folder
 from bayes_modirl.workflow.io import read_layout, read_trajectories
 from bayes_modirl.workflow.plots import kind_color
@@ -377,10 +377,10 @@ def recording_route(
     }
 
 
-def _layout_keys(traj: pd.DataFrame, lay: pd.DataFrame) -> list[tuple]:
+def _layout_keys(traj: pd.DataFrame, layouts: TrialLayouts) -> list[tuple]:
     """The layout key of every trial of a recording."""
     pairs = traj[["subject", "trial"]].drop_duplicates().astype(str).itertuples(index=False)
-    return [tuple(p) if "subject" in lay.columns else (p[1],) for p in pairs]
+    return [tuple(p) if layouts.per_subject else (p[1],) for p in pairs]
 
 
 def _trial_table(traj: pd.DataFrame) -> pd.DataFrame:
@@ -428,12 +428,11 @@ def _samples_per_step(traj: pd.DataFrame, cfg: WorldConfig) -> float:
 
 
 def _geometry(
-    traj: pd.DataFrame, layout: pd.DataFrame, cfg: WorldConfig, step: float
+    traj: pd.DataFrame, layouts: TrialLayouts, cfg: WorldConfig, step: float
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], np.ndarray]:
     """Heading changes (deg), walkway distances (in half-widths of each trial's walkway),
     nearest-object distances (m) per resampled point, and the sway of dense trials."""
-    layouts = layouts_from_table(layout, "layout", cfg)
-    per_subject = "subject" in layout.columns
+    per_subject = layouts.per_subject
     turns, rho, sway = [], [], []
     near: dict[str, list[np.ndarray]] = {k: [] for k in cfg.object_kinds}
     for (subject, trial), g in traj.groupby(["subject", "trial"], sort=False):
@@ -506,7 +505,8 @@ def check_recording(
     spacing = float(trials["sample_spacing_m"].median())
     first = suggest_world(spacing, np.zeros(0), cfg)
     step = first.get("step_length", cfg.step_length)
-    turns, rho, near, sway = _geometry(traj, lay, cfg, step)
+    layouts = layouts_from_table(lay, str(layout), cfg)
+    turns, rho, near, sway = _geometry(traj, layouts, cfg, step)
     share = np.bincount(steps["action"], minlength=cfg.n_actions) / max(len(steps), 1)
     suggestion = suggest_world(spacing, turns, cfg)
     route = recording_route(
@@ -515,9 +515,8 @@ def check_recording(
         (str(trajectories), str(layout), None if world_file is None else str(world_file)),
         suggestion,
         headings="heading" in traj.columns,
-        points_only=all(layouts_from_table(lay, str(layout), cfg)[k].only_points
-                        for k in _layout_keys(traj, lay)),
-    )  # fmt: skip
+        points_only=all(layouts[k].only_points for k in _layout_keys(traj, layouts)),
+    )
     report = CheckReport(
         trials,
         turns,
