@@ -119,19 +119,58 @@ class Study:
     layouts: list[Layout] = field(repr=False)
 
 
-def _centred_bias(
-    action_bias: np.ndarray | Sequence_ | None, cfg: WorldConfig
-) -> np.ndarray | None:
-    """The walkers' action bias, checked and centred to sum to zero (``None``: none)."""
+def _walkers(
+    weights: np.ndarray | Sequence_,
+    eta: float | np.ndarray,
+    n: int,
+    cfg: WorldConfig,
+    action_bias: np.ndarray | Sequence_ | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """The ``n`` walkers' weights (n, N) and η (n,), checked, and their action bias, checked
+    and centred to sum to zero (``None``: none)."""
+    w = np.asarray(weights, float)
+    w = np.broadcast_to(w, (n, len(cfg.modules))) if w.ndim == 1 else w
+    for row in w:
+        parse_weights(row, cfg.modules)  # validates
+    eta_n = np.broadcast_to(np.asarray(eta, float), (n,))
+    if np.any(~(eta_n > 0)):
+        raise InputError(f"eta must be positive, got {eta}")
     if action_bias is None:
-        return None
+        return w, eta_n, None
     bias = np.asarray(action_bias, float)
     if bias.shape != (cfg.n_actions,) or not np.all(np.isfinite(bias)):
         raise InputError(
             f"action bias: expected {cfg.n_actions} finite numbers (one per action), "
             f"got {np.ravel(bias).tolist()}"
         )
-    return bias - bias.mean()
+    return w, eta_n, bias - bias.mean()
+
+
+def _truth(
+    cfg: WorldConfig,
+    names: Sequence_,
+    w: np.ndarray,
+    eta: np.ndarray,
+    bias: np.ndarray | None,
+    seed: int,
+    sizes: dict[str, Any],
+) -> dict[str, Any]:
+    """``truth.json`` of simulated walkers: walker ``i`` is ``names[i]``."""
+    return {
+        "synthetic": True,
+        "modules": list(cfg.module_names),
+        "weights": {
+            str(s): dict(zip(cfg.module_names, map(float, w[i]), strict=True))
+            for i, s in enumerate(names)
+        },
+        "eta": {str(s): float(eta[i]) for i, s in enumerate(names)},
+        "action_bias": None if bias is None else bias.tolist(),
+        **sizes,
+        "seed": seed,
+        "world": cfg.to_dict(),
+        "qtables_key": cfg.key(),
+        "bayes_modirl_version": __version__,
+    }
 
 
 def _walk_tables(
@@ -211,14 +250,7 @@ def simulate_study(
         raise InputError(f"steps must be at least 1, got {n_steps}")
     qtables = qtables or load_qtables(config or WorldConfig())
     cfg = qtables.config
-    w = np.asarray(weights, float)
-    w = np.broadcast_to(w, (n_subjects, len(cfg.modules))) if w.ndim == 1 else w
-    for row in w:
-        parse_weights(row, cfg.modules)  # validates
-    eta_s = np.broadcast_to(np.asarray(eta, float), (n_subjects,))
-    if np.any(~(eta_s > 0)):
-        raise InputError(f"eta must be positive, got {eta}")
-    bias = _centred_bias(action_bias, cfg)
+    w, eta_s, bias = _walkers(weights, eta, n_subjects, cfg, action_bias)
 
     rng = np.random.default_rng(seed)
     layouts = [sample_layout(cfg, rng) for _ in range(n_subjects * n_trials)]
@@ -240,23 +272,9 @@ def simulate_study(
             for x, y in lay.walkway.points
         ]
     layout = pd.DataFrame(rows, columns=["subject", "trial", "kind", "x", "y", "radius", "width"])
-    truth = {
-        "synthetic": True,
-        "modules": list(cfg.module_names),
-        "weights": {
-            s: dict(zip(cfg.module_names, map(float, w[i]), strict=True))
-            for i, s in enumerate(f"S{i + 1:02d}" for i in range(n_subjects))
-        },
-        "eta": {f"S{i + 1:02d}": float(eta_s[i]) for i in range(n_subjects)},
-        "action_bias": None if bias is None else bias.tolist(),
-        "n_subjects": n_subjects,
-        "n_trials": n_trials,
-        "n_steps": n_steps,
-        "seed": seed,
-        "world": cfg.to_dict(),
-        "qtables_key": cfg.key(),
-        "bayes_modirl_version": __version__,
-    }
+    subjects = [f"S{i + 1:02d}" for i in range(n_subjects)]
+    sizes = {"n_subjects": n_subjects, "n_trials": n_trials, "n_steps": n_steps}
+    truth = _truth(cfg, subjects, w, eta_s, bias, seed, sizes)
     return Study(traj, layout, steps, truth, ep, layouts)
 
 
@@ -329,14 +347,10 @@ def simulate_in_crowd(
     chosen = [long[i] for i in sorted(rng.choice(len(long), size=walkers, replace=False))]
     first = np.array([per[k][["x", "y"]].to_numpy()[:2] for k in chosen])  # (B, 2, 2)
     d = first[:, 1] - first[:, 0]
-    w = np.asarray(weights, float)
-    w = np.broadcast_to(w, (walkers, len(cfg.modules))) if w.ndim == 1 else w
-    for row in w:
-        parse_weights(row, cfg.modules)
-    bias = _centred_bias(action_bias, cfg)
+    w, eta_b, bias = _walkers(weights, eta, walkers, cfg, action_bias)
     t0 = np.array([per[k]["t"].iloc[0] for k in chosen])
     ep = simulate(
-        [layouts[k if layouts.per_subject else (k[1],)] for k in chosen], w, eta, qtables,
+        [layouts[k if layouts.per_subject else (k[1],)] for k in chosen], w, eta_b, qtables,
         n_steps, rng, start_xy=first[:, 0], start_heading=np.arctan2(d[:, 1], d[:, 0]),
         action_bias=bias, start_time=t0, step_seconds=dt, subjects=[k[0] for k in chosen],
     )  # fmt: skip
@@ -345,26 +359,8 @@ def simulate_in_crowd(
     out_traj, steps = _walk_tables(ep, names, trials, cfg, t0, dt)
     own = table["subject"].isin(names) if "subject" in table.columns else False
     shared = (table["subject"] == "") if "subject" in table.columns else True
-    eta_b = np.broadcast_to(np.asarray(eta, float), (walkers,))
-    truth = {
-        "synthetic": True,
-        "crowd": str(folder),
-        "modules": list(cfg.module_names),
-        "weights": {
-            n: dict(zip(cfg.module_names, map(float, w[i]), strict=True))
-            for i, n in enumerate(names)
-        },
-        "eta": {n: float(eta_b[i]) for i, n in enumerate(names)},
-        "action_bias": None if bias is None else bias.tolist(),
-        "n_subjects": walkers,
-        "n_trials": 1,
-        "n_steps": n_steps,
-        "step_seconds": dt,
-        "seed": seed,
-        "world": cfg.to_dict(),
-        "qtables_key": cfg.key(),
-        "bayes_modirl_version": __version__,
-    }
+    sizes = {"n_subjects": walkers, "n_trials": 1, "n_steps": n_steps, "step_seconds": dt}
+    truth = _truth(cfg, names, w, eta_b, bias, seed, {"crowd": str(folder), **sizes})
     layout_rows = table[shared | own].reset_index(drop=True)
     return Study(out_traj, layout_rows, steps, truth, ep, [layouts[k] for k in chosen])
 

@@ -283,9 +283,10 @@ def simulate(
     widths = np.array([lay.walkway.width if lay.walkway is not None else 0.0 for lay in layouts])
     xy[:, 0], heading[:, 0] = xy_now, h_now
     turns = cfg.turns_rad
+    t0 = None if start_time is None else np.asarray(start_time, float)
     for t in range(T):
+        now = None if t0 is None else t0 + t * step_seconds
         for kind in dynamic:
-            now = None if start_time is None else np.asarray(start_time, float) + t * step_seconds
             objects[kind], alive[kind], companion[kind] = _seen(layouts, kind, xy_now, now, names)
         scene = Scene(xy_now, h_now, objects, alive, tuple(walkways), walkway_index, companion)
         s = observe(scene, cfg)
