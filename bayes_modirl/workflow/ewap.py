@@ -186,7 +186,8 @@ def read_obsmat(path: Path | str) -> pd.DataFrame:
             f"{path}, line {r['line']}: pedestrian {r['subject'][1:]} is annotated twice in "
             f"frame {a[int(np.flatnonzero(twice)[0]), 0]:g}"
         )
-    return df.sort_values(["subject", "t"], kind="stable").drop(columns="line")
+    # pedestrians in the order of their ids, each one's samples in time order
+    return df.iloc[np.lexsort((df["t"].to_numpy(), ids))].drop(columns="line")
 
 
 def _walls(path: Path) -> np.ndarray:
@@ -344,15 +345,12 @@ def import_ewap(
                 "reason": reason,
             }
         )
-    peds = pd.DataFrame(rows)
-    peds = peds.iloc[np.argsort([_num(s) for s in peds["subject"]], kind="stable")]
-    peds = peds.reset_index(drop=True)
+    peds = pd.DataFrame(rows)  # (in the order of the ids, as read_obsmat gives them)
     kept = peds[peds["kept"]]
     if kept.empty:
         raise InputError(f"{seq}: no pedestrian has {min_samples} samples or more")
     traj = obs[obs["subject"].isin(kept["subject"])]
     traj = traj.assign(trial=TRIAL)[["subject", "trial", "t", "x", "y"]]
-    traj = traj.iloc[np.argsort([_num(s) for s in traj["subject"]], kind="stable")]
     layout = _layout(walls, kept, obs, groups)
     with staged_folder(out) as tmp:
         traj.to_csv(tmp / "trajectories.csv", index=False)
