@@ -43,13 +43,33 @@ def pytest_unconfigure(config):
             os.environ.pop(name, None)
 
 
+#: Memory mappings a test process may hold before :func:`_release_compiled_programs` drops
+#: JAX's compiled programs (the kernel's limit, ``vm.max_map_count``, is 65530 by default).
+MAX_MAPPINGS = 20_000
+
+
+def _mappings() -> int | None:
+    """How many memory mappings this process holds (None where /proc is not there)."""
+    try:
+        with open("/proc/self/maps", "rb") as maps:
+            return sum(1 for _ in maps)
+    except OSError:
+        return None
+
+
 @pytest.fixture(scope="module", autouse=True)
 def _release_compiled_programs():
-    """Drop JAX's compiled programs after every test module. Each one holds a few memory
-    mappings, and one process of the whole suite compiles thousands: past the kernel's
-    limit (``vm.max_map_count``, 65530 here) XLA fails with "Failed to materialize
-    symbols" (LLVM: "Cannot allocate memory") although memory is free."""
+    """Drop JAX's compiled programs after a test module once the process holds many memory
+    mappings. Each compiled program holds a few, and one process of the whole suite
+    compiles thousands: past the kernel's limit (``vm.max_map_count``, 65530 here) XLA
+    fails with "Failed to materialize symbols" (LLVM: "Cannot allocate memory") although
+    memory is free. Below :data:`MAX_MAPPINGS` the programs are kept, so that the next
+    module's fits of the same shapes compile nothing (where /proc is not there, they are
+    dropped after every module)."""
     yield
+    held = _mappings()
+    if held is not None and held < MAX_MAPPINGS:
+        return
     import gc
 
     import jax
