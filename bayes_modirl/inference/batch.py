@@ -8,7 +8,7 @@ the same shape. The batched estimators (:func:`~bayes_modirl.inference.mle.fit_m
 :func:`jax.vmap`-ed over the data sets, on fixed-size chunks of them: every chunk reuses the
 same compilation (the last one is padded by repeating a data set), memory stays bounded, and
 a progress bar can advance chunk by chunk. This module holds what they share: the argument
-checks, the chunked map and the result type.
+checks, the chunked map (and its float64 form for the optimisers) and the result type.
 """
 
 from __future__ import annotations
@@ -19,12 +19,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from bayes_modirl.errors import InputError
 from bayes_modirl.inference._validate import check_data
 
-__all__ = ["BatchEstimate", "batch_seeds", "check_batch", "map_chunks"]
+__all__ = ["BatchEstimate", "batch_seeds", "check_batch", "float64_chunks", "map_chunks"]
 
 
 @dataclass(frozen=True)
@@ -185,3 +187,34 @@ def map_chunks(
             outputs.append(jax.tree.map(lambda x, k=stop - start: np.asarray(x)[:k], out))
             bar.update(stop - start)
     return jax.tree.map(lambda *xs: np.concatenate(xs, axis=0), *outputs)
+
+
+def float64_chunks(
+    fit_chunk: Callable[..., Any], *shared: ArrayLike, **static: Any
+) -> Callable[[np.ndarray, np.ndarray, np.ndarray], Any]:
+    """A chunk function for :func:`map_chunks` that fits in float64.
+
+    Parameters
+    ----------
+    fit_chunk : callable
+        ``fit_chunk(F, actions, mask, *shared, **static)``, a jitted fit of a chunk of C data
+        sets: ``F`` (C, T, N, A), ``actions`` and ``mask`` (C, T).
+    *shared : float or array_like
+        Arguments the same for every data set (e.g. eta (), alpha (N,)), passed as float64.
+    **static
+        ``fit_chunk``'s static keyword arguments.
+
+    Returns
+    -------
+    callable
+        ``run(F_c, a_c, m_c)`` for :func:`map_chunks`: ``fit_chunk`` on the chunk with ``F_c``
+        and ``shared`` as float64, inside :func:`jax.enable_x64` (in whichever thread runs
+        the chunk).
+    """
+
+    def run(F_c: np.ndarray, a_c: np.ndarray, m_c: np.ndarray) -> Any:
+        with jax.enable_x64(True):
+            wide = (jnp.asarray(x, jnp.float64) for x in shared)
+            return fit_chunk(jnp.asarray(F_c, jnp.float64), a_c, m_c, *wide, **static)
+
+    return run

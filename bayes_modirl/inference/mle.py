@@ -81,7 +81,7 @@ from bayes_modirl.inference._validate import (
     check_data,
     check_eta,
 )
-from bayes_modirl.inference.batch import BatchEstimate, check_batch, map_chunks
+from bayes_modirl.inference.batch import BatchEstimate, check_batch, float64_chunks, map_chunks
 from bayes_modirl.inference.gamma_splines import FreeGamma
 from bayes_modirl.inference.likelihood import log_likelihood
 from bayes_modirl.inference.model import gamma_features
@@ -529,7 +529,7 @@ def _fit_chunk(
     mask: jax.Array,
     eta: jax.Array,
     alpha: jax.Array,
-    gtol: float,
+    gtol: jax.Array,
     *,
     eta_free: bool,
     factorised: bool,
@@ -608,18 +608,7 @@ def fit_mle_batch(
     eta_free = eta is None
     static = {"eta_free": eta_free, "factorised": bool(factorised), "max_iter": int(max_iter)}
 
-    def run(F_c: np.ndarray, a_c: np.ndarray, m_c: np.ndarray) -> tuple[jax.Array, ...]:
-        with jax.enable_x64(True):  # in every thread that runs a chunk
-            return _fit_chunk(
-                jnp.asarray(F_c, jnp.float64),
-                a_c,
-                m_c,
-                jnp.asarray(1.0 if eta_free else eta, jnp.float64),
-                jnp.asarray(alpha_vec, jnp.float64),
-                float(gtol),
-                **static,
-            )
-
+    run = float64_chunks(_fit_chunk, 1.0 if eta_free else eta, alpha_vec, float(gtol), **static)
     theta, hess, ll, kkt, it = map_chunks(
         run, (F, actions, mask), chunk=chunk, progress=progress, desc="MLE fits"
     )

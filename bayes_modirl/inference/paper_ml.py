@@ -56,7 +56,7 @@ import scipy.optimize
 
 from bayes_modirl.errors import InputError
 from bayes_modirl.inference._validate import check_data, check_eta
-from bayes_modirl.inference.batch import BatchEstimate, check_batch, map_chunks
+from bayes_modirl.inference.batch import BatchEstimate, check_batch, float64_chunks, map_chunks
 from bayes_modirl.inference.likelihood import log_likelihood
 from bayes_modirl.inference.newton import minimise
 from bayes_modirl.inference.point import PointEstimate, simplex_tangent_basis
@@ -316,18 +316,7 @@ def fit_paper_ml_batch(
     eta = _fixed_eta(eta)
     static = {"factorised": bool(factorised), "max_iter": int(max_iter)}
 
-    def run(F_c: np.ndarray, a_c: np.ndarray, m_c: np.ndarray) -> tuple[jax.Array, ...]:
-        with jax.enable_x64(True):  # in every thread that runs a chunk
-            return _fit_chunk(
-                jnp.asarray(F_c, jnp.float64),
-                a_c,
-                m_c,
-                jnp.asarray(eta, jnp.float64),
-                jnp.asarray(lambda2 if regularised else 0.0, jnp.float64),
-                jnp.asarray(smoothness, jnp.float64),
-                **static,
-            )
-
+    run = float64_chunks(_fit_chunk, eta, lambda2 if regularised else 0.0, smoothness, **static)
     x, r, it, ll, hess = map_chunks(
         run,
         (F, actions, mask),
