@@ -298,11 +298,9 @@ def fit_paper_ml_batch(
         As for :func:`fit_paper_ml`.
     mask : array_like of bool, shape (B, T), optional
         ``False`` for padding steps.
-    max_iter : int, default 100
-        Newton steps at most.
-    chunk, progress : int (default 1024), bool (optional)
-        Data sets per compiled call, and a progress bar (as for
-        :func:`~bayes_modirl.inference.batch.map_chunks`).
+    max_iter, chunk, progress : int (default 100), int (default 1024), bool (optional)
+        Newton steps at most, data sets per compiled call and a progress bar, as for
+        :func:`~bayes_modirl.inference.mle.fit_mle_batch`.
 
     Returns
     -------
