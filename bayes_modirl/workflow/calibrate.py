@@ -83,7 +83,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -94,6 +94,9 @@ from bayes_modirl.provenance import package_versions
 from bayes_modirl.workflow.files import atomic_write, write_json
 from bayes_modirl.workflow.io import state_columns
 from bayes_modirl.world.qtables import QTables, load_qtables
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 __all__ = [
     "DEFAULT_SAMPLERS",
@@ -318,19 +321,73 @@ def _softmax_actions(
 # ----------------------------------------------------------------------------- samplers
 
 
+def _nuts_posterior(
+    settings: CalibrationSettings,
+    F: np.ndarray | None,
+    actions: np.ndarray,
+    fit_seed: int,
+    modules: tuple[str, ...],
+    **model: Any,
+) -> tuple[xr.Dataset, int]:
+    """One chain of NUTS, as the calibration runs it, on one simulated data set (no
+    pointwise log-likelihood or posterior predictive).
+
+    Parameters
+    ----------
+    settings
+        The chain's length (``n_kept * max_thin`` draws after ``warmup``) and step-size
+        target.
+    F : numpy.ndarray, shape (T, N, A), or None
+        Unit Q-values (``None`` for free γ: ``gamma_tables`` and ``states`` in ``model``).
+    actions : numpy.ndarray of int, shape (T,)
+        The simulated actions.
+    fit_seed
+        The fit's seed.
+    modules
+        Module names, in order.
+    **model
+        The model's options, as :func:`~bayes_modirl.inference.nuts.nuts_arguments` takes
+        them (``eta``, ``alpha``, ``gamma_tables``, ``states``...).
+
+    Returns
+    -------
+    posterior : xarray.Dataset
+        The draws, each of shape (1, D, ...).
+    divergences : int
+        Divergent transitions in the chain.
+    """
+    from bayes_modirl.inference import run_nuts
+    from bayes_modirl.inference.nuts import nuts_arguments
+
+    dt = run_nuts(
+        F,
+        actions,
+        **nuts_arguments(
+            draws=settings.n_kept * settings.max_thin,
+            warmup=settings.warmup,
+            chains=1,
+            seed=fit_seed,
+            target_accept=settings.target_accept,
+            pointwise=False,
+            modules=modules,
+            **model,
+        ),
+    )
+    divergences = int(dt["sample_stats"].dataset["diverging"].values.sum())
+    return dt["posterior"].dataset, divergences
+
+
 def _single_subject(
     name: str, settings: CalibrationSettings, F: np.ndarray, modules: tuple[str, ...]
 ) -> _Sampler:
     """``nuts``, ``nuts-eta-free`` or ``gridwalk`` on features ``F`` of shape (T, N, A)."""
-    from bayes_modirl.inference import ETA_PRIOR, run_gridwalk, run_nuts
+    from bayes_modirl.inference import ETA_PRIOR, run_gridwalk
     from bayes_modirl.inference.gridwalk import GridwalkSettings
-    from bayes_modirl.inference.nuts import nuts_arguments
 
     n_modules = F.shape[1]
     alpha = np.full(n_modules, settings.alpha)
     eta_free = name == "nuts-eta-free"
     parameters = _sampler_parameters(name, modules)
-    quiet = {"log_likelihood": False, "posterior_predictive": False, "modules": modules}
 
     if name == "gridwalk":
         units = round(1.0 / settings.delta)
@@ -361,27 +418,14 @@ def _single_subject(
         w = rng.dirichlet(alpha)
         eta = float(rng.lognormal(*ETA_PRIOR)) if eta_free else settings.eta
         actions = _softmax_actions(rng, F, w, eta)
-        dt = run_nuts(
-            F,
-            actions,
-            **nuts_arguments(
-                eta=None if eta_free else eta,
-                alpha=alpha,
-                draws=settings.n_kept * settings.max_thin,
-                warmup=settings.warmup,
-                chains=1,
-                seed=fit_seed,
-                target_accept=settings.target_accept,
-                **quiet,
-            ),
+        post, divergences = _nuts_posterior(
+            settings, F, actions, fit_seed, modules, eta=None if eta_free else eta, alpha=alpha
         )
-        post = dt["posterior"].dataset
         draws = post["w"].values
         truth = w
         if eta_free:
             draws = np.concatenate([draws, post["eta"].values[..., None]], axis=-1)
             truth = np.append(w, eta)
-        divergences = int(dt["sample_stats"].dataset["diverging"].values.sum())
         return Outcome(truth, draws, divergences)
 
     return _Sampler(parameters, run, settings.max_thin)
@@ -392,8 +436,6 @@ def _gamma_free(
 ) -> _Sampler:
     """NUTS with free γ on the module states (T, N) of a walk in ``world``
     (:class:`~bayes_modirl.world.config.WorldConfig`)."""
-    from bayes_modirl.inference import run_nuts
-    from bayes_modirl.inference.nuts import nuts_arguments
     from bayes_modirl.world.qgamma import gamma_qtables
 
     tables = gamma_qtables(world)
@@ -405,26 +447,18 @@ def _gamma_free(
         w = rng.dirichlet(alpha)
         gamma = rng.uniform(tables.low, tables.high, n_modules)
         actions = _softmax_actions(rng, tables.interpolate(gamma)[rows, states], w, settings.eta)
-        dt = run_nuts(
+        post, divergences = _nuts_posterior(
+            settings,
             None,
             actions,
-            **nuts_arguments(
-                eta=settings.eta,
-                alpha=alpha,
-                gamma_tables=tables,
-                states=states,
-                draws=settings.n_kept * settings.max_thin,
-                warmup=settings.warmup,
-                chains=1,
-                seed=fit_seed,
-                target_accept=settings.target_accept,
-                pointwise=False,
-                modules=modules,
-            ),
+            fit_seed,
+            modules,
+            eta=settings.eta,
+            alpha=alpha,
+            gamma_tables=tables,
+            states=states,
         )
-        post = dt["posterior"].dataset
         draws = np.concatenate([post["w"].values, post["gamma"].values], axis=-1)
-        divergences = int(dt["sample_stats"].dataset["diverging"].values.sum())
         return Outcome(np.concatenate([w, gamma]), draws, divergences)
 
     return _Sampler(_sampler_parameters("nuts-gamma-free", modules), run, settings.max_thin)
