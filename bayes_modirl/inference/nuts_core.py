@@ -187,6 +187,35 @@ def progress_bar(settings: NutsSettings, enabled: bool, desc: str = "NUTS") -> I
         bar.close()
 
 
+def _kernel_options(
+    settings: NutsSettings, inverse_mass: dict[tuple[str, ...], jax.Array] | None
+) -> dict[str, Any]:
+    """The keyword options of NumPyro's NUTS ``init_kernel`` for ``settings``.
+
+    Parameters
+    ----------
+    settings : NutsSettings
+        Step-size target, tree depth and whether the metric is dense.
+    inverse_mass : dict, optional
+        Starting variances of a diagonal metric in blocks, ``{(site,): array (D_site,)}``;
+        ``None``: NumPyro's unit start, dense or diagonal as ``settings`` says.
+
+    Returns
+    -------
+    dict
+        ``target_accept_prob``, ``max_tree_depth``, ``dense_mass`` and, with
+        ``inverse_mass``, ``inverse_mass_matrix``.
+    """
+    options: dict[str, Any] = {
+        "target_accept_prob": settings.target_accept,
+        "max_tree_depth": settings.max_tree_depth,
+        "dense_mass": settings.dense_mass,
+    }
+    if inverse_mass is not None:  # a diagonal metric in blocks per site
+        options.update(dense_mass=[], inverse_mass_matrix=inverse_mass)
+    return options
+
+
 def chains_program(
     model: Callable[..., None],
     settings: NutsSettings,
@@ -238,17 +267,8 @@ def chains_program(
             init_key, model, init_strategy=strategy, model_args=model_args, model_kwargs=kwargs
         )
         init_kernel, sample_kernel = hmc(info.potential_fn, algo="NUTS")
-        metric: dict[str, Any] = {"dense_mass": s.dense_mass}
-        if inverse_mass is not None:  # a diagonal metric in blocks per site
-            metric = {"dense_mass": [], "inverse_mass_matrix": inverse_mass}
-        state = init_kernel(
-            info.param_info,
-            s.warmup,
-            target_accept_prob=s.target_accept,
-            max_tree_depth=s.max_tree_depth,
-            rng_key=run_key,
-            **metric,
-        )
+        options = _kernel_options(s, inverse_mass)
+        state = init_kernel(info.param_info, s.warmup, rng_key=run_key, **options)
 
         def step(st, i):
             st = sample_kernel(st)
