@@ -189,6 +189,14 @@ def _default_starts(
     return p0 + normal * lateral[:, None], direction + np.deg2rad(rng.uniform(-10, 10, size=B))
 
 
+def _action_bias(action_bias: np.ndarray | None, B: int, A: int) -> np.ndarray:
+    """The walkers' action bias, shape (A,) or (B, A); zeros (A,) when there is none."""
+    bias = np.zeros(A) if action_bias is None else np.asarray(action_bias, float)
+    if bias.shape not in ((A,), (B, A)):
+        raise ValueError(f"action_bias must have shape ({A},) or ({B}, {A}), got {bias.shape}")
+    return bias
+
+
 def simulate(
     layouts: list[Layout],
     weights: np.ndarray,
@@ -248,11 +256,7 @@ def simulate(
     q = qtables.values  # (N, S, A)
     w = np.broadcast_to(np.asarray(weights, float), (B, q.shape[0]))
     eta_b = np.broadcast_to(np.asarray(eta, float), (B,))
-    bias = np.zeros(q.shape[2]) if action_bias is None else np.asarray(action_bias, float)
-    if bias.shape not in ((q.shape[2],), (B, q.shape[2])):
-        raise ValueError(
-            f"action_bias must have shape ({q.shape[2]},) or ({B}, {q.shape[2]}), got {bias.shape}"
-        )
+    bias = _action_bias(action_bias, B, q.shape[2])
     walkways, walkway_index = _distinct_walkways(layouts)
     kinds = list(dict.fromkeys([*cfg.object_kinds, *(k for lay in layouts for k in lay.kinds)]))
     # kinds with walls or moving objects are seen anew at every step; the others are padded
