@@ -3,8 +3,6 @@
 step count, the gait, input errors, the CLI's outputs and the saved fit."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
@@ -180,16 +178,17 @@ def test_sparse_fit_bad_recordings_name_the_file_trial_and_line(study, qtables, 
     assert "no_obstacles.csv" in msg and "'obstacle'" in msg
 
 
-def _in_a_process(*argv: str) -> subprocess.CompletedProcess:
-    """Run ``python argv...`` in a process of its own. XLA's CPU compiler has failed to load
-    the sparse fits' programs late in the long test process ("Failed to materialize
-    symbols"), and these fits do not depend on what ran before."""
-    r = subprocess.run([sys.executable, *argv], capture_output=True, text=True, check=False)
-    assert r.returncode == 0, r.stderr
-    return r
+def _cli(capsys, *argv: str) -> tuple[str, str]:
+    """Run ``bayes-modirl argv...`` in this process; its exit status must be 0. Returns
+    what it printed to stdout and stderr."""
+    capsys.readouterr()
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    return out, err
 
 
-def test_fit_sparse_cli_writes_the_fit_per_subject(tmp_path, qtables):
+def test_fit_sparse_cli_writes_the_fit_per_subject(tmp_path, qtables, capsys):
     """Two subjects, one short trial each, ``--json --out DIR`` as with ``fit``: the JSON
     has the fit schema (``fit_quality``, ``diagnostics``) and the sparse fields of the
     subject fitted, and why the other was not; ``DIR`` holds the NetCDF file, summary.csv
@@ -201,11 +200,11 @@ def test_fit_sparse_cli_writes_the_fit_per_subject(tmp_path, qtables):
     rec = tracker_recording(study, Tracker(rate_hz=3.3), seed=5)
     rec.to_csv(tmp_path / "rec.csv", index=False)
     out = tmp_path / "fit"
-    run = _in_a_process(
-        "-m", "bayes_modirl", "fit-sparse", str(tmp_path / "rec.csv"),
-        str(tmp_path / "layout.csv"), "--method", "mle", "--json", "--out", str(out),
+    stdout, stderr = _cli(
+        capsys, "fit-sparse", str(tmp_path / "rec.csv"), str(tmp_path / "layout.csv"),
+        "--method", "mle", "--json", "--out", str(out),
     )  # fmt: skip
-    result = json.loads(run.stdout)
+    result = json.loads(stdout)
     assert result["method"] == "sparse-mle" and result["world"]["step_length"] == 0.133
     assert result == json.loads((out / "fit.json").read_text())
     # S01's one 6-second trial fixes the walker's speed poorly: the count found leaves its
@@ -217,7 +216,7 @@ def test_fit_sparse_cli_writes_the_fit_per_subject(tmp_path, qtables):
     # reached at all along the filtered body)
     assert "tracker noise" in s01["error"] or "no interval" in s01["error"]
     assert "the step count may not" in s01["error"]
-    assert "subject S01: not fitted: " in run.stderr
+    assert "subject S01: not fitted: " in stderr
     (f,) = result["fits"]
     assert f["subject"] == "S02"
     assert np.isclose(sum(f["weights"]["mean"]), 1.0)
@@ -255,63 +254,46 @@ def test_fit_sparse_cli_writes_the_fit_per_subject(tmp_path, qtables):
     assert saved["mean"].tolist() == pytest.approx(f["weights"]["mean"])
 
 
-SWAY_SEARCH = """
-import json, sys
-import numpy as np
-from bayes_modirl.inference.sparse_profiles import estimate_sway
-from bayes_modirl.inference.sparse_trial import SparseTrial
-from bayes_modirl.workflow.simulate import simulate_study
-from bayes_modirl.world.config import WorldConfig
-from bayes_modirl.world.kinematics import path_steps
-from bayes_modirl.world.qtables import load_qtables
-from bayes_modirl.world.sparse import WorldCandidates
-from bayes_modirl.world.tracker import Tracker, record
-
-q, cfg = load_qtables(), WorldConfig()
-study = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=2, n_steps=300, seed=2, qtables=q)
-ep = study.episodes
-t, y = record(ep.xy[0], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(8))
-trial = SparseTrial.new("S01", "1", t, y, study.layouts[0], path_steps(t, y, cfg.step_length))
-import dataclasses
-trial = dataclasses.replace(trial, offset=float(ep.heading[0, 0]))
-est = {"w": np.array([0.5, 0.3, 0.2]), "eta": 30.0, "action_bias": None}
-found = estimate_sway(trial, WorldCandidates(cfg, q), est)
-amplitude, frequency = found.sway
-json.dump({"amplitude": amplitude, "frequency": frequency, "xy": found.xy.tolist()}, sys.stdout)
-"""
-
-
-def test_the_gait_sway_is_found_and_taken_off(study):
+def test_the_gait_sway_is_found_and_taken_off(study, qtables):
     """A 3.3 Hz recording with sway 2.5 cm at 0.9 Hz: the likelihood finds the frequency,
-    and the samples it leaves lie nearer the walker's body path than the recorded ones
-    (the search runs in a process of its own, on this module's study and recording)."""
+    and the samples it leaves lie nearer the walker's body path than the recorded ones."""
+    import dataclasses
+
+    from bayes_modirl.inference.sparse_profiles import estimate_sway
+    from bayes_modirl.inference.sparse_trial import SparseTrial
+    from bayes_modirl.world.kinematics import path_steps
+    from bayes_modirl.world.sparse import WorldCandidates
+
     ep = study.episodes
     t, y = record(ep.xy[0], 0.1, Tracker(rate_hz=3.3), np.random.default_rng(8))
-    found = json.loads(_in_a_process("-c", SWAY_SEARCH).stdout)
-    assert found["frequency"] == pytest.approx(0.9, abs=0.03)
-    assert 0.01 < found["amplitude"] < 0.035
+    trial = SparseTrial.new("S01", "1", t, y, study.layouts[0], path_steps(t, y, CFG.step_length))
+    trial = dataclasses.replace(trial, offset=float(ep.heading[0, 0]))
+    est = {"w": np.array([0.5, 0.3, 0.2]), "eta": 30.0, "action_bias": None}
+    found = estimate_sway(trial, WorldCandidates(CFG, qtables), est)
+    amplitude, frequency = found.sway
+    assert frequency == pytest.approx(0.9, abs=0.03)
+    assert 0.01 < amplitude < 0.035
     # the walker's body at the sample times (it walks straight between its step positions)
     u = np.minimum(t / 0.1, 300 - 1e-9)
     k = u.astype(int)
     body = ep.xy[0][k] + (u - k)[:, None] * (ep.xy[0][k + 1] - ep.xy[0][k])
     before = np.sqrt(np.mean(np.sum((y - body) ** 2, axis=1)))
-    after = np.sqrt(np.mean(np.sum((np.array(found["xy"]) - body) ** 2, axis=1)))
+    after = np.sqrt(np.mean(np.sum((np.asarray(found.xy) - body) ** 2, axis=1)))
     assert before > 0.015  # the sway's rms, 1.8 cm
     assert after < 0.6 * before
 
 
-def test_fit_sparse_posterior_summary(qtables, tmp_path):
-    """NUTS on one short recording, by ``bayes-modirl fit-sparse`` in a process of its own
-    (XLA's CPU compiler has failed to load this sampler late in a long test process, and
-    the fit does not depend on what ran before): weights on the simplex with their HDI
-    around the mean, η, the action bias and σ summarised, sampler diagnostics reported."""
+def test_fit_sparse_posterior_summary(qtables, tmp_path, capsys):
+    """NUTS on one short recording, by ``bayes-modirl fit-sparse``: weights on the simplex
+    with their HDI around the mean, η, the action bias and σ summarised, sampler
+    diagnostics reported."""
     study = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=1, n_steps=90, seed=7, qtables=qtables)
     write_study(study, tmp_path)
     tracker_recording(study, Tracker(rate_hz=3.3), seed=7).to_csv(tmp_path / "rec.csv", index=False)
     out = tmp_path / "fit"
-    _in_a_process(
-        "-m", "bayes_modirl", "fit-sparse", str(tmp_path / "rec.csv"),
-        str(tmp_path / "layout.csv"), "--method", "nuts", "--position", "sample",
+    _cli(
+        capsys, "fit-sparse", str(tmp_path / "rec.csv"), str(tmp_path / "layout.csv"),
+        "--method", "nuts", "--position", "sample",
         "--draws", "150", "--warmup", "150", "--seed", "1", "--out", str(out),
     )  # fmt: skip
     result = json.loads((out / "fit.json").read_text())
@@ -354,38 +336,27 @@ def test_fit_sparse_cli_sigma_along_and_across():
     assert _spread("0.02") == 0.02
 
 
-HIDDEN_FIT = """
-import json, sys, warnings
-import numpy as np
-from bayes_modirl.workflow.fit import fit
-from bayes_modirl.workflow.simulate import simulate_study, tracker_recording
-from bayes_modirl.workflow.sparse import fit_sparse
-from bayes_modirl.world.qtables import load_qtables
-from bayes_modirl.world.tracker import Tracker
-
-q = load_qtables()
-study = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=2, n_steps=300, seed=2, qtables=q)
-rec = tracker_recording(study, Tracker(rate_hz=3.3), seed=2)
-known = {"offsets": list(study.episodes.heading[:, 0]), "n_steps": [300, 300]}
-warnings.simplefilter("ignore")
-out = {
-    "hidden": fit_sparse(rec, study.layout, qtables=q, **known).fits[0].summary,
-    "sample": fit_sparse(rec, study.layout, method="mle", position="sample", qtables=q,
-                         **known).fits[0].summary,
-    "exact": fit(study.steps, method="mle", qtables=q).fits[0].summary,
-}
-json.dump(out, sys.stdout, default=float)
-"""
-
-
 @pytest.mark.slow  # two hidden-body fits of 2 x 300 steps (about 2 minutes)
-def test_the_body_and_gait_hidden(study):
+def test_the_body_and_gait_hidden(study, qtables):
     """A 3.3 Hz recording with sway 2.5 cm at 0.9 Hz and 3 mm noise, fitted with the body
-    and the gait hidden (the default; Laplace draws; offsets and counts known, in a
-    process of its own): the gait frequency is found, the noise comes out at millimetres
-    (not the sway's centimetres), and the weights and η lie nearer the exact walk's than
-    with every interval started at its recorded sample; the summary has its intervals."""
-    fits = json.loads(_in_a_process("-c", HIDDEN_FIT).stdout)
+    and the gait hidden (the default; Laplace draws; offsets and counts known): the gait
+    frequency is found, the noise comes out at millimetres (not the sway's centimetres),
+    and the weights and η lie nearer the exact walk's than with every interval started at
+    its recorded sample; the summary has its intervals."""
+    import warnings
+
+    rec = tracker_recording(study, Tracker(rate_hz=3.3), seed=2)
+    known = {"offsets": list(study.episodes.heading[:, 0]), "n_steps": [300, 300]}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        fits = {
+            "hidden": fit_sparse(rec, study.layout, qtables=qtables, **known),
+            "sample": fit_sparse(
+                rec, study.layout, method="mle", position="sample", qtables=qtables, **known
+            ),
+            "exact": fit(study.steps, method="mle", qtables=qtables),
+        }
+    fits = json.loads(json.dumps({k: f.fits[0].summary for k, f in fits.items()}, default=float))
     hidden, sample, exact = fits["hidden"], fits["sample"], fits["exact"]
     assert hidden["position"] == "hidden" and sample["gait_hz"] is None
     assert hidden["gait_hz"] == pytest.approx(0.9, abs=0.03)
