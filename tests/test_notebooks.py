@@ -27,6 +27,7 @@ EXPECTED = [
     "06_your_own_world",
     "07_discount_factors",
     "08_real_recordings",
+    "09_crowds",
 ]
 
 
