@@ -17,6 +17,11 @@ identified at all; with eta fixed it is pinned only by the sum-to-one constraint
 minus the other weights, i.e. by how deterministically the *other* modules' preferences are
 followed.
 
+A module whose values differ across the actions on only a few steps (fewer than
+:data:`RARE_SHARE` of them, e.g. walls that people keep metres from) is informative there
+alone: its weight rests on those steps, and with eta free a weight that changes almost no
+action probability can trade with eta. The check names it with its share of steps.
+
 Two more situations make the data nearly uninformative:
 
 - every observed action is the same;
@@ -49,6 +54,7 @@ import scipy.optimize
 
 __all__ = [
     "GAMMA_WEAK_RATIO",
+    "RARE_SHARE",
     "IdentifiabilityWarning",
     "gamma_problems",
     "identifiability_problems",
@@ -65,6 +71,10 @@ and the walkway, and 0.9-1 for an obstacle that is seldom near.
 
 MAX_SEPARATION_ROWS: int = 500_000
 """Largest linear programme (steps x other actions) solved for the separation check."""
+
+RARE_SHARE: float = 0.01
+"""Share of steps below which a module that tells the actions apart somewhere is named as
+informative on few steps."""
 
 RANK_RTOL: float = 1e-6
 """Singular values of the centred design below this fraction of the largest count as zero."""
@@ -87,19 +97,22 @@ def _tolerance(F: np.ndarray) -> float:
     return 64 * float(eps) * scale
 
 
-def _gram_and_spread(F: np.ndarray, chunk: int = 65_536) -> tuple[np.ndarray, np.ndarray]:
-    """``X^T X`` (N, N) of the stacked centred design and each column's largest ``|X|`` (N,).
+def _gram_and_spread(
+    F: np.ndarray, chunk: int = 65_536
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``X^T X`` (N, N) of the stacked centred design, each column's largest ``|X|`` (N,)
+    and each step's largest ``|X|`` per module (T, N).
 
     Accumulated over chunks of steps, so memory stays bounded for long recordings.
     """
     N = F.shape[1]
     gram = np.zeros((N, N))
-    spread = np.zeros(N)
+    per_step = np.zeros((len(F), N))
     for start in range(0, len(F), chunk):
-        X = _centred_design(F[start : start + chunk]).reshape(-1, N)
-        gram += X.T @ X
-        spread = np.maximum(spread, np.abs(X).max(axis=0))
-    return gram, spread
+        X = _centred_design(F[start : start + chunk])  # (t, A, N)
+        gram += np.einsum("tan,tam->nm", X, X)
+        per_step[start : start + chunk] = np.abs(X).max(axis=1)
+    return gram, per_step.max(axis=0, initial=0.0), per_step
 
 
 def _null_space(gram: np.ndarray, rtol: float = RANK_RTOL) -> np.ndarray:
@@ -176,7 +189,7 @@ def identifiability_problems(
             + (" or fix eta, which otherwise grows without bound" if eta_free else "")
         )
 
-    gram, spread = _gram_and_spread(F)
+    gram, spread, per_step = _gram_and_spread(F)
     # a spread that is only round-off of the Q-table computation counts as none, in absolute
     # terms and against the other modules' spreads (the rank test's relative tolerance)
     silent_below = max(_tolerance(F), RANK_RTOL * float(spread.max(initial=0.0)))
@@ -192,6 +205,20 @@ def identifiability_problems(
                 "the other weights"
             )
         )
+    for n in range(N):
+        informative = int(np.sum(per_step[:, n] > silent_below))
+        if n not in silent and informative < RARE_SHARE * T:
+            problems.append(
+                f"module {names[n]!r} tells the actions apart on only {informative} of {T} "
+                f"steps ({100 * informative / T:.1f} %): its weight rests on those steps "
+                f"alone, so expect its interval to stay near its prior"
+                + (
+                    ", and a weight that changes almost no action probability can trade "
+                    "with eta; leave the module out or fix eta if it is known"
+                    if eta_free
+                    else "; leave the module out if its objects are never near"
+                )
+            )
     null = _null_space(gram)
     if eta_free:
         hidden = null

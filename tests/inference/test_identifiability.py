@@ -46,6 +46,22 @@ def test_a_module_without_action_differences(data, eta_free):
 
 
 @pytest.mark.parametrize("eta_free", [False, True])
+def test_a_module_that_tells_the_actions_apart_on_few_steps_is_named(data, eta_free):
+    """Values that differ across the actions on 2 of 400 steps (0.5 %, walls no one comes
+    near): named with the count; on 8 of 400 (2 %), nothing is said."""
+    F, actions = data
+    for keep, said in ((2, True), (8, False)):
+        G = F.copy()
+        G[keep:, 1, :] = G[keep:, 1, :1]
+        problems = _problems(G, actions, eta_free)
+        assert bool(problems) == said, problems
+        if said:
+            (msg,) = problems
+            assert "'obstacle' tells the actions apart on only 2 of 400 steps (0.5 %)" in msg
+            assert ("trade with eta" in msg) == eta_free
+
+
+@pytest.mark.parametrize("eta_free", [False, True])
 def test_a_module_whose_action_differences_are_round_off_is_silent(data, eta_free):
     """Differences of 1e-12 (round-off of computed Q-tables) carry no information either."""
     F, actions = data
