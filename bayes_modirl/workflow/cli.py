@@ -268,6 +268,14 @@ def _add_import(sub: Any) -> None:
         help="a destination this near a pedestrian's last sample is its goal; otherwise its "
         "last sample is (5)",
     )
+    ew.add_argument(
+        "--no-walls",
+        dest="walls",
+        action="store_false",
+        help="leave out the wall module and the walls' rows (walls no one comes near tell "
+        "the actions apart on few steps; on ETH the hierarchical fit converges only without "
+        "them)",
+    )
 
 
 def _add_fit(sub: Any) -> None:
@@ -926,7 +934,12 @@ def _cmd_world(args: argparse.Namespace) -> None:
 def _cmd_import(args: argparse.Namespace) -> None:
     from bayes_modirl.workflow.ewap import import_ewap
 
-    print(import_ewap(args.sequence, args.out, min_samples=args.min_samples, near=args.near))
+    print(
+        import_ewap(
+            args.sequence, args.out, min_samples=args.min_samples, near=args.near,
+            walls=args.walls,
+        )
+    )  # fmt: skip
 
 
 COMMANDS = {

@@ -253,7 +253,7 @@ def _num(subject: str) -> int:
     return int(subject[1:])
 
 
-def crowd_world(step_length: float) -> WorldConfig:
+def crowd_world(step_length: float, walls: bool = True) -> WorldConfig:
     """The crowd's world: ``goal`` (collect, reached within :data:`GOAL_RADIUS`), ``wall``
     and ``pedestrian`` (avoid, in contact within :data:`WALL_RADIUS` and
     :data:`PEDESTRIAN_RADIUS`; a walker's companions left out), no walkway.
@@ -262,10 +262,13 @@ def crowd_world(step_length: float) -> WorldConfig:
     ----------
     step_length
         Metres per model step (one annotation interval's walk).
+    walls
+        Whether the world has the ``wall`` module.
     """
+    wall = ObjectModule("wall", objects="wall", kind="avoid", radius=WALL_RADIUS)
     modules = (
         ObjectModule("goal", objects="goal", kind="collect", radius=GOAL_RADIUS),
-        ObjectModule("wall", objects="wall", kind="avoid", radius=WALL_RADIUS),
+        *((wall,) if walls else ()),
         ObjectModule(
             "pedestrian",
             objects="pedestrian",
@@ -283,6 +286,7 @@ def import_ewap(
     *,
     min_samples: int = MIN_SAMPLES,
     near: float = DESTINATION_NEAR,
+    walls: bool = True,
 ) -> EwapImport:
     """Convert an EWAP sequence folder into ``trajectories.csv``, ``layout.csv``,
     ``world.toml`` and ``pedestrians.csv`` (see the module's description).
@@ -300,18 +304,22 @@ def import_ewap(
     near
         A destination within this distance (m) of a pedestrian's last sample is its goal;
         otherwise its last sample is.
+    walls
+        ``False``: neither the ``wall`` module nor the walls' rows (for scenes whose walls
+        no one comes near: on ETH the wall module tells the actions apart on 0.1 % of the
+        steps, and the hierarchical fit converges only without it; docs/crowds.md).
 
     Returns
     -------
     EwapImport
     """
     seq = Path(sequence)
-    for name in ("obsmat.txt", "map.xml", "destinations.txt"):
+    for name in ("obsmat.txt", *(("map.xml",) if walls else ()), "destinations.txt"):
         if not (seq / name).is_file():
             raise InputError(f"{seq}: no {name} (an EWAP sequence folder has obsmat.txt, "
                              "map.xml, destinations.txt and optionally groups.txt)")  # fmt: skip
     obs = read_obsmat(seq / "obsmat.txt")
-    walls = _walls(seq / "map.xml")
+    segments = _walls(seq / "map.xml") if walls else np.zeros((0, 2, 2))
     dest = np.array([v for _, v in _numbers(seq / "destinations.txt", 2)]).reshape(-1, 2)
     groups = _groups(seq / "groups.txt", set(obs["subject"]))
     # one model step per annotation interval: the median distance walked per interval
@@ -320,7 +328,7 @@ def import_ewap(
     step = float(np.round(np.median(np.hypot(walked["x"], walked["y"])), 2))
     if not step > 0:
         raise InputError(f"{seq / 'obsmat.txt'}: the pedestrians do not move")
-    world = crowd_world(step)
+    world = crowd_world(step, walls)
     rows = []
     for subject, g in by:
         xy = g[["x", "y"]].to_numpy()
@@ -351,11 +359,11 @@ def import_ewap(
         raise InputError(f"{seq}: no pedestrian has {min_samples} samples or more")
     traj = obs[obs["subject"].isin(kept["subject"])]
     traj = traj.assign(trial=TRIAL)[["subject", "trial", "t", "x", "y"]]
-    layout = _layout(walls, kept, obs, groups)
+    layout = _layout(segments, kept, obs, groups)
     with staged_folder(out) as tmp:
         traj.to_csv(tmp / "trajectories.csv", index=False)
         layout.to_csv(tmp / "layout.csv", index=False)
-        write_text(tmp / "world.toml", _world_text(world, seq))
+        write_text(tmp / "world.toml", _world_text(world, seq, walls))
         peds.to_csv(tmp / "pedestrians.csv", index=False)
     return EwapImport(Path(out), peds, world)
 
@@ -387,11 +395,12 @@ def _layout(
     return pd.concat([wall, goal, tracks], ignore_index=True).reindex(columns=cols)
 
 
-def _world_text(world: WorldConfig, seq: Path) -> str:
+def _world_text(world: WorldConfig, seq: Path, walls: bool) -> str:
     head = (
         f"# The crowd world of the EWAP sequence {seq.name}, written by `bayes-modirl import "
-        "ewap`:\n# a walker's own destination (goal), the walls (wall) and the other "
-        "pedestrians where they are\n# at each decision (pedestrian; its companions left "
-        "out); one model step per annotation interval.\n"
+        "ewap`:\n# a walker's own destination (goal), "
+        + ("the walls (wall) and " if walls else "")
+        + "the other pedestrians where they are\n# at each decision (pedestrian; its "
+        "companions left out); one model step per annotation interval.\n"
     )
     return head + world_toml(world)

@@ -101,6 +101,32 @@ def test_a_sequence_becomes_files_that_encode_reads(tmp_path, capsys):
     np.testing.assert_array_equal(p1["s_pedestrian"], encode_object(d4, b4, world))
 
 
+def test_without_walls_the_world_and_the_layout_have_none(tmp_path, capsys):
+    """``--no-walls``: no wall module, no wall rows, map.xml not needed; encode reads the
+    files as they are, with the same goal and pedestrian states as with the walls."""
+    seq = _sequence(tmp_path / "seq")
+    both = import_ewap(seq, tmp_path / "with")
+    (seq / "map.xml").unlink()
+    out = tmp_path / "without"
+    assert main(["import", "ewap", str(seq), "--out", str(out), "--no-walls"]) == 0
+    world = read_world(out / "world.toml")
+    assert world.module_names == ("goal", "pedestrian") and both.world.module_names == (
+        "goal", "wall", "pedestrian",
+    )  # fmt: skip
+    assert "the walls" not in (out / "world.toml").read_text().split("\n", 2)[1]
+    lay = pd.read_csv(out / "layout.csv", keep_default_na=False)
+    assert "wall" not in set(lay["kind"]) and len(lay) == 3 + 37
+    states = {}
+    for name in ("with", "without"):
+        folder = tmp_path / name
+        steps, _ = bm.encode_files(folder / "trajectories.csv", folder / "layout.csv",
+                                   read_world(folder / "world.toml"))  # fmt: skip
+        states[name] = steps
+    for col in ("s_goal", "s_pedestrian", "action"):
+        assert states["with"][col].tolist() == states["without"][col].tolist()
+    assert "s_wall" not in states["without"]
+
+
 def test_the_eth_sequence(tmp_path):
     result = import_ewap(bm.ETH_DIR, tmp_path)
     p = result.pedestrians
