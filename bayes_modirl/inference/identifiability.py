@@ -110,7 +110,8 @@ def _gram_and_spread(
     per_step = np.zeros((len(F), N))
     for start in range(0, len(F), chunk):
         X = _centred_design(F[start : start + chunk])  # (t, A, N)
-        gram += np.einsum("tan,tam->nm", X, X)
+        flat = X.reshape(-1, N)
+        gram += flat.T @ flat
         per_step[start : start + chunk] = np.abs(X).max(axis=1)
     return gram, per_step.max(axis=0, initial=0.0), per_step
 
