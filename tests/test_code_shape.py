@@ -1,10 +1,9 @@
-"""The shape of the package's code (DESIGN.md §5): the layers import downwards only, no
-function runs past 120 lines, no public function takes more than 12 parameters."""
+"""The shape of the package's code (DESIGN.md §5): inference imports neither the world nor
+the workflow layer, no function runs past 120 lines, no public function takes more than 12
+parameters."""
 
 import ast
 from pathlib import Path
-
-import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "bayes_modirl"
 SOURCES = sorted(PACKAGE.rglob("*.py"))
@@ -36,13 +35,12 @@ def test_there_are_sources():
     assert len(SOURCES) > 50
 
 
-@pytest.mark.parametrize("layer", ["inference"])
-def test_inference_sees_arrays_and_never_the_world(layer):
+def test_inference_sees_arrays_and_never_the_world():
     offending = {
         str(p.relative_to(PACKAGE)): sorted(
             m for m in _imported(p) if m.startswith(("bayes_modirl.world", "bayes_modirl.workflow"))
         )
-        for p in (PACKAGE / layer).rglob("*.py")
+        for p in (PACKAGE / "inference").rglob("*.py")
     }
     assert {k: v for k, v in offending.items() if v} == {}
 

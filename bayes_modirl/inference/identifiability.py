@@ -97,13 +97,11 @@ def _tolerance(F: np.ndarray) -> float:
     return 64 * float(eps) * scale
 
 
-def _gram_and_spread(
-    F: np.ndarray, chunk: int = 65_536
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``X^T X`` (N, N) of the stacked centred design, each column's largest ``|X|`` (N,)
-    and each step's largest ``|X|`` per module (T, N).
+def _gram_and_spread(F: np.ndarray, chunk: int = 65_536) -> tuple[np.ndarray, np.ndarray]:
+    """``X^T X`` (N, N) of the stacked centred design and each step's largest ``|X|`` per
+    module (T, N).
 
-    Accumulated over chunks of steps, so memory stays bounded for long recordings.
+    Accumulated over chunks of steps, so the centred design is held one chunk at a time.
     """
     N = F.shape[1]
     gram = np.zeros((N, N))
@@ -113,7 +111,7 @@ def _gram_and_spread(
         flat = X.reshape(-1, N)
         gram += flat.T @ flat
         per_step[start : start + chunk] = np.abs(X).max(axis=1)
-    return gram, per_step.max(axis=0, initial=0.0), per_step
+    return gram, per_step
 
 
 def _null_space(gram: np.ndarray, rtol: float = RANK_RTOL) -> np.ndarray:
@@ -190,7 +188,8 @@ def identifiability_problems(
             + (" or fix eta, which otherwise grows without bound" if eta_free else "")
         )
 
-    gram, spread, per_step = _gram_and_spread(F)
+    gram, per_step = _gram_and_spread(F)
+    spread = per_step.max(axis=0, initial=0.0)  # (N,): each module's largest
     # a spread that is only round-off of the Q-table computation counts as none, in absolute
     # terms and against the other modules' spreads (the rank test's relative tolerance)
     silent_below = max(_tolerance(F), RANK_RTOL * float(spread.max(initial=0.0)))

@@ -317,7 +317,8 @@ def import_ewap(
     for name in ("obsmat.txt", *(("map.xml",) if walls else ()), "destinations.txt"):
         if not (seq / name).is_file():
             raise InputError(f"{seq}: no {name} (an EWAP sequence folder has obsmat.txt, "
-                             "map.xml, destinations.txt and optionally groups.txt)")  # fmt: skip
+                             "map.xml, destinations.txt and optionally groups.txt; map.xml "
+                             "is not needed without the walls)")  # fmt: skip
     obs = read_obsmat(seq / "obsmat.txt")
     segments = _walls(seq / "map.xml") if walls else np.zeros((0, 2, 2))
     dest = np.array([v for _, v in _numbers(seq / "destinations.txt", 2)]).reshape(-1, 2)
