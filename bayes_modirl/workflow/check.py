@@ -122,6 +122,7 @@ class CheckReport:
             "turn_sd_deg": float(np.std(self.turns_deg)) if self.turns_deg.size else None,
             "share_between_actions": self.between,
             "action_share": [float(x) for x in self.action_share],
+            **({"actions": _action_names(cfg)} if cfg.speeds else {}),
             "walkway_median_abs_half_widths": (
                 float(np.median(np.abs(self.walkway))) if self.walkway.size else None
             ),
@@ -151,8 +152,8 @@ class CheckReport:
             f"{', '.join(f'{t:g}' for t in j['turns_deg'])}°",
             "actions: "
             + ", ".join(
-                f"{t:+g}° {100 * p:.0f} %"
-                for t, p in zip(j["turns_deg"], j["action_share"], strict=True)
+                f"{a} {100 * p:.0f} %"
+                for a, p in zip(_action_names(self.config), j["action_share"], strict=True)
             ),
         ]
         if j["fitted_trials"]:
@@ -298,6 +299,7 @@ def recording_route(
     *,
     headings: bool = False,
     points_only: bool = True,
+    speeds: bool = False,
 ) -> dict[str, Any]:
     """How to fit a recording: dense ones are encoded and fitted, sparse ones fitted as
     they are with the decisions between samples summed out. A recording of one sample
@@ -320,6 +322,8 @@ def recording_route(
         Whether the recording has a ``heading`` column.
     points_only
         Whether every layout object is a point that does not move.
+    speeds
+        Whether the world has speeds in its action set (steps in time, encoded).
 
     Returns
     -------
@@ -328,6 +332,17 @@ def recording_route(
     """
     traj, layout, world = names
     w = f" --world {world}" if world else ""
+    if speeds:
+        return {
+            "route": "encode + fit",
+            "why": "the world has speeds in its action set: one model step per step_seconds, "
+            "each step's speed and turn read from the samples (fit-sparse walks one speed)",
+            "commands": [
+                f"bayes-modirl encode {traj} {layout}{w} --out steps.csv",
+                "bayes-modirl fit steps.csv --hierarchical --out fit/",
+            ],
+            "alternative": None,
+        }
     own_steps = headings and abs(samples_per_step - 1.0) < 0.1
     sparse = samples_per_step < MIN_SAMPLES_PER_STEP and has_times and not own_steps
     if sparse and not points_only:
@@ -516,6 +531,7 @@ def check_recording(
         suggestion,
         headings="heading" in traj.columns,
         points_only=all(layouts[k].only_points for k in _layout_keys(traj, layouts)),
+        speeds=bool(cfg.speeds),
     )
     report = CheckReport(
         trials,
@@ -573,6 +589,11 @@ def _plot_sampling(r: CheckReport) -> Figure:
     return fig
 
 
+def _action_names(cfg: WorldConfig) -> list[str]:
+    """Short names of the actions: ``+15°``, or with speeds ``WorldConfig.action_labels``."""
+    return list(cfg.action_labels) if cfg.speeds else [f"{t:+g}°" for t in cfg.turns_deg]
+
+
 def _plot_turns(r: CheckReport) -> Figure:
     fig = Figure(figsize=(10, 3.4), layout="constrained")
     ax = fig.subplots(1, 2, width_ratios=(2, 1))
@@ -583,8 +604,9 @@ def _plot_turns(r: CheckReport) -> Figure:
     ax[0].set_xlabel("heading change per model step (deg, + = left); red: the actions")
     ax[0].set_ylabel("steps")
     ax[0].set_title(f"{100 * r.between:.0f} % between two actions")
-    labels = [f"{a:+g}°" for a in r.config.turns_deg]
-    ax[1].bar(labels, r.action_share, color="#555555")
+    ax[1].bar(_action_names(r.config), r.action_share, color="#555555")
+    if r.config.speeds:
+        ax[1].tick_params(axis="x", labelrotation=90, labelsize=7)
     ax[1].set_ylabel("share of encoded steps")
     ax[1].set_title("actions")
     return fig

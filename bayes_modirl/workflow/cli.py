@@ -276,6 +276,14 @@ def _add_import(sub: Any) -> None:
         "the actions apart on few steps; on ETH the hierarchical fit converges only without "
         "them)",
     )
+    ew.add_argument(
+        "--speeds",
+        type=_nonnegative_float,
+        nargs="+",
+        metavar="M_PER_S",
+        help="walking speeds as part of the action, e.g. --speeds 0 0.7 1.4 (0: stop), each "
+        "model step one annotation interval long (default: one speed)",
+    )
 
 
 def _add_fit(sub: Any) -> None:
@@ -937,7 +945,7 @@ def _cmd_import(args: argparse.Namespace) -> None:
     print(
         import_ewap(
             args.sequence, args.out, min_samples=args.min_samples, near=args.near,
-            walls=args.walls,
+            walls=args.walls, speeds=args.speeds,
         )
     )  # fmt: skip
 

@@ -33,6 +33,7 @@ from bayes_modirl.world.layout import Layout, Tracks
 from bayes_modirl.world.trajectory import (
     EncodedTrial,
     encode_steps,
+    encode_timed,
     encode_trajectory,
     resample_by_arc_length,
 )
@@ -321,7 +322,9 @@ class _TrialEncoder:
                 f"{where}: objects of its layout move (rows with times), so its samples need "
                 "times too: a 't' column with finite, strictly increasing times"
             )
-        if self._dense(cols, xy, where):
+        if cfg.speeds:
+            enc = self._timed(cols, xy, key, where, subject)
+        elif self._dense(cols, xy, where):
             enc = self._fitted((subject, trial), cols["t"], xy, key, where)
         else:
             enc = self._resampled(cols, xy, key, where, subject)
@@ -372,6 +375,28 @@ class _TrialEncoder:
             p[1:-1], ts.heading[:-1], ts.actions, p[2:], self.layouts[key], self.cfg,
             times=ts.t[1:-1], subject=trial[0],
         )  # fmt: skip
+
+    def _timed(
+        self, cols: dict[str, np.ndarray], xy: np.ndarray, key: tuple, where: str, subject: str
+    ) -> EncodedTrial:
+        """The steps of a recording in a world with speeds: one per ``step_seconds``."""
+        cfg = self.cfg
+        t = cols.get("t")
+        if not usable_times(t):
+            raise InputError(
+                f"{where}: the world has speeds in its action set (steps of "
+                f"{cfg.step_seconds:g} s), so its samples need times: a 't' column with "
+                "finite, strictly increasing times"
+            )
+        h0 = None
+        if "heading" in cols and np.isfinite(cols["heading"][0]):
+            h0 = float(cols["heading"][0])
+        if (t[-1] - t[0]) / cfg.step_seconds < 2 - (h0 is not None) - 1e-6:
+            raise InputError(
+                f"{where} lasts {t[-1] - t[0]:.3g} s, shorter than two model steps "
+                f"({2 * cfg.step_seconds:g} s)"
+            )
+        return encode_timed(xy, t, self.layouts[key], cfg, initial_heading=h0, subject=subject)
 
     def _resampled(
         self, cols: dict[str, np.ndarray], xy: np.ndarray, key: tuple, where: str, subject: str

@@ -30,6 +30,7 @@ it by a line of ``groups.txt``).
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -121,6 +122,12 @@ class EwapImport:
             f"{DESTINATION_NEAR:g} m of the last sample), {len(kept) - near} the last sample; "
             f"{int(kept['group'].ne('').sum())} kept pedestrians walk in a group; one model "
             f"step per annotation interval: step_length = {self.world.step_length:g} m"
+            + (
+                f", speeds {', '.join(f'{v:g}' for v in self.world.speeds)} m/s in steps of "
+                f"{self.world.step_seconds:g} s ({self.world.n_actions} actions)"
+                if self.world.speeds
+                else ""
+            )
         )
         return (
             text
@@ -253,7 +260,12 @@ def _num(subject: str) -> int:
     return int(subject[1:])
 
 
-def crowd_world(step_length: float, walls: bool = True) -> WorldConfig:
+def crowd_world(
+    step_length: float,
+    walls: bool = True,
+    speeds: Sequence[float] | None = None,
+    step_seconds: float | None = None,
+) -> WorldConfig:
     """The crowd's world: ``goal`` (collect, reached within :data:`GOAL_RADIUS`), ``wall``
     and ``pedestrian`` (avoid, in contact within :data:`WALL_RADIUS` and
     :data:`PEDESTRIAN_RADIUS`; a walker's companions left out), no walkway.
@@ -264,6 +276,9 @@ def crowd_world(step_length: float, walls: bool = True) -> WorldConfig:
         Metres per model step (one annotation interval's walk).
     walls
         Whether the world has the ``wall`` module.
+    speeds, step_seconds
+        Walking speeds (m/s) as part of the action and the duration of a model step (one
+        annotation interval), or ``None``: one speed (``WorldConfig.speeds``).
     """
     wall = ObjectModule("wall", objects="wall", kind="avoid", radius=WALL_RADIUS)
     modules = (
@@ -277,7 +292,12 @@ def crowd_world(step_length: float, walls: bool = True) -> WorldConfig:
             radius=PEDESTRIAN_RADIUS,
         ),
     )
-    return WorldConfig(step_length=float(step_length), modules=modules)
+    if not speeds:
+        return WorldConfig(step_length=float(step_length), modules=modules)
+    return WorldConfig(
+        step_length=float(step_length), modules=modules, speeds=tuple(speeds),
+        step_seconds=step_seconds,
+    )  # fmt: skip
 
 
 def import_ewap(
@@ -287,6 +307,7 @@ def import_ewap(
     min_samples: int = MIN_SAMPLES,
     near: float = DESTINATION_NEAR,
     walls: bool = True,
+    speeds: Sequence[float] | None = None,
 ) -> EwapImport:
     """Convert an EWAP sequence folder into ``trajectories.csv``, ``layout.csv``,
     ``world.toml`` and ``pedestrians.csv`` (see the module's description).
@@ -308,6 +329,9 @@ def import_ewap(
         ``False``: neither the ``wall`` module nor the walls' rows (for scenes whose walls
         no one comes near: on ETH the wall module tells the actions apart on 0.1 % of the
         steps, and the hierarchical fit converges only without it; docs/crowds.md).
+    speeds
+        Walking speeds (m/s) as part of the action, e.g. ``(0, 0.7, 1.4)``, each step one
+        annotation interval long (``WorldConfig.speeds``); ``None``: one speed.
 
     Returns
     -------
@@ -329,7 +353,11 @@ def import_ewap(
     step = float(np.round(np.median(np.hypot(walked["x"], walked["y"])), 2))
     if not step > 0:
         raise InputError(f"{seq / 'obsmat.txt'}: the pedestrians do not move")
-    world = crowd_world(step, walls)
+    interval = float(np.round(np.median(by["t"].diff().dropna()), 6))
+    try:
+        world = crowd_world(step, walls, speeds, interval if speeds else None)
+    except InputError as e:
+        raise InputError(f"speeds: {e}") from None
     rows = []
     for subject, g in by:
         xy = g[["x", "y"]].to_numpy()

@@ -233,7 +233,7 @@ def plot_action_frequencies(
             size = 60 * d["n"].to_numpy() / max(1, check["n"].max())
             ax.scatter(x, d["observed"], s=8 + size, color="k", zorder=3)
             if i == 0:
-                ax.set_title(f"turn {cfg.turns_deg[a]:+g}°", fontsize=9)
+                ax.set_title(cfg.action_labels[a], fontsize=9)
             if a == 0:
                 ax.set_ylabel(f"{m}\nP(action)")
             if i == len(modules) - 1:

@@ -184,6 +184,8 @@ def _walk_tables(
     """``trajectories`` (one sample per step, with times and headings) and ``steps`` of
     simulated episodes, walker ``b`` labelled ``subjects[b]``, ``trials[b]``."""
     B, T = ep.actions.shape
+    if cfg.speeds:  # a world with speeds: its steps' own duration
+        step_seconds = float(cfg.step_seconds)
     t0 = np.zeros(B) if start_time is None else np.asarray(start_time, float)
     traj = pd.DataFrame(
         {
@@ -337,6 +339,8 @@ def simulate_in_crowd(
     per = {k: g.sort_values("t") for k, g in traj.groupby(["subject", "trial"], sort=False)}
     dt = float(np.median(np.concatenate([np.diff(g["t"].to_numpy()) for g in per.values()])))
     dt = round(dt, 6)  # (the recording's interval, as its text gives it)
+    if cfg.speeds:  # a world with speeds: its steps' own duration
+        dt = float(cfg.step_seconds)
     long = [k for k, g in per.items() if len(g) > n_steps]
     if len(long) < walkers:
         raise InputError(

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -49,6 +49,16 @@ class WorldConfig:
         Action ``a`` turns by ``turns_deg[a]`` and then steps ``step_length`` forward.
     step_length
         Distance walked per step, metres (0.133 m: 300 steps ≈ 40 m, the paper's trajectory).
+    speeds
+        Walking speeds (m/s) as part of the action, in increasing order, or empty (the
+        default: one speed, every step ``step_length`` long and recordings resampled by arc
+        length). With speeds a model step lasts ``step_seconds``: each moving speed has every
+        turn (walk ``speed × step_seconds`` after turning), and a speed of 0 is one action,
+        ``stop`` (the walker stays where it is and keeps its heading). Actions are ordered by
+        speed, then turn (:attr:`action_turns_rad`, :attr:`action_steps`,
+        :attr:`action_labels`).
+    step_seconds
+        Duration (s) of one model step; needed with ``speeds``, and only with them.
     n_distance_bins
         ``|S_d|`` of the object modules: distance bins outside contact (10; +1 contact = 11).
     n_walkway_bins
@@ -82,6 +92,8 @@ class WorldConfig:
 
     turns_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)
     step_length: float = 0.133
+    speeds: tuple[float, ...] = ()
+    step_seconds: float | None = None
     n_distance_bins: int = 10
     n_walkway_bins: int = 11
     n_heading_bins: int = 11
@@ -99,6 +111,9 @@ class WorldConfig:
     def __post_init__(self) -> None:
         # Normalise sequences to tuples so that equal configurations hash equally.
         object.__setattr__(self, "turns_deg", tuple(float(t) for t in self.turns_deg))
+        object.__setattr__(self, "speeds", tuple(float(v) for v in self.speeds))
+        if self.step_seconds is not None:
+            object.__setattr__(self, "step_seconds", float(self.step_seconds))
         modules = tuple(
             m if isinstance(m, Module) else module_from_dict(m, f"modules[{i}]")
             for i, m in enumerate(self.modules)
@@ -127,6 +142,7 @@ class WorldConfig:
             problems.append("gamma values must lie in [0, 1)")
         if len(self.turns_deg) < 2:
             problems.append("at least two actions (turns_deg) are needed")
+        problems += self._speed_problems()
         for name in ("step_length", "contact_radius", "walkway_width", "walkway_length"):
             if not getattr(self, name) > 0:
                 problems.append(f"{name} must be positive")
@@ -143,6 +159,29 @@ class WorldConfig:
             from bayes_modirl.errors import InputError
 
             raise InputError("invalid world configuration: " + "; ".join(problems))
+
+    def _speed_problems(self) -> list[str]:
+        """What is wrong with ``speeds`` and ``step_seconds``, in words."""
+        v = np.asarray(self.speeds)
+        if not len(v):
+            return (
+                []
+                if self.step_seconds is None
+                else [
+                    "step_seconds is the duration of a model step with speeds; without speeds the "
+                    "steps are by arc length (step_length)"
+                ]
+            )
+        problems = []
+        if len(v) < 2:
+            problems.append("speeds needs at least two speeds (one speed: leave it out)")
+        if not (np.all(np.isfinite(v)) and np.all(v >= 0) and np.all(np.diff(v) > 0)):
+            problems.append(
+                f"speeds must be finite, non-negative and increasing (m/s), got {list(self.speeds)}"
+            )
+        if self.step_seconds is None or not self.step_seconds > 0:
+            problems.append("speeds need step_seconds, the duration (s) of one model step, > 0")
+        return problems
 
     # ----------------------------------------------------------------------------------
     @property
@@ -191,13 +230,57 @@ class WorldConfig:
 
     @property
     def n_actions(self) -> int:
-        """Number of actions ``A``."""
-        return len(self.turns_deg)
+        """Number of actions ``A``: the turns, times the moving speeds, plus ``stop`` where
+        a speed is 0."""
+        if not self.speeds:
+            return len(self.turns_deg)
+        return sum(1 if v == 0 else len(self.turns_deg) for v in self.speeds)
 
     @property
     def turns_rad(self) -> np.ndarray:
-        """Heading change of each action in radians, shape (A,)."""
+        """Each turn of the action set in radians, shape (n_turns,) (the actions' own turns,
+        with speeds: :attr:`action_turns_rad`)."""
         return np.deg2rad(np.asarray(self.turns_deg))
+
+    def _per_action(self, moving: Callable[[float], np.ndarray], stop: float) -> np.ndarray:
+        """``moving(speed)`` (n_turns,) for each moving speed and ``stop`` for a speed of 0,
+        in action order, shape (A,)."""
+        return np.concatenate([[stop] if v == 0 else moving(v) for v in self.speeds])
+
+    @property
+    def action_turns_rad(self) -> np.ndarray:
+        """Heading change of each action in radians, shape (A,) (0 for ``stop``)."""
+        if not self.speeds:
+            return self.turns_rad
+        return self._per_action(lambda v: self.turns_rad, 0.0)
+
+    @property
+    def action_steps(self) -> np.ndarray:
+        """Distance (m) each action walks after its turn, shape (A,): ``step_length``, or
+        with speeds ``speed × step_seconds`` (0 for ``stop``)."""
+        if not self.speeds:
+            return np.full(len(self.turns_deg), float(self.step_length))
+        step = float(self.step_seconds or 0.0)
+        return self._per_action(lambda v: np.full(len(self.turns_deg), v * step), 0.0)
+
+    @property
+    def action_speeds(self) -> np.ndarray | None:
+        """The speed (m/s) of each action, shape (A,), or ``None`` without speeds."""
+        if not self.speeds:
+            return None
+        return self._per_action(lambda v: np.full(len(self.turns_deg), v), 0.0)
+
+    @property
+    def action_labels(self) -> tuple[str, ...]:
+        """Each action in words: ``turn -30°``, or with speeds ``-30° at 0.7 m/s`` and
+        ``stop``."""
+        if not self.speeds:
+            return tuple(f"turn {t:+g}°" for t in self.turns_deg)
+        return tuple(
+            label
+            for v in self.speeds
+            for label in (["stop"] if v == 0 else [f"{t:+g}° at {v:g} m/s" for t in self.turns_deg])
+        )
 
     @property
     def module_states(self) -> tuple[int, ...]:
@@ -222,6 +305,10 @@ class WorldConfig:
         """JSON-serialisable dictionary of all fields (modules as world-file dictionaries)."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d["turns_deg"] = list(self.turns_deg)
+        if self.speeds:
+            d["speeds"] = list(self.speeds)
+        else:  # a world without speeds: the same dictionary and key as before they existed
+            del d["speeds"], d["step_seconds"]
         d["object_counts"] = [list(kc) for kc in self.object_counts]  # ordered, as sampled
         d["modules"] = [m.to_dict() for m in self.modules]
         return d

@@ -35,7 +35,7 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
 
 
 def advance(
-    xy: np.ndarray, heading: np.ndarray, turn: np.ndarray, step_length: float
+    xy: np.ndarray, heading: np.ndarray, turn: np.ndarray, step_length: float | np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """One step of the walker: turn by ``turn``, then walk ``step_length`` forward.
 
@@ -48,7 +48,7 @@ def advance(
     turn
         Heading changes in radians (positive = left), shape broadcastable to (...).
     step_length
-        Metres per step.
+        Metres per step: one value, or one per step, shape broadcastable to (...).
 
     Returns
     -------
@@ -58,7 +58,7 @@ def advance(
         Shape (...), wrapped into [-π, π).
     """
     h = wrap_angle(np.asarray(heading) + np.asarray(turn))
-    d = np.stack([np.cos(h), np.sin(h)], axis=-1) * step_length
+    d = np.stack([np.cos(h), np.sin(h)], axis=-1) * np.asarray(step_length)[..., None]
     return np.asarray(xy) + d, h
 
 

@@ -362,10 +362,11 @@ class ObjectModule(Module):
         self, cont: np.ndarray, action: np.ndarray, cfg: WorldConfig
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Walker at the origin heading along +x, the object at (d cos θ, d sin θ)."""
-        turn = cfg.turns_rad[np.asarray(action)]
+        action = np.asarray(action)
+        turn, step = cfg.action_turns_rad[action], cfg.action_steps[action]
         radial, angle = cont[..., 0], cont[..., 1]
         obj = np.stack([radial * np.cos(angle), radial * np.sin(angle)], axis=-1)
-        xy1, h1 = advance(np.zeros_like(obj), np.zeros_like(radial), turn, cfg.step_length)
+        xy1, h1 = advance(np.zeros_like(obj), np.zeros_like(radial), turn, step)
         d1, b1 = relative_polar(xy1, h1, obj)
         contact = d1 < cfg.contact_radius
         reward = (contact if self.consumes else ~contact).astype(float)
@@ -418,10 +419,11 @@ class WalkwayModule(Module):
         self, cont: np.ndarray, action: np.ndarray, cfg: WorldConfig
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Walker at (0, ρ) beside the line y = 0 running along +x, heading −ψ."""
-        turn = cfg.turns_rad[np.asarray(action)]
+        action = np.asarray(action)
+        turn, step = cfg.action_turns_rad[action], cfg.action_steps[action]
         radial, angle = cont[..., 0], cont[..., 1]
         xy = np.stack([np.zeros_like(radial), radial], axis=-1)
-        xy1, h1 = advance(xy, -angle, turn, cfg.step_length)
+        xy1, h1 = advance(xy, -angle, turn, step)
         rho1, direction = _LINE.locate(xy1)
         psi1 = direction - h1
         reward = (np.abs(rho1) <= cfg.walkway_width / 2).astype(float)

@@ -341,7 +341,7 @@ class WorldCandidates:
     ------
     InputError
         On construction, when the turns are not multiples of the smallest
-        (:func:`lattice_unit`).
+        (:func:`lattice_unit`), or the world has speeds in its action set.
     """
 
     cfg: WorldConfig
@@ -349,6 +349,12 @@ class WorldCandidates:
 
     def __post_init__(self) -> None:
         lattice_unit(self.cfg)
+        if self.cfg.speeds:
+            raise InputError(
+                "sparse fits walk the turns at one speed; this world has speeds in its "
+                f"action set (speeds = {list(self.cfg.speeds)}): encode the recording (one "
+                "model step per step_seconds) and use fit"
+            )
 
     @property
     def modules(self) -> tuple[str, ...]:

@@ -1,10 +1,11 @@
 """Encoding a recorded trajectory into module states and actions (array level).
 
-The recorded path is resampled by arc length at the model's step length; the walking
-direction of each resampled segment is the heading; each step's action is the nearest
-heading change of the action set; each module observes its state in the scene
-(:meth:`~bayes_modirl.world.modules.Module.observe`), objects of a collected kind vanishing
-once the path comes within contact radius. The walker's
+The recorded path is resampled by arc length at the model's step length (in a world with
+speeds in its action set, in time at its step's duration: :func:`encode_timed`); the
+walking direction of each resampled segment is the heading; each step's action is the
+nearest heading change of the action set (and the nearest speed); each module observes its
+state in the scene (:meth:`~bayes_modirl.world.modules.Module.observe`), objects of a
+collected kind vanishing once the path comes within contact radius. The walker's
 simulator follows the same rules, so encoding its own trajectories reproduces its states and
 actions.
 """
@@ -51,9 +52,93 @@ def resample_by_arc_length(xy: np.ndarray, step: float) -> np.ndarray:
 
 
 def nearest_action(turn: np.ndarray, cfg: WorldConfig) -> np.ndarray:
-    """Index of the action whose heading change is nearest to ``turn`` (radians), same shape."""
+    """Index of the turn nearest to ``turn`` (radians) among ``cfg.turns_deg``, same shape
+    (the action itself in a world without speeds)."""
     d = np.abs(wrap_angle(np.asarray(turn)[..., None] - cfg.turns_rad))
     return np.argmin(d, axis=-1)
+
+
+def timed_actions(
+    xy: np.ndarray, heading: float, cfg: WorldConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """The actions of a walk sampled once per model step, in a world with speeds: each
+    step's speed the nearest of ``cfg.speeds`` to its distance over ``cfg.step_seconds``;
+    at speed 0 the action ``stop`` (the heading kept), else the nearest turn from the
+    heading before it to the step's direction, which is the heading after it.
+
+    Parameters
+    ----------
+    xy
+        Positions at the steps' starts and the last step's end, shape (T + 1, 2).
+    heading
+        The heading (rad) before the first step.
+
+    Returns
+    -------
+    actions : numpy.ndarray of int, shape (T,)
+    heading : numpy.ndarray, shape (T + 1,)
+        Before each step, and after the last.
+    """
+    speeds = np.asarray(cfg.speeds)
+    seg = np.diff(np.asarray(xy, float), axis=0)
+    speed = np.argmin(np.abs(np.hypot(*seg.T)[:, None] / cfg.step_seconds - speeds), axis=1)
+    first = np.cumsum([0] + [1 if v == 0 else len(cfg.turns_deg) for v in speeds])[:-1]
+    actions = np.empty(len(seg), np.int64)
+    h = np.empty(len(seg) + 1)
+    h[0] = heading
+    for k, (d, v) in enumerate(zip(seg, speed, strict=True)):
+        if speeds[v] == 0:
+            actions[k], h[k + 1] = first[v], h[k]
+            continue
+        h[k + 1] = np.arctan2(d[1], d[0])
+        actions[k] = first[v] + nearest_action(wrap_angle(h[k + 1] - h[k]), cfg)
+    return actions, h
+
+
+def encode_timed(
+    xy: np.ndarray,
+    t: np.ndarray,
+    layout: Layout,
+    cfg: WorldConfig,
+    *,
+    initial_heading: float | None = None,
+    subject: str | None = None,
+) -> EncodedTrial:
+    """Encode one recorded trajectory in a world with speeds: one model step every
+    ``cfg.step_seconds`` from the first sample (positions interpolated in time), each
+    step's action by :func:`timed_actions`.
+
+    Parameters
+    ----------
+    xy, t
+        Recorded positions and their times (s, strictly increasing), shapes (K, 2), (K,).
+    layout, cfg, subject
+        As for :func:`encode_trajectory`.
+    initial_heading
+        Heading (rad) at the first sample. Without it, the first step only fixes the
+        heading (the direction of the first step that moves) and the encoded steps start
+        at the second.
+
+    Returns
+    -------
+    EncodedTrial
+        T = M − 1 steps with an initial heading, M − 2 without (M times in the recording).
+    """
+    t = np.asarray(t, float)
+    xy = np.asarray(xy, float)
+    M = int(np.floor((t[-1] - t[0]) / cfg.step_seconds + 1e-6)) + 1
+    times = t[0] + np.arange(M) * cfg.step_seconds
+    p = np.stack([np.interp(times, t, xy[:, 0]), np.interp(times, t, xy[:, 1])], axis=1)
+    if initial_heading is None:  # the first step only fixes the heading
+        seg = np.diff(p, axis=0)
+        moving = np.flatnonzero(np.hypot(*seg.T) > 0)
+        d = seg[moving[0]] if len(moving) else np.array([1.0, 0.0])
+        initial_heading = float(np.arctan2(d[1], d[0]))
+        p, times = p[1:], times[1:]
+    actions, heading = timed_actions(p, initial_heading, cfg)
+    return encode_steps(
+        p[:-1], heading[:-1], actions, p[1:], layout, cfg, times=times[:-1], subject=subject
+    )
 
 
 @dataclass(frozen=True)

@@ -197,6 +197,19 @@ def _action_bias(action_bias: np.ndarray | None, B: int, A: int) -> np.ndarray:
     return bias
 
 
+def _step_seconds(cfg: WorldConfig, step_seconds: float | None) -> float | None:
+    """A step's duration: the world's own where it has speeds (a different one given is a
+    ``ValueError``), else ``step_seconds``."""
+    if not cfg.speeds:
+        return step_seconds
+    if step_seconds is not None and not np.isclose(step_seconds, cfg.step_seconds):
+        raise ValueError(
+            f"step_seconds = {step_seconds:g}, but the world's steps with speeds last "
+            f"{cfg.step_seconds:g} s"
+        )
+    return cfg.step_seconds
+
+
 def simulate(
     layouts: list[Layout],
     weights: np.ndarray,
@@ -240,7 +253,7 @@ def simulate(
         Each walker's time at its start (s), shape (B,), and the duration of one step:
         needed when an object of the layouts moves (a recorded crowd, replayed: step ``t``
         of walker ``b`` sees the others where they are at ``start_time[b] + t ·
-        step_seconds``).
+        step_seconds``). A world with speeds has its own ``step_seconds``, the default.
     subjects
         Each walker's name, length B: its own track among the moving objects is not seen,
         and its group (``Layout.groups``) decides its companions.
@@ -252,6 +265,7 @@ def simulate(
     cfg = qtables.config
     if cfg is None:
         raise ValueError("simulating needs Q-tables computed for a world configuration")
+    step_seconds = _step_seconds(cfg, step_seconds)
     B = len(layouts)
     q = qtables.values  # (N, S, A)
     w = np.broadcast_to(np.asarray(weights, float), (B, q.shape[0]))
@@ -286,7 +300,7 @@ def simulate(
     has_walkway = np.array([lay.walkway is not None for lay in layouts])
     widths = np.array([lay.walkway.width if lay.walkway is not None else 0.0 for lay in layouts])
     xy[:, 0], heading[:, 0] = xy_now, h_now
-    turns = cfg.turns_rad
+    turns, steps = cfg.action_turns_rad, cfg.action_steps
     t0 = None if start_time is None else np.asarray(start_time, float)
     for t in range(T):
         now = None if t0 is None else t0 + t * step_seconds
@@ -296,7 +310,7 @@ def simulate(
         s = observe(scene, cfg)
         logits = eta_b[:, None] * np.einsum("bn,bna->ba", w, q[np.arange(N), s]) + bias
         a = np.argmax(logits + rng.gumbel(size=logits.shape), axis=1)
-        xy_now, h_now = advance(xy_now, h_now, turns[a], cfg.step_length)
+        xy_now, h_now = advance(xy_now, h_now, turns[a], steps[a])
         for kind in kinds:
             if not objects[kind].shape[1]:
                 continue

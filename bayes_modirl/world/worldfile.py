@@ -6,6 +6,8 @@ from. Keys (omitted keys take the default world's values)::
 
     step_length = 0.133            # metres per model step
     turns_deg = [-30, -15, 0, 15, 30]
+    speeds = [0, 0.7, 1.4]         # optional: m/s as part of the action, with
+    step_seconds = 0.4             # the duration of a model step (both or neither)
     heading_limit_deg = 50
     n_heading_bins = 11
     n_distance_bins = 10
@@ -50,6 +52,8 @@ __all__ = ["parse_world", "read_world", "world_toml"]
 _TOP: dict[str, tuple[str, type]] = {
     "step_length": ("step_length", float),
     "turns_deg": ("turns_deg", list),
+    "speeds": ("speeds", list),
+    "step_seconds": ("step_seconds", float),
     "heading_limit_deg": ("heading_limit_deg", float),
     "n_heading_bins": ("n_heading_bins", int),
     "n_distance_bins": ("n_distance_bins", int),
@@ -241,6 +245,18 @@ def world_toml(cfg: WorldConfig | None = None, *, comments: bool = True) -> str:
     out += [
         line("step_length", _toml(cfg.step_length), "metres per model step"),
         line("turns_deg", turns, "heading change of each action, degrees, + = left"),
+        *(
+            [
+                line(
+                    "speeds",
+                    "[" + ", ".join(_number(v) for v in cfg.speeds) + "]",
+                    "m/s: each moving speed with every turn; 0 is one action, stop",
+                ),
+                line("step_seconds", _toml(cfg.step_seconds), "seconds per model step"),
+            ]
+            if cfg.speeds
+            else []
+        ),
         line("heading_limit_deg", _number(cfg.heading_limit_deg), "bearings beyond ± clip"),
         line("n_heading_bins", str(cfg.n_heading_bins), "linear bearing bins"),
         line("n_distance_bins", str(cfg.n_distance_bins), "object distance bins (+1 contact)"),

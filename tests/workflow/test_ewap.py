@@ -127,6 +127,41 @@ def test_without_walls_the_world_and_the_layout_have_none(tmp_path, capsys):
     assert "s_wall" not in states["without"]
 
 
+def test_with_speeds_each_annotation_interval_is_a_step_of_speed_and_turn(tmp_path, capsys):
+    """``--speeds``: the world's actions are a stop and every turn at each moving speed, its
+    steps one annotation interval (0.4 s) long; encode reads P1's 1.5 m/s straight walk as
+    the fastest speed straight ahead, in the states of the import without speeds; one speed
+    is one error."""
+    seq = _sequence(tmp_path / "seq")
+    plain = import_ewap(seq, tmp_path / "plain")
+    out = tmp_path / "speeds"
+    assert main(["import", "ewap", str(seq), "--out", str(out), "--speeds", "0", "0.7", "1.4"]) == 0
+    assert "speeds 0, 0.7, 1.4 m/s in steps of 0.4 s (11 actions)" in capsys.readouterr().out
+    world = read_world(out / "world.toml")
+    assert world.speeds == (0.0, 0.7, 1.4) and world.step_seconds == 0.4
+    assert world.module_names == plain.world.module_names
+    steps = {}
+    for name in ("plain", "speeds"):
+        folder = tmp_path / name
+        steps[name], _ = bm.encode_files(folder / "trajectories.csv", folder / "layout.csv",
+                                         read_world(folder / "world.toml"))  # fmt: skip
+    # P1 and P2 walk one step length (0.6 m) per interval, so arc length and time give the
+    # same steps (P3, at 0.48 m per interval, has more steps in time)
+    a, b = (steps[n][steps[n]["subject"].isin(["P1", "P2"])] for n in ("plain", "speeds"))
+    for col in ("s_goal", "s_wall", "s_pedestrian"):
+        assert a[col].tolist() == b[col].tolist()
+    in_time, in_length = ((steps[n]["subject"] == "P3").sum() for n in ("speeds", "plain"))
+    assert in_time > in_length
+    p1 = b[b["subject"] == "P1"]
+    assert {world.action_labels[k] for k in p1["action"]} == {"+0° at 1.4 m/s"}
+    bad = ["import", "ewap", str(seq), "--out", str(tmp_path / "bad"), "--speeds", "0.7"]
+    assert main(bad) != 0
+    assert "speeds: invalid world configuration: speeds needs at least two" in (
+        capsys.readouterr().err
+    )
+    assert not (tmp_path / "bad").exists()
+
+
 def test_the_eth_sequence(tmp_path):
     result = import_ewap(bm.ETH_DIR, tmp_path)
     p = result.pedestrians
