@@ -207,9 +207,10 @@ class Module(abc.ABC):
     def observe(self, scene: Scene, cfg: WorldConfig) -> np.ndarray:
         """State index of every walker in a scene, shape (B,) int."""
 
-    @abc.abstractmethod
     def sample(self, states: np.ndarray, cfg: WorldConfig, rng: np.random.Generator) -> np.ndarray:
-        """Continuous egocentric configurations drawn uniformly inside the given states.
+        """Continuous egocentric configurations drawn uniformly inside the given states: by
+        default (distance, angle) in the bins of :attr:`distance_edges`, uniform by area of
+        the polar sector where :attr:`by_area`, else by length times angle.
 
         Parameters
         ----------
@@ -225,6 +226,22 @@ class Module(abc.ABC):
         numpy.ndarray
             Shape (..., D): whatever :meth:`step` takes.
         """
+        edges = self.distance_edges(cfg)
+        return _uniform_in_bins(states, cfg, rng, edges, by_area=self.by_area)
+
+    #: The ends of each distance bin, ``cfg -> (bins, 2)``, and whether :meth:`sample`
+    #: draws uniformly by area (objects around the walker) or by length (a line beside it).
+    distance_edges: ClassVar[Callable[[WorldConfig], np.ndarray]]
+    by_area: ClassVar[bool] = True
+
+    @staticmethod
+    def motion(
+        cont: np.ndarray, action: np.ndarray, cfg: WorldConfig
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The two coordinates of configurations (..., 2) and each action's turn (rad) and
+        distance walked (m), each shape (...)."""
+        action = np.asarray(action)
+        return cont[..., 0], cont[..., 1], cfg.action_turns_rad[action], cfg.action_steps[action]
 
     @abc.abstractmethod
     def step(
@@ -293,6 +310,7 @@ class ObjectModule(Module):
     companions: str = "include"
     radius: float | None = None
     reward: ClassVar[str] = "object"
+    distance_edges = staticmethod(object_distance_edges)
 
     def __post_init__(self) -> None:
         if self.kind not in ("collect", "avoid"):
@@ -354,17 +372,12 @@ class ObjectModule(Module):
             d = np.maximum(d - (self.radius - cfg.contact_radius), 0.0)
         return encode_object(d, b, cfg)
 
-    def sample(self, states: np.ndarray, cfg: WorldConfig, rng: np.random.Generator) -> np.ndarray:
-        """(distance, bearing), shape (..., 2), uniform by area inside each state's bin."""
-        return _uniform_in_bins(states, cfg, rng, object_distance_edges(cfg), by_area=True)
-
     def step(
         self, cont: np.ndarray, action: np.ndarray, cfg: WorldConfig
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Walker at the origin heading along +x, the object at (d cos θ, d sin θ)."""
-        action = np.asarray(action)
-        turn, step = cfg.action_turns_rad[action], cfg.action_steps[action]
-        radial, angle = cont[..., 0], cont[..., 1]
+        """Walker at the origin heading along +x, the object at (d cos θ, d sin θ)
+        (configurations (distance, bearing), drawn by area in each state's bin)."""
+        radial, angle, turn, step = self.motion(cont, action, cfg)
         obj = np.stack([radial * np.cos(angle), radial * np.sin(angle)], axis=-1)
         xy1, h1 = advance(np.zeros_like(obj), np.zeros_like(radial), turn, step)
         d1, b1 = relative_polar(xy1, h1, obj)
@@ -392,6 +405,8 @@ class WalkwayModule(Module):
     name: str
     gamma: float = 0.9
     reward: ClassVar[str] = "stay-on"
+    distance_edges = staticmethod(walkway_distance_edges)
+    by_area: ClassVar[bool] = False
 
     @property
     def needs_walkway(self) -> bool:
@@ -411,17 +426,12 @@ class WalkwayModule(Module):
         rho, direction = scene.walkway_frame()
         return encode_walkway(rho, direction - scene.heading, cfg)
 
-    def sample(self, states: np.ndarray, cfg: WorldConfig, rng: np.random.Generator) -> np.ndarray:
-        """(ρ, ψ), shape (..., 2), uniform by length × angle inside each state's bin."""
-        return _uniform_in_bins(states, cfg, rng, walkway_distance_edges(cfg), by_area=False)
-
     def step(
         self, cont: np.ndarray, action: np.ndarray, cfg: WorldConfig
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Walker at (0, ρ) beside the line y = 0 running along +x, heading −ψ."""
-        action = np.asarray(action)
-        turn, step = cfg.action_turns_rad[action], cfg.action_steps[action]
-        radial, angle = cont[..., 0], cont[..., 1]
+        """Walker at (0, ρ) beside the line y = 0 running along +x, heading −ψ
+        (configurations (ρ, ψ), drawn by length × angle in each state's bin)."""
+        radial, angle, turn, step = self.motion(cont, action, cfg)
         xy = np.stack([np.zeros_like(radial), radial], axis=-1)
         xy1, h1 = advance(xy, -angle, turn, step)
         rho1, direction = _LINE.locate(xy1)
