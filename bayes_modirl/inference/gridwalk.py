@@ -592,13 +592,34 @@ def _chain_keys(seed: jax.Array, chains: int) -> jax.Array:
     return jax.random.split(jax.random.split(jax.random.key(seed))[0], chains)
 
 
-def _tabulates(cache: bool | None, n_modules: int, n_units: int, proposals: int) -> bool:
-    """Whether the grid's log posterior is tabulated: ``cache``, or by default when the grid
-    has no more points than the run makes proposals and at most ``_MAX_CACHED_POINTS``."""
-    if cache is not None:
-        return bool(cache)
-    n_points = math.comb(n_units + n_modules - 1, n_modules - 1)
-    return n_points <= min(proposals, _MAX_CACHED_POINTS)
+def _resolved(sampler: GridwalkSettings | None, n_modules: int) -> tuple[GridwalkSettings, int]:
+    """The settings of a run on ``n_modules`` modules (default :class:`GridwalkSettings`)
+    with ``cache`` decided, and the grid's number of units ``1/delta``.
+
+    The grid's log posterior is tabulated where ``cache`` says so, or by default when the
+    grid has no more points than the run makes proposals and at most
+    ``_MAX_CACHED_POINTS``.
+    """
+    settings = sampler or GridwalkSettings()
+    n_units = grid_units(settings.delta)
+    cache = settings.cache
+    if cache is None:
+        n_points = math.comb(n_units + n_modules - 1, n_modules - 1)
+        proposals = settings.chains * (settings.draws + settings.warmup)
+        cache = n_points <= min(proposals, _MAX_CACHED_POINTS)
+    return dataclasses.replace(settings, cache=bool(cache)), n_units
+
+
+def _chain_options(settings: GridwalkSettings, n_units: int, factorised: bool) -> dict[str, Any]:
+    """The static keyword arguments of :func:`_chains` for ``settings`` (as
+    :func:`_resolved` gives them) on a grid of ``n_units`` units."""
+    return {
+        "proposal": settings.proposal,
+        "n_units": n_units,
+        "draws": int(settings.draws),
+        "warmup": int(settings.warmup),
+        "factorised": bool(factorised),
+    }
 
 
 def run_gridwalk(
@@ -650,46 +671,33 @@ def run_gridwalk(
     modules = check_modules(modules, n_modules)
     alpha_vec = check_alpha(alpha, n_modules)
     eta = _require_eta(eta)
-    delta, proposal, draws, warmup, chains, cache = dataclasses.astuple(
-        sampler or GridwalkSettings()
-    )
-    n_units = grid_units(delta)
-    cache = _tabulates(cache, n_modules, n_units, chains * (draws + warmup))
+    settings, n_units = _resolved(sampler, n_modules)
     table = None
-    if cache:
-        counts = grid_counts(n_modules, delta)
+    if settings.cache:
+        counts = grid_counts(n_modules, settings.delta)
         log_post = _log_posterior_table(counts, F, actions, mask, eta, alpha_vec, factorised)
         table = jnp.asarray(log_post)
 
     key_predict = jax.random.split(jax.random.key(seed))[1]
     positions, lp, acceptance = _run_chains(
-        _chain_keys(seed, chains),
+        _chain_keys(seed, settings.chains),
         table,
         jnp.asarray(F),
         jnp.asarray(actions),
         jnp.asarray(mask),
         jnp.asarray(eta),
         jnp.asarray(alpha_vec),
-        proposal=proposal,
-        n_units=n_units,
-        draws=int(draws),
-        warmup=int(warmup),
-        factorised=bool(factorised),
+        **_chain_options(settings, n_units, factorised),
     )
     attrs = fit_attrs(
         "gridwalk",
         modules,
         alpha=alpha_vec,
         eta=eta,
-        delta=delta,
-        proposal=proposal,
         grid_prior="dirichlet-multinomial",
         seed=seed,
-        draws=draws,
-        warmup=warmup,
-        chains=chains,
         factorised=factorised,
-        cache=cache,
+        **dataclasses.asdict(settings),
     )
     return build_datatree(
         posterior={"w": np.asarray(positions) / n_units},
@@ -782,24 +790,14 @@ def run_gridwalk_batch(
     n_data, _, n_modules, _ = F.shape
     alpha_vec = check_alpha(alpha, n_modules)
     eta = _require_eta(eta)
-    delta, proposal, draws, warmup, chains, cache = dataclasses.astuple(
-        sampler or GridwalkSettings()
-    )
-    n_units = grid_units(delta)
+    settings, n_units = _resolved(sampler, n_modules)
+    cache = settings.cache
     seeds = batch_seeds(seed, n_data)
-    cache = _tabulates(cache, n_modules, n_units, chains * (draws + warmup))
-    static = {
-        "proposal": proposal,
-        "n_units": n_units,
-        "draws": int(draws),
-        "warmup": int(warmup),
-        "factorised": bool(factorised),
-        "chains": int(chains),
-    }
+    static = {**_chain_options(settings, n_units, factorised), "chains": int(settings.chains)}
     consts = (jnp.asarray(eta), jnp.asarray(alpha_vec))
 
     if cache:
-        counts = grid_counts(n_modules, delta)
+        counts = grid_counts(n_modules, settings.delta)
         log_prior = grid_log_prior(counts, alpha_vec)
 
     def run(s_c: np.ndarray, F_c: np.ndarray, a_c: np.ndarray, m_c: np.ndarray):
