@@ -169,36 +169,27 @@ def candidate_sequences(
     J = len(t) - 1
     restart = np.zeros(J, bool)
     restart[0] = True
-    skipped = np.zeros(J, bool)
     S = int(min(MAX_DECISIONS, max(1, np.diff(step_of).max())))
     lattice = _Lattice(offset, unit, turns, k_turn, L, half_window, keep, radius)
-    parts: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("pos", "head", "step", "act", "mask", "d2", "off", "j", "m", "e")
-    }
-    for j in range(J):
-        n = int(step_of[j + 1] - step_of[j])
-        walks = None
-        if 1 <= n <= S:
-            walks = _interval_walks(lattice, n, xy[j : j + 2], frac[j : j + 2], centre[j : j + 2])
-        else:
-            skipped[j] = True
-        if walks is None:
-            if j + 1 < J:
-                restart[j + 1] = True
-            continue
-        pad = ((0, 0), (0, S - n))
-        rows = len(walks["d2"])
-        parts["pos"].append(np.pad(walks["pos"], (*pad, (0, 0))))
-        parts["head"].append(np.pad(walks["head"], pad))
-        parts["step"].append(np.pad(step_of[j] + 1 + np.arange(n)[None].repeat(rows, 0), pad))
-        parts["act"].append(np.pad(walks["act"], pad))
-        parts["mask"].append(np.pad(np.ones((rows, n), bool), pad))
-        parts["j"].append(np.full(rows, j))
-        for k in ("d2", "off", "m", "e"):
-            parts[k].append(walks[k])
-    if not parts["j"]:
+    n = np.diff(step_of)  # decisions in each interval
+    skipped = (n < 1) | (n > S)
+    parts = []
+    for count in np.unique(n[~skipped]):
+        js = np.flatnonzero(n == count)
+        for chunk in np.array_split(js, -(-len(js) * _walk_size(lattice, count) // WALK_BATCH)):
+            walks = _interval_walks(lattice, int(count), xy, frac, centre, chunk)
+            if walks is not None:
+                walks["step"] = step_of[walks["j"]][:, None] + 1 + np.arange(count)[None]
+                parts.append({k: _decisions(v, S) if k in _PER_DECISION else v
+                              for k, v in walks.items()})  # fmt: skip
+    if not parts:
         raise InputError("no action sequence of the model reaches the recorded samples")
-    cat = {k: np.concatenate(v) for k, v in parts.items()}
+    cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    order = np.argsort(cat["j"], kind="stable")  # the rows in interval order
+    cat = {k: v[order] for k, v in cat.items()}
+    reached = np.zeros(J, bool)
+    reached[cat["j"]] = True
+    restart[1:] |= ~reached[:-1]  # the chain restarts after an interval no sequence reached
     mask = cat["mask"]
     return Candidates(
         states=_decision_states(cat, layout, cfg, touched, kinds, body_sd),
@@ -248,46 +239,93 @@ def _touched(
     return touched, kinds
 
 
+#: Most elements (intervals × start headings × sequences × decisions) walked at once.
+WALK_BATCH = 1 << 21
+
+#: The walks' arrays with one entry per decision (padded to the trial's most decisions).
+_PER_DECISION = ("pos", "head", "step", "act", "mask")
+
+
+def _walk_size(lat: _Lattice, n: int) -> int:
+    """Elements one interval of ``n`` decisions walks (start headings × sequences × n)."""
+    return (2 * lat.half_window + 1) * len(lat.turns) ** n * n
+
+
+def _decisions(a: np.ndarray, S: int) -> np.ndarray:
+    """Per-decision rows (R, n, ...) padded with zeros to S decisions."""
+    return np.pad(a, ((0, 0), (0, S - a.shape[1])) + ((0, 0),) * (a.ndim - 2))
+
+
 def _interval_walks(
-    lat: _Lattice, n: int, xy: np.ndarray, frac: np.ndarray, centre: np.ndarray
+    lat: _Lattice,
+    n: int,
+    xy: np.ndarray,
+    frac: np.ndarray,
+    centre: np.ndarray,
+    js: np.ndarray,
 ) -> dict[str, np.ndarray] | None:
-    """Every sequence of ``n`` actions from each start heading of the window at a sample
-    (``xy``, ``frac``, ``centre``: this sample's and the next's), the nearest to the next
-    sample kept; ``None`` when none ends inside the next sample's window."""
+    """Every sequence of ``n`` actions from each start heading of the window at the first
+    sample of each interval ``js`` (Jn,), the nearest to its next sample kept; ``None``
+    when none of them has a sequence that ends inside its next sample's window.
+
+    ``xy``, ``frac`` and ``centre`` are the trial's samples (K, 2), their fractions of a
+    step and their lattice headings (K,). Returns per kept sequence (R rows, in the order
+    of ``js``, then start heading, then distance): ``pos`` (R, n, 2) and ``head`` (R, n)
+    where and with which heading it takes each decision, ``act`` (R, n), ``mask``
+    (R, n), ``d2``, ``off`` (R, 2), its start and end heading ``m`` and ``e``, and its
+    interval ``j`` (R,)."""
     W = 2 * lat.half_window + 1
     seqs = _sequences(n, len(lat.turns))  # (Q, n)
-    m = centre[0] + np.arange(-lat.half_window, lat.half_window + 1)  # (W,)
+    p0, p1 = xy[js], xy[js + 1]  # (Jn, 2)
+    m = centre[js, None] + np.arange(-lat.half_window, lat.half_window + 1)  # (Jn, W)
     h0 = lat.offset + m * lat.unit
-    h = h0[:, None, None] + np.cumsum(lat.turns[seqs], axis=1)[None]  # (W, Q, n) after turns
-    step = lat.L * np.stack([np.cos(h), np.sin(h)], axis=-1)  # (W, Q, n, 2)
-    first = xy[0] + (1.0 - frac[0]) * lat.L * np.stack([np.cos(h0), np.sin(h0)], axis=-1)
-    walked = np.cumsum(step, axis=2)
-    last = first[:, None] if n == 1 else first[:, None] + walked[:, :, -2]  # the last decision's
-    end = last + frac[1] * step[:, :, -1]
-    d2 = np.sum((end - xy[1]) ** 2, axis=-1)  # (W, Q)
-    m_end = m[:, None] + lat.k_turn[seqs].sum(axis=1)[None] - centre[1] + lat.half_window
+    h = h0[..., None, None] + np.cumsum(lat.turns[seqs], axis=1)  # (Jn, W, Q, n) after turns
+    step = lat.L * np.stack([np.cos(h), np.sin(h)], axis=-1)  # (Jn, W, Q, n, 2)
+    first = p0[:, None] + (1.0 - frac[js])[:, None, None] * lat.L * np.stack(
+        [np.cos(h0), np.sin(h0)], axis=-1
+    )  # (Jn, W, 2)
+    walked = np.cumsum(step, axis=3)
+    last = first[:, :, None] if n == 1 else first[:, :, None] + walked[..., -2, :]
+    end = last + frac[js + 1][:, None, None, None] * step[..., -1, :]  # (Jn, W, Q, 2)
+    d2 = np.sum((end - p1[:, None, None]) ** 2, axis=-1)  # (Jn, W, Q)
+    m_end = m[..., None] + lat.k_turn[seqs].sum(axis=1) - centre[js + 1, None, None]
+    m_end = m_end + lat.half_window
     d2 = np.where((m_end >= 0) & (m_end < W), d2, np.inf)
-    order = np.argsort(d2, axis=1)  # (W, Q)
-    near = np.take_along_axis(d2, order, axis=1)
-    keep = (np.arange(len(seqs)) < lat.keep)[None] | (near <= lat.radius**2)
-    wi, rank = np.nonzero(keep & np.isfinite(near))
-    if not len(wi):
+    order = np.argsort(d2, axis=2)
+    near = np.take_along_axis(d2, order, axis=2)
+    keep = (np.arange(len(seqs)) < lat.keep) | (near <= lat.radius**2)
+    ji, wi, rank = np.nonzero(keep & np.isfinite(near))
+    if not len(ji):
         return None
-    qi = order[wi, rank]
+    qi = order[ji, wi, rank]
     # where each kept sequence takes its decisions, and the heading before each
-    at = first[wi, None] + np.concatenate(
-        [np.zeros_like(walked[wi, qi, :1]), walked[wi, qi, :-1]], 1
+    at = first[ji, wi, None] + np.concatenate(
+        [np.zeros_like(walked[ji, wi, qi, :1]), walked[ji, wi, qi, :-1]], 1
     )
-    before = np.concatenate([h0[wi, None], h[wi, qi, :-1]], axis=1)
+    before = np.concatenate([h0[ji, wi, None], h[ji, wi, qi, :-1]], axis=1)
     return {
         "pos": at,
         "head": before,
         "act": seqs[qi],
-        "d2": d2[wi, qi],
-        "off": end[wi, qi] - xy[1],
+        "mask": np.ones((len(qi), n), bool),
+        "d2": d2[ji, wi, qi],
+        "off": end[ji, wi, qi] - p1[ji],
         "m": wi,
-        "e": m_end[wi, qi],
+        "e": m_end[ji, wi, qi],
+        "j": js[ji],
     }
+
+
+def _decision_keys(cat: dict[str, np.ndarray]) -> np.ndarray:
+    """One integer per real decision (P,), equal for decisions at the same place: the
+    same interval ``j``, start heading ``m``, decision index and actions before it."""
+    mask, act = cat["mask"], cat["act"]
+    S = mask.shape[1]
+    base = int(act.max(initial=0)) + 2
+    digits = (act + 1) * base ** np.arange(S, dtype=np.int64)  # (R, S)
+    prefix = np.concatenate([np.zeros((len(act), 1), np.int64), np.cumsum(digits, 1)[:, :-1]], 1)
+    where = (cat["j"] * (int(cat["m"].max(initial=0)) + 1) + cat["m"])[:, None] * S + np.arange(S)
+    return (where * base**S + prefix)[mask]
 
 
 def _decision_states(
@@ -306,8 +344,14 @@ def _decision_states(
     kind is first touched along the samples' path."""
     R, S = cat["mask"].shape
     mask = cat["mask"]
-    pos = cat["pos"][mask]  # (P, 2): every real decision
-    step_index = cat["step"][mask]
+    # the sequences of an interval share their first decisions: a decision's position,
+    # heading and step follow from its interval, start heading and the actions before it,
+    # and each distinct one is observed once
+    _, first, inverse = np.unique(_decision_keys(cat), return_index=True, return_inverse=True)
+    pos = cat["pos"][mask][first]
+    head = cat["head"][mask][first]
+    step_index = cat["step"][mask][first]
+    interval = np.broadcast_to(cat["j"][:, None], mask.shape)[mask][first]
     P = len(pos)
     objects = {k: np.broadcast_to(layout.of(k), (P, *layout.of(k).shape)) for k in kinds}
     alive = {
@@ -317,16 +361,15 @@ def _decision_states(
         for k in kinds
     }
     walkways = () if layout.walkway is None else (layout.walkway,)
-    head = cat["head"][mask]
     if body_sd is None:
         states = np.zeros((R, S, len(cfg.modules)), int)
-        states[mask] = observe(Scene(pos, head, objects, alive, walkways, np.zeros(P, int)), cfg)
+        seen = observe(Scene(pos, head, objects, alive, walkways, np.zeros(P, int)), cfg)
+        states[mask] = seen[inverse]
         return states
-    interval = np.broadcast_to(cat["j"][:, None], mask.shape)[mask]  # (P,)
     states = np.zeros((R, BODY_POINTS, S, len(cfg.modules)), int)
     for k, d in enumerate(_ring(np.asarray(body_sd, float), interval)):
         scene = Scene(pos + d, head, objects, alive, walkways, np.zeros(P, int))
-        states[:, k][mask] = observe(scene, cfg)
+        states[:, k][mask] = observe(scene, cfg)[inverse]
     return states
 
 
