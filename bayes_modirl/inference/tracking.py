@@ -90,17 +90,48 @@ def _interval_bucket(n: int) -> int:
     return _bucket(n, 16) if n <= 64 else _bucket(n, 64)
 
 
-def _row_bucket(n: int) -> int:
-    """Sequences per interval padded to a quarter of :data:`ROW_CAP`, or to it: two shapes
-    (so two compiled programs) where five powers of two made one fit's profiles compile
-    each program up to five times."""
-    return ROW_CAP // 4 if n <= ROW_CAP // 4 else ROW_CAP
+#: Sequences the filter takes at once: an interval's sequences (up to :data:`ROW_CAP`) are
+#: split into blocks of this many, one scan step per block, so that the filter's work
+#: follows the sequences there are rather than the interval with the most.
+BLOCK = 128
+
+
+def _blocks(rows: list[np.ndarray], Jp: int) -> dict[str, np.ndarray]:
+    """Each interval's sequences (``rows[j]``, j < Jp; none beyond the list) in blocks of
+    :data:`BLOCK` (at least one per interval), padded with blocks of the interval ``Jp``
+    (an empty one) to one of two sizes per doubling (at least 64 blocks, so that the
+    profiles' candidate sets share their compiled programs): ``rows`` (NB, BLOCK) int (−1 padded),
+    ``interval`` (NB,), ``first`` and ``last`` (NB,) bool, and ``last_block`` (Jp,) the
+    block that ends each interval."""
+    parts, interval, first, last = [], [], [], []
+    for j in range(Jp):
+        r = rows[j] if j < len(rows) else np.zeros(0, int)
+        n = max(1, -(-len(r) // BLOCK))
+        block = np.full((n, BLOCK), -1)
+        block.ravel()[: len(r)] = r
+        parts.append(block)
+        interval += [j] * n
+        first += [True] + [False] * (n - 1)
+        last += [False] * (n - 1) + [True]
+    from bayes_modirl.inference.sufficient import bucket_size
+
+    NB = len(interval)
+    pad = bucket_size(NB, 64, 2) - NB
+    out = {
+        "rows": np.concatenate([*parts, np.full((pad, BLOCK), -1)]),
+        "interval": np.array(interval + [Jp] * pad),
+        "first": np.array(first + [True] * pad),
+        "last": np.array(last + [True] * pad),
+    }
+    out["last_block"] = np.flatnonzero(out["last"][:NB])
+    return out
 
 
 @partial(
     jax.tree_util.register_dataclass,
     data_fields=[
-        *("latent", "rows", "normal_from", "normal_to", "dt"),
+        *("latent", "rows", "block_interval", "block_first", "block_last", "last_block"),
+        *("normal_from", "normal_to", "dt"),
         *("shift_from", "shift", "frequency", "interval_trial", "trial_group"),
     ],
     meta_fields=[],
@@ -120,9 +151,15 @@ class TrackingArrays:
         states padded to a few sizes, so that profiles reuse their compiled programs).
     rows
         The sequences of each interval, nearest the next sample first (at most
-        :data:`ROW_CAP`), padded with −1 to ROW_CAP / 4 or ROW_CAP, shape (J, K) int. J is padded
-        to a multiple of 16 (of 64 beyond 64) with empty intervals that restart the chain
-        (they add nothing to the likelihood).
+        :data:`ROW_CAP`), in blocks of :data:`BLOCK` (at least one per interval, −1
+        padded), shape (NB, BLOCK) int; NB is padded to one of two sizes per doubling with
+        blocks of an empty interval J. J is padded to a multiple of 16 (of 64 beyond 64) with empty
+        intervals that restart the chain (they add nothing to the likelihood).
+    block_interval, block_first, block_last
+        Each block's interval, and whether it is that interval's first and last, shape
+        (NB,) int, bool, bool.
+    last_block
+        The last block of each interval, shape (J,) int.
     normal_from, normal_to
         The path's unit normal at each interval's first and last sample, shape (J, 2).
     dt
@@ -143,6 +180,10 @@ class TrackingArrays:
 
     latent: LatentArrays
     rows: np.ndarray
+    block_interval: np.ndarray
+    block_first: np.ndarray
+    block_last: np.ndarray
+    last_block: np.ndarray
     normal_from: np.ndarray
     normal_to: np.ndarray
     dt: np.ndarray
@@ -230,11 +271,11 @@ def tracking_arrays(
     interval = latent.row_interval[:R]
     counts = np.bincount(interval, minlength=J)
     first = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    rows = np.full((Jp, _row_bucket(min(ROW_CAP, counts.max(initial=1)))), -1)
+    per_interval_rows = [np.zeros(0, int)] * J
     for j in np.flatnonzero(counts):
         r = first[j] + np.arange(counts[j])  # rows are in interval order
-        r = r[np.argsort(d2[r], kind="stable")[:ROW_CAP]]
-        rows[j, : len(r)] = r
+        per_interval_rows[j] = r[np.argsort(d2[r], kind="stable")[:ROW_CAP]]
+    blocks = _blocks(per_interval_rows, Jp)
     if shift is None:
         shift = [np.zeros((c.n_intervals + 1, 2)) for c in candidates]
     T = len(candidates)
@@ -249,7 +290,11 @@ def tracking_arrays(
 
     return TrackingArrays(
         latent=latent,
-        rows=rows,
+        rows=blocks["rows"],
+        block_interval=blocks["interval"],
+        block_first=blocks["first"],
+        block_last=blocks["last"],
+        last_block=blocks["last_block"],
         normal_from=per_interval([c.normal[:-1] for c in candidates]),
         normal_to=per_interval([c.normal[1:] for c in candidates]),
         dt=per_interval([np.diff(c.times) for c in candidates]),
@@ -325,25 +370,36 @@ def tracking_log_likelihood(
     noise = sigma**2 * jnp.eye(2)
     step = partial(_filter_step, uniform=uniform, noise=noise, frequency=arrays.frequency)
 
+    # each block sees its interval's samples; the empty interval J pads the blocks
+    bj = jnp.asarray(arrays.block_interval)
+
+    def at_block(x: np.ndarray, blank: float) -> jax.Array:
+        x = jnp.asarray(x)
+        return jnp.concatenate([x, jnp.full((1, *x.shape[1:]), blank, x.dtype)])[bj]
+
     xs = (
         policy[r],
         valid,
         jnp.asarray(lat.end_offset)[r],
         start,
         end,
-        jnp.asarray(arrays.normal_from),
-        jnp.asarray(arrays.normal_to),
-        jnp.asarray(arrays.dt),
-        jnp.asarray(lat.restart),
-        jnp.asarray(arrays.shift_from),
-        jnp.asarray(arrays.shift),
+        at_block(arrays.normal_from, 0.0),
+        at_block(arrays.normal_to, 0.0),
+        at_block(arrays.dt, 1.0),
+        at_block(lat.restart, True) & jnp.asarray(arrays.block_first),
+        at_block(arrays.shift_from, 0.0),
+        at_block(arrays.shift, 0.0),
+        jnp.asarray(arrays.block_first),
+        jnp.asarray(arrays.block_last),
     )
+    n0 = jnp.asarray(arrays.normal_from)[0]
     init = (
-        uniform,
-        jnp.zeros((W, 4)),
-        _body_prior(jnp.asarray(arrays.normal_from)[0], W=W, noise=noise),
+        (uniform, jnp.zeros((W, 4)), _body_prior(n0, W=W, noise=noise)),
+        _empty_sums(W),
     )
     _, (norms, body, var, misses) = jax.lax.scan(step, init, xs)
+    last = jnp.asarray(arrays.last_block)
+    norms, body, var, misses = norms[last], body[last], var[last], misses[last]
     if per_interval:
         return norms, misses
     weighted = norms * jnp.asarray(lat.weight)  # 0 for the trials held out
@@ -362,18 +418,36 @@ def _body_prior(n: jax.Array, *, W: int, noise: jax.Array) -> jax.Array:
     return jnp.broadcast_to(P.at[2, 2].set(a2).at[3, 3].set(a2), (W, 4, 4))
 
 
+def _empty_sums(W: int) -> tuple[jax.Array, ...]:
+    """The sums over an interval's sequences before its first block: per end heading the
+    largest log weight (W,), the weights' sum (W,), their sums of the updated states (W, 4),
+    of the start headings (W, W) and of the states' outer products (W, 16), and the
+    smallest Mahalanobis distance ()."""
+    return (
+        jnp.full(W, _NEG),
+        jnp.zeros(W),
+        jnp.zeros((W, 4)),
+        jnp.zeros((W, W)),
+        jnp.zeros((W, 16)),
+        jnp.asarray(jnp.inf),
+    )
+
+
 def _filter_step(
     carry: tuple, x: tuple, *, uniform: jax.Array, noise: jax.Array, frequency: jax.Array
 ) -> tuple:
-    """One sample interval of :func:`tracking_log_likelihood`'s filter: the heading
-    probabilities ``alpha`` (W,) and each end heading's body mean (W, 4) and covariance
-    (W, 4, 4), mixed over the interval's candidate sequences."""
+    """One block of an interval's candidate sequences in :func:`tracking_log_likelihood`'s
+    filter. The carry holds the heading probabilities ``alpha`` (W,) and each heading's
+    body mean (W, 4) and covariance (W, 4, 4) at the interval's start, and the sums over
+    the interval's blocks so far (:func:`_empty_sums`); at its last block the sequences,
+    mixed, give the state at the next sample and the interval's terms."""
     W = uniform.shape[0]
     prior = partial(_body_prior, W=W, noise=noise)
     I2, I4 = jnp.eye(2), jnp.eye(4)
     drift = jnp.diag(jnp.array([DRIFT_M, DRIFT_M, SWAY_DRIFT_M, SWAY_DRIFT_M]) ** 2)
-    alpha, mu, P = carry
-    pol, ok, e, m0, m1, n0, n1, dt, restart, c0, c = x
+    (alpha, mu, P), sums = carry
+    pol, ok, e, m0, m1, n0, n1, dt, restart, c0, c, first, last = x
+    sums = jax.tree.map(lambda a, b: jnp.where(first, a, b), _empty_sums(W), sums)
     alpha = jnp.maximum(jnp.where(restart, uniform, alpha), _NEG)
     # at a chain's start the body is at the recorded sample (minus sway and noise)
     mu = jnp.where(restart, jnp.concatenate([c0, jnp.zeros(2)])[None], mu)
@@ -391,16 +465,28 @@ def _filter_step(
     ll = -0.5 * maha - 0.5 * jnp.log(det)[m0] - jnp.log(2 * jnp.pi)
     xu = xr - jnp.einsum("rij,rj->ri", K[m0], z)
     lw = jnp.where(ok, alpha[m0] + pol + ll, _NEG)
-    top = jnp.maximum(jax.ops.segment_max(lw, m1, W), _NEG)
+    # the sums of this block added to those of the interval's blocks before it, all
+    # relative to the largest log weight so far (which cancels: no gradient through it)
+    top0, total, mu_sum, start_sum, outer_sum, miss = sums
+    top = jax.ops.segment_max(lw, m1, W)
+    top = jax.lax.stop_gradient(jnp.maximum(jnp.maximum(top0, top), _NEG))
+    scale = jnp.exp(top0 - top)
     wr = jnp.exp(lw - top[m1]) * ok
-    total = jax.ops.segment_sum(wr, m1, W)
+    outer = (xu[:, :, None] * xu[:, None, :]).reshape(-1, 16)
+    total = total * scale + jax.ops.segment_sum(wr, m1, W)
+    mu_sum = mu_sum * scale[:, None] + jax.ops.segment_sum(wr[:, None] * xu, m1, W)
+    by = jax.ops.segment_sum(wr, m1 * W + m0, W * W).reshape(W, W)
+    start_sum = start_sum * scale[:, None] + by
+    outer_sum = outer_sum * scale[:, None] + jax.ops.segment_sum(wr[:, None] * outer, m1, W)
+    miss = jnp.minimum(miss, jnp.min(jnp.where(ok, maha, jnp.inf)))
+    sums = (top, total, mu_sum, start_sum, outer_sum, miss)
+    # the interval's end: the sequences mixed per end heading
     hit = top > _NEG / 2
     new = jnp.where(hit, jnp.log(jnp.maximum(total, 1e-30)) + top, _NEG)
     inv = 1.0 / jnp.maximum(total, 1e-30)
-    mu_new = jax.ops.segment_sum(wr[:, None] * xu, m1, W) * inv[:, None]
-    by_start = jax.ops.segment_sum(wr, m1 * W + m0, W * W).reshape(W, W) * inv[:, None]
-    outer = (xu[:, :, None] * xu[:, None, :]).reshape(-1, 16)
-    second = (jax.ops.segment_sum(wr[:, None] * outer, m1, W) * inv[:, None]).reshape(W, 4, 4)
+    mu_new = mu_sum * inv[:, None]
+    by_start = start_sum * inv[:, None]
+    second = (outer_sum * inv[:, None]).reshape(W, 4, 4)
     P_new = jnp.einsum("wm,mij->wij", by_start, Pu) + second
     P_new = P_new - mu_new[:, :, None] * mu_new[:, None, :]
     P_new = jnp.where(hit[:, None, None], P_new, prior(n1))
@@ -412,9 +498,11 @@ def _filter_step(
     mean = prob @ mu_new[:, :2]
     within = (P_new[:, 0, 0] + P_new[:, 1, 1]) / 2
     between = jnp.sum((mu_new[:, :2] - mean) ** 2, axis=-1) / 2
-    miss = jnp.min(jnp.where(ok, maha, jnp.inf))
     out = (jnp.where(reached, norm, 0.0), mean, prob @ (within + between), miss)
-    return (alpha_new, mu_new, P_new), out
+    state = jax.tree.map(
+        lambda a, b: jnp.where(last, a, b), (alpha_new, mu_new, P_new), (alpha, mu, P)
+    )
+    return (state, sums), out
 
 
 def _mean_per_trial(ell: jax.Array, group: jax.Array) -> jax.Array:
