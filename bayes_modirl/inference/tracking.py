@@ -74,7 +74,7 @@ DRIFT_M = 0.002
 #: Drift (sd, m) of each component of the gait oscillator from one sample to the next.
 SWAY_DRIFT_M = 0.002
 
-#: Sequences per interval (the nearest to the next sample; the arrays are padded to it).
+#: Most sequences kept per interval (the nearest to the next sample).
 ROW_CAP = 512
 
 _NEG = -1e30
