@@ -100,8 +100,9 @@ def _blocks(rows: list[np.ndarray], Jp: int) -> dict[str, np.ndarray]:
     """Each interval's sequences (``rows[j]``, j < Jp; none beyond the list) in blocks of
     :data:`BLOCK` (at least one per interval), padded with blocks of the interval ``Jp``
     (an empty one) to one of two sizes per doubling (at least 64 blocks, so that the
-    profiles' candidate sets share their compiled programs): ``rows`` (NB, BLOCK) int (−1 padded),
-    ``interval`` (NB,), ``first`` and ``last`` (NB,) bool, and ``last_block`` (Jp,) the
+    profiles' candidate sets share their compiled programs), as the fields of
+    :class:`TrackingArrays`: ``rows`` (NB, BLOCK) int (−1 padded), ``block_interval``
+    (NB,), ``block_first`` and ``block_last`` (NB,) bool, and ``last_block`` (Jp,) the
     block that ends each interval."""
     parts, interval, first, last = [], [], [], []
     for j in range(Jp):
@@ -119,11 +120,11 @@ def _blocks(rows: list[np.ndarray], Jp: int) -> dict[str, np.ndarray]:
     pad = bucket_size(NB, 64, 2) - NB
     out = {
         "rows": np.concatenate([*parts, np.full((pad, BLOCK), -1)]),
-        "interval": np.array(interval + [Jp] * pad),
-        "first": np.array(first + [True] * pad),
-        "last": np.array(last + [True] * pad),
+        "block_interval": np.array(interval + [Jp] * pad),
+        "block_first": np.array(first + [True] * pad),
+        "block_last": np.array(last + [True] * pad),
     }
-    out["last_block"] = np.flatnonzero(out["last"][:NB])
+    out["last_block"] = np.flatnonzero(out["block_last"][:NB])
     return out
 
 
@@ -275,7 +276,6 @@ def tracking_arrays(
     for j in np.flatnonzero(counts):
         r = first[j] + np.arange(counts[j])  # rows are in interval order
         per_interval_rows[j] = r[np.argsort(d2[r], kind="stable")[:ROW_CAP]]
-    blocks = _blocks(per_interval_rows, Jp)
     if shift is None:
         shift = [np.zeros((c.n_intervals + 1, 2)) for c in candidates]
     T = len(candidates)
@@ -290,11 +290,7 @@ def tracking_arrays(
 
     return TrackingArrays(
         latent=latent,
-        rows=blocks["rows"],
-        block_interval=blocks["interval"],
-        block_first=blocks["first"],
-        block_last=blocks["last"],
-        last_block=blocks["last_block"],
+        **_blocks(per_interval_rows, Jp),
         normal_from=per_interval([c.normal[:-1] for c in candidates]),
         normal_to=per_interval([c.normal[1:] for c in candidates]),
         dt=per_interval([np.diff(c.times) for c in candidates]),
