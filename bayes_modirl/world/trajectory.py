@@ -64,7 +64,8 @@ def timed_actions(
     """The actions of a walk sampled once per model step, in a world with speeds: each
     step's speed the nearest of ``cfg.speeds`` to its distance over ``cfg.step_seconds``;
     at speed 0 the action ``stop`` (the heading kept), else the nearest turn from the
-    heading before it to the step's direction, which is the heading after it.
+    heading before it to the step's direction, which is the heading after it (kept where
+    the step does not move).
 
     Parameters
     ----------
@@ -90,7 +91,8 @@ def timed_actions(
         if speeds[v] == 0:
             actions[k], h[k + 1] = first[v], h[k]
             continue
-        h[k + 1] = np.arctan2(d[1], d[0])
+        # a step that does not move (no speed 0 to take it) keeps the heading
+        h[k + 1] = np.arctan2(d[1], d[0]) if np.any(d) else h[k]
         actions[k] = first[v] + nearest_action(wrap_angle(h[k + 1] - h[k]), cfg)
     return actions, h
 

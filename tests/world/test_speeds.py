@@ -103,6 +103,11 @@ def test_timed_actions_read_speeds_turns_and_stops():
         "+0° at 1.4 m/s", "stop", "+15° at 0.7 m/s",
     ]  # fmt: skip
     np.testing.assert_allclose(heading, [0.0, 0.0, 0.0, h])
+    # without a stop action, standing still is the slowest speed straight ahead
+    moving = WorldConfig(speeds=[0.7, 1.4], step_seconds=0.4, step_length=0.4)
+    actions, heading = timed_actions(xy[:3], 0.3, moving)
+    assert [moving.action_labels[a] for a in actions] == ["-15° at 1.4 m/s", "+0° at 0.7 m/s"]
+    np.testing.assert_allclose(heading, [0.3, 0.0, 0.0])
 
 
 def test_encoding_by_time_needs_no_heading_and_interpolates_between_samples():
