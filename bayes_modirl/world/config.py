@@ -232,9 +232,7 @@ class WorldConfig:
     def n_actions(self) -> int:
         """Number of actions ``A``: the turns, times the moving speeds, plus ``stop`` where
         a speed is 0."""
-        if not self.speeds:
-            return len(self.turns_deg)
-        return sum(1 if v == 0 else len(self.turns_deg) for v in self.speeds)
+        return len(self.action_turns_rad)
 
     @property
     def turns_rad(self) -> np.ndarray:
@@ -242,9 +240,9 @@ class WorldConfig:
         with speeds: :attr:`action_turns_rad`)."""
         return np.deg2rad(np.asarray(self.turns_deg))
 
-    def _per_action(self, moving: Callable[[float], np.ndarray], stop: float) -> np.ndarray:
-        """``moving(speed)`` (n_turns,) for each moving speed and ``stop`` for a speed of 0,
-        in action order, shape (A,)."""
+    def _per_action(self, moving: Callable[[float], Any], stop: Any) -> np.ndarray:
+        """``moving(speed)`` (n_turns values) for each moving speed and ``stop`` for a speed
+        of 0, in action order, shape (A,): the one place that orders the actions."""
         return np.concatenate([[stop] if v == 0 else moving(v) for v in self.speeds])
 
     @property
@@ -276,11 +274,9 @@ class WorldConfig:
         ``stop``."""
         if not self.speeds:
             return tuple(f"turn {t:+g}°" for t in self.turns_deg)
-        return tuple(
-            label
-            for v in self.speeds
-            for label in (["stop"] if v == 0 else [f"{t:+g}° at {v:g} m/s" for t in self.turns_deg])
-        )
+        turns = self.turns_deg
+        labels = self._per_action(lambda v: [f"{t:+g}° at {v:g} m/s" for t in turns], "stop")
+        return tuple(str(label) for label in labels)
 
     @property
     def module_states(self) -> tuple[int, ...]:

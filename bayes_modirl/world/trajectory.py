@@ -83,7 +83,7 @@ def timed_actions(
     speeds = np.asarray(cfg.speeds)
     seg = np.diff(np.asarray(xy, float), axis=0)
     speed = np.argmin(np.abs(np.hypot(*seg.T)[:, None] / cfg.step_seconds - speeds), axis=1)
-    first = np.cumsum([0] + [1 if v == 0 else len(cfg.turns_deg) for v in speeds])[:-1]
+    first = np.searchsorted(cfg.action_speeds, speeds)  # each speed's first action
     actions = np.empty(len(seg), np.int64)
     h = np.empty(len(seg) + 1)
     h[0] = heading
