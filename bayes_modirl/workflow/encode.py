@@ -388,9 +388,7 @@ class _TrialEncoder:
                 f"{cfg.step_seconds:g} s), so its samples need times: a 't' column with "
                 "finite, strictly increasing times"
             )
-        h0 = None
-        if "heading" in cols and np.isfinite(cols["heading"][0]):
-            h0 = float(cols["heading"][0])
+        h0 = _initial_heading(cols)
         if (t[-1] - t[0]) / cfg.step_seconds < 2 - (h0 is not None) - 1e-6:
             raise InputError(
                 f"{where} lasts {t[-1] - t[0]:.3g} s, shorter than two model steps "
@@ -403,15 +401,20 @@ class _TrialEncoder:
     ) -> EncodedTrial:
         """The steps of a sparse recording, resampled by arc length."""
         cfg = self.cfg
-        h0 = None
-        if "heading" in cols and np.isfinite(cols["heading"][0]):
-            h0 = float(cols["heading"][0])
+        h0 = _initial_heading(cols)
         # the steps encoding will give, checked first: with none it has nothing to index
         if len(resample_by_arc_length(xy, cfg.step_length)) - 1 - (h0 is None) < 1:
             raise self._too_short(where)
         layout = self.layouts[key]
         t = cols.get("t") if layout.moves else None
         return encode_trajectory(xy, layout, cfg, initial_heading=h0, t=t, subject=subject)
+
+
+def _initial_heading(cols: dict[str, np.ndarray]) -> float | None:
+    """The heading (rad) at a trial's first sample, where its ``heading`` column gives one."""
+    if "heading" in cols and np.isfinite(cols["heading"][0]):
+        return float(cols["heading"][0])
+    return None
 
 
 def _trials_in_chunks(chunks: Iterator[pd.DataFrame], where: str) -> Iterator[pd.DataFrame]:

@@ -292,11 +292,9 @@ def crowd_world(
             radius=PEDESTRIAN_RADIUS,
         ),
     )
-    if not speeds:
-        return WorldConfig(step_length=float(step_length), modules=modules)
     return WorldConfig(
-        step_length=float(step_length), modules=modules, speeds=tuple(speeds),
-        step_seconds=step_seconds,
+        step_length=float(step_length), modules=modules, speeds=tuple(speeds or ()),
+        step_seconds=step_seconds if speeds else None,
     )  # fmt: skip
 
 

@@ -184,8 +184,6 @@ def _walk_tables(
     """``trajectories`` (one sample per step, with times and headings) and ``steps`` of
     simulated episodes, walker ``b`` labelled ``subjects[b]``, ``trials[b]``."""
     B, T = ep.actions.shape
-    if cfg.speeds:  # a world with speeds: its steps' own duration
-        step_seconds = float(cfg.step_seconds)
     t0 = np.zeros(B) if start_time is None else np.asarray(start_time, float)
     traj = pd.DataFrame(
         {
@@ -261,7 +259,10 @@ def simulate_study(
 
     subj_label = np.array([f"S{i + 1:02d}" for i in range(n_subjects)])[subj_of]
     trial_label = np.tile(np.arange(1, n_trials + 1), n_subjects)
-    traj, steps = _walk_tables(ep, subj_label, trial_label, cfg)
+    # a world with speeds: its steps' own duration
+    traj, steps = _walk_tables(
+        ep, subj_label, trial_label, cfg, step_seconds=cfg.step_seconds or STEP_SECONDS
+    )
     rows = []
     for b, lay in enumerate(layouts):
         base = {"subject": subj_label[b], "trial": trial_label[b]}

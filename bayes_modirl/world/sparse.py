@@ -169,9 +169,9 @@ def candidate_sequences(
     J = len(t) - 1
     restart = np.zeros(J, bool)
     restart[0] = True
-    S = int(min(MAX_DECISIONS, max(1, np.diff(step_of).max())))
-    lattice = _Lattice(offset, unit, turns, k_turn, L, half_window, keep, radius)
     n = np.diff(step_of)  # decisions in each interval
+    S = int(min(MAX_DECISIONS, max(1, n.max())))
+    lattice = _Lattice(offset, unit, turns, k_turn, L, half_window, keep, radius)
     skipped = (n < 1) | (n > S)
     parts = []
     for count in np.unique(n[~skipped]):
