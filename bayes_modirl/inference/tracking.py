@@ -102,9 +102,8 @@ def _blocks(rows: list[np.ndarray], Jp: int) -> dict[str, np.ndarray]:
     (an empty one) to one of two sizes per doubling (at least 64 blocks, so that the
     profiles' candidate sets share their compiled programs), as the fields of
     :class:`TrackingArrays`: ``rows`` (NB, BLOCK) int (−1 padded), ``block_interval``
-    (NB,), ``block_first`` and ``block_last`` (NB,) bool, and ``last_block`` (Jp,) the
-    block that ends each interval."""
-    parts, interval, first, last = [], [], [], []
+    (NB,) and ``last_block`` (Jp,) the block that ends each interval."""
+    parts, interval = [], []
     for j in range(Jp):
         r = rows[j] if j < len(rows) else np.zeros(0, int)
         n = max(1, -(-len(r) // BLOCK))
@@ -112,26 +111,22 @@ def _blocks(rows: list[np.ndarray], Jp: int) -> dict[str, np.ndarray]:
         block.ravel()[: len(r)] = r
         parts.append(block)
         interval += [j] * n
-        first += [True] + [False] * (n - 1)
-        last += [False] * (n - 1) + [True]
     from bayes_modirl.inference.sufficient import bucket_size
 
     NB = len(interval)
     pad = bucket_size(NB, 64, 2) - NB
-    out = {
+    real = np.array(interval)
+    return {
         "rows": np.concatenate([*parts, np.full((pad, BLOCK), -1)]),
-        "block_interval": np.array(interval + [Jp] * pad),
-        "block_first": np.array(first + [True] * pad),
-        "block_last": np.array(last + [True] * pad),
+        "block_interval": np.concatenate([real, np.full(pad, Jp)]),
+        "last_block": np.flatnonzero(np.append(real[1:] != real[:-1], True)),
     }
-    out["last_block"] = np.flatnonzero(out["block_last"][:NB])
-    return out
 
 
 @partial(
     jax.tree_util.register_dataclass,
     data_fields=[
-        *("latent", "rows", "block_interval", "block_first", "block_last", "last_block"),
+        *("latent", "rows", "block_interval", "last_block"),
         *("normal_from", "normal_to", "dt"),
         *("shift_from", "shift", "frequency", "interval_trial", "trial_group"),
     ],
@@ -156,9 +151,9 @@ class TrackingArrays:
         padded), shape (NB, BLOCK) int; NB is padded to one of two sizes per doubling with
         blocks of an empty interval J. J is padded to a multiple of 16 (of 64 beyond 64) with empty
         intervals that restart the chain (they add nothing to the likelihood).
-    block_interval, block_first, block_last
-        Each block's interval, and whether it is that interval's first and last, shape
-        (NB,) int, bool, bool.
+    block_interval
+        Each block's interval, shape (NB,) int, in order (an interval's blocks follow each
+        other).
     last_block
         The last block of each interval, shape (J,) int.
     normal_from, normal_to
@@ -182,8 +177,6 @@ class TrackingArrays:
     latent: LatentArrays
     rows: np.ndarray
     block_interval: np.ndarray
-    block_first: np.ndarray
-    block_last: np.ndarray
     last_block: np.ndarray
     normal_from: np.ndarray
     normal_to: np.ndarray
@@ -366,8 +359,11 @@ def tracking_log_likelihood(
     noise = sigma**2 * jnp.eye(2)
     step = partial(_filter_step, uniform=uniform, noise=noise, frequency=arrays.frequency)
 
-    # each block sees its interval's samples; the empty interval J pads the blocks
+    # each block sees its interval's samples (the empty interval J pads the blocks), and
+    # an interval's first and last blocks are where the block's interval changes
     bj = jnp.asarray(arrays.block_interval)
+    first = jnp.concatenate([jnp.ones(1, bool), bj[1:] != bj[:-1]])
+    last = jnp.concatenate([bj[1:] != bj[:-1], jnp.ones(1, bool)])
 
     def at_block(x: np.ndarray, blank: float) -> jax.Array:
         x = jnp.asarray(x)
@@ -382,11 +378,11 @@ def tracking_log_likelihood(
         at_block(arrays.normal_from, 0.0),
         at_block(arrays.normal_to, 0.0),
         at_block(arrays.dt, 1.0),
-        at_block(lat.restart, True) & jnp.asarray(arrays.block_first),
+        at_block(lat.restart, True) & first,
         at_block(arrays.shift_from, 0.0),
         at_block(arrays.shift, 0.0),
-        jnp.asarray(arrays.block_first),
-        jnp.asarray(arrays.block_last),
+        first,
+        last,
     )
     n0 = jnp.asarray(arrays.normal_from)[0]
     init = (
@@ -394,8 +390,8 @@ def tracking_log_likelihood(
         _empty_sums(W),
     )
     _, (norms, body, var, misses) = jax.lax.scan(step, init, xs)
-    last = jnp.asarray(arrays.last_block)
-    norms, body, var, misses = norms[last], body[last], var[last], misses[last]
+    ends = jnp.asarray(arrays.last_block)
+    norms, body, var, misses = norms[ends], body[ends], var[ends], misses[ends]
     if per_interval:
         return norms, misses
     weighted = norms * jnp.asarray(lat.weight)  # 0 for the trials held out
