@@ -5,10 +5,15 @@ than the person's own action preferences can only be judged on steps the fit did
 :func:`heldout_by_trial` leaves out each trial in turn, fits on the others and scores the
 trial left out, per step, for three models:
 
-- the model, refitted by maximum likelihood
-  (:func:`~bayes_modirl.inference.mle.fit_mle`, with the fit's η fixed or free, its
-  action bias on or off and, for a free-γ fit, every module's γ refitted too, the joint
-  softmax), and scored at the fold's estimate (its γ's Q-values for a free-γ fit);
+- the model, refitted on the other trials at the mode of its posterior
+  (:func:`~bayes_modirl.inference.mle.fit_mle` with the model's priors of a free η and of
+  the action bias, those of NUTS: the fit's η fixed or free, its action bias on or off
+  and, for a free-γ fit, every module's γ refitted too, the joint softmax), and scored at
+  the fold's estimate (its γ's Q-values for a free-γ fit). The priors matter where the
+  likelihood alone has no maximum: a few trials in which one module's best actions are
+  taken at every step where that module prefers one action drive the maximum-likelihood
+  η to infinity, and the trial left out would be scored at that η (tens of nats per
+  step lost for nothing but the estimator);
 - the action bias alone, every module weight removed: the action frequencies of the other
   trials, with half a count added to each action (the maximum of the bias-only
   likelihood, kept off zero for an action the other trials never took);
@@ -82,6 +87,8 @@ def heldout_by_trial(
     eta: float | None = None,
     action_bias: bool = False,
     gamma: FreeGamma | None = None,
+    eta_prior: tuple[float, float] | None = None,
+    action_bias_scale: float = 1.0,
 ) -> dict[str, Any] | None:
     """Exact k-fold cross-validation by trial of encoded steps (see the module docstring).
 
@@ -103,6 +110,11 @@ def heldout_by_trial(
         A free-γ fit's splines and module states (T, N): each fold refits every module's
         γ with the weights, and the trial left out is scored at the fold's γ (``F`` is
         then not used, and may be ``None``).
+    eta_prior : (float, float), optional
+        The log-normal prior ``(mu, sigma)`` of a free η in each fold (default the model's,
+        :data:`~bayes_modirl.inference.model.ETA_PRIOR`).
+    action_bias_scale : float, default 1.0
+        The scale of the action bias's zero-sum normal prior in each fold (the model's).
 
     Returns
     -------
@@ -112,6 +124,7 @@ def heldout_by_trial(
     """
     from bayes_modirl.inference.likelihood import pointwise_log_likelihood
     from bayes_modirl.inference.mle import fit_mle
+    from bayes_modirl.inference.model import ETA_PRIOR
     from bayes_modirl.inference.sufficient import bucket_size, pad_rows
 
     actions, trials = np.asarray(actions), np.asarray(trials)
@@ -136,7 +149,10 @@ def heldout_by_trial(
     for label in labels:
         test = realp & (tp == label)
         train = realp & ~test
-        est = fit_mle(Fp, ap, eta=eta, mask=train, action_bias=action_bias, gamma=free)
+        est = fit_mle(
+            Fp, ap, eta=eta, mask=train, action_bias=action_bias, gamma=free,
+            eta_prior=eta_prior or ETA_PRIOR, action_bias_scale=action_bias_scale,
+        )  # fmt: skip
         features = Fp if free is None else features_at(splines, free.states, est.gamma)
         model = float(
             np.sum(
@@ -152,9 +168,13 @@ def heldout_by_trial(
         np.array(per_fold),
         int(real.sum()),
         f"exact {len(labels)}-fold cross-validation by trial, per step (nats): each trial "
-        "scored by the maximum-likelihood estimate of the others (η "
-        + ("free" if eta is None else f"fixed at {eta:g}")
-        + (", with the action bias" if action_bias else "")
+        "scored by the posterior mode of the others under the model's priors (η "
+        + (
+            "free, log-normal({:.3g}, {:.3g})".format(*(eta_prior or ETA_PRIOR))
+            if eta is None
+            else f"fixed at {eta:g}"
+        )
+        + (f", with the action bias, normal scale {action_bias_scale:g}" if action_bias else "")
         + (", every module's γ refitted" if gamma is not None else "")
         + "); the preferences alone by the other trials' action frequencies",
     )

@@ -19,7 +19,8 @@ log posterior, ``w_n |g_n - sum_m w_m g_m|`` must vanish and no zero weight may 
 positive (eta free).
 
 With ``alpha > 1`` the Dirichlet log density ``sum_n (alpha_n - 1) log w_n`` is added (MAP).
-A free eta gets no prior here (it maximises the likelihood). For ``alpha < 1`` the posterior
+A free eta gets no prior unless ``eta_prior`` is given (the log-normal density of NUTS's
+prior is then added; without it the likelihood is maximised). For ``alpha < 1`` the posterior
 density is unbounded on the simplex faces, so there is no mode; use a sampler.
 
 Standard errors come from the inverse observed information in the natural coordinates (on
@@ -36,8 +37,10 @@ in ``R^(A-1)``. The weights keep their constraint: ``w`` on the simplex (eta fix
 model as NUTS and reports weights on the simplex. The log-likelihood stays concave in
 ``(beta, c)`` (or ``(w, c)``), so the optimum is still global; when every coefficient of the
 unconstrained conditional logit with alternative-specific constants is positive, the two
-coincide. ``c`` takes no prior (maximum likelihood), so an action never observed has no
-finite optimum (the fit then reports no convergence; NUTS's prior keeps it finite). The
+coincide. ``c`` takes no prior (maximum likelihood) unless ``action_bias_scale`` is given, so an
+action never observed has no finite optimum (the fit then reports no convergence; NUTS's
+prior keeps it finite, and so does ``action_bias_scale``, the same zero-sum normal: with
+``B`` orthonormal it is a normal of that scale on each coordinate of ``c``). The
 KKT residual adds ``max |dL/dc|``; the bias's standard errors are ``sqrt(diag(B cov_c B^T))``
 from the joint inverse observed information, so the weights' standard errors account for
 the bias being estimated too.
@@ -63,6 +66,8 @@ end of the range (within :data:`~bayes_modirl.inference.point.GAMMA_END` of it) 
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import time
 from collections.abc import Sequence
 from functools import partial
@@ -115,6 +120,10 @@ class _Data(NamedTuple):
         Basis of the zero-sum action bias ``b = B c``, when it is fitted.
     gamma : GammaArgs, optional
         The splines and range of a free γ.
+    prior : jax.Array, shape (3,), optional
+        ``(mu, 1 / sigma^2, 1 / s^2)``: a free η's log-normal prior (mu, sigma) and the
+        action bias's normal prior of scale ``s`` (see :func:`fit_mle`); a precision of 0
+        is no prior.
     """
 
     F: jax.Array
@@ -124,6 +133,7 @@ class _Data(NamedTuple):
     alpha: jax.Array
     basis: jax.Array | None = None
     gamma: GammaArgs | None = None
+    prior: jax.Array | None = None
 
 
 def _unpack(
@@ -156,7 +166,7 @@ def _log_posterior_natural(
     (``data.basis`` given), followed by the bias coordinates ``c`` (A - 1,); with a free γ
     (``data.gamma`` given), followed by γ's unconstrained coordinates ``v`` (N,).
     """
-    F, actions, mask, eta, alpha, basis, gamma = data
+    F, actions, mask, eta, alpha, basis, gamma, prior = data
     w_part, bias, F = _unpack(theta, F, basis, gamma)
     flat = alpha == 1.0  # no prior term, so zero weights stay finite and differentiable
     safe = jnp.where(flat, 1.0, w_part)
@@ -166,7 +176,18 @@ def _log_posterior_natural(
     else:
         ll = log_likelihood(F, actions, w_part, eta, mask=mask, factorised=factorised, bias=bias)
         log_w = jnp.log(safe)
-    return ll + jnp.sum(jnp.where(flat, 0.0, (alpha - 1.0) * log_w))
+    lp = ll + jnp.sum(jnp.where(flat, 0.0, (alpha - 1.0) * log_w))
+    if prior is None:
+        return lp
+    mu, eta_precision, bias_precision = prior[0], prior[1], prior[2]
+    if eta_free:  # the log-normal density of eta = sum(beta)
+        log_eta = jnp.log(jnp.sum(w_part))
+        lp += jnp.where(eta_precision > 0, -log_eta - 0.5 * eta_precision * (log_eta - mu) ** 2, 0)
+    if basis is not None:  # b = B c with B orthonormal: a zero-sum normal b is a normal c
+        n = w_part.shape[0]
+        c = theta[n : n + basis.shape[1]]
+        lp -= 0.5 * bias_precision * jnp.sum(c**2)
+    return lp
 
 
 def _from_unconstrained(u: jax.Array, eta_free: bool, n: int) -> jax.Array:
@@ -319,8 +340,11 @@ def fit_mle(
     gamma_starts: Sequence[float] | None = None,
     gtol: float = 1e-9,
     max_iter: int = 1000,
+    eta_prior: tuple[float, float] | None = None,
+    action_bias_scale: float | None = None,
 ) -> PointEstimate:
-    """Maximum likelihood (``alpha = 1``) or MAP (``alpha > 1``) weights on the simplex.
+    """Maximum likelihood (``alpha = 1``) or MAP (``alpha > 1``, or a prior on η or the
+    action bias) weights on the simplex.
 
     Parameters
     ----------
@@ -351,6 +375,14 @@ def fit_mle(
         Gradient tolerance of the optimiser, relative to the number of real steps.
     max_iter : int, default 1000
         Iteration limit of the optimiser (per start).
+    eta_prior : (float, float), optional
+        ``(mu, sigma)``: a log-normal prior on a free η, as NUTS's
+        (:data:`~bayes_modirl.inference.model.ETA_PRIOR`); default none (maximum
+        likelihood). Where the likelihood grows without end as η does (a few steps that
+        one module's best actions explain every time), it keeps η finite.
+    action_bias_scale : float, optional
+        The scale of a zero-sum normal prior on the action bias, as NUTS's (default none:
+        an action never taken then has no finite optimum).
 
     Returns
     -------
@@ -402,6 +434,7 @@ def fit_mle(
             f64(alpha_vec),
             f64(bias_basis),
             None if gamma_arrays is None else tuple(f64(x) for x in gamma_arrays),
+            f64(_prior_vector(eta_prior if eta_free else None, action_bias_scale)),
         )
         u_w = np.full(n, -np.log(n)) if eta_free else np.zeros(n - 1)
         starts = [np.concatenate([u_w, np.zeros(n_bias), v0]) for v0 in v_starts]
@@ -411,10 +444,21 @@ def fit_mle(
         gamma_hat = (
             None if gamma_bounds is None else np.asarray(_gamma_of(theta_j[-n:], data.gamma))
         )
-    return _estimate(
+    est = _estimate(
         res, np.asarray(theta_j), hess_nat, float(ll), float(kkt), gamma_hat, gamma_bounds,
         eta=eta, alpha=alpha_vec, bias_basis=bias_basis, n_real=n_real,
     )  # fmt: skip
+    prior = (eta_prior is not None and eta_free) or (action_bias_scale is not None and with_bias)
+    return dataclasses.replace(est, method="map") if prior else est
+
+
+def _prior_vector(eta_prior: tuple[float, float] | None, bias_scale: float | None) -> np.ndarray:
+    """``(mu, 1 / sigma^2, 1 / s^2)`` of :class:`_Data` (a precision of 0: no prior)."""
+    mu, sigma = (0.0, math.inf) if eta_prior is None else map(float, eta_prior)
+    scale = math.inf if bias_scale is None else float(bias_scale)
+    if not (sigma > 0 and scale > 0):
+        raise InputError("the priors' scales (eta_prior's sigma, action_bias_scale) must be > 0")
+    return np.array([mu, 1.0 / sigma**2, 1.0 / scale**2])
 
 
 def _estimate(

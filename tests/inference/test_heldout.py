@@ -6,6 +6,7 @@ import pytest
 
 from bayes_modirl.inference.heldout import heldout_by_trial, heldout_problems
 from bayes_modirl.inference.mle import fit_mle
+from bayes_modirl.inference.model import ETA_PRIOR
 from bayes_modirl.workflow.fit import subject_arrays, trial_codes
 from bayes_modirl.workflow.simulate import simulate_study
 
@@ -45,7 +46,9 @@ def test_each_trial_is_scored_by_a_fit_of_the_others(walkers, qtables):
     d = []
     for k in np.unique(trials):
         train, test = trials != k, trials == k
-        est = fit_mle(F[train], actions[train], action_bias=True)
+        est = fit_mle(
+            F[train], actions[train], action_bias=True, eta_prior=ETA_PRIOR, action_bias_scale=1.0
+        )
         logits = est.eta * np.einsum("tna,n->ta", F[test], est.w) + est.action_bias
         m = _log_softmax(logits)[np.arange(test.sum()), actions[test]].sum()
         counts = np.bincount(actions[train], minlength=5) + 0.5
@@ -79,6 +82,50 @@ def test_one_trial_has_nothing_to_hold_out(walkers, qtables):
     # padding steps are not a trial
     mask = one.copy()
     assert heldout_by_trial(F, actions, trials, mask=mask) is None
+
+
+def _log_posterior(F, actions, w, eta, bias, prior):
+    """NumPy: the softmax log likelihood plus the log-normal density of η and the normal
+    density of the bias (scale 1) on the orthonormal zero-sum coordinates."""
+    logits = eta * np.einsum("tna,n->ta", F, w) + bias
+    ll = _log_softmax(logits)[np.arange(len(actions)), actions].sum()
+    mu, sigma = prior
+    return ll - np.log(eta) - (np.log(eta) - mu) ** 2 / (2 * sigma**2) - np.sum(bias**2) / 2
+
+
+def test_a_trial_whose_likelihood_has_no_maximum_is_scored_at_the_posterior_mode(qtables):
+    """In the first of these two 150-step trials the obstacle module's best action is
+    taken at every step where it has one, so the likelihood grows without end as η does
+    (the maximum-likelihood η runs past 10^4 with the obstacle's weight 1), and the other
+    trial scored at that η lost about 21 nats per step. With the model's priors the fold
+    has a finite mode, the held-out modules beat the preferences, and that mode is a
+    maximum of the log posterior computed in NumPy (no direction of the weights, η or the
+    bias raises it)."""
+    study = simulate_study([0.5, 0.3, 0.2], 30.0, n_trials=2, n_steps=150, seed=1, qtables=qtables)
+    F, actions, trials = _arrays(study, qtables)
+    first = trials == trials[0]
+    runaway = fit_mle(F[first], actions[first], action_bias=True)
+    assert runaway.eta > 1e4 and runaway.method == "mle"
+    mode = fit_mle(
+        F[first], actions[first], action_bias=True, eta_prior=ETA_PRIOR, action_bias_scale=1.0
+    )
+    assert mode.method == "map" and 10 < mode.eta < 300
+    # the reported log likelihood is the likelihood's, without the priors
+    logits = mode.eta * np.einsum("tna,n->ta", F[first], mode.w) + mode.action_bias
+    ll = _log_softmax(logits)[np.arange(first.sum()), actions[first]].sum()
+    assert mode.log_likelihood == pytest.approx(ll, rel=1e-6)
+    args = (F[first], actions[first])
+    best = _log_posterior(*args, mode.w, mode.eta, mode.action_bias, ETA_PRIOR)
+    basis = np.linalg.qr(np.eye(5) - 0.2)[0][:, :4]
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        beta = mode.eta * mode.w * np.exp(1e-3 * rng.normal(size=3))
+        bias = mode.action_bias + basis @ (1e-3 * rng.normal(size=4))
+        other = _log_posterior(*args, beta / beta.sum(), beta.sum(), bias, ETA_PRIOR)
+        assert other < best + 1e-9
+    held = heldout_by_trial(F, actions, trials, action_bias=True)
+    assert held["difference"] > 4 * held["difference_se"] > 0
+    assert "posterior mode" in held["method"] and "log-normal(2.3, 1.5)" in held["method"]
 
 
 def test_a_free_gamma_fit_refits_the_gammas_in_each_fold(qtables):
