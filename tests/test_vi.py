@@ -131,6 +131,9 @@ def test_flow_guide_and_bad_arguments(data):
         sample_vi(normal_model, (data,), guide="meanfield", rank=2)
 
 
+# in the slow tier; covered in the fast tier by the same cohort model runs under sample_vi in
+# tests/workflow/test_hierarchical.py::test_cli_hierarchical_vi
+@pytest.mark.slow
 def test_runs_on_the_hierarchical_model(qtables):
     """The cohort model exactly as ``run_hierarchical`` calls it (arguments taken from that
     call, so the test follows the model's signature as it changes)."""

@@ -123,7 +123,7 @@ def heldout_by_trial(
         trials.
     """
     from bayes_modirl.inference.likelihood import pointwise_log_likelihood
-    from bayes_modirl.inference.mle import fit_mle
+    from bayes_modirl.inference.mle import Priors, fit_mle
     from bayes_modirl.inference.model import ETA_PRIOR
     from bayes_modirl.inference.sufficient import bucket_size, pad_rows
 
@@ -145,13 +145,14 @@ def heldout_by_trial(
 
         free = replace(gamma, states=pad_rows(size, np.asarray(gamma.states))[0])
         splines = gamma.tables.spline_arrays()
+    priors = Priors(eta_prior or ETA_PRIOR, action_bias_scale)
     per_fold = []
     for label in labels:
         test = realp & (tp == label)
         train = realp & ~test
         est = fit_mle(
             Fp, ap, eta=eta, mask=train, action_bias=action_bias, gamma=free,
-            eta_prior=eta_prior or ETA_PRIOR, action_bias_scale=action_bias_scale,
+            priors=priors,
         )  # fmt: skip
         features = Fp if free is None else features_at(splines, free.states, est.gamma)
         model = float(

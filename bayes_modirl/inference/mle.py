@@ -19,9 +19,9 @@ log posterior, ``w_n |g_n - sum_m w_m g_m|`` must vanish and no zero weight may 
 positive (eta free).
 
 With ``alpha > 1`` the Dirichlet log density ``sum_n (alpha_n - 1) log w_n`` is added (MAP).
-A free eta gets no prior unless ``eta_prior`` is given (the log-normal density of NUTS's
-prior is then added; without it the likelihood is maximised). For ``alpha < 1`` the posterior
-density is unbounded on the simplex faces, so there is no mode; use a sampler.
+A free eta gets no prior unless ``priors`` (:class:`Priors`) gives one: the log-normal density
+of NUTS's prior is then added; without it the likelihood is maximised. For ``alpha < 1`` the
+posterior density is unbounded on the simplex faces, so there is no mode; use a sampler.
 
 Standard errors come from the inverse observed information in the natural coordinates (on
 the tangent space of the simplex when eta is fixed), mapped to ``w`` and ``eta`` by the
@@ -37,9 +37,9 @@ in ``R^(A-1)``. The weights keep their constraint: ``w`` on the simplex (eta fix
 model as NUTS and reports weights on the simplex. The log-likelihood stays concave in
 ``(beta, c)`` (or ``(w, c)``), so the optimum is still global; when every coefficient of the
 unconstrained conditional logit with alternative-specific constants is positive, the two
-coincide. ``c`` takes no prior (maximum likelihood) unless ``action_bias_scale`` is given, so an
+coincide. ``c`` takes no prior (maximum likelihood) unless ``priors`` gives it one, so an
 action never observed has no finite optimum (the fit then reports no convergence; NUTS's
-prior keeps it finite, and so does ``action_bias_scale``, the same zero-sum normal: with
+prior keeps it finite, and so does :class:`Priors`' ``action_bias_scale``, the same: with
 ``B`` orthonormal it is a normal of that scale on each coordinate of ``c``). The
 KKT residual adds ``max |dL/dc|``; the bias's standard errors are ``sqrt(diag(B cov_c B^T))``
 from the joint inverse observed information, so the weights' standard errors account for
@@ -100,7 +100,36 @@ GammaArgs = tuple[jax.Array, jax.Array, jax.Array, jax.Array]
 START_FRACTIONS: tuple[float, ...] = (1 / 6, 1 / 2, 5 / 6)
 """Default starts of a free γ, as fractions of its range (the best optimum is kept)."""
 
-__all__ = ["fit_mle", "fit_mle_batch"]
+__all__ = ["Priors", "fit_mle", "fit_mle_batch"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Priors:
+    """Priors that make :func:`fit_mle` a posterior mode, NUTS's by default where set.
+
+    Attributes
+    ----------
+    eta : (float, float), optional
+        ``(mu, sigma)`` of a log-normal prior on a free η (NUTS's is
+        :data:`~bayes_modirl.inference.model.ETA_PRIOR`); ``None``: none. Where the
+        likelihood grows without end as η does (a few steps in which one module's best
+        action is taken wherever it has one), it keeps η finite.
+    action_bias_scale : float, optional
+        Scale of a zero-sum normal prior on the action bias (NUTS's is 1 nat); ``None``:
+        none (an action never taken then has no finite optimum).
+    """
+
+    eta: tuple[float, float] | None = None
+    action_bias_scale: float | None = None
+
+    def vector(self, eta_free: bool) -> np.ndarray:
+        """``(mu, 1 / sigma^2, 1 / s^2)``, shape (3,), as :class:`_Data` holds them (a
+        precision of 0 is no prior; η's is 0 when η is fixed)."""
+        mu, sigma = (0.0, math.inf) if self.eta is None or not eta_free else self.eta
+        scale = math.inf if self.action_bias_scale is None else self.action_bias_scale
+        if not (sigma > 0 and scale > 0):
+            raise InputError("a prior's scale (eta's sigma, action_bias_scale) must be > 0")
+        return np.array([float(mu), 1.0 / float(sigma) ** 2, 1.0 / float(scale) ** 2])
 
 
 class _Data(NamedTuple):
@@ -340,8 +369,7 @@ def fit_mle(
     gamma_starts: Sequence[float] | None = None,
     gtol: float = 1e-9,
     max_iter: int = 1000,
-    eta_prior: tuple[float, float] | None = None,
-    action_bias_scale: float | None = None,
+    priors: Priors | None = None,
 ) -> PointEstimate:
     """Maximum likelihood (``alpha = 1``) or MAP (``alpha > 1``, or a prior on η or the
     action bias) weights on the simplex.
@@ -375,14 +403,8 @@ def fit_mle(
         Gradient tolerance of the optimiser, relative to the number of real steps.
     max_iter : int, default 1000
         Iteration limit of the optimiser (per start).
-    eta_prior : (float, float), optional
-        ``(mu, sigma)``: a log-normal prior on a free η, as NUTS's
-        (:data:`~bayes_modirl.inference.model.ETA_PRIOR`); default none (maximum
-        likelihood). Where the likelihood grows without end as η does (a few steps that
-        one module's best actions explain every time), it keeps η finite.
-    action_bias_scale : float, optional
-        The scale of a zero-sum normal prior on the action bias, as NUTS's (default none:
-        an action never taken then has no finite optimum).
+    priors : Priors, optional
+        Priors on a free η and on the action bias (default none: maximum likelihood).
 
     Returns
     -------
@@ -434,7 +456,7 @@ def fit_mle(
             f64(alpha_vec),
             f64(bias_basis),
             None if gamma_arrays is None else tuple(f64(x) for x in gamma_arrays),
-            f64(_prior_vector(eta_prior if eta_free else None, action_bias_scale)),
+            f64((priors or Priors()).vector(eta_free)),
         )
         u_w = np.full(n, -np.log(n)) if eta_free else np.zeros(n - 1)
         starts = [np.concatenate([u_w, np.zeros(n_bias), v0]) for v0 in v_starts]
@@ -448,17 +470,11 @@ def fit_mle(
         res, np.asarray(theta_j), hess_nat, float(ll), float(kkt), gamma_hat, gamma_bounds,
         eta=eta, alpha=alpha_vec, bias_basis=bias_basis, n_real=n_real,
     )  # fmt: skip
-    prior = (eta_prior is not None and eta_free) or (action_bias_scale is not None and with_bias)
+    prior = priors is not None and (
+        (priors.eta is not None and eta_free)
+        or (priors.action_bias_scale is not None and with_bias)
+    )
     return dataclasses.replace(est, method="map") if prior else est
-
-
-def _prior_vector(eta_prior: tuple[float, float] | None, bias_scale: float | None) -> np.ndarray:
-    """``(mu, 1 / sigma^2, 1 / s^2)`` of :class:`_Data` (a precision of 0: no prior)."""
-    mu, sigma = (0.0, math.inf) if eta_prior is None else map(float, eta_prior)
-    scale = math.inf if bias_scale is None else float(bias_scale)
-    if not (sigma > 0 and scale > 0):
-        raise InputError("the priors' scales (eta_prior's sigma, action_bias_scale) must be > 0")
-    return np.array([mu, 1.0 / sigma**2, 1.0 / scale**2])
 
 
 def _estimate(

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from bayes_modirl.inference.heldout import heldout_by_trial, heldout_problems
-from bayes_modirl.inference.mle import fit_mle
+from bayes_modirl.inference.mle import Priors, fit_mle
 from bayes_modirl.inference.model import ETA_PRIOR
 from bayes_modirl.workflow.fit import subject_arrays, trial_codes
 from bayes_modirl.workflow.simulate import simulate_study
@@ -46,9 +46,7 @@ def test_each_trial_is_scored_by_a_fit_of_the_others(walkers, qtables):
     d = []
     for k in np.unique(trials):
         train, test = trials != k, trials == k
-        est = fit_mle(
-            F[train], actions[train], action_bias=True, eta_prior=ETA_PRIOR, action_bias_scale=1.0
-        )
+        est = fit_mle(F[train], actions[train], action_bias=True, priors=Priors(ETA_PRIOR, 1.0))
         logits = est.eta * np.einsum("tna,n->ta", F[test], est.w) + est.action_bias
         m = _log_softmax(logits)[np.arange(test.sum()), actions[test]].sum()
         counts = np.bincount(actions[train], minlength=5) + 0.5
@@ -106,9 +104,7 @@ def test_a_trial_whose_likelihood_has_no_maximum_is_scored_at_the_posterior_mode
     first = trials == trials[0]
     runaway = fit_mle(F[first], actions[first], action_bias=True)
     assert runaway.eta > 1e4 and runaway.method == "mle"
-    mode = fit_mle(
-        F[first], actions[first], action_bias=True, eta_prior=ETA_PRIOR, action_bias_scale=1.0
-    )
+    mode = fit_mle(F[first], actions[first], action_bias=True, priors=Priors(ETA_PRIOR, 1.0))
     assert mode.method == "map" and 10 < mode.eta < 300
     # the reported log likelihood is the likelihood's, without the priors
     logits = mode.eta * np.einsum("tna,n->ta", F[first], mode.w) + mode.action_bias

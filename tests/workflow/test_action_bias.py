@@ -58,6 +58,9 @@ def test_cli_refuses_action_bias_for_estimators_without_it(study, tmp_path, caps
     assert err.count("\n") == 1 and f"nuts, mle, vi, not with {method}" in err
 
 
+# in the slow tier; covered in the fast tier by hierarchical fits with free eta have the bias on
+# by default: tests/workflow/test_hierarchical.py and tests/test_contrasts.py run that path
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore::bayes_modirl.inference.SamplerWarning")
 def test_hierarchical_action_bias(study, qtables):
     res = fit(
@@ -92,6 +95,9 @@ def biased_walker(qtables):
     return st, bias - bias.mean()
 
 
+# in the slow tier; covered in the fast tier by recovery with and without the bias: tests/inferenc
+# e/test_action_bias.py::test_nuts_recovers_weights_and_bias_and_is_biased_without_it
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore::bayes_modirl.inference.diagnostics.SamplerWarning")
 def test_simulated_walker_with_a_bias_is_recovered_with_it(biased_walker, qtables):
     st, truth = biased_walker

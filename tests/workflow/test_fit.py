@@ -106,6 +106,9 @@ def test_by_subject_recovers_each_subject(study_dir, capsys):
         assert np.all(np.abs(w - true) < 4 * sd + 1e-3), (f["subject"], w, true, sd)
 
 
+# in the slow tier; covered in the fast tier by a NUTS --by-subject --out fit with free eta,
+# reloaded: the saved fixture of tests/workflow/test_explain.py
+@pytest.mark.slow
 def test_nuts_by_subject_eta_free_and_saved_fit(study_dir, tmp_path, capsys):
     out = tmp_path / "fit"
     res = _json(

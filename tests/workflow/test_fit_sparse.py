@@ -91,6 +91,9 @@ def test_the_heldout_check_warns_when_the_modules_explain_nothing(qtables):
     assert any("held-out" in w for w in f["diagnostics"]["warnings"])
 
 
+# in the slow tier; covered in the fast tier by the profile runs by default in
+# test_sparse_fit_recovers_eta_where_arc_length_encoding_does_not (counts within 5 %)
+@pytest.mark.slow
 def test_the_step_count_profile_finds_the_walks_count(study, qtables):
     """3.3 Hz without sway: the smoothed path misses the zigzag of the walker's turns and
     is short by more than 1.5 % of the walk's 300 steps; the likelihood's profile over

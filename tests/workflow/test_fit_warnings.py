@@ -41,6 +41,9 @@ def test_cli_json_and_summary_report_too_short_chains(study, tmp_path, capsys):
     assert {"ess_tail_min", "warnings"} <= set(summary.columns)
 
 
+# in the slow tier; covered in the fast tier by per-subject sampler warnings of a hierarchical
+# fit: tests/workflow/test_hierarchical.py::test_sampler_trouble_is_one_warning_per_fit
+@pytest.mark.slow
 def test_hierarchical_json_reports_trouble(study, qtables):
     with pytest.warns(SamplerWarning, match="sampler trouble"):
         res = fit(

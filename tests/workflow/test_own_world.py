@@ -194,7 +194,10 @@ def test_own_qtables_fit_a_task_that_is_not_walking(grid, capsys):
         ["--method", "paper-ml"],
         ["--method", "paper-rml"],
         ["--method", "mle", "--by-subject"],
-        ["--hierarchical", "--draws", "60", "--warmup", "60", "--chains", "1"],
+        pytest.param(  # the CLI hierarchical path: test_hierarchical.py::test_cli_hierarchical_json
+            ["--hierarchical", "--draws", "60", "--warmup", "60", "--chains", "1"],
+            marks=pytest.mark.slow,
+        ),
     ],
 )
 def test_every_method_runs_on_own_qtables(grid, capsys, extra):

@@ -34,6 +34,9 @@ def test_nuts_eta_known_recovers_world_weights(qtables, w_true):
     assert res.fits[0].summary["diagnostics"]["r_hat_max"] < 1.01
 
 
+# in the slow tier; covered in the fast tier by CSV -> encode -> NUTS with free eta:
+# tests/workflow/test_own_world.py::test_four_module_world_recovers_its_weights
+@pytest.mark.slow
 def test_end_to_end_raw_csvs_eta_free(qtables, tmp_path):
     """Raw trajectory files -> encode -> NUTS with η free recovers the simulator's w and η."""
     w_true, eta_true = (0.5, 0.3, 0.2), 30.0

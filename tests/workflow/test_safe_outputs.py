@@ -123,7 +123,13 @@ RELOAD_CASES = {
 }
 
 
-@pytest.mark.parametrize("case", list(RELOAD_CASES))
+@pytest.mark.parametrize(
+    "case",
+    [  # nuts-by-subject reloads in the saved fixture of test_explain.py
+        pytest.param(c, marks=pytest.mark.slow) if c == "nuts-by-subject" else c
+        for c in RELOAD_CASES
+    ],
+)
 def test_saved_fits_reload_and_reproduce_their_summaries(study, qtables, tmp_path, case):
     result = fit(study.steps, qtables=qtables, seed=2, **RELOAD_CASES[case])
     result.save(tmp_path)

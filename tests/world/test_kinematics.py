@@ -72,6 +72,9 @@ def test_a_smooth_path_without_steps_keeps_its_heading():
     assert np.sqrt(np.mean(err[5:-5] ** 2)) < 1.7
 
 
+# in the slow tier; covered in the fast tier by the dense-trial encoder: test_encode_cli_smooth
+# and the 90 Hz step-fitting tests of this file
+@pytest.mark.slow
 def test_encode_fits_dense_trials_and_recovers_eta(study, qtables, tmp_path):
     """The MLE's η from a 90 Hz recording is that of the exact walk (it was 0.55 of it)."""
     import bayes_modirl as bm

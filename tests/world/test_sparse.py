@@ -113,7 +113,10 @@ def test_forward_algorithm_equals_the_sum_over_every_chain_of_sequences(
     assert got == pytest.approx(want, rel=1e-4, abs=1e-3)
 
 
-@pytest.mark.parametrize("sigma", [0.035, (0.01, 0.03)])
+@pytest.mark.parametrize(
+    "sigma",
+    [pytest.param(0.035, marks=pytest.mark.slow), (0.01, 0.03)],  # (0.01, 0.03): the same code
+)
 def test_padding_the_arrays_changes_no_likelihood(study, qtables, sigma):
     """The arrays padded to a bucketed shape (as the fit's profiles use them) give the same
     log likelihood as the arrays themselves, and the shapes differ."""
