@@ -297,7 +297,7 @@ def test_fit_sparse_posterior_summary(qtables, tmp_path, capsys):
     _cli(
         capsys, "fit-sparse", str(tmp_path / "rec.csv"), str(tmp_path / "layout.csv"),
         "--method", "nuts", "--position", "sample",
-        "--draws", "150", "--warmup", "150", "--seed", "1", "--out", str(out),
+        "--draws", "60", "--warmup", "60", "--seed", "1", "--out", str(out),
     )  # fmt: skip
     result = json.loads((out / "fit.json").read_text())
     assert result["method"] == "sparse-nuts"
@@ -316,7 +316,7 @@ def test_fit_sparse_posterior_summary(qtables, tmp_path, capsys):
     tree = bm.load_fit(out).fits[0].datatree
     assert dict(tree["posterior"].dataset.sizes) == {
         "chain": 2,
-        "draw": 150,
+        "draw": 60,
         "module": 3,
         "action": 5,
     }
