@@ -131,7 +131,7 @@ def test_flow_guide_and_bad_arguments(data):
         sample_vi(normal_model, (data,), guide="meanfield", rank=2)
 
 
-# in the slow tier; covered in the fast tier by the same cohort model runs under sample_vi in
+# in the slow tier; the same cohort model runs under sample_vi in the fast tier in
 # tests/workflow/test_hierarchical.py::test_cli_hierarchical_vi
 @pytest.mark.slow
 def test_runs_on_the_hierarchical_model(qtables):

@@ -196,7 +196,7 @@ def fit_arrays(
         held = heldout_by_trial(
             F, actions, trials, mask=mask, eta=eta, action_bias=action_bias, gamma=gamma,
             eta_prior=options.get("eta_prior"),
-            action_bias_scale=options.get("action_bias_scale") or 1.0,
+            action_bias_scale=options.get("action_bias_scale"),
         )  # fmt: skip
         dt.attrs["heldout"] = json.dumps(held)
     summary = summarize(dt, ci_prob=DEFAULT_CI_PROB, data_problems=unidentified)

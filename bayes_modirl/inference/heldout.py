@@ -88,7 +88,7 @@ def heldout_by_trial(
     action_bias: bool = False,
     gamma: FreeGamma | None = None,
     eta_prior: tuple[float, float] | None = None,
-    action_bias_scale: float = 1.0,
+    action_bias_scale: float | None = None,
 ) -> dict[str, Any] | None:
     """Exact k-fold cross-validation by trial of encoded steps (see the module docstring).
 
@@ -113,8 +113,9 @@ def heldout_by_trial(
     eta_prior : (float, float), optional
         The log-normal prior ``(mu, sigma)`` of a free η in each fold (default the model's,
         :data:`~bayes_modirl.inference.model.ETA_PRIOR`).
-    action_bias_scale : float, default 1.0
-        The scale of the action bias's zero-sum normal prior in each fold (the model's).
+    action_bias_scale : float, optional
+        The scale of the action bias's zero-sum normal prior in each fold (default the
+        model's, :data:`~bayes_modirl.inference.model.ACTION_BIAS_SCALE`).
 
     Returns
     -------
@@ -124,7 +125,7 @@ def heldout_by_trial(
     """
     from bayes_modirl.inference.likelihood import pointwise_log_likelihood
     from bayes_modirl.inference.mle import Priors, fit_mle
-    from bayes_modirl.inference.model import ETA_PRIOR
+    from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
     from bayes_modirl.inference.sufficient import bucket_size, pad_rows
 
     actions, trials = np.asarray(actions), np.asarray(trials)
@@ -145,7 +146,7 @@ def heldout_by_trial(
 
         free = replace(gamma, states=pad_rows(size, np.asarray(gamma.states))[0])
         splines = gamma.tables.spline_arrays()
-    priors = Priors(eta_prior or ETA_PRIOR, action_bias_scale)
+    priors = Priors(eta_prior or ETA_PRIOR, action_bias_scale or ACTION_BIAS_SCALE)
     per_fold = []
     for label in labels:
         test = realp & (tp == label)
@@ -171,11 +172,15 @@ def heldout_by_trial(
         f"exact {len(labels)}-fold cross-validation by trial, per step (nats): each trial "
         "scored by the posterior mode of the others under the model's priors (η "
         + (
-            "free, log-normal({:.3g}, {:.3g})".format(*(eta_prior or ETA_PRIOR))
+            "free, log-normal({:.3g}, {:.3g})".format(*priors.eta)
             if eta is None
             else f"fixed at {eta:g}"
         )
-        + (f", with the action bias, normal scale {action_bias_scale:g}" if action_bias else "")
+        + (
+            f", with the action bias, normal scale {priors.action_bias_scale:g}"
+            if action_bias
+            else ""
+        )
         + (", every module's γ refitted" if gamma is not None else "")
         + "); the preferences alone by the other trials' action frequencies",
     )

@@ -448,6 +448,7 @@ def fit_mle(
         def f64(x: Any) -> jax.Array | None:
             return None if x is None else jnp.asarray(x, jnp.float64)
 
+        prior = (priors or Priors()).vector(eta_free)
         data = _Data(
             f64(F),
             jnp.asarray(actions),
@@ -456,7 +457,7 @@ def fit_mle(
             f64(alpha_vec),
             f64(bias_basis),
             None if gamma_arrays is None else tuple(f64(x) for x in gamma_arrays),
-            f64((priors or Priors()).vector(eta_free)),
+            f64(prior),
         )
         u_w = np.full(n, -np.log(n)) if eta_free else np.zeros(n - 1)
         starts = [np.concatenate([u_w, np.zeros(n_bias), v0]) for v0 in v_starts]
@@ -470,11 +471,9 @@ def fit_mle(
         res, np.asarray(theta_j), hess_nat, float(ll), float(kkt), gamma_hat, gamma_bounds,
         eta=eta, alpha=alpha_vec, bias_basis=bias_basis, n_real=n_real,
     )  # fmt: skip
-    prior = priors is not None and (
-        (priors.eta is not None and eta_free)
-        or (priors.action_bias_scale is not None and with_bias)
-    )
-    return dataclasses.replace(est, method="map") if prior else est
+    # a posterior mode where a prior applies: η's when η is free, the bias's when fitted
+    with_prior = prior[1] > 0 or (with_bias and prior[2] > 0)
+    return dataclasses.replace(est, method="map") if with_prior else est
 
 
 def _estimate(

@@ -6,7 +6,7 @@ import pytest
 
 from bayes_modirl.inference.heldout import heldout_by_trial, heldout_problems
 from bayes_modirl.inference.mle import Priors, fit_mle
-from bayes_modirl.inference.model import ETA_PRIOR
+from bayes_modirl.inference.model import ACTION_BIAS_SCALE, ETA_PRIOR
 from bayes_modirl.workflow.fit import subject_arrays, trial_codes
 from bayes_modirl.workflow.simulate import simulate_study
 
@@ -28,6 +28,10 @@ def _arrays(study, qtables):
     return F[0], actions[0], trial_codes(study.steps)
 
 
+#: NUTS's priors, which the held-out folds use
+MODEL_PRIORS = Priors(ETA_PRIOR, ACTION_BIAS_SCALE)
+
+
 def _log_softmax(z):
     return (
         z
@@ -46,7 +50,7 @@ def test_each_trial_is_scored_by_a_fit_of_the_others(walkers, qtables):
     d = []
     for k in np.unique(trials):
         train, test = trials != k, trials == k
-        est = fit_mle(F[train], actions[train], action_bias=True, priors=Priors(ETA_PRIOR, 1.0))
+        est = fit_mle(F[train], actions[train], action_bias=True, priors=MODEL_PRIORS)
         logits = est.eta * np.einsum("tna,n->ta", F[test], est.w) + est.action_bias
         m = _log_softmax(logits)[np.arange(test.sum()), actions[test]].sum()
         counts = np.bincount(actions[train], minlength=5) + 0.5
@@ -104,7 +108,7 @@ def test_a_trial_whose_likelihood_has_no_maximum_is_scored_at_the_posterior_mode
     first = trials == trials[0]
     runaway = fit_mle(F[first], actions[first], action_bias=True)
     assert runaway.eta > 1e4 and runaway.method == "mle"
-    mode = fit_mle(F[first], actions[first], action_bias=True, priors=Priors(ETA_PRIOR, 1.0))
+    mode = fit_mle(F[first], actions[first], action_bias=True, priors=MODEL_PRIORS)
     assert mode.method == "map" and 10 < mode.eta < 300
     # the reported log likelihood is the likelihood's, without the priors
     logits = mode.eta * np.einsum("tna,n->ta", F[first], mode.w) + mode.action_bias

@@ -58,8 +58,8 @@ def test_cli_refuses_action_bias_for_estimators_without_it(study, tmp_path, caps
     assert err.count("\n") == 1 and f"nuts, mle, vi, not with {method}" in err
 
 
-# in the slow tier; covered in the fast tier by hierarchical fits with free eta have the bias on
-# by default: tests/workflow/test_hierarchical.py and tests/test_contrasts.py run that path
+# in the slow tier; covered in the fast tier by the hierarchical fits of
+# tests/workflow/test_hierarchical.py and tests/test_contrasts.py (free eta: the bias is on)
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore::bayes_modirl.inference.SamplerWarning")
 def test_hierarchical_action_bias(study, qtables):
@@ -95,8 +95,8 @@ def biased_walker(qtables):
     return st, bias - bias.mean()
 
 
-# in the slow tier; covered in the fast tier by recovery with and without the bias: tests/inferenc
-# e/test_action_bias.py::test_nuts_recovers_weights_and_bias_and_is_biased_without_it
+# in the slow tier; recovery with and without the bias is covered in the fast tier by
+# tests/inference/test_action_bias.py::test_nuts_recovers_weights_and_bias_and_is_biased_without_it
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore::bayes_modirl.inference.diagnostics.SamplerWarning")
 def test_simulated_walker_with_a_bias_is_recovered_with_it(biased_walker, qtables):

@@ -91,7 +91,7 @@ def test_the_heldout_check_warns_when_the_modules_explain_nothing(qtables):
     assert any("held-out" in w for w in f["diagnostics"]["warnings"])
 
 
-# in the slow tier; covered in the fast tier by the profile runs by default in
+# in the slow tier; the profile runs by default, in the fast tier in
 # test_sparse_fit_recovers_eta_where_arc_length_encoding_does_not (counts within 5 %)
 @pytest.mark.slow
 def test_the_step_count_profile_finds_the_walks_count(study, qtables):
